@@ -1,0 +1,17 @@
+"""Exceptions with messages meant for users (the CLI prints them and exits 2)."""
+
+
+class DeltaFTCError(Exception):
+    """Base class: a user-facing error; the CLI prints the message, no traceback."""
+
+
+class ConfigError(DeltaFTCError):
+    """A parameter or scenario file is missing, malformed or out of range."""
+
+
+class WorkspaceError(DeltaFTCError):
+    """A point or slider configuration is outside the robot's workspace."""
+
+
+class GLUnavailableError(DeltaFTCError):
+    """No OpenGL context could be created for offscreen rendering."""
