@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -15,6 +16,21 @@ import numpy as np
 from .errors import WorkspaceError
 from .mjcf import INVWEIGHT_SCALE, VARIANTS, model_path
 from .robot import DeltaRobot
+
+# Largest Newton update (rad or m per coordinate) in `Plant.set_state`; undamped steps from the
+# home pose failed on ~3 % of workspace points or converged to another assembly mode.
+_MAX_NEWTON_STEP = 0.5
+
+
+def load_model(variant: str = "ideal", model_dir: str | Path | None = None) -> mujoco.MjModel:
+    """Load ``scene_<variant>.xml`` (from the shipped model directory, or ``model_dir`` holding files
+    written by ``mjcf.generate``) with the invweight scaling the plant relies on (mjcf.INVWEIGHT_SCALE)."""
+    if variant not in VARIANTS:
+        raise ValueError(f"unknown plant variant {variant!r}; expected one of {VARIANTS}")
+    path = model_path(variant) if model_dir is None else Path(model_dir) / f"scene_{variant}.xml"
+    model = mujoco.MjModel.from_xml_path(str(path))
+    model.body_invweight0[:] *= INVWEIGHT_SCALE  # stiffer loop closure, see mjcf.INVWEIGHT_SCALE
+    return model
 
 
 @dataclass(frozen=True)
@@ -40,8 +56,7 @@ class Plant:
             raise ValueError(f"unknown plant variant {variant!r}; expected one of {VARIANTS}")
         self.variant = variant
         if model is None:
-            model = mujoco.MjModel.from_xml_path(str(model_path(variant)))
-            model.body_invweight0[:] *= INVWEIGHT_SCALE  # stiffer loop closure, see mjcf.INVWEIGHT_SCALE
+            model = load_model(variant)
         self.model = model
         self.data = mujoco.MjData(self.model)
         self.substeps = int(substeps)
@@ -164,6 +179,9 @@ class Plant:
             if res_norm < 1e-13:
                 break
             step, *_ = np.linalg.lstsq(jac[:, self.other_dof], -res, rcond=None)
+            big = float(np.max(np.abs(step)))
+            if big > _MAX_NEWTON_STEP:  # damped: full steps from home diverge or flip the assembly
+                step *= _MAX_NEWTON_STEP / big
             dq[:] = 0.0
             dq[self.other_dof] = step
             mujoco.mj_integratePos(m, d.qpos, dq, 1.0)

@@ -245,7 +245,7 @@ class DeltaRobot:
         if d < 1e-12 or ny < 1e-12:
             raise WorkspaceError(f"slider positions {_fmt(q)} m give a degenerate sphere configuration")
         ey = ey / ny
-        ez = np.cross(ex, ey)
+        ez = np.array([ex[1] * ey[2] - ex[2] * ey[1], ex[2] * ey[0] - ex[0] * ey[2], ex[0] * ey[1] - ex[1] * ey[0]])
         j = ey @ (c[2] - c[0])
         x = d / 2.0
         y = (i * i + j * j - 2.0 * i * x) / (2.0 * j)
@@ -303,6 +303,18 @@ class DeltaRobot:
         G = -mq * P.g * math.sin(P.beta) * np.ones(3) + mp * P.g * J[2, :]
         return M, C, G
 
+    def model_terms(self, q: np.ndarray) -> ModelTerms:
+        """Everything that depends on q only (FK, J, M, M^-1, G), plus a cheap C(qd)."""
+        q = np.asarray(q, float)
+        p = self.forward_kinematics(q)
+        S, dq = self.jacobian_parts(q, p)
+        Sinv = np.linalg.inv(S)
+        J = -Sinv * dq  # -S^-1 diag(dq)
+        P = self.params
+        M = P.m_q * np.eye(3) + P.m_p * J.T @ J
+        G = -P.m_q * P.g * math.sin(P.beta) * np.ones(3) + P.m_p * P.g * J[2, :]
+        return ModelTerms(q, p, J, Sinv, M, np.linalg.inv(M), G, self.n, P.m_p)
+
     def forward_dynamics(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """qdd = M^{-1}(tau - C qd - G)."""
         M, C, G = self.dynamics(q, qd)
@@ -350,6 +362,32 @@ class DeltaRobot:
 
     def in_workspace(self, p: np.ndarray, cond_max: float = 20.0) -> bool:
         return self.workspace_violation(p, cond_max) is None
+
+
+@dataclass
+class ModelTerms:
+    """Model quantities at one slider position q (see DeltaRobot.model_terms)."""
+
+    q: np.ndarray
+    p: np.ndarray
+    J: np.ndarray
+    Sinv: np.ndarray
+    M: np.ndarray
+    Minv: np.ndarray
+    G: np.ndarray
+    n: np.ndarray
+    m_p: float
+
+    def jdot(self, qd: np.ndarray) -> np.ndarray:
+        """Jdot at (q, qd) (eq 16): -S^-1 (Sdot J + Ddot)."""
+        pd = self.J @ qd
+        sd = pd + qd[:, None] * self.n
+        Dd = np.einsum("ij,ij->i", sd, self.n)
+        return -self.Sinv @ (sd @ self.J + np.diag(Dd))
+
+    def C(self, qd: np.ndarray) -> np.ndarray:
+        """Coriolis/centrifugal matrix C(q, qd) = m_p J^T Jdot (eq 27)."""
+        return self.m_p * self.J.T @ self.jdot(qd)
 
 
 def _fmt(v: np.ndarray) -> str:

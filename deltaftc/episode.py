@@ -1,0 +1,294 @@
+"""One fault episode: the closed loop around the MuJoCo plant (issue "fault episodes" §1).
+
+Each control period dt_c:
+    encoder readings (MuJoCo sensors) + noise -> observer -> detector -> controller
+    -> saturation |tau| <= 100 N -> actuator fault -> disturbance -> MuJoCo (substeps) -> step.
+
+Controllers and observers see only the readings and their own analytical model; the true
+state is recorded beside the estimates, for metrics.  The record is an `EpisodeResult`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from deltaftc.controllers import REGISTRY as CONTROLLERS
+from deltaftc.observers import REGISTRY as OBSERVERS
+
+from .detection import Detector
+from .interface import Estimate, RefSample
+from .plant import Plant
+from .robot import DeltaRobot
+from .scenario import ControllerSpec, Scenario
+from .trajectory import Reference, Trajectory
+
+# Divergence limits: an episode that crosses one stops, with the reason recorded.
+MAX_CONSTRAINT_VIOLATION = 1e-3  # m
+MAX_TILT = 1e-2  # rad
+
+SERIES = {
+    # name: (columns, unit, description)
+    "q": (3, "m", "true slider positions (MuJoCo)"),
+    "qd": (3, "m/s", "true slider velocities (MuJoCo)"),
+    "q_meas": (3, "m", "encoder readings (noisy)"),
+    "q_d": (3, "m", "desired slider positions"),
+    "qd_d": (3, "m/s", "desired slider velocities"),
+    "qd_hat": (3, "m/s", "observer velocity estimate"),
+    "z_hat": (3, "m/s^2", "observer lumped fault/uncertainty estimate (eq 58)"),
+    "fault_est": (3, "N", "force-domain fault estimate M z_hat"),
+    "residual": (3, "N", "filtered residual"),
+    "tau_cmd": (3, "N", "controller force command (before saturation)"),
+    "tau_sat": (3, "N", "saturated command sent to the motors"),
+    "fault": (3, "N", "true actuator fault delta_tau"),
+    "dist": (3, "N", "true disturbance d"),
+    "tau_applied": (3, "N", "total force on the sliders: tau_sat + delta_tau + d"),
+    "p": (3, "m", "true platform position (MuJoCo)"),
+    "p_d": (3, "m", "desired platform position"),
+    "pd": (3, "m/s", "true platform velocity (MuJoCo)"),
+    "pd_hat": (3, "m/s", "workspace velocity estimate J(q_meas) qd_hat"),
+}
+
+
+@dataclass
+class EpisodeResult:
+    """The record of one controller's episode: time series (one row per control step) and events."""
+
+    controller: str
+    scenario: str
+    plant: str
+    seed: int
+    dt: float
+    fault_time: float | None
+    faulty_channels: list[int]
+    threshold: list[float]
+    t: np.ndarray
+    series: dict[str, np.ndarray]
+    qpos: np.ndarray  # full MuJoCo qpos per step (for replay, rendering, recordings)
+    status: str = "ok"  # "ok" or "diverged"
+    reason: str | None = None
+    t_detect: float | None = None
+    alarms: list[tuple[float, int]] = field(default_factory=list)
+    isolated_channels: list[int] = field(default_factory=list)
+    max_constraint_violation: float = 0.0
+    max_tilt: float = 0.0
+    wall_time: float = 0.0
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        return self.series[key]
+
+    @property
+    def n(self) -> int:
+        return len(self.t)
+
+    def meta(self) -> dict[str, Any]:
+        return {
+            "controller": self.controller,
+            "scenario": self.scenario,
+            "plant": self.plant,
+            "seed": self.seed,
+            "dt": self.dt,
+            "fault_time": self.fault_time,
+            "faulty_channels": self.faulty_channels,
+            "threshold": self.threshold,
+            "status": self.status,
+            "reason": self.reason,
+            "t_detect": self.t_detect,
+            "alarms": self.alarms,
+            "isolated_channels": self.isolated_channels,
+            "max_constraint_violation": self.max_constraint_violation,
+            "max_tilt": self.max_tilt,
+            "wall_time": self.wall_time,
+            "extra": self.extra,
+        }
+
+    def save(self, path: Path) -> None:
+        """Write an .npz with every series, qpos and a JSON `meta` entry."""
+        np.savez_compressed(path, t=self.t, qpos=self.qpos, meta=json.dumps(self.meta()), **self.series)
+
+    @classmethod
+    def load(cls, path: Path) -> EpisodeResult:
+        z = np.load(path, allow_pickle=False)
+        meta = json.loads(str(z["meta"]))
+        series = {k: z[k] for k in z.files if k not in ("t", "qpos", "meta")}
+        meta["alarms"] = [tuple(a) for a in meta["alarms"]]
+        return cls(t=z["t"], qpos=z["qpos"], series=series, **meta)
+
+    def write_csv(self, path: Path) -> None:
+        cols = ["t"]
+        data = [self.t[:, None]]
+        for k, arr in self.series.items():
+            cols += [f"{k}{i + 1}" if k not in ("p", "p_d", "pd", "pd_hat") else f"{k}_{'xyz'[i]}" for i in range(3)]
+            data.append(arr)
+        np.savetxt(path, np.hstack(data), delimiter=",", header=",".join(cols), comments="", fmt="%.9g")
+
+
+def make_controller(spec: ControllerSpec, robot: DeltaRobot, dt: float):
+    """Instantiate a controller, resolving protocol-tuned gains (omega = 0 -> matched bandwidth)."""
+    import dataclasses
+
+    from .tuning import matched_omega
+
+    cls = CONTROLLERS[spec.type]
+    params = spec.params
+    if hasattr(params, "omega") and params.omega == 0.0:
+        from deltaftc.controllers.hinf import HInfParams
+
+        params = dataclasses.replace(params, omega=matched_omega(HInfParams(), robot.model_terms(robot.q0).Minv))
+    return cls(robot, params, dt)
+
+
+def run_episode(
+    scenario: Scenario,
+    spec: ControllerSpec,
+    seed: int | None = None,
+    robot: DeltaRobot | None = None,
+    reference: Reference | None = None,
+    progress: Callable[[int], None] | None = None,
+    plant: Plant | None = None,
+) -> EpisodeResult:
+    """Run one controller through the scenario on a fresh MuJoCo plant; never raises on divergence."""
+    import time as _time
+
+    wall0 = _time.perf_counter()
+    robot = robot or DeltaRobot.default()
+    seed = scenario.seed if seed is None else int(seed)
+    dt = scenario.dt_control
+    plant = plant or Plant(scenario.plant, substeps=1)
+    ts = float(plant.model.opt.timestep)
+    plant.substeps = max(1, int(round(dt / ts)))
+    if abs(plant.substeps * ts - dt) > 1e-12:
+        raise ValueError(f"dt_control={dt} is not a multiple of the MuJoCo timestep {ts}")
+    n = int(round(scenario.duration / dt))
+    t = np.arange(n) * dt
+    if reference is None:
+        reference = Trajectory(scenario.traj_times, scenario.traj_points).reference(robot, t)
+
+    rng = np.random.default_rng(seed)
+    noise_std = scenario.encoder_noise_std
+    sat = scenario.saturation
+    faults = scenario.faults
+
+    plant.set_state(reference.q[0], np.zeros(3), robot)
+    observer = OBSERVERS[scenario.observer_type](robot, scenario.observer_params)
+    controller = make_controller(spec, robot, dt)
+    controller.reset()
+    detector = Detector(scenario.detection, dt)
+
+    S = {k: np.full((n, c), np.nan) for k, (c, _, _) in SERIES.items()}
+    qpos = np.full((n, plant.model.nq), np.nan)
+    tau_prev = np.zeros(3)
+    status, reason = "ok", None
+    max_viol = max_tilt = 0.0
+    last = n
+    for k in range(n):
+        tk = t[k]
+        q_true, qd_true = plant.q, plant.qd
+        y = plant.encoders()
+        if noise_std > 0:
+            y = y + rng.normal(0.0, noise_std, 3)
+        try:
+            terms = robot.model_terms(y)
+        except Exception as exc:  # reading outside the model's domain: the episode has diverged
+            status, reason, last = "diverged", f"t={tk:.3f} s: model evaluation failed: {exc}", k
+            break
+        if k == 0:
+            observer.reset(y)
+        else:
+            observer.update(y, tau_prev, terms, dt)
+        fault_est = terms.M @ observer.z_hat
+        residual = detector.update(tk, fault_est)
+        est = Estimate(y, observer.qd_hat, observer.z_hat, residual, detector.detected, detector.t_detect, qd_true)
+        ref = RefSample(reference.q[k], reference.qd[k], reference.qdd[k])
+        tau_cmd = controller.control(tk, est, ref, terms)
+        tau_sat = np.clip(tau_cmd, -sat, sat)
+        delta, dist = faults.evaluate(tk, q_true, qd_true, tau_sat)
+        S["q"][k], S["qd"][k], S["q_meas"][k] = q_true, qd_true, y
+        S["q_d"][k], S["qd_d"][k] = reference.q[k], reference.qd[k]
+        S["qd_hat"][k], S["z_hat"][k], S["fault_est"][k], S["residual"][k] = (
+            observer.qd_hat,
+            observer.z_hat,
+            fault_est,
+            residual,
+        )
+        S["tau_cmd"][k], S["tau_sat"][k], S["fault"][k], S["dist"][k] = tau_cmd, tau_sat, delta, dist
+        S["tau_applied"][k] = tau_sat + delta + dist
+        S["p"][k], S["p_d"][k], S["pd"][k] = plant.platform_pos, reference.p[k], plant.platform_vel
+        S["pd_hat"][k] = terms.J @ observer.qd_hat
+        qpos[k] = plant.data.qpos
+        if not (np.all(np.isfinite(tau_cmd)) and np.all(np.isfinite(observer.qd_hat))):
+            status, reason, last = "diverged", f"t={tk:.3f} s: non-finite control or estimate", k + 1
+            break
+        plant.step(tau_sat, delta + dist)
+        tau_prev = tau_sat
+        if k % 10 == 0 or k == n - 1:
+            h = plant.health()
+            max_viol, max_tilt = max(max_viol, h.constraint_violation_m), max(max_tilt, h.tilt_rad)
+            bad = None
+            if not np.all(np.isfinite(plant.data.qpos)):
+                bad = "non-finite MuJoCo state"
+            elif h.warnings:
+                bad = "MuJoCo warning: " + _warning_text(plant)
+            elif h.constraint_violation_m > MAX_CONSTRAINT_VIOLATION:
+                bad = f"loop-closure violation {h.constraint_violation_m:.2e} m > {MAX_CONSTRAINT_VIOLATION} m"
+            elif h.tilt_rad > MAX_TILT:
+                bad = f"platform tilt {h.tilt_rad:.2e} rad > {MAX_TILT} rad"
+            if bad:
+                status, reason, last = "diverged", f"t={tk + dt:.3f} s: {bad}", k + 1
+                break
+        if progress is not None and (k + 1) % 100 == 0:
+            progress(100)
+    if last < n:
+        t = t[:last]
+        S = {k: v[:last] for k, v in S.items()}
+        qpos = qpos[:last]
+    return EpisodeResult(
+        controller=spec.name,
+        scenario=scenario.name,
+        plant=scenario.plant,
+        seed=seed,
+        dt=dt,
+        fault_time=faults.onset,
+        faulty_channels=faults.faulty_channels(),
+        threshold=list(scenario.detection.threshold),
+        t=t,
+        series=S,
+        qpos=qpos,
+        status=status,
+        reason=reason,
+        t_detect=detector.t_detect,
+        alarms=[(float(a), int(c)) for a, c in detector.alarms],
+        isolated_channels=sorted(detector.isolated),
+        max_constraint_violation=max_viol,
+        max_tilt=max_tilt,
+        wall_time=_time.perf_counter() - wall0,
+        extra={"controller_params": _params_dict(controller.params)},
+    )
+
+
+def _params_dict(p: Any) -> dict[str, Any]:
+    import dataclasses
+
+    out = {}
+    for f in dataclasses.fields(p):
+        v = getattr(p, f.name)
+        out[f.name] = v if not isinstance(v, float) or math.isfinite(v) else str(v)
+    return out
+
+
+def _warning_text(plant: Plant) -> str:
+    import mujoco
+
+    names = [w.name for w in mujoco.mjtWarning if w.name != "mjNWARNING"]
+    out = []
+    for i, nm in enumerate(names):
+        if i < len(plant.data.warning) and plant.data.warning[i].number:
+            out.append(nm)
+    return ", ".join(out) or "unknown"

@@ -1,0 +1,84 @@
+"""Performance criteria of an episode (paper eq 62, and the testbed's own), on the true state.
+
+    ITAE  = int t |e(t)| dt,   ITASE = int t |e(t)|^2 dt,   IASE = int |e(t)|^2 dt     (eq 62)
+
+with |e| the Euclidean norm of the joint error q - q_d (and, suffixed `_task`, of the
+task-space error p - p_d).  Integrals are Riemann sums on the control grid.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from .episode import EpisodeResult
+
+UNITS = {
+    "ITAE": "m s^2",
+    "ITASE": "m^2 s^2",
+    "IASE": "m^2 s",
+    "rms_error_before_fault": "m",
+    "rms_error_after_fault": "m",
+    "max_error": "m",
+    "control_effort": "N^2 s",
+    "control_tv": "N",
+    "velocity_rmse": "m/s",
+    "fault_estimate_rmse": "N",
+    "detection_time": "s",
+    "detection_delay": "s",
+    "residual_peak_before_fault": "N",
+}
+
+
+def criteria(t: np.ndarray, err_norm: np.ndarray, dt: float) -> dict[str, float]:
+    """ITAE, ITASE, IASE of eq 62 for a sampled error norm."""
+    return {
+        "ITAE": float(np.sum(t * err_norm) * dt),
+        "ITASE": float(np.sum(t * err_norm**2) * dt),
+        "IASE": float(np.sum(err_norm**2) * dt),
+    }
+
+
+def _rms(x: np.ndarray) -> float | None:
+    return float(np.sqrt(np.mean(x**2))) if len(x) else None
+
+
+def episode_metrics(r: EpisodeResult) -> dict[str, Any]:
+    """All metrics of one episode as a JSON-ready dict (None where undefined)."""
+    t, dt = r.t, r.dt
+    e = np.linalg.norm(r["q"] - r["q_d"], axis=1)
+    ep = np.linalg.norm(r["p"] - r["p_d"], axis=1)
+    tf = r.fault_time
+    before = t < tf if tf is not None else np.ones_like(t, bool)
+    out: dict[str, Any] = {"status": r.status, "reason": r.reason}
+    out.update(criteria(t, e, dt))
+    out.update({f"{k}_task": v for k, v in criteria(t, ep, dt).items()})
+    out["rms_error_before_fault"] = _rms(e[before])
+    out["rms_error_after_fault"] = _rms(e[~before]) if tf is not None else None
+    out["rms_task_error_before_fault"] = _rms(ep[before])
+    out["rms_task_error_after_fault"] = _rms(ep[~before]) if tf is not None else None
+    out["max_error"] = float(e.max()) if len(e) else None
+    out["max_task_error"] = float(ep.max()) if len(ep) else None
+    tau = r["tau_sat"]
+    out["control_effort"] = float(np.sum(np.sum(tau**2, axis=1)) * dt)
+    out["control_tv"] = float(np.sum(np.abs(np.diff(tau, axis=0))))
+    out["saturated_fraction"] = float(np.mean(np.any(np.abs(r["tau_cmd"]) > np.abs(tau) + 1e-12, axis=1)))
+    out["velocity_rmse"] = _rms(np.linalg.norm(r["qd_hat"] - r["qd"], axis=1))
+    truth = r["fault"] + r["dist"]
+    after = ~before if tf is not None else np.zeros_like(before)
+    out["fault_estimate_rmse"] = _rms(np.linalg.norm(r["fault_est"][after] - truth[after], axis=1)) if after.any() else None
+    alarms = r.alarms
+    false = [a for a in alarms if tf is None or a[0] < tf]
+    true_alarms = [a for a in alarms if tf is not None and a[0] >= tf]
+    det = true_alarms[0][0] if true_alarms else None
+    out["detection_time"] = det
+    out["detection_delay"] = det - tf if det is not None and tf is not None else None
+    out["isolated_channels"] = sorted({c for a, c in true_alarms if det is not None and a - det <= 0.1})
+    out["false_alarms"] = len(false)
+    warm = before & (t >= 0.1)
+    out["residual_peak_before_fault"] = float(np.abs(r["residual"][warm]).max()) if warm.any() else None
+    out["max_constraint_violation"] = r.max_constraint_violation
+    out["max_tilt"] = r.max_tilt
+    return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in out.items()}
