@@ -1096,11 +1096,11 @@ def trajectory_from_config(cfg: dict, robot: DeltaRobot, source: str) -> tuple[n
     for key, xy in (("start", start), ("goal", goal)):
         why = robot.workspace_violation(np.array([xy[0], xy[1], z0]), cond_max)
         if why is not None:
-            raise ConfigError(f"{source}: key 'trajectory.{key}' = {list(xy)} (z0 = {z0}) is not a usable pose: {why}")
+            raise ConfigError(f"{source}: key 'trajectory.{key}' = {cfg[key]} (z0 = {z0}) is not a usable pose: {why}")
         for j, d in enumerate(clearance(xy[None, :], obstacles)[0]):
             if d < margin:
                 raise ConfigError(
-                    f"{source}: key 'trajectory.{key}' = {list(xy)} is {d * 1e3:.2f} mm from obstacle {j + 1} "
+                    f"{source}: key 'trajectory.{key}' = {cfg[key]} is {d * 1e3:.2f} mm from obstacle {j + 1} "
                     f"({obstacles[j].describe()}), closer than the margin {margin * 1e3:.2f} mm"
                 )
     try:

@@ -138,8 +138,12 @@ class Plant:
         d.ctrl[:] = ctrl
         if joint_force is not None:
             d.qfrc_applied[self.slider_dof] = joint_force
+        # mj_step2 then mj_step1: the position/velocity stage (and so the sensors) is always
+        # evaluated at the state the step ends in, so readings are not one timestep stale.
+        m = self.model
         for _ in range(self.substeps):
-            mujoco.mj_step(self.model, self.data)
+            mujoco.mj_step2(m, d)
+            mujoco.mj_step1(m, d)
 
     # -- state assignment ------------------------------------------------------------------
     def _loop_residual(self) -> tuple[np.ndarray, np.ndarray]:

@@ -10,6 +10,8 @@ before anything is written.  Outputs in DIR:
     episodes/<ctrl>.npz     the full record (series + MuJoCo qpos), readable by EpisodeResult.load
     figures/, report.md     (deltaftc.figures / deltaftc.report, when available)
     recording.rrd           (deltaftc.recording, when available)
+
+Exit status: 0; 1 when an episode diverged (its reason is in metrics.json); 2 on bad input.
 """
 
 from __future__ import annotations
@@ -177,4 +179,4 @@ def run(args: argparse.Namespace) -> int:
         if recording is not None:
             recording.write_recording(results, sc, out / "recording.rrd", robot, video_dir=video_dir)
     print(f"wrote {out}/metrics.json, timeseries/, episodes/" + ("" if args.no_figures else ", figures/"))
-    return 0
+    return 1 if any(m["status"] != "ok" for m in doc["controllers"].values()) else 0

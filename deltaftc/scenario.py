@@ -254,8 +254,9 @@ def parse_scenario(data: dict[str, Any], src: str, robot: DeltaRobot | None = No
 
         t_arr, p_arr, pinfo = trajectory_from_config(tr.data, robot, src)
         info.update(pinfo)
-    if t_arr[-1] > duration + 1e-9 or t_arr[0] < 0:
-        raise ConfigError(f"{src}: trajectory times must lie in [0, scenario.duration={duration}] s")
+    if t_arr[0] < 0:
+        raise ConfigError(f"{src}: trajectory times must be >= 0 s, got {t_arr[0]}")
+    # a trajectory longer than scenario.duration is cut by the episode's end (short test runs)
 
     sens = top.sub("sensors")
     noise = sens.num("encoder_noise_std", 1e-5, 0.0, 0.01, "m")

@@ -1,0 +1,728 @@
+"""PNG figures of a `deltaftc run` (the paper's Figures 3-11, plus three of the testbed's own).
+
+    write_all(results, doc, sc, out, robot) -> [DIR/figures/fig03_actuator_motion.png, ...]
+
+One file per figure, every controller overlaid in the same colour in every figure, the fault
+onset T_f and the detection instant marked by vertical lines, axes in mm, mm/s and N.  The
+figures are drawn with matplotlib's object API on the Agg canvas (no pyplot, no global state),
+all at the fixed size FIGSIZE_PX.  Episodes that diverged are drawn as far as they got, their
+end marked with a cross and "(diverged)" in the legend; the axis limits follow the episodes
+that did not diverge so a blown-up trace does not flatten the others.
+
+At the end `write_all` calls `deltaftc.report.write_report`, which writes DIR/report.md and
+DIR/report.html around these figures.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch
+
+DPI = 100
+FIGSIZE_IN = (10.0, 7.0)
+FIGSIZE_PX = (int(FIGSIZE_IN[0] * DPI), int(FIGSIZE_IN[1] * DPI))  # (width, height) of every PNG
+
+MM = 1e3
+
+# Fixed colours for the known controllers (the same in every figure and every run); any
+# other controller gets the next unused colour of FALLBACK_COLORS, in results order.
+CONTROLLER_COLORS = {
+    "ftc_hinf": "#1f77b4",  # blue: the proposed FTC
+    "hinf": "#ff7f0e",  # orange
+    "smc": "#2ca02c",  # green
+    "fl": "#9467bd",  # purple
+    "hinf_truevel": "#8c564b",  # brown
+}
+FALLBACK_COLORS = ["#17becf", "#e377c2", "#bcbd22", "#7f7f7f", "#393b79", "#843c39", "#637939", "#7b4173"]
+DESIRED = {"color": "0.45", "ls": "-", "lw": 3.4, "alpha": 0.45}  # a grey band under the traces
+FAULT_LINE = {"color": "#d62728", "ls": "-.", "lw": 1.3}
+DETECT_STYLE = {"ls": ":", "lw": 1.6}
+TRUE_STYLE = {"lw": 2.6, "alpha": 0.35}  # "true" traces: thick and light ...
+EST_STYLE = {"lw": 0.9}  # ... estimates drawn thin on top
+
+# (file stem, caption) in the order of the paper's figures; the report uses the captions.
+FIGURES: list[tuple[str, str]] = [
+    ("fig03_actuator_motion", "Actuator motion: slider positions q_i against the desired q_d,i (Fig. 3)."),
+    ("fig04_joint_errors", "Joint tracking errors q_i - q_d,i (Fig. 4)."),
+    ("fig05_workspace_trajectories", "End-effector position x, y, z against the desired trajectory (Fig. 5)."),
+    ("fig06_task_errors", "Task-space tracking error components p - p_d (Fig. 6)."),
+    ("fig07_paths", "End-effector paths in the working plane with the accuracy points (Fig. 7)."),
+    ("fig08_forces", "Actuator forces: command sent to the motors and total force on the sliders (Fig. 8)."),
+    ("fig09_criteria", "Error criteria ITAE, ITASE and IASE of eq 62 per controller, log scale (Fig. 9)."),
+    ("fig10_velocity_estimates", "Observer velocity estimates against the true velocities (Fig. 10)."),
+    ("fig11_residuals", "Fault-detection residuals against the threshold (Fig. 11)."),
+    ("fig12_fault_estimate", "True actuator fault + disturbance against the observer's force-domain estimate."),
+    ("fig13_fault_transient", "Zoom on the fault transient: joint errors and fault estimate."),
+]
+TRANSIENT_WINDOW = (-0.05, 0.3)  # s around T_f for fig13
+
+
+# ------------------------------------------------------------------------------------------
+# context and helpers
+# ------------------------------------------------------------------------------------------
+@dataclass
+class _Ctx:
+    results: dict[str, Any]  # name -> EpisodeResult
+    colors: dict[str, str]
+    sc: Any
+    robot: Any
+    doc: dict[str, Any]
+    tf: float | None
+    saturation: float
+    threshold: np.ndarray
+
+    @property
+    def ok(self) -> list[str]:
+        return [n for n, r in self.results.items() if r.status == "ok"]
+
+    def label(self, name: str) -> str:
+        r = self.results[name]
+        if r.status == "ok":
+            return name
+        t_end = float(r.t[-1]) if r.n else 0.0
+        return f"{name} (diverged, {t_end:.3f} s)"
+
+
+def controller_colors(names: Sequence[str]) -> dict[str, str]:
+    """Colour per controller: the fixed CONTROLLER_COLORS where known, else the next free fallback."""
+    out: dict[str, str] = {}
+    free = [c for c in FALLBACK_COLORS if c not in CONTROLLER_COLORS.values()]
+    i = 0
+    for n in names:
+        if n in CONTROLLER_COLORS:
+            out[n] = CONTROLLER_COLORS[n]
+        else:
+            out[n] = free[i % len(free)]
+            i += 1
+    return out
+
+
+def _series(r: Any, key: str, scale: float = 1.0) -> np.ndarray:
+    """A copy of a series with non-finite entries set to NaN (so plots and limits ignore them)."""
+    a = np.array(r[key], dtype=float, copy=True)
+    a[~np.isfinite(a)] = np.nan
+    return a * scale
+
+
+def _new_figure(title: str, nrows: int = 1, ncols: int = 1, **kw: Any) -> tuple[Figure, np.ndarray]:
+    fig = Figure(figsize=FIGSIZE_IN, dpi=DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(nrows, ncols, squeeze=False, **kw)
+    fig.suptitle(title, fontsize=12)
+    return fig, axes
+
+
+def _save(fig: Figure, path: Path) -> Path:
+    fig.savefig(path, dpi=DPI, format="png")
+    return path
+
+
+def _detect_times(ctx: _Ctx) -> dict[str, float]:
+    return {n: float(r.t_detect) for n, r in ctx.results.items() if r.t_detect is not None}
+
+
+def _mark_events(ax: Any, ctx: _Ctx, xlim: tuple[float, float] | None = None) -> None:
+    """Vertical lines at the fault onset and the detection instant(s)."""
+    if ctx.tf is not None:
+        ax.axvline(ctx.tf, **FAULT_LINE, zorder=1)
+    det = _detect_times(ctx)
+    common = len(set(det.values())) == 1
+    for n, td in det.items():
+        if xlim is not None and not (xlim[0] <= td <= xlim[1]):
+            continue
+        ax.axvline(td, color="0.25" if common else ctx.colors[n], **DETECT_STYLE, zorder=1)
+        if common:
+            break
+
+
+def _event_handles(ctx: _Ctx) -> list[Any]:
+    h: list[Any] = []
+    if ctx.tf is not None:
+        h.append(Line2D([], [], **FAULT_LINE, label=f"fault onset T_f = {ctx.tf:g} s"))
+    det = _detect_times(ctx)
+    if det:
+        if len(set(det.values())) == 1:
+            td = next(iter(det.values()))
+            delay = f", delay {1e3 * (td - ctx.tf):.0f} ms" if ctx.tf is not None else ""
+            kind = " (false alarm: before T_f)" if ctx.tf is not None and td < ctx.tf else ""
+            h.append(Line2D([], [], color="0.25", **DETECT_STYLE, label=f"detection t_d = {td:.3f} s{delay}{kind}"))
+        else:
+            for n, td in det.items():
+                h.append(Line2D([], [], color=ctx.colors[n], **DETECT_STYLE, label=f"detection {n}: {td:.3f} s"))
+    return h
+
+
+def _controller_handles(ctx: _Ctx, lw: float = 1.4) -> list[Any]:
+    return [Line2D([], [], color=ctx.colors[n], lw=lw, label=ctx.label(n)) for n in ctx.results]
+
+
+def _legend(fig: Figure, handles: list[Any], ncol: int | None = None) -> None:
+    if not handles:
+        return
+    fig.legend(
+        handles=handles,
+        loc="outside lower center",
+        ncol=ncol or min(len(handles), 5),
+        fontsize=8.5,
+        frameon=False,
+        handlelength=2.6,
+    )
+
+
+def _mark_divergence(ax: Any, ctx: _Ctx, name: str, x: np.ndarray, y: np.ndarray) -> None:
+    """A cross at the last finite sample of a diverged episode."""
+    if ctx.results[name].status == "ok" or len(x) == 0:
+        return
+    good = np.isfinite(x) & np.isfinite(y)
+    if good.any():
+        i = np.flatnonzero(good)[-1]
+        ax.plot(x[i], y[i], "x", color=ctx.colors[name], ms=9, mew=2, zorder=6)
+
+
+def _robust_ylim(ax: Any, ctx: _Ctx, ok_data: list[np.ndarray], all_data: list[np.ndarray], pad: float = 0.08) -> None:
+    """If some episode diverged, fit the y-limits to the others (allowing the diverged traces up
+    to 3x that range), so a blown-up trace does not flatten the rest."""
+    if len(ctx.ok) == len(ctx.results) or not ok_data:
+        return
+    ok = np.concatenate([d[np.isfinite(d)].ravel() for d in ok_data]) if ok_data else np.array([])
+    if ok.size == 0:
+        return
+    lo, hi = float(ok.min()), float(ok.max())
+    span = max(hi - lo, 1e-12)
+    al = np.concatenate([d[np.isfinite(d)].ravel() for d in all_data]) if all_data else ok
+    lo = max(float(al.min()), lo - 3 * span) if al.size else lo
+    hi = min(float(al.max()), hi + 3 * span) if al.size else hi
+    span = max(hi - lo, 1e-12)
+    ax.set_ylim(lo - pad * span, hi + pad * span)
+
+
+def _time_axes(axes: np.ndarray, ctx: _Ctx, t_max: float) -> None:
+    for ax in axes.ravel():
+        ax.set_xlim(0.0, t_max)
+        ax.grid(True, lw=0.3, alpha=0.6)
+    for ax in axes[-1, :]:
+        ax.set_xlabel("time t (s)")
+
+
+def _t_max(ctx: _Ctx) -> float:
+    ends = [float(r.t[-1]) for r in ctx.results.values() if r.n]
+    return max([ctx.sc.duration] + ends) if ends else float(ctx.sc.duration)
+
+
+def _stacked(
+    ctx: _Ctx,
+    title: str,
+    key: Callable[[Any], np.ndarray],
+    ylabels: Sequence[str],
+    desired: Callable[[Any], np.ndarray] | None = None,
+    zero_line: bool = False,
+) -> Figure:
+    """Three stacked time plots (one per channel), every controller overlaid."""
+    fig, axes = _new_figure(title, 3, 1, sharex=True)
+    for i, ax in enumerate(axes[:, 0]):
+        ok_data, all_data = [], []
+        for n, r in ctx.results.items():
+            y = key(r)[:, i]
+            ax.plot(r.t, y, color=ctx.colors[n], lw=1.1, zorder=3)
+            _mark_divergence(ax, ctx, n, r.t, y)
+            all_data.append(y)
+            if r.status == "ok":
+                ok_data.append(y)
+        if desired is not None:
+            ref = _reference_run(ctx)
+            if ref is not None:
+                yd = desired(ref)[:, i]
+                ax.plot(ref.t, yd, **DESIRED, zorder=2)
+                ok_data.append(yd)
+                all_data.append(yd)
+        if zero_line:
+            ax.axhline(0.0, color="0.6", lw=0.6, zorder=0)
+        _mark_events(ax, ctx)
+        _robust_ylim(ax, ctx, ok_data, all_data)
+        ax.set_ylabel(ylabels[i])
+    _time_axes(axes, ctx, _t_max(ctx))
+    handles = _controller_handles(ctx)
+    if desired is not None:
+        handles.append(Line2D([], [], **DESIRED, label="desired"))
+    _legend(fig, handles + _event_handles(ctx))
+    return fig
+
+
+def _reference_run(ctx: _Ctx) -> Any | None:
+    """The longest episode (its desired series cover the most time; all share the reference)."""
+    runs = [r for r in ctx.results.values() if r.n]
+    return max(runs, key=lambda r: r.n) if runs else None
+
+
+# ------------------------------------------------------------------------------------------
+# the figures
+# ------------------------------------------------------------------------------------------
+def fig03_actuator_motion(ctx: _Ctx) -> Figure:
+    return _stacked(
+        ctx,
+        "Actuator motion: slider positions q_i vs desired",
+        lambda r: _series(r, "q", MM),
+        [f"q{i + 1} (mm)" for i in range(3)],
+        desired=lambda r: _series(r, "q_d", MM),
+    )
+
+
+def fig04_joint_errors(ctx: _Ctx) -> Figure:
+    return _stacked(
+        ctx,
+        "Joint tracking errors e_i = q_i - q_d,i",
+        lambda r: _series(r, "q", MM) - _series(r, "q_d", MM),
+        [f"e{i + 1} (mm)" for i in range(3)],
+        zero_line=True,
+    )
+
+
+def fig05_workspace_trajectories(ctx: _Ctx) -> Figure:
+    return _stacked(
+        ctx,
+        "End-effector position vs desired trajectory (workspace)",
+        lambda r: _series(r, "p", MM),
+        [f"{c} (mm)" for c in "xyz"],
+        desired=lambda r: _series(r, "p_d", MM),
+    )
+
+
+def fig06_task_errors(ctx: _Ctx) -> Figure:
+    return _stacked(
+        ctx,
+        "Task-space tracking errors p - p_d",
+        lambda r: _series(r, "p", MM) - _series(r, "p_d", MM),
+        [f"e_{c} (mm)" for c in "xyz"],
+        zero_line=True,
+    )
+
+
+def _plot_paths_xy(ax: Any, ctx: _Ctx, t_window: tuple[float, float] | None = None) -> list[np.ndarray]:
+    """Actual xy paths (mm) of every controller, a dot where the fault starts; returns the drawn xy."""
+    drawn = []
+    for n, r in ctx.results.items():
+        p = _series(r, "p", MM)
+        sel = np.ones(r.n, bool) if t_window is None else (r.t >= t_window[0]) & (r.t <= t_window[1])
+        if not sel.any():
+            continue
+        ax.plot(p[sel, 0], p[sel, 1], color=ctx.colors[n], lw=1.2, zorder=7)
+        _mark_divergence(ax, ctx, n, p[sel, 0], p[sel, 1])
+        drawn.append(p[sel, :2])
+        if ctx.tf is not None and r.n and r.t[0] <= ctx.tf <= r.t[-1]:
+            k = int(np.searchsorted(r.t, ctx.tf))
+            if sel[min(k, r.n - 1)]:
+                ax.plot(*p[min(k, r.n - 1), :2], "o", color=ctx.colors[n], mec="k", mew=0.5, ms=5, zorder=8)
+    return drawn
+
+
+def fig07_paths(ctx: _Ctx) -> Figure:
+    sc = ctx.sc
+    info = getattr(sc, "trajectory_info", {}) or {}
+    has_zoom = ctx.tf is not None and any(r.n and r.t[-1] >= ctx.tf for r in ctx.results.values())
+    fig, axes = _new_figure("End-effector paths in the working plane", 1, 2 if has_zoom else 1)
+    ax = axes[0, 0]
+    ref = _reference_run(ctx)
+    pts = np.asarray(getattr(sc, "traj_points", np.zeros((0, 3))), float)
+    handles: list[Any] = []
+    planned = False
+    if info.get("mode") == "obstacles":
+        planned = _try_plot_plan(ax, ctx, info, pts, handles)
+    if not planned:
+        if ref is not None:
+            pd_ = _series(ref, "p_d", MM)
+            ax.plot(pd_[:, 0], pd_[:, 1], **DESIRED, zorder=2)
+        if len(pts):
+            ax.plot(pts[:, 0] * MM, pts[:, 1] * MM, "o", ms=6, mfc="none", mec="k", mew=1.2, zorder=9)
+            if len(pts) <= 12:
+                for i, p in enumerate(pts):
+                    ax.annotate(
+                        f"P{i}", (p[0] * MM, p[1] * MM), xytext=(6, 6), textcoords="offset points", fontsize=8
+                    )
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_xlabel("x (mm)")
+        ax.set_ylabel("y (mm)")
+        z0 = info.get("z0")
+        if z0 is None and len(pts):
+            z0 = float(np.median(pts[:, 2]))
+        ax.set_title(f"working plane z = {z0 * MM:g} mm" if z0 is not None else "xy plane", fontsize=10)
+        ax.grid(True, lw=0.3, alpha=0.6)
+        handles.append(Line2D([], [], **DESIRED, label="desired path"))
+        if len(pts):
+            handles.append(
+                Line2D([], [], ls="none", marker="o", ms=6, mfc="none", mec="k", mew=1.2, label="accuracy points")
+            )
+    _plot_paths_xy(ax, ctx)
+    if has_zoom:
+        ax2 = axes[0, 1]
+        win = (ctx.tf + TRANSIENT_WINDOW[0], ctx.tf + 0.5)
+        if ref is not None:
+            pd_ = _series(ref, "p_d", MM)
+            sel = (ref.t >= win[0]) & (ref.t <= win[1])
+            ax2.plot(pd_[sel, 0], pd_[sel, 1], **DESIRED, zorder=2)
+        _plot_paths_xy(ax2, ctx, win)
+        ax2.set_aspect("equal", adjustable="datalim")
+        ax2.set_xlabel("x (mm)")
+        ax2.set_ylabel("y (mm)")
+        ax2.set_title(f"zoom: t = {win[0]:.2f} .. {win[1]:.2f} s (fault transient)", fontsize=10)
+        ax2.grid(True, lw=0.3, alpha=0.6)
+    ctrl = _controller_handles(ctx)
+    if ctx.tf is not None:
+        ctrl.append(Line2D([], [], ls="none", marker="o", mfc="0.5", mec="k", mew=0.5, ms=5, label="position at T_f"))
+    _legend(fig, ctrl + handles, ncol=4)
+    return fig
+
+
+def _try_plot_plan(ax: Any, ctx: _Ctx, info: dict[str, Any], pts: np.ndarray, handles: list[Any]) -> bool:
+    """Obstacles mode: the planner's own drawing (workspace slice, obstacles, margins, plan)."""
+    try:
+        from . import planning
+
+        plot_plan = planning.plot_plan
+    except (ImportError, AttributeError):
+        return False
+    obstacles = info.get("obstacles", [])
+    z0 = info.get("z0", float(np.median(pts[:, 2])) if len(pts) else -0.42)
+    try:
+        plot_plan(
+            ax,
+            ctx.robot,
+            z0,
+            obstacles,
+            info.get("margin", 0.0),
+            path=info.get("path"),
+            times=np.asarray(ctx.sc.traj_times, float) if len(pts) else None,
+            points=pts if len(pts) else None,
+        )
+    except Exception:  # the planner's plot is a bonus: fall back to the plain paths
+        ax.cla()
+        return False
+    leg = ax.get_legend()
+    if leg is not None:  # move the planner's legend entries into the figure legend
+        for h, txt in zip(leg.legend_handles, leg.get_texts(), strict=False):
+            h.set_label(txt.get_text())
+            handles.append(h)
+        leg.remove()
+    return True
+
+
+def fig08_forces(ctx: _Ctx) -> Figure:
+    fig, axes = _new_figure("Actuator forces (saturation |tau| <= %g N)" % ctx.saturation, 3, 2, sharex=True)
+    sat = ctx.saturation
+    for col, (key, what) in enumerate((("tau_sat", "sent tau"), ("tau_applied", "applied tau + dtau + d"))):
+        for i in range(3):
+            ax = axes[i, col]
+            ok_data, all_data = [], []
+            for n, r in ctx.results.items():
+                y = _series(r, key)[:, i]
+                ax.plot(r.t, y, color=ctx.colors[n], lw=1.0, zorder=3)
+                _mark_divergence(ax, ctx, n, r.t, y)
+                if col == 0:
+                    yc = _series(r, "tau_cmd")[:, i]
+                    clipped = np.abs(yc - y) > 1e-9
+                    if np.any(clipped):  # the command before saturation, where it differs
+                        ax.plot(r.t, np.where(clipped, yc, np.nan), color=ctx.colors[n], ls="--", lw=0.8, zorder=2)
+                all_data.append(y)
+                if r.status == "ok":
+                    ok_data.append(y)
+            _mark_events(ax, ctx)
+            finite = [d[np.isfinite(d)] for d in all_data if np.isfinite(d).any()]
+            lo = min((float(d.min()) for d in finite), default=-sat)
+            hi = max((float(d.max()) for d in finite), default=sat)
+            span = max(hi - lo, 1e-6)
+            if hi >= sat - 0.25 * span or lo <= -sat + 0.25 * span:  # the bounds are near: draw them in view
+                ax.axhline(sat, color="#d62728", lw=1.0, ls="--", zorder=1)
+                ax.axhline(-sat, color="#d62728", lw=1.0, ls="--", zorder=1)
+                _robust_ylim(ax, ctx, ok_data + [np.array([sat, -sat])], all_data + [np.array([sat, -sat])])
+            else:
+                far = max(abs(sat - hi), abs(-sat - lo))
+                ax.text(
+                    0.99,
+                    0.04,
+                    f"±{sat:g} N bounds off scale ({far:.0f} N+ away)",
+                    transform=ax.transAxes,
+                    ha="right",
+                    va="bottom",
+                    fontsize=7.5,
+                    color="#d62728",
+                )
+                _robust_ylim(ax, ctx, ok_data, all_data)
+            ax.set_ylabel(f"{what.split()[0]} {i + 1} (N)" if col == 0 else f"applied {i + 1} (N)")
+        axes[0, col].set_title(
+            "command sent to the motors tau_sat (dashed: tau_cmd where clipped)"
+            if col == 0
+            else "total force on the sliders tau_sat + delta_tau + d",
+            fontsize=10,
+        )
+    _time_axes(axes, ctx, _t_max(ctx))
+    extra = [Line2D([], [], color="#d62728", lw=1.0, ls="--", label=f"saturation ±{sat:g} N")]
+    if any(np.any(np.abs(_series(r, "tau_cmd") - _series(r, "tau_sat")) > 1e-9) for r in ctx.results.values()):
+        extra.append(Line2D([], [], color="0.3", lw=0.8, ls="--", label="tau_cmd (before saturation)"))
+    _legend(fig, _controller_handles(ctx) + extra + _event_handles(ctx))
+    return fig
+
+
+CRITERIA = ("ITAE", "ITASE", "IASE")
+
+
+def fig09_criteria(ctx: _Ctx) -> Figure:
+    fig, axes = _new_figure("Error criteria of eq 62 (lower is better)", 1, 2)
+    mdoc = ctx.doc.get("controllers", {})
+    names = list(ctx.results)
+    units = ctx.doc.get("units", {})
+    width = 0.8 / max(len(names), 1)
+    for col, (suffix, what) in enumerate((("", "joint space: e = q - q_d"), ("_task", "task space: e = p - p_d"))):
+        ax = axes[0, col]
+        vals_all = []
+        for j, n in enumerate(names):
+            m = mdoc.get(n, {})
+            x = np.arange(len(CRITERIA)) + (j - (len(names) - 1) / 2) * width
+            v = np.array([m.get(c + suffix) or np.nan for c in CRITERIA], float)
+            v[~(v > 0)] = np.nan
+            diverged = m.get("status", "ok") != "ok"
+            ax.bar(
+                x,
+                np.nan_to_num(v, nan=0.0),
+                width=width * 0.92,
+                color=ctx.colors[n],
+                hatch="//" if diverged else None,
+                edgecolor="k" if diverged else ctx.colors[n],
+                zorder=3,
+            )
+            for xi, vi in zip(x, v, strict=True):
+                if np.isfinite(vi):
+                    ax.text(xi, vi * 1.15, f"{vi:.2g}", ha="center", va="bottom", fontsize=7, rotation=90)
+            vals_all.extend(v[np.isfinite(v)])
+        ax.set_yscale("log")
+        if vals_all:
+            ax.set_ylim(min(vals_all) / 4, max(vals_all) * 12)
+        ax.set_xticks(np.arange(len(CRITERIA)))
+        ax.set_xticklabels([f"{c}{suffix}\n({units.get(c, '')})" for c in CRITERIA])
+        ax.set_title(what, fontsize=10)
+        ax.set_ylabel("criterion value (log scale)")
+        ax.grid(True, axis="y", which="both", lw=0.3, alpha=0.6)
+    handles = [
+        Patch(
+            facecolor=ctx.colors[n],
+            hatch="//" if ctx.results[n].status != "ok" else None,
+            label=ctx.label(n),
+        )
+        for n in names
+    ]
+    _legend(fig, handles)
+    return fig
+
+
+def fig10_velocity_estimates(ctx: _Ctx) -> Figure:
+    fig, axes = _new_figure(
+        "Observer velocity estimates vs true (thick light: true, thin: estimate)",
+        4,
+        2,
+        sharex=True,
+        gridspec_kw={"height_ratios": [1, 1, 1, 0.9]},
+    )
+    for col, (est, true, names) in enumerate(
+        (("qd_hat", "qd", [f"qd{i + 1}" for i in range(3)]), ("pd_hat", "pd", [f"v_{c}" for c in "xyz"]))
+    ):
+        for i in range(3):
+            ax = axes[i, col]
+            ok_data, all_data = [], []
+            for n, r in ctx.results.items():
+                yt = _series(r, true, MM)[:, i]
+                ye = _series(r, est, MM)[:, i]
+                ax.plot(r.t, yt, color=ctx.colors[n], **TRUE_STYLE, zorder=2)
+                ax.plot(r.t, ye, color=ctx.colors[n], **EST_STYLE, zorder=3)
+                _mark_divergence(ax, ctx, n, r.t, ye)
+                all_data += [yt, ye]
+                if r.status == "ok":
+                    ok_data += [yt, ye]
+            _mark_events(ax, ctx)
+            _robust_ylim(ax, ctx, ok_data, all_data)
+            ax.set_ylabel(f"{names[i]} (mm/s)")
+        ax = axes[3, col]
+        for n, r in ctx.results.items():
+            err = np.linalg.norm(_series(r, est, MM) - _series(r, true, MM), axis=1)
+            ax.plot(r.t, err, color=ctx.colors[n], lw=0.7, zorder=3)
+        _mark_events(ax, ctx)
+        ax.set_yscale("log")
+        ax.set_ylabel("|estimate - true|\n(mm/s)")
+        axes[0, col].set_title(
+            "joint space: qd_hat vs qd" if col == 0 else "workspace: pd_hat = J(q) qd_hat vs pd", fontsize=10
+        )
+    _time_axes(axes, ctx, _t_max(ctx))
+    style = [
+        Line2D([], [], color="0.4", **TRUE_STYLE, label="true (MuJoCo)"),
+        Line2D([], [], color="0.2", **EST_STYLE, label="estimate (observer)"),
+    ]
+    _legend(fig, _controller_handles(ctx) + style + _event_handles(ctx))
+    return fig
+
+
+def fig11_residuals(ctx: _Ctx) -> Figure:
+    fig, axes = _new_figure("Fault-detection residuals r = LPF(M z_hat) vs threshold", 3, 1, sharex=True)
+    for i, ax in enumerate(axes[:, 0]):
+        ok_data, all_data = [], []
+        thr = float(ctx.threshold[i]) if len(ctx.threshold) > i else None
+        for n, r in ctx.results.items():
+            y = _series(r, "residual")[:, i]
+            ax.plot(r.t, y, color=ctx.colors[n], lw=1.0, zorder=3)
+            _mark_divergence(ax, ctx, n, r.t, y)
+            al = [a for a in r.alarms if int(a[1]) == i + 1]
+            if al:
+                ta = np.array([a[0] for a in al], float)
+                k = np.clip(np.searchsorted(r.t, ta), 0, max(r.n - 1, 0))
+                ax.plot(ta, y[k], "v", color=ctx.colors[n], mec="k", mew=0.4, ms=6, zorder=5)
+            all_data.append(y)
+            if r.status == "ok":
+                ok_data.append(y)
+        if thr is not None:
+            for s in (1, -1):
+                ax.axhline(s * thr, color="k", lw=1.1, ls="--", zorder=2)
+            ok_data.append(np.array([thr, -thr]))
+            all_data.append(np.array([thr, -thr]))
+        _mark_events(ax, ctx)
+        _robust_ylim(ax, ctx, ok_data, all_data)
+        ax.set_ylabel(f"r{i + 1} (N)")
+    _time_axes(axes, ctx, _t_max(ctx))
+    thr_txt = ", ".join(f"{x:g}" for x in ctx.threshold)
+    extra = [
+        Line2D([], [], color="k", lw=1.1, ls="--", label=f"threshold ±[{thr_txt}] N"),
+        Line2D([], [], ls="none", marker="v", mfc="0.6", mec="k", mew=0.4, ms=6, label="alarm (rising edge)"),
+    ]
+    _legend(fig, _controller_handles(ctx) + extra + _event_handles(ctx))
+    return fig
+
+
+def _fault_panels(ctx: _Ctx, axes: Sequence[Any], window: tuple[float, float] | None) -> None:
+    for i, ax in enumerate(axes):
+        ok_data, all_data = [], []
+        for n, r in ctx.results.items():
+            sel = np.ones(r.n, bool) if window is None else (r.t >= window[0]) & (r.t <= window[1])
+            truth = (_series(r, "fault") + _series(r, "dist"))[sel, i]
+            est = _series(r, "fault_est")[sel, i]
+            ax.plot(r.t[sel], truth, color=ctx.colors[n], **TRUE_STYLE, zorder=2)
+            ax.plot(r.t[sel], est, color=ctx.colors[n], **EST_STYLE, zorder=3)
+            _mark_divergence(ax, ctx, n, r.t[sel], est)
+            all_data += [truth, est]
+            if r.status == "ok":
+                ok_data += [truth, est]
+        _mark_events(ax, ctx, window)
+        _robust_ylim(ax, ctx, ok_data, all_data)
+        ax.set_ylabel(f"channel {i + 1} (N)")
+
+
+def fig12_fault_estimate(ctx: _Ctx) -> Figure:
+    fig, axes = _new_figure(
+        "Fault estimate M z_hat vs true fault + disturbance (thick light: true, thin: estimate)", 3, 1, sharex=True
+    )
+    _fault_panels(ctx, axes[:, 0], None)
+    _time_axes(axes, ctx, _t_max(ctx))
+    style = [
+        Line2D([], [], color="0.4", **TRUE_STYLE, label="true delta_tau + d"),
+        Line2D([], [], color="0.2", **EST_STYLE, label="estimate M z_hat"),
+    ]
+    _legend(fig, _controller_handles(ctx) + style + _event_handles(ctx))
+    return fig
+
+
+def fig13_fault_transient(ctx: _Ctx) -> Figure:
+    if ctx.tf is not None:
+        win = (ctx.tf + TRANSIENT_WINDOW[0], ctx.tf + TRANSIENT_WINDOW[1])
+        title = f"Fault transient: t = {win[0]:.2f} .. {win[1]:.2f} s (T_f {TRANSIENT_WINDOW[0]:+g} .. +{TRANSIENT_WINDOW[1]:g} s)"
+    else:
+        win = (0.0, _t_max(ctx))
+        title = "No fault in this scenario: whole episode"
+    fig, axes = _new_figure(title, 3, 2, sharex=True)
+    for i in range(3):
+        ax = axes[i, 0]
+        ok_data, all_data = [], []
+        for n, r in ctx.results.items():
+            sel = (r.t >= win[0]) & (r.t <= win[1])
+            e = (_series(r, "q", MM) - _series(r, "q_d", MM))[sel, i]
+            ax.plot(r.t[sel], e, color=ctx.colors[n], lw=1.1, zorder=3)
+            _mark_divergence(ax, ctx, n, r.t[sel], e)
+            all_data.append(e)
+            if r.status == "ok":
+                ok_data.append(e)
+        ax.axhline(0.0, color="0.6", lw=0.6, zorder=0)
+        _mark_events(ax, ctx, win)
+        _robust_ylim(ax, ctx, ok_data, all_data)
+        ax.set_ylabel(f"e{i + 1} (mm)")
+    axes[0, 0].set_title("joint errors q_i - q_d,i", fontsize=10)
+    _fault_panels(ctx, axes[:, 1], win)
+    axes[0, 1].set_title("fault: true delta_tau + d (thick light) vs estimate M z_hat (thin)", fontsize=10)
+    for ax in axes.ravel():
+        ax.set_xlim(*win)
+        ax.grid(True, lw=0.3, alpha=0.6)
+    for ax in axes[-1, :]:
+        ax.set_xlabel("time t (s)")
+    _legend(fig, _controller_handles(ctx) + _event_handles(ctx))
+    return fig
+
+
+_DRAW = {
+    "fig03_actuator_motion": fig03_actuator_motion,
+    "fig04_joint_errors": fig04_joint_errors,
+    "fig05_workspace_trajectories": fig05_workspace_trajectories,
+    "fig06_task_errors": fig06_task_errors,
+    "fig07_paths": fig07_paths,
+    "fig08_forces": fig08_forces,
+    "fig09_criteria": fig09_criteria,
+    "fig10_velocity_estimates": fig10_velocity_estimates,
+    "fig11_residuals": fig11_residuals,
+    "fig12_fault_estimate": fig12_fault_estimate,
+    "fig13_fault_transient": fig13_fault_transient,
+}
+
+
+def make_context(results: dict[str, Any], doc: dict[str, Any], sc: Any, robot: Any) -> _Ctx:
+    first = next(iter(results.values()), None)
+    tf = sc.fault_time if getattr(sc, "fault_time", None) is not None else getattr(first, "fault_time", None)
+    thr = np.asarray(
+        doc.get("threshold_N") or (first.threshold if first is not None else sc.detection.threshold), float
+    )
+    return _Ctx(
+        results=dict(results),
+        colors=controller_colors(list(results)),
+        sc=sc,
+        robot=robot,
+        doc=doc,
+        tf=None if tf is None else float(tf),
+        saturation=float(getattr(sc, "saturation", 100.0)),
+        threshold=thr,
+    )
+
+
+def write_all(
+    results: dict[str, Any],
+    doc: dict[str, Any],
+    sc: Any,
+    out: Path,
+    robot: Any = None,
+    report: bool = True,
+) -> list[Path]:
+    """Write every figure to OUT/figures/*.png (then OUT/report.md and .html); returns the PNG paths."""
+    out = Path(out)
+    fig_dir = out / "figures"
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    if robot is None:
+        from .robot import DeltaRobot
+
+        robot = DeltaRobot.default()
+    ctx = make_context(results, doc, sc, robot)
+    paths = []
+    for stem, _caption in FIGURES:
+        fig = _DRAW[stem](ctx)
+        paths.append(_save(fig, fig_dir / f"{stem}.png"))
+    if report:
+        from .report import write_report
+
+        write_report(doc, sc, out, paths, results=results)
+    return paths
