@@ -83,6 +83,11 @@ class _Ctx:
     def ok(self) -> list[str]:
         return [n for n, r in self.results.items() if r.status == "ok"]
 
+    def z(self, name: str, base: float = 3.0) -> float:
+        """z-order of a controller's traces: the first controller (the proposed one) on top."""
+        names = list(self.results)
+        return base + 0.01 * (len(names) - names.index(name))
+
     def label(self, name: str) -> str:
         r = self.results[name]
         if r.status == "ok":
@@ -231,7 +236,7 @@ def _stacked(
         ok_data, all_data = [], []
         for n, r in ctx.results.items():
             y = key(r)[:, i]
-            ax.plot(r.t, y, color=ctx.colors[n], lw=1.1, zorder=3)
+            ax.plot(r.t, y, color=ctx.colors[n], lw=1.1, zorder=ctx.z(n))
             _mark_divergence(ax, ctx, n, r.t, y)
             all_data.append(y)
             if r.status == "ok":
@@ -313,7 +318,7 @@ def _plot_paths_xy(ax: Any, ctx: _Ctx, t_window: tuple[float, float] | None = No
         sel = np.ones(r.n, bool) if t_window is None else (r.t >= t_window[0]) & (r.t <= t_window[1])
         if not sel.any():
             continue
-        ax.plot(p[sel, 0], p[sel, 1], color=ctx.colors[n], lw=1.2, zorder=7)
+        ax.plot(p[sel, 0], p[sel, 1], color=ctx.colors[n], lw=1.2, zorder=ctx.z(n, 7))
         _mark_divergence(ax, ctx, n, p[sel, 0], p[sel, 1])
         drawn.append(p[sel, :2])
         if ctx.tf is not None and r.n and r.t[0] <= ctx.tf <= r.t[-1]:
@@ -422,13 +427,13 @@ def fig08_forces(ctx: _Ctx) -> Figure:
             ok_data, all_data = [], []
             for n, r in ctx.results.items():
                 y = _series(r, key)[:, i]
-                ax.plot(r.t, y, color=ctx.colors[n], lw=1.0, zorder=3)
+                ax.plot(r.t, y, color=ctx.colors[n], lw=1.0, zorder=ctx.z(n))
                 _mark_divergence(ax, ctx, n, r.t, y)
                 if col == 0:
                     yc = _series(r, "tau_cmd")[:, i]
                     clipped = np.abs(yc - y) > 1e-9
                     if np.any(clipped):  # the command before saturation, where it differs
-                        ax.plot(r.t, np.where(clipped, yc, np.nan), color=ctx.colors[n], ls="--", lw=0.8, zorder=2)
+                        ax.plot(r.t, np.where(clipped, yc, np.nan), color=ctx.colors[n], ls="--", lw=0.8, zorder=ctx.z(n, 2))
                 all_data.append(y)
                 if r.status == "ok":
                     ok_data.append(y)
@@ -537,8 +542,8 @@ def fig10_velocity_estimates(ctx: _Ctx) -> Figure:
             for n, r in ctx.results.items():
                 yt = _series(r, true, MM)[:, i]
                 ye = _series(r, est, MM)[:, i]
-                ax.plot(r.t, yt, color=ctx.colors[n], **TRUE_STYLE, zorder=2)
-                ax.plot(r.t, ye, color=ctx.colors[n], **EST_STYLE, zorder=3)
+                ax.plot(r.t, yt, color=ctx.colors[n], **TRUE_STYLE, zorder=ctx.z(n, 2))
+                ax.plot(r.t, ye, color=ctx.colors[n], **EST_STYLE, zorder=ctx.z(n))
                 _mark_divergence(ax, ctx, n, r.t, ye)
                 all_data += [yt, ye]
                 if r.status == "ok":
@@ -549,7 +554,7 @@ def fig10_velocity_estimates(ctx: _Ctx) -> Figure:
         ax = axes[3, col]
         for n, r in ctx.results.items():
             err = np.linalg.norm(_series(r, est, MM) - _series(r, true, MM), axis=1)
-            ax.plot(r.t, err, color=ctx.colors[n], lw=0.7, zorder=3)
+            ax.plot(r.t, err, color=ctx.colors[n], lw=0.7, zorder=ctx.z(n))
         _mark_events(ax, ctx)
         ax.set_yscale("log")
         ax.set_ylabel("|estimate - true|\n(mm/s)")
@@ -572,7 +577,7 @@ def fig11_residuals(ctx: _Ctx) -> Figure:
         thr = float(ctx.threshold[i]) if len(ctx.threshold) > i else None
         for n, r in ctx.results.items():
             y = _series(r, "residual")[:, i]
-            ax.plot(r.t, y, color=ctx.colors[n], lw=1.0, zorder=3)
+            ax.plot(r.t, y, color=ctx.colors[n], lw=1.0, zorder=ctx.z(n))
             _mark_divergence(ax, ctx, n, r.t, y)
             al = [a for a in r.alarms if int(a[1]) == i + 1]
             if al:
@@ -607,8 +612,8 @@ def _fault_panels(ctx: _Ctx, axes: Sequence[Any], window: tuple[float, float] | 
             sel = np.ones(r.n, bool) if window is None else (r.t >= window[0]) & (r.t <= window[1])
             truth = (_series(r, "fault") + _series(r, "dist"))[sel, i]
             est = _series(r, "fault_est")[sel, i]
-            ax.plot(r.t[sel], truth, color=ctx.colors[n], **TRUE_STYLE, zorder=2)
-            ax.plot(r.t[sel], est, color=ctx.colors[n], **EST_STYLE, zorder=3)
+            ax.plot(r.t[sel], truth, color=ctx.colors[n], **TRUE_STYLE, zorder=ctx.z(n, 2))
+            ax.plot(r.t[sel], est, color=ctx.colors[n], **EST_STYLE, zorder=ctx.z(n))
             _mark_divergence(ax, ctx, n, r.t[sel], est)
             all_data += [truth, est]
             if r.status == "ok":
@@ -646,7 +651,7 @@ def fig13_fault_transient(ctx: _Ctx) -> Figure:
         for n, r in ctx.results.items():
             sel = (r.t >= win[0]) & (r.t <= win[1])
             e = (_series(r, "q", MM) - _series(r, "q_d", MM))[sel, i]
-            ax.plot(r.t[sel], e, color=ctx.colors[n], lw=1.1, zorder=3)
+            ax.plot(r.t[sel], e, color=ctx.colors[n], lw=1.1, zorder=ctx.z(n))
             _mark_divergence(ax, ctx, n, r.t[sel], e)
             all_data.append(e)
             if r.status == "ok":
