@@ -419,9 +419,15 @@ def _try_plot_plan(ax: Any, ctx: _Ctx, info: dict[str, Any], pts: np.ndarray, ha
 
 
 def fig08_forces(ctx: _Ctx) -> Figure:
-    fig, axes = _new_figure("Actuator forces (saturation |tau| <= %g N)" % ctx.saturation, 3, 2, sharex=True)
     sat = ctx.saturation
-    for col, (key, what) in enumerate((("tau_sat", "sent tau"), ("tau_applied", "applied tau + dtau + d"))):
+    peak = max(
+        (float(np.nanmax(np.abs(_series(r, k)))) for r in ctx.results.values() if r.n for k in ("tau_cmd", "tau_sat")),
+        default=0.0,
+    )
+    near = peak >= 0.6 * sat  # draw the bounds in view only when the forces come near them
+    note = "" if near else f": bounds off scale, peak |tau_cmd| = {peak:.1f} N"
+    fig, axes = _new_figure(f"Actuator forces (saturation |tau| <= {sat:g} N{note})", 3, 2, sharex=True)
+    for col, key in enumerate(("tau_sat", "tau_applied")):
         for i in range(3):
             ax = axes[i, col]
             ok_data, all_data = [], []
@@ -433,41 +439,29 @@ def fig08_forces(ctx: _Ctx) -> Figure:
                     yc = _series(r, "tau_cmd")[:, i]
                     clipped = np.abs(yc - y) > 1e-9
                     if np.any(clipped):  # the command before saturation, where it differs
-                        ax.plot(r.t, np.where(clipped, yc, np.nan), color=ctx.colors[n], ls="--", lw=0.8, zorder=ctx.z(n, 2))
+                        yc = np.where(clipped, yc, np.nan)
+                        ax.plot(r.t, yc, color=ctx.colors[n], ls="--", lw=0.8, zorder=ctx.z(n, 2))
                 all_data.append(y)
                 if r.status == "ok":
                     ok_data.append(y)
+            if near:
+                for s in (1, -1):
+                    ax.axhline(s * sat, color="#d62728", lw=1.0, ls="--", zorder=1)
+                ok_data.append(np.array([sat, -sat]))
+                all_data.append(np.array([sat, -sat]))
             _mark_events(ax, ctx)
-            finite = [d[np.isfinite(d)] for d in all_data if np.isfinite(d).any()]
-            lo = min((float(d.min()) for d in finite), default=-sat)
-            hi = max((float(d.max()) for d in finite), default=sat)
-            span = max(hi - lo, 1e-6)
-            if hi >= sat - 0.25 * span or lo <= -sat + 0.25 * span:  # the bounds are near: draw them in view
-                ax.axhline(sat, color="#d62728", lw=1.0, ls="--", zorder=1)
-                ax.axhline(-sat, color="#d62728", lw=1.0, ls="--", zorder=1)
-                _robust_ylim(ax, ctx, ok_data + [np.array([sat, -sat])], all_data + [np.array([sat, -sat])])
-            else:
-                far = max(abs(sat - hi), abs(-sat - lo))
-                ax.text(
-                    0.99,
-                    0.04,
-                    f"±{sat:g} N bounds off scale ({far:.0f} N+ away)",
-                    transform=ax.transAxes,
-                    ha="right",
-                    va="bottom",
-                    fontsize=7.5,
-                    color="#d62728",
-                )
-                _robust_ylim(ax, ctx, ok_data, all_data)
-            ax.set_ylabel(f"{what.split()[0]} {i + 1} (N)" if col == 0 else f"applied {i + 1} (N)")
+            _robust_ylim(ax, ctx, ok_data, all_data)
+            ax.set_ylabel(f"tau_sat,{i + 1} (N)" if col == 0 else f"applied {i + 1} (N)")
         axes[0, col].set_title(
             "command sent to the motors tau_sat (dashed: tau_cmd where clipped)"
             if col == 0
-            else "total force on the sliders tau_sat + delta_tau + d",
+            else "total force on the sliders: tau_sat + delta_tau + d",
             fontsize=10,
         )
     _time_axes(axes, ctx, _t_max(ctx))
-    extra = [Line2D([], [], color="#d62728", lw=1.0, ls="--", label=f"saturation ±{sat:g} N")]
+    extra = []
+    if near:
+        extra.append(Line2D([], [], color="#d62728", lw=1.0, ls="--", label=f"saturation ±{sat:g} N"))
     if any(np.any(np.abs(_series(r, "tau_cmd") - _series(r, "tau_sat")) > 1e-9) for r in ctx.results.values()):
         extra.append(Line2D([], [], color="0.3", lw=0.8, ls="--", label="tau_cmd (before saturation)"))
     _legend(fig, _controller_handles(ctx) + extra + _event_handles(ctx))
@@ -554,10 +548,10 @@ def fig10_velocity_estimates(ctx: _Ctx) -> Figure:
         ax = axes[3, col]
         for n, r in ctx.results.items():
             err = np.linalg.norm(_series(r, est, MM) - _series(r, true, MM), axis=1)
-            ax.plot(r.t, err, color=ctx.colors[n], lw=0.7, zorder=ctx.z(n))
+            ax.plot(r.t, _moving_rms(err, RMS_WINDOW / r.dt), color=ctx.colors[n], lw=1.0, zorder=ctx.z(n))
         _mark_events(ax, ctx)
         ax.set_yscale("log")
-        ax.set_ylabel("|estimate - true|\n(mm/s)")
+        ax.set_ylabel(f"error norm\n{RMS_WINDOW * 1e3:g} ms RMS (mm/s)")
         axes[0, col].set_title(
             "joint space: qd_hat vs qd" if col == 0 else "workspace: pd_hat = J(q) qd_hat vs pd", fontsize=10
         )
@@ -568,6 +562,19 @@ def fig10_velocity_estimates(ctx: _Ctx) -> Figure:
     ]
     _legend(fig, _controller_handles(ctx) + style + _event_handles(ctx))
     return fig
+
+
+RMS_WINDOW = 0.02  # s, moving RMS of the velocity-estimation error in fig10
+
+
+def _moving_rms(x: np.ndarray, n: float) -> np.ndarray:
+    """Centred moving RMS over about n samples (NaNs count as zero; no RuntimeWarnings)."""
+    n = max(1, int(round(n)))
+    x2 = np.where(np.isfinite(x), x, 0.0) ** 2
+    if len(x2) == 0:
+        return x2
+    k = np.ones(n) / n
+    return np.sqrt(np.convolve(x2, k, mode="same"))
 
 
 def fig11_residuals(ctx: _Ctx) -> Figure:

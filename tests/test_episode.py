@@ -268,7 +268,7 @@ BAD = {
     "range": ("sensors.encoder_noise_std=-1", "sensors.encoder_noise_std"),
     "units": ("actuator.saturation='100 N'", "actuator.saturation"),
     "unreachable": ("trajectory.points", "unreachable"),
-    "unsafe": ("disturbance.expr", "unsupported syntax (attribute access)"),
+    "unsafe": ("disturbance.expr", "unsupported syntax (method call)"),
     "controller": ("scenario.controllers", "unknown controller"),
 }
 

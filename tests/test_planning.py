@@ -100,6 +100,72 @@ def vertex_visibility_polygon(start, goal, v):
     return float(dijkstra(W, indices=0)[1])
 
 
+def circumscribed(ob, m, step_deg=5.0):
+    """CCW convex polygon containing the obstacle grown by m, with vertices within (1/cos(step/2) - 1) of it."""
+    d = math.radians(step_deg)
+    if isinstance(ob, Circle):
+        n = int(math.ceil(2 * math.pi / d))
+        a = 2 * math.pi * np.arange(n) / n
+        R = (ob.radius + m) / math.cos(math.pi / n)
+        return np.array(ob.center) + R * np.stack([np.cos(a), np.sin(a)], axis=1)
+    v = ob.vertices
+    if m == 0:
+        return v
+    e = np.roll(v, -1, axis=0) - v
+    nrm = np.stack([e[:, 1], -e[:, 0]], axis=1) / np.linalg.norm(e, axis=1)[:, None]
+    pts = []
+    for j in range(len(v)):
+        a0 = math.atan2(nrm[j - 1][1], nrm[j - 1][0])
+        span = (math.atan2(nrm[j][1], nrm[j][0]) - a0) % (2 * math.pi)
+        k = max(1, int(math.ceil(span / d)))
+        R = m / math.cos(span / k / 2)
+        # tangent-point polygon: vertices at the intersections of tangent lines at angles a0 + i span/k
+        a = a0 + span / k * (np.arange(k) + 0.5)
+        pts += list(v[j] + R * np.stack([np.cos(a), np.sin(a)], axis=1))
+    return np.array(pts)
+
+
+def sat_blocked(P, Q, poly, eps=1e-12):
+    """Segments P[k]-Q[k] whose interiors overlap the convex polygon's interior (separating axes)."""
+    e = np.roll(poly, -1, axis=0) - poly
+    ax = np.stack([e[:, 1], -e[:, 0]], axis=1)
+    ax /= np.linalg.norm(ax, axis=1)[:, None]
+    pp = poly @ ax.T  # (n, a)
+    lo, hi = pp.min(0), pp.max(0)
+    sp, sq = P @ ax.T, Q @ ax.T  # (k, a)
+    sep = np.any((np.maximum(sp, sq) <= lo + eps) | (np.minimum(sp, sq) >= hi - eps), axis=1)
+    d = Q - P
+    nrm = np.stack([-d[:, 1], d[:, 0]], axis=1)
+    nrm /= np.linalg.norm(nrm, axis=1)[:, None] + 1e-300
+    out = np.empty(len(P), bool)
+    for c in range(0, len(P), 4096):
+        sl = slice(c, c + 4096)
+        pr = nrm[sl] @ poly.T  # (k, n)
+        s0 = np.einsum("kj,kj->k", nrm[sl], P[sl])
+        sep_n = (s0 <= pr.min(1) + eps) | (s0 >= pr.max(1) - eps)
+        out[sl] = ~(sep[sl] | sep_n)
+    return out
+
+
+def sat_reference(start, goal, obstacles, m):
+    """Exact shortest path around the circumscribed polygons (vertex visibility graph, SAT test)."""
+    polys = [circumscribed(o, m) for o in obstacles]
+    nodes = [np.array(start, float), np.array(goal, float)]
+    for i, pg in enumerate(polys):
+        for v in pg:
+            nodes.append(v)
+    N = np.array(nodes)
+    I, J = np.triu_indices(len(N), 1)
+    blocked = np.zeros(len(I), bool)
+    for pg in polys:
+        blocked |= sat_blocked(N[I], N[J], pg)
+    W = np.zeros((len(N), len(N)))
+    L = np.linalg.norm(N[I] - N[J], axis=1)
+    W[I[~blocked], J[~blocked]] = L[~blocked]
+    W = W + W.T
+    return float(dijkstra(W, indices=0)[1])
+
+
 def exact_clearance(pts, obstacles):
     """Distance of points (k,2) to the nearest obstacle, computed independently of planning.py."""
     out = np.full(len(pts), np.inf)
@@ -188,6 +254,22 @@ def test_polygon_margin0_vs_vertex_visibility_graph():
     start, goal = (-0.1, -0.06), (0.11, 0.07)
     p = plan_path(start, goal, [Polygon(v)], 0.0)
     assert p.length == pytest.approx(vertex_visibility_polygon(start, goal, v), rel=1e-9)
+
+
+def test_polygons_and_circles_vs_separating_axis_reference():
+    # an independent exact method on slightly larger convex polygons (the grown obstacles'
+    # circumscribed polygons): an upper bound within ~1e-3 of the exact length
+    obst = [
+        Polygon(np.array([[-0.01, -0.06], [0.04, -0.07], [0.05, -0.02], [0.0, -0.01]])),
+        Circle((-0.06, -0.02), 0.03),
+        Circle((0.035, 0.055), 0.025),
+        Polygon(np.array([[0.06, 0.0], [0.09, 0.01], [0.07, 0.04]])),
+    ]
+    start, goal, m = (-0.1, -0.08), (0.12, 0.07), 0.008
+    p = plan_path(start, goal, obst, m)
+    ref = sat_reference(start, goal, obst, m)
+    assert p.length == pytest.approx(ref, rel=REL)
+    assert ref * (1 - 1e-3) <= p.length <= ref * (1 + 1e-9)
 
 
 def test_path_is_continuous_and_tangent():
