@@ -1,4 +1,4 @@
-"""Residual-based fault detection and isolation from the observer's lumped estimate.
+"""Residual-based actuator-fault detection from the observer's lumped estimate (paper §6).
 
 Residual (per channel, in N): r = LPF( M(q) z_hat ), the force-domain image of eq 58, so a
 fault on one actuator shows on its own channel (z_hat itself is M^-1 delta_tau and spreads
@@ -7,11 +7,9 @@ remaining encoder-noise ripple.
 
 Threshold: fixed per channel, declared in the scenario (N).  The fault-free residual peak
 of each episode is reported beside it (metrics `residual_peak_before_fault`) so the margin
-is visible; `deltaftc run` prints it.  An alarm is raised when a channel stays above its
-threshold for `hold_time`; the first alarm latches detection (it switches `ftc_hinf`'s
-accommodation on).  Alarms raised before the fault onset are false alarms.  The isolated
-channels are those whose residual exceeds the threshold within `isolation_window` after
-the first alarm.
+is visible; `deltaftc run` prints it.  A channel alarms when it stays above its threshold
+for `hold_time`.  What an alarm means (actuator fault, or the echo of a sensor fault) is
+decided by `deltaftc.diagnosis`.
 """
 
 from __future__ import annotations
@@ -35,30 +33,25 @@ class Detector:
     dt: float
     residual: np.ndarray = field(default_factory=lambda: np.zeros(3))
     above_since: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
-    detected: bool = False
-    t_detect: float | None = None
+    alarm_on: np.ndarray = field(default_factory=lambda: np.zeros(3, bool))
     alarms: list[tuple[float, int]] = field(default_factory=list)  # (time, 1-based channel) rising edges
-    isolated: set[int] = field(default_factory=set)
-    _alarm_on: np.ndarray = field(default_factory=lambda: np.zeros(3, bool))
 
     def update(self, t: float, force_estimate: np.ndarray) -> np.ndarray:
         """Feed M z_hat (N) at time t; returns the filtered residual."""
         a = self.dt / (self.params.filter_time + self.dt) if self.params.filter_time > 0 else 1.0
         self.residual = self.residual + a * (force_estimate - self.residual)
-        thr = np.asarray(self.params.threshold)
-        over = np.abs(self.residual) > thr
+        over = np.abs(self.residual) > np.asarray(self.params.threshold)
         for i in range(3):
             if over[i]:
                 if np.isnan(self.above_since[i]):
                     self.above_since[i] = t
-                if not self._alarm_on[i] and t - self.above_since[i] >= self.params.hold_time - 1e-12:
-                    self._alarm_on[i] = True
+                if not self.alarm_on[i] and t - self.above_since[i] >= self.params.hold_time - 1e-12:
+                    self.alarm_on[i] = True
                     self.alarms.append((t, i + 1))
-                    if not self.detected:
-                        self.detected, self.t_detect = True, t
             else:
                 self.above_since[i] = np.nan
-                self._alarm_on[i] = False
-            if self.detected and over[i] and t - self.t_detect <= self.params.isolation_window:  # type: ignore[operator]
-                self.isolated.add(i + 1)
+                self.alarm_on[i] = False
         return self.residual
+
+    def over_threshold(self) -> np.ndarray:
+        return np.abs(self.residual) > np.asarray(self.params.threshold)

@@ -23,10 +23,12 @@ from deltaftc.controllers import REGISTRY as CONTROLLERS
 from deltaftc.observers import REGISTRY as OBSERVERS
 
 from .detection import Detector
+from .diagnosis import Diagnoser
 from .interface import Estimate, RefSample
 from .plant import Plant
 from .robot import DeltaRobot
 from .scenario import ControllerSpec, Scenario
+from .sensors import Camera, Encoders
 from .trajectory import Reference, Trajectory
 
 # Divergence limits: an episode that crosses one stops, with the reason recorded.
@@ -37,7 +39,10 @@ SERIES = {
     # name: (columns, unit, description)
     "q": (3, "m", "true slider positions (MuJoCo)"),
     "qd": (3, "m/s", "true slider velocities (MuJoCo)"),
-    "q_meas": (3, "m", "encoder readings (noisy)"),
+    "q_meas": (3, "m", "encoder readings (noisy, with sensor faults; NaN = missing sample)"),
+    "q_used": (3, "m", "position reading used for control (reconstructed where a sensor is faulty)"),
+    "p_cam": (3, "m", "platform position sensor sample delivered this step (NaN when none)"),
+    "kin_residual": (3, "m", "kinematic-consistency residual q_meas - IK(p_cam) at the latest camera sample"),
     "q_d": (3, "m", "desired slider positions"),
     "qd_d": (3, "m/s", "desired slider velocities"),
     "qd_hat": (3, "m/s", "observer velocity estimate"),
@@ -75,6 +80,8 @@ class EpisodeResult:
     reason: str | None = None
     t_detect: float | None = None
     alarms: list[tuple[float, int]] = field(default_factory=list)
+    events: list[dict[str, Any]] = field(default_factory=list)  # diagnosis decisions
+    faults: list[dict[str, Any]] = field(default_factory=list)  # the declared faults (ground truth)
     isolated_channels: list[int] = field(default_factory=list)
     max_constraint_violation: float = 0.0
     max_tilt: float = 0.0
@@ -102,6 +109,8 @@ class EpisodeResult:
             "reason": self.reason,
             "t_detect": self.t_detect,
             "alarms": self.alarms,
+            "events": self.events,
+            "faults": self.faults,
             "isolated_channels": self.isolated_channels,
             "max_constraint_violation": self.max_constraint_violation,
             "max_tilt": self.max_tilt,
@@ -171,9 +180,11 @@ def run_episode(
     if reference is None:
         reference = Trajectory(scenario.traj_times, scenario.traj_points).reference(robot, t)
 
-    rng = np.random.default_rng(seed)
-    noise_std = scenario.encoder_noise_std
     sat = scenario.saturation
+    enc_faults = tuple(f for f in scenario.sensor_faults if f.sensor == "encoder")
+    cam_faults = tuple(f for f in scenario.sensor_faults if f.sensor == "camera")
+    encoders = Encoders(scenario.encoder_noise_std, enc_faults, np.random.default_rng(seed))
+    camera = Camera(scenario.camera, cam_faults, np.random.default_rng([seed, 1]))
     faults = scenario.faults
 
     plant.set_state(reference.q[0], np.zeros(3), robot)
@@ -181,6 +192,8 @@ def run_episode(
     controller = make_controller(spec, robot, dt)
     controller.reset()
     detector = Detector(scenario.detection, dt)
+    diag = Diagnoser(scenario.diagnosis, detector, scenario.camera, robot, dt, scenario.encoder_noise_std)
+    reconstructed = np.zeros(3, bool)
 
     S = {k: np.full((n, c), np.nan) for k, (c, _, _) in SERIES.items()}
     qpos = np.full((n, plant.model.nq), np.nan)
@@ -191,9 +204,9 @@ def run_episode(
     for k in range(n):
         tk = t[k]
         q_true, qd_true = plant.q, plant.qd
-        y = plant.encoders()
-        if noise_std > 0:
-            y = y + rng.normal(0.0, noise_std, 3)
+        y_raw = encoders.read(tk, plant.encoders())
+        samples = camera.step(tk, plant.platform_sensor())
+        y = diag.reading(tk, y_raw, observer.qd_hat, samples)
         try:
             terms = robot.model_terms(y)
         except Exception as exc:  # reading outside the model's domain: the episode has diverged
@@ -202,15 +215,23 @@ def run_episode(
         if k == 0:
             observer.reset(y)
         else:
+            for i in np.nonzero(diag.encoder_faulty & ~reconstructed)[0]:
+                # bumpless change of source: faulty reading -> reconstruction
+                observer.reset_channel(int(i), float(y[i]), float(diag.cam_velocity[i]))
             observer.update(y, tau_prev, terms, dt)
+        reconstructed = diag.encoder_faulty.copy()
         fault_est = terms.M @ observer.z_hat
         residual = detector.update(tk, fault_est)
-        est = Estimate(y, observer.qd_hat, observer.z_hat, residual, detector.detected, detector.t_detect, qd_true)
+        diag.actuator(tk)
+        est = Estimate(y, observer.qd_hat, observer.z_hat, residual, diag.actuator_detected, diag.t_detect, qd_true)
         ref = RefSample(reference.q[k], reference.qd[k], reference.qdd[k])
         tau_cmd = controller.control(tk, est, ref, terms)
         tau_sat = np.clip(tau_cmd, -sat, sat)
         delta, dist = faults.evaluate(tk, q_true, qd_true, tau_sat)
-        S["q"][k], S["qd"][k], S["q_meas"][k] = q_true, qd_true, y
+        S["q"][k], S["qd"][k], S["q_meas"][k], S["q_used"][k] = q_true, qd_true, y_raw, y
+        if samples:
+            S["p_cam"][k] = samples[-1][1]
+        S["kin_residual"][k] = diag.kin_residual
         S["q_d"][k], S["qd_d"][k] = reference.q[k], reference.qd[k]
         S["qd_hat"][k], S["z_hat"][k], S["fault_est"][k], S["residual"][k] = (
             observer.qd_hat,
@@ -255,7 +276,7 @@ def run_episode(
         plant=scenario.plant,
         seed=seed,
         dt=dt,
-        fault_time=faults.onset,
+        fault_time=scenario.fault_time,
         faulty_channels=faults.faulty_channels(),
         threshold=list(scenario.detection.threshold),
         t=t,
@@ -263,14 +284,36 @@ def run_episode(
         qpos=qpos,
         status=status,
         reason=reason,
-        t_detect=detector.t_detect,
+        t_detect=diag.t_detect,
         alarms=[(float(a), int(c)) for a, c in detector.alarms],
-        isolated_channels=sorted(detector.isolated),
+        events=diag.events,
+        faults=declared_faults(scenario),
+        isolated_channels=sorted(diag.isolated),
         max_constraint_violation=max_viol,
         max_tilt=max_tilt,
         wall_time=_time.perf_counter() - wall0,
         extra={"controller_params": _params_dict(controller.params)},
     )
+
+
+def declared_faults(scenario: Scenario) -> list[dict[str, Any]]:
+    """The scenario's faults as ground truth for the metrics (class, component, channels, onset)."""
+    out = [
+        {"class": "actuator", "component": "actuator", "channels": f.channels(), "onset": f.onset, "label": f.label}
+        for f in scenario.faults.actuator
+    ]
+    out += [
+        {
+            "class": "sensor",
+            "component": f.sensor,
+            "channels": [f.channel],
+            "onset": f.onset,
+            "label": f.label,
+            "type": f.type,
+        }
+        for f in scenario.sensor_faults
+    ]
+    return out
 
 
 def _params_dict(p: Any) -> dict[str, Any]:

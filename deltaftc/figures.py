@@ -117,6 +117,11 @@ def _series(r: Any, key: str, scale: float = 1.0) -> np.ndarray:
     return a * scale
 
 
+def _absmax(a: np.ndarray) -> float:
+    a = a[np.isfinite(a)]
+    return float(np.abs(a).max()) if a.size else 0.0
+
+
 def _new_figure(title: str, nrows: int = 1, ncols: int = 1, **kw: Any) -> tuple[Figure, np.ndarray]:
     fig = Figure(figsize=FIGSIZE_IN, dpi=DPI, layout="constrained")
     FigureCanvasAgg(fig)
@@ -328,6 +333,29 @@ def _plot_paths_xy(ax: Any, ctx: _Ctx, t_window: tuple[float, float] | None = No
     return drawn
 
 
+def min_clearance(results: dict[str, Any], sc: Any) -> dict[str, tuple[float, int, float]]:
+    """Obstacles mode: per controller the smallest distance (m) of the platform centre's xy path to
+    an obstacle (negative: inside it), the 1-based obstacle and the time.  {} when not available."""
+    info = getattr(sc, "trajectory_info", {}) or {}
+    obstacles = info.get("obstacles") or []
+    if info.get("mode") != "obstacles" or not obstacles:
+        return {}
+    try:
+        from .planning import clearance
+    except ImportError:
+        return {}
+    out = {}
+    for n, r in results.items():
+        p = np.asarray(r["p"], float)[:, :2]
+        good = np.all(np.isfinite(p), axis=1)
+        if not good.any():
+            continue
+        c = np.asarray(clearance(p[good], obstacles), float).reshape(int(good.sum()), -1)
+        k, j = np.unravel_index(int(np.argmin(c)), c.shape)
+        out[n] = (float(c[k, j]), int(j) + 1, float(np.asarray(r.t)[good][k]))
+    return out
+
+
 def fig07_paths(ctx: _Ctx) -> Figure:
     sc = ctx.sc
     info = getattr(sc, "trajectory_info", {}) or {}
@@ -348,9 +376,7 @@ def fig07_paths(ctx: _Ctx) -> Figure:
             ax.plot(pts[:, 0] * MM, pts[:, 1] * MM, "o", ms=6, mfc="none", mec="k", mew=1.2, zorder=9)
             if len(pts) <= 12:
                 for i, p in enumerate(pts):
-                    ax.annotate(
-                        f"P{i}", (p[0] * MM, p[1] * MM), xytext=(6, 6), textcoords="offset points", fontsize=8
-                    )
+                    ax.annotate(f"P{i}", (p[0] * MM, p[1] * MM), xytext=(6, 6), textcoords="offset points", fontsize=8)
         ax.set_aspect("equal", adjustable="datalim")
         ax.set_xlabel("x (mm)")
         ax.set_ylabel("y (mm)")
@@ -365,28 +391,62 @@ def fig07_paths(ctx: _Ctx) -> Figure:
                 Line2D([], [], ls="none", marker="o", ms=6, mfc="none", mec="k", mew=1.2, label="accuracy points")
             )
     _plot_paths_xy(ax, ctx)
+    clear = min_clearance(ctx.results, sc) if planned else {}
+    margin = float(info.get("margin", 0.0) or 0.0)
     if has_zoom:
         ax2 = axes[0, 1]
         win = (ctx.tf + TRANSIENT_WINDOW[0], ctx.tf + 0.5)
+        if planned:  # the obstacles and margins again, under the zoomed paths
+            _try_plot_plan(ax2, ctx, info, np.zeros((0, 3)), [], with_path=False)
+        drawn = []
         if ref is not None:
             pd_ = _series(ref, "p_d", MM)
             sel = (ref.t >= win[0]) & (ref.t <= win[1])
-            ax2.plot(pd_[sel, 0], pd_[sel, 1], **DESIRED, zorder=2)
-        _plot_paths_xy(ax2, ctx, win)
+            ax2.plot(pd_[sel, 0], pd_[sel, 1], **DESIRED, zorder=6)
+            drawn.append(pd_[sel, :2])
+        drawn += _plot_paths_xy(ax2, ctx, win)
+        xy = np.concatenate(drawn) if drawn else np.zeros((0, 2))
+        xy = xy[np.all(np.isfinite(xy), axis=1)]
+        if len(xy):
+            lo, hi = xy.min(axis=0), xy.max(axis=0)
+            pad = 0.08 * float(max(hi - lo)) + 0.5
+            ax2.set_xlim(lo[0] - pad, hi[0] + pad)
+            ax2.set_ylim(lo[1] - pad, hi[1] + pad)
         ax2.set_aspect("equal", adjustable="datalim")
         ax2.set_xlabel("x (mm)")
         ax2.set_ylabel("y (mm)")
         ax2.set_title(f"zoom: t = {win[0]:.2f} .. {win[1]:.2f} s (fault transient)", fontsize=10)
         ax2.grid(True, lw=0.3, alpha=0.6)
-    ctrl = _controller_handles(ctx)
+    ctrl = []
+    for n in ctx.results:
+        label = ctx.label(n)
+        if n in clear:
+            c, j, _t = clear[n]
+            flag = ": COLLISION" if c < 0 else (": inside margin" if c < margin else "")
+            label += f" (min clearance {c * MM:.1f} mm, obstacle {j}{flag})"
+        ctrl.append(Line2D([], [], color=ctx.colors[n], lw=1.4, label=label))
+    closest = [(n, v) for n, v in clear.items() if v[0] < margin]
+    for n, (_c, _j, tc) in closest:
+        r = ctx.results[n]
+        k = int(np.argmin(np.abs(np.asarray(r.t) - tc)))
+        p = _series(r, "p", MM)[k]
+        for a in axes[0, :]:
+            a.plot(p[0], p[1], "D", ms=6, mfc="none", mec=ctx.colors[n], mew=1.6, zorder=9)
+    if closest:
+        ctrl.append(
+            Line2D([], [], ls="none", marker="D", ms=6, mfc="none", mec="0.3", mew=1.6, label="closest approach")
+        )
     if ctx.tf is not None:
         ctrl.append(Line2D([], [], ls="none", marker="o", mfc="0.5", mec="k", mew=0.5, ms=5, label="position at T_f"))
-    _legend(fig, ctrl + handles, ncol=4)
+    _legend(fig, ctrl + handles, ncol=3 if clear else 4)
     return fig
 
 
-def _try_plot_plan(ax: Any, ctx: _Ctx, info: dict[str, Any], pts: np.ndarray, handles: list[Any]) -> bool:
-    """Obstacles mode: the planner's own drawing (workspace slice, obstacles, margins, plan)."""
+def _try_plot_plan(
+    ax: Any, ctx: _Ctx, info: dict[str, Any], pts: np.ndarray, handles: list[Any], with_path: bool = True
+) -> bool:
+    """Obstacles mode: the planner's own drawing (workspace slice, obstacles, margins, plan);
+    its legend entries are moved to ``handles`` (for the figure legend).  False if unavailable."""
     try:
         from . import planning
 
@@ -402,15 +462,15 @@ def _try_plot_plan(ax: Any, ctx: _Ctx, info: dict[str, Any], pts: np.ndarray, ha
             z0,
             obstacles,
             info.get("margin", 0.0),
-            path=info.get("path"),
+            path=info.get("path") if with_path else None,
             times=np.asarray(ctx.sc.traj_times, float) if len(pts) else None,
             points=pts if len(pts) else None,
         )
-    except Exception:  # the planner's plot is a bonus: fall back to the plain paths
+    except Exception:  # the planner's drawing is a bonus: fall back to the plain paths
         ax.cla()
         return False
     leg = ax.get_legend()
-    if leg is not None:  # move the planner's legend entries into the figure legend
+    if leg is not None:
         for h, txt in zip(leg.legend_handles, leg.get_texts(), strict=False):
             h.set_label(txt.get_text())
             handles.append(h)
@@ -420,10 +480,7 @@ def _try_plot_plan(ax: Any, ctx: _Ctx, info: dict[str, Any], pts: np.ndarray, ha
 
 def fig08_forces(ctx: _Ctx) -> Figure:
     sat = ctx.saturation
-    peak = max(
-        (float(np.nanmax(np.abs(_series(r, k)))) for r in ctx.results.values() if r.n for k in ("tau_cmd", "tau_sat")),
-        default=0.0,
-    )
+    peak = max((_absmax(_series(r, k)) for r in ctx.results.values() for k in ("tau_cmd", "tau_sat")), default=0.0)
     near = peak >= 0.6 * sat  # draw the bounds in view only when the forces come near them
     note = "" if near else f": bounds off scale, peak |tau_cmd| = {peak:.1f} N"
     fig, axes = _new_figure(f"Actuator forces (saturation |tau| <= {sat:g} N{note})", 3, 2, sharex=True)
@@ -511,7 +568,7 @@ def fig09_criteria(ctx: _Ctx) -> Figure:
         Patch(
             facecolor=ctx.colors[n],
             hatch="//" if ctx.results[n].status != "ok" else None,
-            label=ctx.label(n),
+            label=ctx.label(n) + ("" if ctx.results[n].status == "ok" else ": integrals up to divergence only"),
         )
         for n in names
     ]
@@ -586,7 +643,8 @@ def fig11_residuals(ctx: _Ctx) -> Figure:
             y = _series(r, "residual")[:, i]
             ax.plot(r.t, y, color=ctx.colors[n], lw=1.0, zorder=ctx.z(n))
             _mark_divergence(ax, ctx, n, r.t, y)
-            al = [a for a in r.alarms if int(a[1]) == i + 1]
+            t_end = float(r.t[-1]) if r.n else -np.inf
+            al = [a for a in r.alarms if int(a[1]) == i + 1 and a[0] <= t_end + 1e-12]
             if al:
                 ta = np.array([a[0] for a in al], float)
                 k = np.clip(np.searchsorted(r.t, ta), 0, max(r.n - 1, 0))
@@ -647,7 +705,8 @@ def fig12_fault_estimate(ctx: _Ctx) -> Figure:
 def fig13_fault_transient(ctx: _Ctx) -> Figure:
     if ctx.tf is not None:
         win = (ctx.tf + TRANSIENT_WINDOW[0], ctx.tf + TRANSIENT_WINDOW[1])
-        title = f"Fault transient: t = {win[0]:.2f} .. {win[1]:.2f} s (T_f {TRANSIENT_WINDOW[0]:+g} .. +{TRANSIENT_WINDOW[1]:g} s)"
+        lo, hi = TRANSIENT_WINDOW
+        title = f"Fault transient: t = {win[0]:.2f} .. {win[1]:.2f} s (T_f {lo:+g} s .. T_f {hi:+g} s)"
     else:
         win = (0.0, _t_max(ctx))
         title = "No fault in this scenario: whole episode"
@@ -719,8 +778,11 @@ def write_all(
     out: Path,
     robot: Any = None,
     report: bool = True,
+    only: Sequence[str] | None = None,
 ) -> list[Path]:
-    """Write every figure to OUT/figures/*.png (then OUT/report.md and .html); returns the PNG paths."""
+    """Write every figure to OUT/figures/*.png (then OUT/report.md and .html); returns the PNG paths.
+
+    ``only``: draw just these figures (file stems of FIGURES); ``report=False``: no report."""
     out = Path(out)
     fig_dir = out / "figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
@@ -730,7 +792,13 @@ def write_all(
         robot = DeltaRobot.default()
     ctx = make_context(results, doc, sc, robot)
     paths = []
-    for stem, _caption in FIGURES:
+    stems = [stem for stem, _ in FIGURES]
+    unknown = sorted(set(only or ()) - set(stems))
+    if unknown:
+        raise ValueError(f"unknown figure(s) {unknown}; known: {stems}")
+    for stem in stems:
+        if only is not None and stem not in only:
+            continue
         fig = _DRAW[stem](ctx)
         paths.append(_save(fig, fig_dir / f"{stem}.png"))
     if report:

@@ -91,6 +91,12 @@ class Observer(ABC):
     def update(self, y: np.ndarray, tau: np.ndarray, terms: ModelTerms, dt: float) -> None:
         """Advance over one control period in which `tau` was commanded; `y` is the new reading."""
 
+    def reset_channel(self, i: int, q: float, qd: float) -> None:
+        """Re-initialise channel i at a change of measurement source (bumpless switch)."""
+        self.q_hat = self.q_hat.copy()
+        self.qd_hat = self.qd_hat.copy()
+        self.q_hat[i], self.qd_hat[i] = q, qd
+
 
 class Controller(ABC):
     """Tracking controller: returns the (unsaturated) actuator force command in N."""

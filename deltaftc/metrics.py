@@ -45,6 +45,52 @@ def _rms(x: np.ndarray) -> float | None:
     return float(np.sqrt(np.mean(x**2))) if len(x) else None
 
 
+def _matches(ev: dict[str, Any], f: dict[str, Any]) -> bool:
+    if ev["t"] < f["onset"] - 1e-12 or ev["class"] != f["class"] or ev["component"] != f["component"]:
+        return False
+    return f["component"] == "camera" or ev["channel"] in f["channels"]
+
+
+def diagnosis_metrics(r: EpisodeResult) -> dict[str, Any]:
+    """Detection, classification and isolation against the declared faults (ground truth).
+
+    An event (a diagnosis decision) that matches no fault active at its time -- same class,
+    component and channel -- is a false alarm; simultaneous actuator events (one decision on
+    several channels) count once.
+    """
+    faults, events = r.faults, r.events
+    false_times = sorted({round(e["t"], 9) for e in events if not any(_matches(e, f) for f in faults)})
+    per_fault = []
+    for f in faults:
+        hits = [e for e in events if _matches(e, f)]
+        t_det = hits[0]["t"] if hits else None
+        per_fault.append(
+            {
+                "label": f["label"],
+                "class": f["class"],
+                "component": f["component"],
+                "channels": f["channels"],
+                "onset": f["onset"],
+                "detected_at": t_det,
+                "delay": t_det - f["onset"] if t_det is not None else None,
+                "classified_as": (
+                    [{"class": e["class"], "component": e["component"], "channel": e["channel"]} for e in hits[:3]]
+                ),
+            }
+        )
+    act = [p for p in per_fault if p["class"] == "actuator" and p["detected_at"] is not None]
+    first = min(act, key=lambda p: p["detected_at"]) if act else None
+    return {
+        "detection_time": first["detected_at"] if first else None,
+        "detection_delay": first["delay"] if first else None,
+        "isolated_channels": list(r.isolated_channels) if first else [],
+        "false_alarms": len(false_times),
+        "false_alarm_times": false_times,
+        "faults": per_fault,
+        "events": events,
+    }
+
+
 def episode_metrics(r: EpisodeResult) -> dict[str, Any]:
     """All metrics of one episode as a JSON-ready dict (None where undefined)."""
     t, dt = r.t, r.dt
@@ -69,14 +115,7 @@ def episode_metrics(r: EpisodeResult) -> dict[str, Any]:
     truth = r["fault"] + r["dist"]
     after = ~before if tf is not None else np.zeros_like(before)
     out["fault_estimate_rmse"] = _rms(np.linalg.norm(r["fault_est"][after] - truth[after], axis=1)) if after.any() else None
-    alarms = r.alarms
-    false = [a for a in alarms if tf is None or a[0] < tf]
-    true_alarms = [a for a in alarms if tf is not None and a[0] >= tf]
-    det = true_alarms[0][0] if true_alarms else None
-    out["detection_time"] = det
-    out["detection_delay"] = det - tf if det is not None and tf is not None else None
-    out["isolated_channels"] = sorted({c for a, c in true_alarms if det is not None and a - det <= 0.1})
-    out["false_alarms"] = len(false)
+    out.update(diagnosis_metrics(r))
     warm = before & (t >= 0.1)
     out["residual_peak_before_fault"] = float(np.abs(r["residual"][warm]).max()) if warm.any() else None
     out["max_constraint_violation"] = r.max_constraint_violation

@@ -678,7 +678,7 @@ def make_trajectory(
     for sb in path.breaks[1:-1]:
         tb = _sigma_inv(sb / L)
         k = int(np.argmin(np.abs(tau - tb)))
-        if not fixed[k] and abs(tau[k] - tb) < 0.5 * dt:
+        if not fixed[k] and abs(tau[k] - tb) < 0.5 * dt and tb - tau[k - 1] > 0.25 * dt and tau[k + 1] - tb > 0.25 * dt:
             tau[k] = tb
             fixed[k] = True
     s = L * _sigma(tau)
@@ -750,7 +750,8 @@ class FeasibilityReport:
     min_clearance_point: np.ndarray
     max_force: float  # N, max |tau_i| by inverse dynamics
     max_force_time: float
-    force_allowed: float  # N, FORCE_LIMIT * (1 - headroom)
+    force_allowed: float  # N, force_limit * (1 - headroom)
+    force_limit: float  # N, the actuator saturation
     max_cond: float  # max of cond J_p, cond J_q
     cond_max: float
     q_range: tuple[float, float]  # min and max slider position, m
@@ -769,7 +770,7 @@ class FeasibilityReport:
             "max_force": self.max_force,
             "max_force_time": self.max_force_time,
             "force_allowed": self.force_allowed,
-            "force_limit": FORCE_LIMIT,
+            "force_limit": self.force_limit,
             "max_cond": self.max_cond,
             "cond_max": self.cond_max,
             "q_range": list(self.q_range),
@@ -858,12 +859,13 @@ def check_feasibility(
     cond_max: float = 20.0,
     force_headroom: float = 0.1,
     n_samples: int = 10000,
+    force_limit: float = FORCE_LIMIT,
 ) -> FeasibilityReport:
     """Check the clamped spline through (times, points) on ``n_samples`` equally spaced times.
 
     Every sample must be a usable pose (reachable, sliders in [q_min, q_max], cond J_p and
     cond J_q <= cond_max: WorkspaceError), lie in the plane z = z0 and keep a clearance >= margin
-    from every obstacle (PlanningError), and need slider forces |tau_i| <= 100 N (1 - headroom)
+    from every obstacle (PlanningError), and need slider forces |tau_i| <= force_limit (1 - headroom)
     by inverse dynamics of the analytical model (PlanningError).  Messages name the time, point
     and limit.
     """
@@ -898,14 +900,14 @@ def check_feasibility(
 
     tau, q, _, _ = inverse_dynamics(robot, p, pd, pdd)
     _crosscheck(robot, p, pd, pdd, tau, [int(np.argmax(np.abs(tau).max(axis=1))), 0, len(t) // 2, len(t) - 1])
-    allowed = FORCE_LIMIT * (1.0 - force_headroom)
+    allowed = force_limit * (1.0 - force_headroom)
     ft = np.abs(tau).max(axis=1)
     kf = int(np.argmax(ft))
     if ft[kf] > allowed:
         i = int(np.argmax(np.abs(tau[kf])))
         raise PlanningError(
             f"trajectory needs too much actuator force at t={t[kf]:.3f} s, point {_fmt(p[kf])} m: "
-            f"|tau_{i + 1}| = {ft[kf]:.2f} N > {allowed:.1f} N (saturation {FORCE_LIMIT:.0f} N with "
+            f"|tau_{i + 1}| = {ft[kf]:.2f} N > {allowed:.1f} N (saturation {force_limit:g} N with "
             f"{force_headroom:.0%} headroom); slow down (longer duration or lower v_max/a_max)"
         )
     seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
@@ -919,6 +921,7 @@ def check_feasibility(
         max_force=float(ft[kf]),
         max_force_time=float(t[kf]),
         force_allowed=allowed,
+        force_limit=float(force_limit),
         max_cond=float(kin["cond"].max()),
         cond_max=float(cond_max),
         q_range=(float(q.min()), float(q.max())),
@@ -1103,6 +1106,7 @@ def trajectory_from_config(cfg: dict, robot: DeltaRobot, source: str) -> tuple[n
                     f"{source}: key 'trajectory.{key}' = {cfg[key]} is {d * 1e3:.2f} mm from obstacle {j + 1} "
                     f"({obstacles[j].describe()}), closer than the margin {margin * 1e3:.2f} mm"
                 )
+            buffer = min(buffer, max(0.0, float(d) - margin))  # the end points must stay outside
     try:
         path = plan_path(start, goal, obstacles, margin + buffer)
         times, points = make_trajectory(path, z0, opt["duration"], opt["v_max"], opt["a_max"], n_points, t0=hold)
@@ -1130,6 +1134,23 @@ def trajectory_from_config(cfg: dict, robot: DeltaRobot, source: str) -> tuple[n
 # ==========================================================================================
 # plotting
 # ==========================================================================================
+_SLICE_CACHE: dict[tuple[int, float, float], tuple[DeltaRobot, tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
+
+
+def _workspace_slice(robot: DeltaRobot, z0: float, cond_max: float, n: int = 241):
+    """Grid (X, Y) over +-0.32 m and the usable-pose mask in the plane z0 (cached per robot)."""
+    key = (id(robot), float(z0), float(cond_max))
+    hit = _SLICE_CACHE.get(key)
+    if hit is not None and hit[0] is robot:
+        return hit[1]
+    g = np.linspace(-0.32, 0.32, n)
+    X, Y = np.meshgrid(g, g)
+    ok = reachable(robot, np.column_stack([X.ravel(), Y.ravel(), np.full(X.size, z0)]), cond_max).reshape(X.shape)
+    _SLICE_CACHE.clear()
+    _SLICE_CACHE[key] = (robot, (X, Y, ok))
+    return X, Y, ok
+
+
 def plot_plan(
     ax,
     robot: DeltaRobot,
@@ -1153,9 +1174,8 @@ def plot_plan(
     from matplotlib.patches import Polygon as MplPolygon
 
     mm = 1e3
-    g = np.linspace(-0.32, 0.32, 321)
-    X, Y = np.meshgrid(g, g)
-    ok = reachable(robot, np.column_stack([X.ravel(), Y.ravel(), np.full(X.size, z0)]), cond_max).reshape(X.shape)
+    X, Y, ok = _workspace_slice(robot, z0, cond_max)
+    g = X[0]
     ax.contourf(X * mm, Y * mm, (~ok).astype(float), levels=[0.5, 1.5], colors=["#f4c7c3"], zorder=0)
     if ok.any() and not ok.all():
         ax.contour(X * mm, Y * mm, ok.astype(float), levels=[0.5], colors=["#c0392b"], linewidths=1.0, zorder=1)
@@ -1409,7 +1429,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"min clearance   {rep.min_clearance:.5f} m at t={rep.min_clearance_time:.3f} s (margin {rep.margin} m)")
     print(
         f"max |tau|       {rep.max_force:.2f} N at t={rep.max_force_time:.3f} s "
-        f"(allowed {rep.force_allowed:.1f} N of {FORCE_LIMIT:.0f} N)"
+        f"(allowed {rep.force_allowed:.1f} N of {rep.force_limit:g} N)"
     )
     print(f"max cond        {rep.max_cond:.2f} (limit {rep.cond_max:g})")
     print(f"slider range    {rep.q_range[0]:.4f} .. {rep.q_range[1]:.4f} m")

@@ -188,7 +188,7 @@ class DeltaRobot:
             self.q0 = self.inverse_kinematics(P.p0)
         except WorkspaceError as exc:
             where = f"{source}: " if source else ""
-            raise ConfigError(f"{where}geometry cannot be assembled at home p0={list(P.p0)}: {exc}") from None
+            raise ConfigError(f"{where}geometry cannot be assembled at home p0={_fmt(P.p0)} m: {exc}") from None
 
     # -- construction -----------------------------------------------------------------
     @classmethod

@@ -17,12 +17,14 @@ from deltaftc.controllers import REGISTRY as CONTROLLERS
 from deltaftc.observers import REGISTRY as OBSERVERS
 
 from .detection import DetectionParams
+from .diagnosis import DiagnosisParams
 from .errors import ConfigError
 from .expr import compile_expr
 from .faults import FAULT_TYPES, ActuatorFault, Disturbance, FaultSet
 from .interface import params_from_table
 from .mjcf import VARIANTS
 from .robot import DeltaRobot
+from .sensors import SENSOR_FAULT_TYPES, SENSORS, CameraParams, SensorFault
 
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
 DEFAULT_SCENARIO = SCENARIO_DIR / "paper.toml"
@@ -53,13 +55,18 @@ class Scenario:
     observer_type: str
     observer_params: Any
     detection: DetectionParams
+    camera: CameraParams = field(default_factory=CameraParams)
+    sensor_faults: tuple[SensorFault, ...] = ()
+    diagnosis: DiagnosisParams = field(default_factory=DiagnosisParams)
     trajectory_info: dict[str, Any] = field(default_factory=dict)
     declared: dict[str, ControllerSpec] = field(default_factory=dict)  # every [controller.X] table
     raw: dict[str, Any] = field(default_factory=dict)
 
     @property
     def fault_time(self) -> float | None:
-        return self.faults.onset
+        """Earliest onset of any declared fault (actuator or sensor), s."""
+        onsets = [f.onset for f in self.faults.actuator] + [f.onset for f in self.sensor_faults]
+        return min(onsets, default=None)
 
     def with_controllers(self, names: list[str]) -> Scenario:
         known = {**self.declared, **{c.name: c for c in self.controllers}}
@@ -260,6 +267,16 @@ def parse_scenario(data: dict[str, Any], src: str, robot: DeltaRobot | None = No
 
     sens = top.sub("sensors")
     noise = sens.num("encoder_noise_std", 1e-5, 0.0, 0.01, "m")
+    cam_t = sens.sub("camera")
+    camera = CameraParams(
+        enabled=bool(cam_t.raw("enabled", True)) if cam_t.data else False,
+        rate=cam_t.num("rate", 200.0, 1.0, 10000.0, "Hz"),
+        noise_std=cam_t.num("noise_std", 2e-5, 0.0, 0.01, "m"),
+        latency=cam_t.num("latency", 0.01, 0.0, 1.0, "s"),
+    )
+    if not isinstance(cam_t.data.get("enabled", True), bool):
+        raise ConfigError(f"{cam_t.where('enabled')} must be true or false, got {cam_t.data['enabled']!r}")
+    cam_t.finish()
     sens.finish(allowed_extra=SENSOR_EXTRA_KEYS)
 
     act = top.sub("actuator")
@@ -273,7 +290,17 @@ def parse_scenario(data: dict[str, Any], src: str, robot: DeltaRobot | None = No
         raise ConfigError(f"{flt.where('actuator')} must be an array of tables [[faults.actuator]]")
     for i, fd in enumerate(alist):
         afaults.append(_actuator_fault(src, i, fd))
+    slist = flt.raw("sensor", [])
+    if not isinstance(slist, list):
+        raise ConfigError(f"{flt.where('sensor')} must be an array of tables [[faults.sensor]]")
+    sfaults = tuple(_sensor_fault(src, i, fd) for i, fd in enumerate(slist))
+    if any(f.sensor == "camera" for f in sfaults) and not camera.enabled:
+        raise ConfigError(f"{src}: a [[faults.sensor]] on the camera needs [sensors.camera] (enabled = true)")
     flt.finish(allowed_extra=FAULT_EXTRA_KEYS)
+
+    dg = top.sub("diagnosis")
+    diag = params_from_table(DiagnosisParams, dg.data, f"{src}: [diagnosis]")
+    dg.used |= set(dg.data)
 
     dist_t = top.sub("disturbance")
     if "expr" in dist_t.data:
@@ -318,6 +345,9 @@ def parse_scenario(data: dict[str, Any], src: str, robot: DeltaRobot | None = No
         observer_type=otype,
         observer_params=oparams,
         detection=det,
+        camera=camera,
+        sensor_faults=sfaults,
+        diagnosis=diag,
         trajectory_info=info,
         declared=declared,
         raw=data,
@@ -332,6 +362,25 @@ TOP_EXTRA_KEYS: tuple[str, ...] = ()
 
 def _isnum(x: Any) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(float(x))
+
+
+def _sensor_fault(src: str, i: int, fd: Any) -> SensorFault:
+    t = _Table(src, f"faults.sensor[{i}]", fd)
+    sensor = t.string("sensor", "encoder", SENSORS)
+    ftype = t.string("type", _REQUIRED, SENSOR_FAULT_TYPES)
+    onset = t.num("onset", _REQUIRED, 0.0, 1e4, "s")
+    duration = t.num("duration", math.inf, 0.0, 1e4, "s")
+    ch = t.num("channel", _REQUIRED, 1, 3)
+    if not float(ch).is_integer():
+        raise ConfigError(f"{t.where('channel')} must be 1, 2 or 3, got {ch!r}")
+    units = {"bias": "m", "drift": "m/s", "gain": "(dimensionless)", "noise_burst": "m"}
+    if ftype in units:
+        val = t.num("value", _REQUIRED, -1.0 if ftype != "noise_burst" else 0.0, 1.0, units[ftype])
+    else:
+        val = 0.0
+    label = t.string("label", f"{sensor} {ftype}")
+    t.finish()
+    return SensorFault(sensor, ftype, int(ch), onset, duration, val, label)
 
 
 def _actuator_fault(src: str, i: int, fd: Any) -> ActuatorFault:

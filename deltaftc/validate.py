@@ -24,7 +24,6 @@ import io
 import json
 import math
 import os
-import sys
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -43,6 +42,7 @@ V_MAX = 1.0  # m/s, largest slider speed norm sampled
 TAU_MAX = 100.0  # N, actuator force bound (the motors' ctrlrange)
 NOISE = 30.0  # N, random force added to gravity compensation on the stepped trajectory
 HOLD = 20  # control periods each random force is held
+KD = 15.0  # N s/m, velocity damping on the stepped trajectory
 LIMIT_MARGIN = 0.01  # m: reset to home when a slider comes this close to its range limit
 
 
@@ -91,30 +91,47 @@ class Samples:
 
 
 def workspace_box(robot: DeltaRobot) -> tuple[np.ndarray, np.ndarray]:
-    """An axis-aligned box that contains the whole reachable workspace (rejection-sampled)."""
+    """An axis-aligned box containing every reachable platform position.
+
+    Limb i can reach p only if p + r u_i lies within l of its rail segment C_i(q), q in
+    [q_min, q_max]; the box is the intersection of the three segments' bounding boxes grown by l.
+    """
     P = robot.params
-    sb, cb = math.sin(P.beta), math.cos(P.beta)
-    reach = max(abs(P.R - P.q_min * cb), abs(P.R - P.q_max * cb)) + P.r + P.l
-    lo = np.array([-reach, -reach, -P.q_max * sb - P.l])
-    hi = np.array([reach, reach, -P.q_min * sb + P.l])
+    lo, hi = np.full(3, -np.inf), np.full(3, np.inf)
+    for i in range(3):
+        ends = np.array([robot.A[i] + q * robot.rail[i] - P.r * robot.u[i] for q in (P.q_min, P.q_max)])
+        lo = np.maximum(lo, ends.min(axis=0) - P.l)
+        hi = np.minimum(hi, ends.max(axis=0) + P.l)
     return lo, hi
 
 
+def _reachable(robot: DeltaRobot, p: np.ndarray) -> np.ndarray:
+    """Vectorised pre-filter for (K, 3) points: IK exists and every slider is within its range."""
+    P = robot.params
+    d = p[:, None, :] + (P.r - P.R) * robot.u[None, :, :]  # s_i = d_i + q_i n_i
+    dn = np.einsum("kij,ij->ki", d, robot.n)
+    disc = dn * dn - np.einsum("kij,kij->ki", d, d) + P.l**2
+    with np.errstate(invalid="ignore"):
+        q = -dn - np.sqrt(np.where(disc >= 0, disc, np.nan))
+    return np.all((q >= P.q_min) & (q <= P.q_max), axis=1)
+
+
 def sample_workspace(robot: DeltaRobot, n: int, rng: np.random.Generator) -> Samples:
+    """n points uniformly distributed over the usable workspace (`DeltaRobot.in_workspace`)."""
     lo, hi = workspace_box(robot)
     pts: list[np.ndarray] = []
     tries = 0
     while len(pts) < n:
-        batch = rng.uniform(lo, hi, size=(max(256, 4 * n), 3))
-        for p in batch:
-            tries += 1
+        if tries > 1000 * n + 1_000_000:
+            src = robot.source or PARAMS_FILE
+            raise DeltaFTCError(f"{src}: only {len(pts)} of {tries} random points lie in the usable workspace")
+        batch = rng.uniform(lo, hi, size=(4096, 3))
+        tries += len(batch)
+        for p in batch[_reachable(robot, batch)]:
             if robot.in_workspace(p):
                 pts.append(p)
                 if len(pts) == n:
                     break
-        if tries > 200 * n + 100_000 and len(pts) < n:
-            src = robot.source or PARAMS_FILE
-            raise DeltaFTCError(f"{src}: only {len(pts)} of {tries} random points lie in the usable workspace")
     p = np.array(pts)
     q = np.array([robot.inverse_kinematics(x) for x in p])
     d = rng.normal(size=(n, 3))
@@ -157,7 +174,7 @@ def validate_plant(
     hold = 0.0
     for k in range(n):
         q = s.q[k]
-        plant.set_state(q, np.zeros(3), robot)
+        plant.set_state(q, None, robot)
         _, _, G = robot.dynamics(q, np.zeros(3))
         hold = max(hold, float(np.max(np.abs(plant.accel_for(G)))))
 
@@ -175,7 +192,12 @@ def validate_plant(
         "tilt_max_rad": max(traj["tilt_max_rad"], tilt_static),
         "mujoco_warnings": traj["warnings"],
         "samples": n,
-        "trajectory": {"duration_s": duration, "steps": traj["steps"], "resets": traj["resets"]},
+        "trajectory": {
+            "duration_s": duration,
+            "steps": traj["steps"],
+            "resets": traj["resets"],
+            "speed_max_m_s": traj["speed_max_m_s"],
+        },
         "timestep_s": float(plant.model.opt.timestep),
     }
     if variant == "ideal":
@@ -197,34 +219,41 @@ def _load(variant: str, model_dir: Path | None, robot: DeltaRobot) -> mujoco.MjM
 
 
 def _trajectory(robot: DeltaRobot, plant: Plant, seed: int, duration: float) -> dict:
-    """Step the plant under gravity compensation + held uniform noise; track FK error and health."""
+    """Step the plant from home under random bounded forces: gravity compensation, light velocity
+    damping (keeps ||qd|| around the 1 m/s of the dynamics samples) and uniform noise held for
+    HOLD periods.  Back to home when a slider nears its range limit or the pose leaves the
+    usable workspace.  Tracks |platform - FK(q)|, loop violation and tilt at every period."""
     rng = np.random.default_rng([seed, 1])
     P = robot.params
     zero = np.zeros(3)
     plant.set_state(robot.q0, zero, robot)
     steps = max(1, round(duration / plant.dt))
-    kin = viol = tilt = 0.0
+    kin = viol = tilt = speed = 0.0
     warnings = resets = 0
     noise = zero
-    for k in range(steps):
+    for k in range(steps + 1):
         q, qd = plant.q, plant.qd
+        try:
+            p_fk = robot.forward_kinematics(q)
+            kin = max(kin, float(np.linalg.norm(plant.platform_pos - p_fk)))
+        except WorkspaceError:
+            kin, p_fk = math.inf, None
+        h = plant.health()
+        viol = max(viol, h.constraint_violation_m)
+        tilt = max(tilt, h.tilt_rad)
+        speed = max(speed, float(np.linalg.norm(qd)))
+        if k == steps:
+            break
         near = np.any(q < P.q_min + LIMIT_MARGIN) or np.any(q > P.q_max - LIMIT_MARGIN)
-        if near or not robot.in_workspace(robot.forward_kinematics(q)):
-            warnings += plant.health().warnings  # set_state resets MuJoCo's warning counters
+        if near or p_fk is None or (k % 5 == 0 and not robot.in_workspace(p_fk)):
+            warnings += h.warnings  # set_state resets MuJoCo's warning counters
             plant.set_state(robot.q0, zero, robot)
             resets += 1
             q, qd = plant.q, plant.qd
         if k % HOLD == 0:
             noise = rng.uniform(-NOISE, NOISE, 3)
         _, _, G = robot.dynamics(q, qd)
-        plant.step(np.clip(G + noise, -TAU_MAX, TAU_MAX))
-        h = plant.health()
-        viol = max(viol, h.constraint_violation_m)
-        tilt = max(tilt, h.tilt_rad)
-        try:
-            kin = max(kin, float(np.linalg.norm(plant.platform_pos - robot.forward_kinematics(plant.q))))
-        except WorkspaceError:
-            kin = math.inf
+        plant.step(np.clip(G - KD * qd + noise, -TAU_MAX, TAU_MAX))
     warnings += plant.health().warnings
     return {
         "kinematics_max_error_m": kin,
@@ -233,6 +262,7 @@ def _trajectory(robot: DeltaRobot, plant: Plant, seed: int, duration: float) -> 
         "warnings": warnings,
         "steps": steps,
         "resets": resets,
+        "speed_max_m_s": speed,
     }
 
 
@@ -269,7 +299,10 @@ def plot(s: Samples, rel: dict[str, np.ndarray], results: dict) -> bytes:
                 fontsize=10,
             )
     cb = fig.colorbar(sc, ax=axes.ravel().tolist(), shrink=0.8)
-    cb.set_label("relative acceleration error  ||q̈_mj − q̈_model|| / max(||q̈_mj||, 1 m/s²)")
+    cb.set_label(
+        "relative acceleration error  "
+        r"$\|\ddot q_{mj} - \ddot q_{model}\| \,/\, \max(\|\ddot q_{mj}\|, 1\,\mathrm{m/s^2})$"
+    )
     fig.suptitle(f"MuJoCo plant vs analytical model, {len(s.p)} workspace samples, |τ| ≤ {TAU_MAX:g} N, ||q̇|| ≤ 1 m/s")
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)
@@ -385,13 +418,6 @@ def _run(
 def run(args: argparse.Namespace) -> int:
     plants = PLANTS if args.plant == "all" else (args.plant,)
     _check_out_dir(args.out)
-    if args.params is None:
-        stale = mjcf.stale_files()
-        if stale:
-            print(
-                f"warning: {len(stale)} generated model file(s) are stale (run tools/gen_model.py): {stale[0]}",
-                file=sys.stderr,
-            )
     results, rel, s = validate(plants, args.samples, args.seed, args.duration, args.params)
     png = plot(s, rel, results)
     doc = json.dumps(_clean(results), indent=2, allow_nan=False).encode() + b"\n"

@@ -53,7 +53,7 @@ def _seg_point_dist(P, Q, c):
     return np.linalg.norm(P + t[..., None] * d - c, axis=-1)
 
 
-def dense_visibility_circles(start, goal, discs, n=720):
+def dense_visibility_circles(start, goal, discs, n=360):
     """Shortest path on a visibility graph of points on polygons circumscribing the grown discs.
 
     Every chord between neighbouring points stays outside its disc, so the result is a feasible
@@ -151,9 +151,8 @@ def sat_reference(start, goal, obstacles, m):
     """Exact shortest path around the circumscribed polygons (vertex visibility graph, SAT test)."""
     polys = [circumscribed(o, m) for o in obstacles]
     nodes = [np.array(start, float), np.array(goal, float)]
-    for i, pg in enumerate(polys):
-        for v in pg:
-            nodes.append(v)
+    for pg in polys:
+        nodes.extend(pg)
     N = np.array(nodes)
     I, J = np.triu_indices(len(N), 1)
     blocked = np.zeros(len(I), bool)

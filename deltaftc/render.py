@@ -1,0 +1,1110 @@
+"""`deltaftc render`: offscreen MP4 videos of fault episodes (mujoco.Renderer + PyAV/H.264).
+
+    deltaftc render [SCENARIO] [--out DIR] [--controllers a,b] [--episodes DIR] [--size WxH]
+                    [--fps N] [--slowmo T0:T1:factor] [--camera NAME]
+
+Runs the scenario's episodes (or, with ``--episodes DIR``, loads the ``episodes/*.npz`` of an
+earlier ``deltaftc run``) and writes, in ``OUT/videos/``:
+
+    <controller>.mp4     one video per controller
+    side_by_side.mp4     all controllers tiled in one frame, synchronised in time
+
+Frames are taken at simulation-time instants t = k / fps (the nearest recorded control step;
+the MuJoCo state is restored from the recorded qpos with ``mj_forward``), so a video plays in
+real time; ``--slowmo T0:T1:F`` stretches the interval [T0, T1] F times.  The scene shows the
+desired path, the end-effector trail, obstacles (obstacle scenarios), a blob shadow under the
+platform and the faulty actuator(s): amber once the fault is active, red once it is detected.
+An overlay gives the time, controller, fault status and tracking error.
+
+Rendering is offscreen OpenGL: ``MUJOCO_GL=egl`` by default (set before mujoco's GL import;
+software Mesa/llvmpipe works), ``osmesa`` as fallback.  Cost on a CPU (llvmpipe) is dominated
+by fragment work: shadow mapping (2.5x slower), the floor reflection pass and multisampling
+are off by default, and the skybox is replaced by a gradient filled in with numpy
+(``measure_fps`` measures render + encode of real frames).
+"""
+
+from __future__ import annotations
+
+import os
+
+_USER_MUJOCO_GL = os.environ.get("MUJOCO_GL")  # None: our default (egl, osmesa fallback)
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import argparse  # noqa: E402
+import contextlib  # noqa: E402
+import ctypes.util  # noqa: E402
+import dataclasses  # noqa: E402
+import json  # noqa: E402
+import math  # noqa: E402
+import queue  # noqa: E402
+import sys  # noqa: E402
+import threading  # noqa: E402
+import time  # noqa: E402
+from collections.abc import Callable, Sequence  # noqa: E402
+from fractions import Fraction  # noqa: E402
+from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+from .episode import EpisodeResult  # noqa: E402
+from .errors import ConfigError, DeltaFTCError, GLUnavailableError  # noqa: E402
+
+# -- look ---------------------------------------------------------------------------------------
+COLOR_PATH = (0.95, 0.95, 0.95, 1.0)  # desired path p_d
+COLOR_TRAIL = (0.05, 0.85, 1.0, 1.0)  # end-effector trail p
+COLOR_FAULT = (1.0, 0.72, 0.0, 1.0)  # faulty actuator, fault active (amber)
+COLOR_DETECTED = (1.0, 0.08, 0.08, 1.0)  # faulty actuator, fault detected (red)
+COLOR_OBSTACLE = (0.85, 0.2, 0.25, 0.45)
+COLOR_SHADOW = (0.0, 0.0, 0.0, 0.35)  # blob under the platform when the floor is rendered per frame
+HIGHLIGHT_EMISSION = 0.6
+RAIL_TINT = 0.55  # the faulty slider's rail gets the highlight colour mixed with its own
+OBSTACLE_HALF_HEIGHT = 0.03  # m, obstacles drawn as prisms of this half-height around z0
+PATH_TOLERANCE = 2e-4  # m, chord error of the simplified path and trail polylines
+SHADOW_SIGMA = 0.05  # m, radius scale of the platform's blob shadow
+SHADOW_STRENGTH = 0.45
+TRAIL_WIDTH = 3.0  # px at 480 lines (scaled with the frame height)
+PATH_WIDTH = 2.5
+
+DEFAULT_SIZE = (640, 480)
+DEFAULT_FPS = 30
+DEFAULT_CAMERA = "auto"
+FREE_CAMERAS = ("auto", "closeup", "free")  # besides the model's cameras (iso, front, top)
+VIDEO_CRF = 23
+VIDEO_PRESET = "veryfast"  # x264: ~same speed as ultrafast here, files 3x smaller
+GL_BACKENDS = ("egl", "osmesa", "glfw")
+_GL_VALID = ("egl", "osmesa", "glfw", "glx")
+
+
+@dataclasses.dataclass(frozen=True)
+class RenderSettings:
+    """What the renderer draws and how; the defaults are the fast CPU (llvmpipe) settings."""
+
+    width: int = DEFAULT_SIZE[0]
+    height: int = DEFAULT_SIZE[1]
+    fps: int = DEFAULT_FPS
+    camera: str = DEFAULT_CAMERA
+    slowmo: tuple[float, float, float] | None = None
+    shadows: bool = False  # real shadow mapping: ~2.5x the render cost on llvmpipe
+    shadowsize: int = 1024
+    reflection: bool = False  # floor reflection: a second render pass
+    offsamples: int = 0  # multisampling
+    decorations: bool = True  # path, trail, obstacles, blob shadow, fault highlight, legend
+    overlay: bool = True  # text overlay
+    crf: int = VIDEO_CRF
+    preset: str = VIDEO_PRESET
+
+
+# =============================================================================================
+# OpenGL context
+# =============================================================================================
+_GL_OK: str | None = None  # backend that worked in this process
+
+
+def _gl_help(detail: str) -> str:
+    return (
+        f"no OpenGL context for offscreen rendering ({detail}). Set MUJOCO_GL to one of: "
+        "egl (headless EGL; Debian/Ubuntu packages libegl1 libegl-mesa0 libgl1-mesa-dri for software Mesa), "
+        "osmesa (software; package libosmesa6), glfw (needs a display)"
+    )
+
+
+def _gl_candidates() -> list[str]:
+    v = (os.environ.get("MUJOCO_GL") or "").strip().lower()
+    if v not in _GL_VALID:
+        raise GLUnavailableError(_gl_help(f"MUJOCO_GL={v!r} is not a valid choice"))
+    if _USER_MUJOCO_GL is None and v == "egl":
+        return ["egl", "osmesa"]  # our default: osmesa as fallback
+    return [v]
+
+
+def _context_class(name: str):
+    if name == "egl":
+        if ctypes.util.find_library("EGL") is None:
+            raise ImportError("libEGL not found")
+        from mujoco.egl import GLContext
+    elif name == "osmesa":
+        if ctypes.util.find_library("OSMesa") is None:
+            raise ImportError("libOSMesa not found")
+        from mujoco.osmesa import GLContext
+    else:
+        from mujoco.glfw import GLContext
+    return GLContext
+
+
+@contextlib.contextmanager
+def _gl_context_module(cls):
+    """mujoco.Renderer takes its GLContext class from mujoco's gl_context module, chosen when
+    mujoco was first imported (often before this module set MUJOCO_GL): swap in ours meanwhile."""
+    mod = getattr(sys.modules.get(mujoco.Renderer.__module__), "gl_context", None)
+    if mod is None:
+        yield
+        return
+    old = getattr(mod, "GLContext", None)
+    mod.GLContext = cls
+    try:
+        yield
+    finally:
+        mod.GLContext = old
+
+
+def make_renderer(model: mujoco.MjModel, width: int, height: int, max_geom: int = 4000) -> mujoco.Renderer:
+    """A mujoco.Renderer on the first working backend; GLUnavailableError (one clear line) if none."""
+    global _GL_OK
+    if not hasattr(mujoco, "Renderer"):
+        raise GLUnavailableError(_gl_help("this mujoco build has no Renderer"))
+    model.vis.global_.offwidth = max(int(model.vis.global_.offwidth), width)
+    model.vis.global_.offheight = max(int(model.vis.global_.offheight), height)
+    names = [_GL_OK] if _GL_OK else _gl_candidates()
+    errors = []
+    for name in names:
+        try:
+            cls = _context_class(name)
+            with _gl_context_module(cls):
+                r = mujoco.Renderer(model, height, width, max_geom=max_geom)
+        except Exception as exc:  # noqa: BLE001 - any failure here means: no usable context
+            msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            errors.append(f"MUJOCO_GL={name}: {msg}")
+            continue
+        _GL_OK = name
+        return r
+    raise GLUnavailableError(_gl_help("; ".join(errors)))
+
+
+def check_gl() -> str:
+    """Create (and free) a tiny context; returns the backend name or raises GLUnavailableError."""
+    from .plant import load_model
+
+    r = make_renderer(load_model("ideal"), 16, 16)
+    r.close()
+    return str(_GL_OK)
+
+
+# =============================================================================================
+# Text overlay: a glyph atlas (PIL + matplotlib's DejaVu Sans Mono, rasterised once per size)
+# composed with numpy, so the per-frame cost is a few small array copies
+# =============================================================================================
+EXTRA_GLYPHS = "\u25a0\u2014\u00d7"  # black square, em dash, multiplication sign
+
+
+class _Font:
+    def __init__(self, px: int, bold: bool = False):
+        from PIL import Image, ImageDraw, ImageFont
+
+        name = "DejaVuSansMono-Bold.ttf" if bold else "DejaVuSansMono.ttf"
+        try:
+            import matplotlib
+
+            font = ImageFont.truetype(str(Path(matplotlib.get_data_path()) / "fonts" / "ttf" / name), px)
+        except Exception:  # noqa: BLE001 - PIL's own font
+            font = ImageFont.load_default(px)
+        self.adv = max(1, int(round(font.getlength("M"))))
+        asc, desc = font.getmetrics()
+        self.h = asc + desc
+        self.glyphs: dict[str, np.ndarray] = {}
+        for c in [*map(chr, range(32, 127)), *EXTRA_GLYPHS]:
+            img = Image.new("L", (self.adv, self.h), 0)
+            ImageDraw.Draw(img).text((0, 0), c, font=font, fill=255)
+            self.glyphs[c] = np.asarray(img)
+        self._blank = self.glyphs[" "]
+
+    def mask(self, text: str) -> np.ndarray:
+        """Coverage (h, adv * len(text)) uint8 of a one-line ASCII string."""
+        g = self.glyphs
+        return np.hstack([g.get(c, self._blank) for c in text]) if text else self._blank[:, :0]
+
+
+class _Text:
+    """Text boxes blended into frames: translucent dark box, coloured lines."""
+
+    def __init__(self, height: int, scale: float = 1.0):
+        px = max(9, round(height / 30 * scale))
+        self.regular, self.bold = _Font(px), _Font(px, bold=True)
+        self.pad = max(2, px // 3)
+        self.gap = max(1, px // 6)
+
+    def draw(
+        self,
+        frame: np.ndarray,
+        lines: Sequence[tuple[str, tuple[int, int, int], bool]],
+        x: int,
+        y: int,
+        alpha: float = 0.6,
+    ) -> None:
+        """Lines (text, rgb, bold) in a box with its top-left corner at (x, y); negative x / y
+        count from the right / bottom edge."""
+        masks = [((self.bold if b else self.regular).mask(t), rgb) for t, rgb, b in lines]
+        lh = self.regular.h + self.gap
+        W = max(m.shape[1] for m, _ in masks) + 2 * self.pad
+        H = len(masks) * lh - self.gap + 2 * self.pad
+        fh, fw = frame.shape[:2]
+        x = fw - W + x + 1 if x < 0 else x
+        y = fh - H + y + 1 if y < 0 else y
+        x0, y0, x1, y1 = max(x, 0), max(y, 0), min(x + W, fw), min(y + H, fh)
+        if x1 <= x0 or y1 <= y0:
+            return
+        reg = frame[y0:y1, x0:x1].astype(np.float32)
+        reg *= 1.0 - alpha
+        reg += alpha * np.float32(15.0)
+        for i, (m, rgb) in enumerate(masks):
+            ty, tx = y + self.pad + i * lh - y0, x + self.pad - x0
+            sy0, sx0 = max(0, -ty), max(0, -tx)
+            sy1, sx1 = min(m.shape[0], reg.shape[0] - ty), min(m.shape[1], reg.shape[1] - tx)
+            if sy1 <= sy0 or sx1 <= sx0:
+                continue
+            a = m[sy0:sy1, sx0:sx1, None].astype(np.float32) * np.float32(1 / 255)
+            dst = reg[ty + sy0 : ty + sy1, tx + sx0 : tx + sx1]
+            dst += a * (np.asarray(rgb, np.float32) - dst)
+        frame[y0:y1, x0:x1] = reg.astype(np.uint8)
+
+
+def _rgb(c: Sequence[float]) -> tuple[int, int, int]:
+    return (int(255 * c[0]), int(255 * c[1]), int(255 * c[2]))
+
+
+# =============================================================================================
+# Timeline
+# =============================================================================================
+def frame_times(duration: float, fps: float, slowmo: tuple[float, float, float] | None = None) -> np.ndarray:
+    """Simulation time of each video frame: t = j / fps, with [T0, T1] stretched by the factor.
+
+    The video lasts duration (+ (T1 - T0)(factor - 1) with slow motion); round(that * fps) frames.
+    """
+    vid = duration
+    if slowmo is not None:
+        t0, t1, f = slowmo
+        vid = duration + (t1 - t0) * (f - 1.0)
+    n = max(1, int(round(vid * fps)))
+    tau = np.arange(n) / float(fps)
+    if slowmo is None:
+        return tau
+    t0, t1, f = slowmo
+    t_end = t0 + (t1 - t0) * f
+    return np.where(tau < t0, tau, np.where(tau < t_end, t0 + (tau - t0) / f, tau - (t1 - t0) * (f - 1.0)))
+
+
+def parse_slowmo(text: str) -> tuple[float, float, float]:
+    parts = text.split(":")
+    try:
+        t0, t1, f = (float(p) for p in parts)
+    except ValueError:
+        raise ConfigError(f"--slowmo: expected T0:T1:factor (e.g. 1.4:2.0:4), got {text!r}") from None
+    if not (0 <= t0 < t1 and math.isfinite(t1)):
+        raise ConfigError(f"--slowmo: need 0 <= T0 < T1, got T0={t0:g}, T1={t1:g}")
+    if not (0.01 <= f <= 100):
+        raise ConfigError(f"--slowmo: factor must be in [0.01, 100], got {f:g}")
+    return t0, t1, f
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(p) for p in text.lower().split("x"))
+    except ValueError:
+        raise ConfigError(f"--size: expected WxH in pixels (e.g. 640x480), got {text!r}") from None
+    if not (16 <= w <= 4096 and 16 <= h <= 4096) or w % 2 or h % 2:
+        raise ConfigError(f"--size: width and height must be even numbers in [16, 4096] (H.264 yuv420p), got {text!r}")
+    return w, h
+
+
+# =============================================================================================
+# Scene
+# =============================================================================================
+def _obstacle_shapes(sc: Any) -> tuple[list[Any], float | None]:
+    """(shapes, z0) of an obstacle scenario, else ([], None): ("circle", center, radius) and
+    ("polygon", vertices), from deltaftc.planning objects or their to_dict() form."""
+    info = getattr(sc, "trajectory_info", None) or {}
+    obs = info.get("obstacles") or []
+    z0 = info.get("z0")
+    if z0 is None and getattr(sc, "traj_points", None) is not None and len(sc.traj_points):
+        z0 = float(np.asarray(sc.traj_points)[0, 2])
+    out: list[Any] = []
+    for ob in obs:
+        d = ob if isinstance(ob, dict) else {k: getattr(ob, k, None) for k in ("center", "radius", "vertices")}
+        if d.get("radius") is not None and d.get("center") is not None:
+            out.append(("circle", np.asarray(d["center"], float)[:2], float(d["radius"])))
+        elif d.get("vertices") is not None:
+            out.append(("polygon", np.asarray(d["vertices"], float)[:, :2]))
+    return out, (float(z0) if z0 is not None else None)
+
+
+def simplify_polyline(p: np.ndarray, tol: float) -> np.ndarray:
+    """Indices of a Ramer-Douglas-Peucker simplification of the polyline p (n, 3): every point
+    between two kept neighbours lies within tol of their chord.  Always keeps 0 and n - 1."""
+    n = len(p)
+    if n <= 2:
+        return np.arange(n)
+    keep = np.zeros(n, bool)
+    keep[0] = keep[-1] = True
+    stack = [(0, n - 1)]
+    while stack:
+        i, j = stack.pop()
+        if j <= i + 1:
+            continue
+        a, b = p[i], p[j]
+        ab = b - a
+        L2 = float(ab @ ab)
+        q = p[i + 1 : j] - a
+        if L2 > 0:
+            s = np.clip(q @ ab / L2, 0.0, 1.0)
+            d2 = np.einsum("ij,ij->i", q - s[:, None] * ab, q - s[:, None] * ab)
+        else:
+            d2 = np.einsum("ij,ij->i", q, q)
+        m = int(np.argmax(d2))
+        if d2[m] > tol * tol:
+            km = i + 1 + m
+            keep[km] = True
+            stack += [(i, km), (km, j)]
+    return np.flatnonzero(keep)
+
+
+def _init_geom(g, type_, size, pos, mat, rgba) -> None:
+    mujoco.mjv_initGeom(
+        g,
+        type_,
+        np.asarray(size, float),
+        np.asarray(pos, float),
+        np.asarray(mat, float).ravel(),
+        np.asarray(rgba, np.float32),
+    )
+    g.category = mujoco.mjtCatBit.mjCAT_DECOR
+
+
+_EYE = np.eye(3).ravel()
+_Z3 = np.zeros(3)
+
+
+def _line(g, a, b, rgba, width: float) -> None:
+    mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_LINE, _Z3, _Z3, _EYE, rgba)
+    g.category = mujoco.mjtCatBit.mjCAT_DECOR
+    mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_LINE, width, a, b)
+
+
+def _rotz(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+class EpisodeView:
+    """Renders frames of one episode: a mujoco.Renderer (own GL context and scene) over a fresh
+    MjData set to the recorded qpos (mj_forward).
+
+    Cost on llvmpipe: the floor and the sky are static for a fixed camera, so (without real
+    shadows) they are rendered once into a background *plate*; each frame renders only the robot
+    and the decorations over a black clear colour, and the plate fills the black pixels (every
+    lit surface has ambient light, never exactly black).  Static user geoms (path, obstacles)
+    are laid out once in the scene slots after the model's geoms, which mjv_updateScene leaves
+    alone, and the trail grows incrementally (a prefix of one simplified polyline).
+    """
+
+    def __init__(
+        self,
+        result: EpisodeResult,
+        sc: Any = None,
+        settings: RenderSettings | None = None,
+        model: mujoco.MjModel | None = None,
+    ):
+        from .plant import load_model
+
+        if result.n == 0:
+            raise ConfigError(f"episode {result.controller!r} has no recorded steps")
+        self.r = r = result
+        self.s = s = settings or RenderSettings()
+        self.sc = sc
+        self.model = m = model if model is not None else load_model(r.plant)
+        m.vis.quality.shadowsize = int(s.shadowsize) if s.shadows else 64
+        m.vis.quality.offsamples = int(s.offsamples)
+        # an offscreen buffer of exactly the frame size: the model's 1920x1080 doubles the cost
+        m.vis.global_.offwidth, m.vis.global_.offheight = s.width, s.height
+        self.data = mujoco.MjData(m)
+        self.px = s.height / 480.0
+        tol = PATH_TOLERANCE
+        self.path_idx = simplify_polyline(r["p_d"], tol)
+        self.trail_idx = simplify_polyline(r["p"], tol)
+        shapes, self.z0 = _obstacle_shapes(sc)
+        self.shapes = shapes if self.z0 is not None else []
+        nstatic = len(self.path_idx) + 12 * sum(len(x[1]) if x[0] == "polygon" else 1 for x in self.shapes)
+        max_geom = m.ngeom + m.nsite + nstatic + len(self.trail_idx) + 64
+        self.renderer = make_renderer(m, s.width, s.height, max_geom=max_geom)
+        scn = self.renderer.scene
+        F = mujoco.mjtRndFlag
+        self.use_plate = not (s.shadows or s.reflection)
+        scn.flags[F.mjRND_SHADOW] = bool(s.shadows)
+        scn.flags[F.mjRND_REFLECTION] = bool(s.reflection)
+        scn.flags[F.mjRND_SKYBOX] = not self.use_plate
+        self.camera = self._camera(s.camera)
+        self.opt = mujoco.MjvOption()
+        if self.use_plate:
+            self.opt.geomgroup[0] = 0  # the floor is in the plate
+        self._geoms = scn.geoms
+        gid = lambda name: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name)  # noqa: E731
+        chans = [c for c in r.faulty_channels if 1 <= c <= 3]
+        self.hl_full = {gid(f"slider{c}") for c in chans} - {-1}
+        self.hl_tint = {gid(f"rail{c}") for c in chans} - {-1}
+        fl = gid("floor")
+        self.floor_z = float(m.geom_pos[fl][2]) if fl >= 0 else None
+        self.platform_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "platform")
+        self._set_state(0)
+        self.renderer.update_scene(self.data, camera=self.camera, scene_option=self.opt)
+        self.n_model = int(scn.ngeom)
+        self.static_end = self.n_model
+        if s.decorations:
+            self._layout_static()
+        self.trail_start = self.static_end
+        self.trail_done = 0
+        self._err = np.linalg.norm(r["p"] - r["p_d"], axis=1)
+        self.text = _Text(s.height) if s.overlay else None
+        self.legend_text = _Text(s.height, scale=0.8) if s.overlay and s.decorations else None
+        self.plate = self._render_plate() if self.use_plate else None
+
+    # -- setup ---------------------------------------------------------------------------------
+    def _camera(self, name: str):
+        m = self.model
+        if name in FREE_CAMERAS:
+            cam = mujoco.MjvCamera()
+            mujoco.mjv_defaultFreeCamera(m, cam)
+            z0 = float(self.r["p_d"][0][2])
+            if name == "auto":  # the whole robot and its working plane, from the front-right
+                cam.lookat[:] = (0.0, 0.0, 0.6 * z0)
+                cam.distance, cam.azimuth, cam.elevation = 0.95, 125.0, -28.0
+            elif name == "closeup":  # the working plane: path, trail and platform
+                c = np.nanmean(self.r["p_d"], axis=0)
+                cam.lookat[:] = (c[0], c[1], z0 + 0.02)
+                cam.distance, cam.azimuth, cam.elevation = 0.45, 125.0, -22.0
+            return cam
+        cid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, name)
+        if cid < 0:
+            raise ConfigError(f"--camera: unknown camera {name!r} (expected one of {camera_names(m)})")
+        return cid
+
+    def _set_state(self, k: int) -> None:
+        self.data.qpos[:] = self.r.qpos[k]
+        mujoco.mj_forward(self.model, self.data)
+
+    def _alloc(self) -> Any:
+        i = self.static_end
+        if i >= self.renderer.scene.maxgeom - 4:
+            return None
+        self.static_end += 1
+        return self._geoms[i]
+
+    def _layout_static(self) -> None:
+        """Desired path and obstacles, once, in the slots after the model's geoms."""
+        pd = self.r["p_d"]
+        w = PATH_WIDTH * self.px
+        rgba = np.asarray(COLOR_PATH, np.float32)
+        for a, b in zip(self.path_idx[:-1], self.path_idx[1:], strict=True):
+            g = self._alloc()
+            if g is None:
+                break
+            _line(g, pd[a], pd[b], rgba, w)
+        z0, h = self.z0, OBSTACLE_HALF_HEIGHT
+        edge_rgba = np.asarray((*COLOR_OBSTACLE[:3], 1.0), np.float32)
+        for sh in self.shapes:
+            if sh[0] == "circle":
+                c, rad = sh[1], sh[2]
+                g = self._alloc()
+                if g is None:
+                    return
+                _init_geom(g, mujoco.mjtGeom.mjGEOM_CYLINDER, (rad, h, 0), (c[0], c[1], z0), _EYE, COLOR_OBSTACLE)
+                ang = np.linspace(0, 2 * np.pi, 33)
+                ring = np.c_[c[0] + rad * np.cos(ang), c[1] + rad * np.sin(ang)]
+            else:
+                v = sh[1]
+                ring = np.vstack([v, v[:1]])
+                for a, b in zip(ring[:-1], ring[1:], strict=True):
+                    d = b - a
+                    L = float(np.hypot(d[0], d[1]))
+                    g = self._alloc()
+                    if g is None:
+                        return
+                    if L > 0:
+                        mid = (a + b) / 2
+                        _init_geom(
+                            g,
+                            mujoco.mjtGeom.mjGEOM_BOX,
+                            (L / 2, 0.001, h),
+                            (mid[0], mid[1], z0),
+                            _rotz(math.atan2(d[1], d[0])),
+                            COLOR_OBSTACLE,
+                        )
+            for zz in (z0 - h, z0 + h):  # outlines: the prism's top and bottom edges
+                for a, b in zip(ring[:-1], ring[1:], strict=True):
+                    g = self._alloc()
+                    if g is None:
+                        return
+                    _line(g, np.array([a[0], a[1], zz]), np.array([b[0], b[1], zz]), edge_rgba, 1.5 * self.px)
+
+    def _render_plate(self) -> np.ndarray:
+        """Floor and sky alone (no robot), once: the background of every frame."""
+        scn = self.renderer.scene
+        opt = mujoco.MjvOption()
+        for i in range(len(opt.geomgroup)):
+            opt.geomgroup[i] = 1 if i == 0 else 0
+        for i in range(len(opt.sitegroup)):
+            opt.sitegroup[i] = 0
+        self.renderer.update_scene(self.data, camera=self.camera, scene_option=opt)
+        scn.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = True
+        plate = self.renderer.render().copy()
+        scn.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = False
+        self._proj = self._projection()
+        h, w = plate.shape[:2]
+        self._mm = np.empty((h, w), np.uint8)
+        self._mb = np.empty((h, w), bool)
+        self._tmp = np.empty((h, w, 3), np.uint8)
+        self._floor_xy = self._floor_coordinates(h, w) if self.floor_z is not None else None
+        return plate
+
+    def _projection(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+        """Camera (pos, right, up, forward, focal length in px) of the last update_scene."""
+        cam = self.renderer.scene.camera[0]
+        pos = np.array(cam.pos, float)
+        fwd = np.array(cam.forward, float)
+        up = np.array(cam.up, float)
+        right = np.cross(fwd, up)
+        # MuJoCo's frustum: top/bottom at the near plane give the vertical field of view
+        f = (self.s.height / 2) * cam.frustum_near / (0.5 * (cam.frustum_top - cam.frustum_bottom))
+        return pos, right, up, fwd, float(f)
+
+    def project(self, P: np.ndarray) -> np.ndarray:
+        """Pixel coordinates (u right, v down) of world points P (n, 3), for the plate's camera."""
+        pos, right, up, fwd, f = self._proj
+        d = np.atleast_2d(P) - pos
+        z = d @ fwd
+        return np.c_[self.s.width / 2 + f * (d @ right) / z, self.s.height / 2 - f * (d @ up) / z]
+
+    def _floor_coordinates(self, h: int, w: int) -> np.ndarray:
+        pos, right, up, fwd, f = self._proj
+        u = (np.arange(w) + 0.5 - w / 2) / f
+        v = (np.arange(h) + 0.5 - h / 2) / f
+        dirs = fwd[None, None, :] + u[None, :, None] * right[None, None, :] - v[:, None, None] * up[None, None, :]
+        dz = dirs[..., 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = np.where(dz < -1e-9, (self.floor_z - pos[2]) / dz, np.inf)
+        xy = pos[None, None, :2] + t[..., None] * dirs[..., :2]
+        return np.where(np.isfinite(xy), xy, 1e9).astype(np.float32)
+
+    # -- per frame -----------------------------------------------------------------------------
+    def fault_state(self, t: float) -> str:
+        """'none' (no fault in the scenario), 'healthy', 'active' or 'detected' at time t."""
+        r = self.r
+        if r.fault_time is None or not r.faulty_channels:
+            return "none"
+        if t < r.fault_time - 1e-9:
+            return "healthy"
+        if r.t_detect is not None and t >= r.t_detect - 1e-9:
+            return "detected"
+        return "active"
+
+    def _trail(self, k: int) -> None:
+        """Segments of the simplified trail up to step k (a prefix kept from frame to frame),
+        then a head segment to step k, and (without a plate) a blob shadow; sets scene.ngeom."""
+        p = self.r["p"]
+        idx = self.trail_idx
+        scn = self.renderer.scene
+        nfix = int(np.searchsorted(idx, k, side="right")) - 1  # kept vertices <= k: idx[0..nfix]
+        nfix = max(0, min(nfix, scn.maxgeom - 3 - self.trail_start))
+        if nfix < self.trail_done:
+            self.trail_done = nfix
+        w = TRAIL_WIDTH * self.px
+        rgba = self._trail_rgba
+        for j in range(self.trail_done, nfix):
+            _line(self._geoms[self.trail_start + j], p[idx[j]], p[idx[j + 1]], rgba, w)
+        self.trail_done = nfix
+        n = self.trail_start + nfix
+        if idx[nfix] != k:
+            _line(self._geoms[n], p[idx[nfix]], p[k], rgba, w)
+            n += 1
+        if not self.use_plate and self.floor_z is not None:
+            c = self.data.xpos[self.platform_body]
+            _init_geom(
+                self._geoms[n],
+                mujoco.mjtGeom.mjGEOM_CYLINDER,
+                (SHADOW_SIGMA, 0.0005, 0),
+                (c[0], c[1], self.floor_z + 0.001),
+                _EYE,
+                COLOR_SHADOW,
+            )
+            n += 1
+        scn.ngeom = n
+
+    _trail_rgba = np.asarray(COLOR_TRAIL, np.float32)
+
+    def _highlight(self, state: str) -> None:
+        if state not in ("active", "detected") or not (self.hl_full or self.hl_tint):
+            return
+        col = np.asarray(COLOR_FAULT if state == "active" else COLOR_DETECTED, np.float32)
+        geom_t = mujoco.mjtObj.mjOBJ_GEOM
+        for i in range(self.n_model):
+            g = self._geoms[i]
+            if g.objtype != geom_t:
+                continue
+            if g.objid in self.hl_full:
+                g.rgba[:] = col
+                g.emission = HIGHLIGHT_EMISSION
+            elif g.objid in self.hl_tint:
+                g.rgba[:3] = RAIL_TINT * col[:3] + (1 - RAIL_TINT) * g.rgba[:3]
+                g.emission = 0.3
+
+    def step_index(self, t: float) -> int:
+        """Nearest recorded control step to time t (clamped to the record)."""
+        return int(min(max(round(t / self.r.dt), 0), self.r.n - 1))
+
+    def render(self, k: int, t: float | None = None) -> np.ndarray:
+        """The RGB frame (H, W, 3) uint8 of control step k, as it goes to the encoder.
+
+        t: the frame's time, when it is past the record (diverged episode: the last state is held)."""
+        s = self.s
+        k = int(min(max(k, 0), self.r.n - 1))
+        tk = float(self.r.t[k])
+        t = tk if t is None else max(float(t), tk)
+        self._set_state(k)
+        self.renderer.update_scene(self.data, camera=self.camera, scene_option=self.opt)
+        state = self.fault_state(tk)
+        if s.decorations:
+            self._highlight(state)
+            self._trail(k)
+        frame = self.renderer.render()
+        if self.plate is not None:
+            self._composite(frame)
+        if s.overlay:
+            self._overlay(frame, k, t, state)
+        return frame
+
+    def _composite(self, f: np.ndarray) -> None:
+        """frame += plate * (frame is black), with the platform's blob shadow on the plate."""
+        mm, mb, tmp = self._mm, self._mb, self._tmp
+        np.bitwise_or(f[..., 0], f[..., 1], out=mm)
+        np.bitwise_or(mm, f[..., 2], out=mm)
+        np.equal(mm, 0, out=mb)
+        np.multiply(self.plate, mb[..., None], out=tmp)
+        if self.s.decorations and self._floor_xy is not None:
+            self._blob(tmp)
+        np.add(f, tmp, out=f)
+
+    def _blob(self, img: np.ndarray) -> None:
+        c = self.data.xpos[self.platform_body]
+        R = 2.5 * SHADOW_SIGMA
+        ang = np.linspace(0, 2 * np.pi, 9)
+        ring = np.c_[c[0] + R * np.cos(ang), c[1] + R * np.sin(ang), np.full(9, self.floor_z)]
+        uv = self.project(ring)
+        h, w = img.shape[:2]
+        u0, v0 = np.floor(uv.min(axis=0)).astype(int)
+        u1, v1 = np.ceil(uv.max(axis=0)).astype(int) + 1
+        u0, v0, u1, v1 = max(u0, 0), max(v0, 0), min(u1, w), min(v1, h)
+        if u1 <= u0 or v1 <= v0:
+            return
+        xy = self._floor_xy[v0:v1, u0:u1]
+        d2 = (xy[..., 0] - c[0]) ** 2 + (xy[..., 1] - c[1]) ** 2
+        shade = 1.0 - SHADOW_STRENGTH * np.exp(-d2 / (SHADOW_SIGMA**2))
+        reg = img[v0:v1, u0:u1]
+        reg[:] = (reg * shade[..., None]).astype(np.uint8)
+
+    def status_line(self, t: float, state: str) -> tuple[str, tuple[int, int, int]]:
+        r = self.r
+        ch = ",".join(str(c) for c in r.faulty_channels)
+        noun = "slider" if len(r.faulty_channels) == 1 else "sliders"
+        if state == "none":
+            return "no fault", (200, 200, 200)
+        if state == "healthy":
+            if r.t_detect is not None and t >= r.t_detect:
+                return f"healthy - false alarm at {r.t_detect:.3f} s", (255, 200, 90)
+            return "healthy", (120, 230, 120)
+        if state == "active":
+            return f"FAULT ACTIVE ({noun} {ch}) since {r.fault_time:.3f} s", _rgb(COLOR_FAULT)
+        return f"fault DETECTED at {r.t_detect:.3f} s ({noun} {ch})", (255, 90, 80)
+
+    def _overlay(self, frame: np.ndarray, k: int, t: float, state: str) -> None:
+        r, s = self.r, self.s
+        head = r.controller
+        if r.status != "ok" and k == r.n - 1:
+            head += f"  DIVERGED at {float(r.t[-1]) + r.dt:.3f} s"
+        tline = f"t = {t:6.3f} s"
+        sm = s.slowmo
+        if sm is not None and sm[0] <= t < sm[1] and sm[2] != 1:
+            tline += f"   slow motion \u00d7{sm[2]:g}" if sm[2] > 1 else f"   fast \u00d7{1 / sm[2]:g}"
+        st, col = self.status_line(t, state)
+        lines = [
+            (head, (255, 255, 255), True),
+            (tline, (235, 235, 235), False),
+            (st, col, state in ("active", "detected")),
+            (f"tracking error {self._err[k] * 1e3:7.3f} mm", (235, 235, 235), False),
+        ]
+        m = max(3, int(6 * self.px))
+        self.text.draw(frame, lines, m, m)
+        if self.legend_text is not None:
+            self.legend_text.draw(frame, self._legend_lines(), m, -m, alpha=0.45)
+
+    def _legend_lines(self) -> list[tuple[str, tuple[int, int, int], bool]]:
+        lines = [
+            ("\u2014 desired path", _rgb(COLOR_PATH), False),
+            ("\u2014 end-effector trail", _rgb(COLOR_TRAIL), False),
+        ]
+        if self.hl_full:
+            lines += [
+                ("\u25a0 faulty actuator: fault active", _rgb(COLOR_FAULT), False),
+                ("\u25a0 faulty actuator: detected", _rgb(COLOR_DETECTED), False),
+            ]
+        if self.shapes:
+            lines.append(("\u25a0 obstacle", _rgb(COLOR_OBSTACLE), False))
+        return lines
+
+    def close(self) -> None:
+        self.renderer.close()
+
+
+def camera_names(model: mujoco.MjModel) -> list[str]:
+    return list(FREE_CAMERAS) + [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_CAMERA, i) for i in range(model.ncam)]
+
+
+# =============================================================================================
+# Encoding
+# =============================================================================================
+class VideoWriter:
+    """H.264 (libx264, yuv420p) MP4 writer over PyAV; frames are RGB uint8 (H, W, 3)."""
+
+    def __init__(self, path: Path, width: int, height: int, fps: int, crf: int = VIDEO_CRF, preset: str = VIDEO_PRESET):
+        import av
+
+        self.path = Path(path)
+        self.container = av.open(str(self.path), mode="w", format="mp4")
+        st = self.container.add_stream("libx264", rate=Fraction(int(fps), 1))
+        st.width, st.height, st.pix_fmt = int(width), int(height), "yuv420p"
+        self.time_base = st.time_base = Fraction(1, int(fps))
+        st.options = {"crf": str(int(crf)), "preset": preset}
+        self.stream = st
+        self.n = 0
+        self._av = av
+
+    def write(self, frame: np.ndarray) -> None:
+        vf = self._av.VideoFrame.from_ndarray(np.ascontiguousarray(frame), format="rgb24")
+        vf.pts = self.n
+        vf.time_base = self.time_base  # not stream.time_base: the mp4 muxer changes that to 1/15360
+        self.n += 1
+        for pkt in self.stream.encode(vf):
+            self.container.mux(pkt)
+
+    def close(self) -> None:
+        for pkt in self.stream.encode():
+            self.container.mux(pkt)
+        self.container.close()
+
+
+class _EncodeThread:
+    """Encodes in a worker thread (x264 and PyAV release the GIL) while the main thread renders;
+    a bounded queue keeps memory flat.  Errors resurface in put() / close()."""
+
+    def __init__(self, maxsize: int = 8):
+        self.q: queue.Queue = queue.Queue(maxsize=maxsize)
+        self.exc: BaseException | None = None
+        self.th = threading.Thread(target=self._work, name="deltaftc-encode", daemon=True)
+        self.th.start()
+
+    def _work(self) -> None:
+        while True:
+            item = self.q.get()
+            if item is None:
+                return
+            if self.exc is not None:
+                continue
+            w, frame = item
+            try:
+                w.write(frame)
+            except BaseException as exc:  # noqa: BLE001 - re-raised in the main thread
+                self.exc = exc
+
+    def put(self, writer: VideoWriter, frame: np.ndarray) -> None:
+        if self.exc is not None:
+            raise self.exc
+        self.q.put((writer, frame))
+
+    def close(self) -> None:
+        self.q.put(None)
+        self.th.join()
+        if self.exc is not None:
+            raise self.exc
+
+
+def _tile_layout(n: int) -> tuple[int, int]:
+    if n <= 3:
+        return 1, n
+    cols = math.ceil(math.sqrt(n))
+    return math.ceil(n / cols), cols
+
+
+# =============================================================================================
+# Public API
+# =============================================================================================
+def render_results(
+    results: dict[str, EpisodeResult],
+    sc: Any,
+    out_dir: Path,
+    robot: Any = None,
+    *,
+    settings: RenderSettings | None = None,
+    side_by_side: bool = True,
+    duration: float | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    threaded: bool = True,
+) -> Path:
+    """Write out_dir/<controller>.mp4 per result and out_dir/side_by_side.mp4; returns out_dir.
+
+    `sc` (a Scenario, or None) supplies obstacles and the duration; `robot` is accepted for the
+    runner's call signature.  All videos share one timeline (frame_times), so diverged episodes
+    hold their last frame.
+    """
+    s = settings or RenderSettings()
+    results = {k: v for k, v in results.items() if v.n > 0}
+    if not results:
+        raise ConfigError("render: no episode with recorded steps to render")
+    out_dir = Path(out_dir)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"{out_dir}: cannot create directory ({exc.strerror})") from None
+    if duration is None:
+        duration = float(getattr(sc, "duration", 0.0) or 0.0) or max(r.n * r.dt for r in results.values())
+    if s.slowmo is not None and s.slowmo[1] > duration + 1e-9:
+        raise ConfigError(f"--slowmo: T1={s.slowmo[1]:g} s is past the episode end ({duration:g} s)")
+    times = frame_times(duration, s.fps, s.slowmo)
+    views = {}
+    writers: list[VideoWriter] = []
+    enc = _EncodeThread() if threaded else None
+    try:
+        for name, r in results.items():
+            views[name] = EpisodeView(r, sc, s)
+        for name in results:
+            writers.append(VideoWriter(out_dir / f"{_safe(name)}.mp4", s.width, s.height, s.fps, s.crf, s.preset))
+        rows, cols = _tile_layout(len(results))
+        sbs = None
+        if side_by_side:
+            sbs = VideoWriter(out_dir / "side_by_side.mp4", cols * s.width, rows * s.height, s.fps, s.crf, s.preset)
+            writers.append(sbs)
+        for j, t in enumerate(times):
+            tiles = []
+            for (_name, v), w in zip(views.items(), writers, strict=False):
+                fr = v.render(v.step_index(t), t=t if t > v.r.t[-1] + v.r.dt else None)
+                tiles.append(fr)
+                enc.put(w, fr) if enc else w.write(fr)
+            if sbs is not None:
+                big = np.zeros((rows * s.height, cols * s.width, 3), np.uint8)
+                for i, fr in enumerate(tiles):
+                    rr, cc = divmod(i, cols)
+                    big[rr * s.height : (rr + 1) * s.height, cc * s.width : (cc + 1) * s.width] = fr
+                enc.put(sbs, big) if enc else sbs.write(big)
+            if progress is not None:
+                progress(j + 1, len(times))
+    finally:
+        if enc is not None:
+            enc.close()
+        for w in writers:
+            w.close()
+        for v in views.values():
+            v.close()
+    return out_dir
+
+
+def _safe(name: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_." else "_" for c in name)
+
+
+def render_frame(
+    result: EpisodeResult, k: int, sc: Any = None, settings: RenderSettings | None = None, **kw: Any
+) -> np.ndarray:
+    """The frame of step k exactly as it goes to the encoder (keyword overrides of RenderSettings,
+    e.g. width=320, height=240, decorations=False, overlay=False)."""
+    s = dataclasses.replace(settings or RenderSettings(), **kw)
+    v = EpisodeView(result, sc, s)
+    try:
+        return v.render(k)
+    finally:
+        v.close()
+
+
+def measure_fps(
+    width: int = 640, height: int = 480, n_frames: int = 60, settings: RenderSettings | None = None
+) -> float:
+    """Frames per second of render + overlay + H.264 encode for real frames of a short episode
+    of the default scenario (the episode itself is run first and not timed)."""
+    import tempfile
+
+    from .episode import run_episode
+    from .scenario import load_scenario
+
+    s = dataclasses.replace(settings or RenderSettings(), width=width, height=height)
+    sc = load_scenario()
+    dur = max(0.2, n_frames / s.fps)
+    sc1 = dataclasses.replace(sc, duration=min(sc.duration, dur) if dur <= sc.duration else dur)
+    r = run_episode(sc1, sc1.controllers[0])
+    times = frame_times(sc1.duration, s.fps)[:n_frames]
+    with tempfile.TemporaryDirectory() as tmp:
+        v = EpisodeView(r, sc1, s)
+        w = VideoWriter(Path(tmp) / "bench.mp4", width, height, s.fps, s.crf, s.preset)
+        enc = _EncodeThread()
+        try:
+            v.render(0)  # warm-up (context, shaders)
+            t0 = time.perf_counter()
+            for i in range(n_frames):
+                t = times[i % len(times)]
+                enc.put(w, v.render(v.step_index(t)))
+            enc.close()
+            w.close()
+            dt = time.perf_counter() - t0
+        finally:
+            v.close()
+    return n_frames / dt
+
+
+# =============================================================================================
+# CLI
+# =============================================================================================
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenario", nargs="?", default=None, help="scenario TOML (default: scenarios/paper.toml)")
+    p.add_argument(
+        "--out",
+        default=None,
+        help="output directory; videos go to OUT/videos (default: out/<scenario>, or the --episodes directory)",
+    )
+    p.add_argument("--controllers", default=None, help="comma-separated controller names (default: all)")
+    p.add_argument("--seed", type=int, default=None, help="noise seed (default: the scenario's)")
+    p.add_argument(
+        "--episodes",
+        default=None,
+        metavar="DIR",
+        help="render the saved episodes (DIR/episodes/*.npz of `deltaftc run`) instead of running them",
+    )
+    p.add_argument("--size", default=f"{DEFAULT_SIZE[0]}x{DEFAULT_SIZE[1]}", help="frame size WxH (default 640x480)")
+    p.add_argument(
+        "--fps", type=int, default=DEFAULT_FPS, help="frames per second of video = of simulated time (default 30)"
+    )
+    p.add_argument("--slowmo", default=None, metavar="T0:T1:F", help="play [T0, T1] s F times slower, e.g. 1.4:2.0:4")
+    p.add_argument(
+        "--camera", default=DEFAULT_CAMERA, help="auto (default), closeup, free, or a model camera: iso, front, top"
+    )
+    p.add_argument("--shadows", action="store_true", help="real shadow mapping (about 2.5x slower on a CPU)")
+    p.add_argument("--no-side-by-side", action="store_true", help="skip videos/side_by_side.mp4")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _load_episodes(d: Path, names: list[str] | None) -> tuple[dict[str, EpisodeResult], dict[str, Any]]:
+    ep = d / "episodes" if (d / "episodes").is_dir() else d
+    files = sorted(ep.glob("*.npz"))
+    if not files:
+        raise ConfigError(f"--episodes {d}: no episodes/*.npz found (write them with `deltaftc run --out {d}`)")
+    doc: dict[str, Any] = {}
+    for cand in (d / "metrics.json", ep.parent / "metrics.json"):
+        if cand.is_file():
+            with contextlib.suppress(OSError, ValueError):
+                doc = json.loads(cand.read_text())
+            break
+    loaded = {}
+    for f in files:
+        try:
+            r = EpisodeResult.load(f)
+        except Exception as exc:  # noqa: BLE001 - a corrupt or foreign file: name it
+            raise ConfigError(f"--episodes: cannot read {f} ({type(exc).__name__}: {exc})") from None
+        loaded[r.controller] = r
+    order = list(doc.get("controllers", {})) or list(loaded)
+    order += [n for n in loaded if n not in order]
+    if names:
+        missing = [n for n in names if n not in loaded]
+        if missing:
+            raise ConfigError(f"--controllers: no saved episode for {missing} in {ep} (have {sorted(loaded)})")
+        order = names
+    return {n: loaded[n] for n in order if n in loaded}, doc
+
+
+def run(args: argparse.Namespace) -> int:
+    from .robot import DeltaRobot
+    from .scenario import load_scenario
+
+    w, h = parse_size(args.size)
+    if not (1 <= args.fps <= 240):
+        raise ConfigError(f"--fps must be in [1, 240], got {args.fps}")
+    slowmo = parse_slowmo(args.slowmo) if args.slowmo else None
+    settings = RenderSettings(width=w, height=h, fps=args.fps, camera=args.camera, slowmo=slowmo, shadows=args.shadows)
+    names = [c.strip() for c in args.controllers.split(",") if c.strip()] if args.controllers else None
+    robot = DeltaRobot.default()
+    if args.episodes:
+        d = Path(args.episodes)
+        results, doc = _load_episodes(d, names)
+        sc = None
+        src = args.scenario or doc.get("source")
+        if src:
+            try:
+                sc = load_scenario(src, robot)
+            except DeltaFTCError as exc:
+                if args.scenario:
+                    raise
+                print(f"note: scenario {src} not loaded ({exc}); rendering without obstacles", file=sys.stderr)
+        out = Path(args.out) if args.out else d
+        plant = next(iter(results.values())).plant
+        duration = max(r.n * r.dt for r in results.values())
+        if sc is not None and sc.plant == plant:
+            duration = max(duration, sc.duration)
+    else:
+        from .runner import prepare, run_all
+
+        ns = argparse.Namespace(scenario=args.scenario, controllers=args.controllers, seed=args.seed)
+        sc, robot, ref = prepare(ns)
+        out = Path(args.out) if args.out else Path("out") / sc.name
+        duration = sc.duration
+        plant = sc.plant
+        results = None
+    _check_camera(plant, settings.camera)
+    backend = check_gl()  # fail before the (long) episodes run
+    if results is None:
+        results = run_all(sc, robot, ref, quiet=args.quiet)
+    vdir = out / "videos"
+    bar = None
+    if not args.quiet:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(frame_times(duration, settings.fps, slowmo)), unit="frame", desc="render", file=sys.stderr)
+    t0 = time.perf_counter()
+    try:
+        render_results(
+            results,
+            sc,
+            vdir,
+            robot=robot,
+            settings=settings,
+            side_by_side=not args.no_side_by_side,
+            duration=duration,
+            progress=(lambda j, n: bar.update(1)) if bar else None,
+        )
+    finally:
+        if bar is not None:
+            bar.close()
+    wall = time.perf_counter() - t0
+    nfr = len(frame_times(duration, settings.fps, slowmo))
+    files = [f"{_safe(n)}.mp4" for n in results] + ([] if args.no_side_by_side else ["side_by_side.mp4"])
+    print(
+        f"wrote {vdir}/: {', '.join(files)} ({nfr} frames each, {w}x{h} @ {settings.fps} fps, "
+        f"MUJOCO_GL={backend}, {wall:.1f} s)"
+    )
+    return 0
+
+
+def _check_camera(plant: str, camera: str) -> None:
+    from .plant import load_model
+
+    if camera in FREE_CAMERAS:
+        return
+    m = load_model(plant)
+    if mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, camera) < 0:
+        raise ConfigError(f"--camera: unknown camera {camera!r} (expected one of {camera_names(m)})")
+
+
+__all__ = [
+    "EpisodeView",
+    "GL_BACKENDS",
+    "RenderSettings",
+    "VideoWriter",
+    "check_gl",
+    "frame_times",
+    "make_renderer",
+    "measure_fps",
+    "render_frame",
+    "render_results",
+]

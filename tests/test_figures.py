@@ -1,0 +1,196 @@
+"""Figures and report of `deltaftc run` (deltaftc.figures, deltaftc.report).
+
+One short closed-loop run (paper scenario cut to 2 s, two controllers; the fault at 1.5 s and
+its detection stay inside) is shared by the module; every figure is checked for existence,
+declared pixel size and non-blankness, and the report's numbers against metrics.json.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import re
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+from matplotlib.image import imread
+
+from deltaftc import figures, report
+from deltaftc.robot import DeltaRobot
+from deltaftc.runner import metrics_doc, run_all, write_outputs
+from deltaftc.scenario import SCENARIO_DIR, load_scenario, parse_scenario
+from deltaftc.trajectory import Trajectory
+
+CONTROLLERS = ["ftc_hinf", "hinf"]
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return DeltaRobot.default()
+
+
+@pytest.fixture(scope="module")
+def run(robot, tmp_path_factory):
+    sc = dataclasses.replace(load_scenario(None, robot), duration=2.0).with_controllers(CONTROLLERS)
+    t = np.arange(int(round(sc.duration / sc.dt_control))) * sc.dt_control
+    ref = Trajectory(sc.traj_times, sc.traj_points).reference(robot, t)
+    results = run_all(sc, robot, ref, quiet=True)
+    doc = metrics_doc(sc, results)
+    out = tmp_path_factory.mktemp("run")
+    write_outputs(out, sc, results, doc)  # metrics.json as `deltaftc run` writes it
+    paths = figures.write_all(results, doc, sc, out, robot)
+    return {"sc": sc, "results": results, "doc": doc, "out": out, "paths": paths}
+
+
+def _check_png(path: Path) -> None:
+    assert path.is_file() and path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", path
+    img = imread(path)
+    w, h = figures.FIGSIZE_PX
+    assert img.shape[:2] == (h, w), f"{path.name}: {img.shape[1]}x{img.shape[0]} px, declared {w}x{h}"
+    rgb = img[..., :3]
+    assert float(rgb.std()) > 0.05, f"{path.name} looks blank (pixel std {rgb.std():.3f})"
+    ink = np.mean(np.any(rgb < 0.9, axis=-1))  # fraction of pixels that are not (near) white
+    assert ink > 0.02, f"{path.name}: only {ink:.1%} of the pixels are drawn"
+
+
+def test_every_figure_written_at_declared_size(run):
+    names = [p.name for p in run["paths"]]
+    assert names == [f"{stem}.png" for stem, _ in figures.FIGURES]
+    assert len(names) == 11
+    for p in run["paths"]:
+        assert p.parent == run["out"] / "figures"
+        _check_png(p)
+
+
+def test_report_numbers_equal_metrics_json(run):
+    md = (run["out"] / "report.md").read_text()
+    stored = json.loads((run["out"] / "metrics.json").read_text())["controllers"]
+    table = report.parse_metrics_table(md)
+    assert list(table) == CONTROLLERS
+    checked = 0
+    for name, metrics in stored.items():
+        row = table[name]
+        assert row["status"] == metrics["status"]
+        for key, want in metrics.items():
+            if key in ("status", "reason"):
+                continue
+            if key not in row:  # structured metrics (lists of dicts, long lists): their own section
+                assert not (want is None or isinstance(want, (int, float))), f"number {key} missing from the table"
+                assert f"### `{key}`" in md, key
+                continue
+            got = row[key]
+            if want is None:
+                assert got is None, (name, key, got)
+            elif isinstance(want, list):
+                assert got == pytest.approx(want, rel=report.REL_TOL), (name, key, got, want)
+            elif isinstance(want, (bool, int)):
+                assert got == want, (name, key, got, want)
+            else:
+                assert math.isclose(got, want, rel_tol=report.REL_TOL, abs_tol=0.0), (name, key, got, want)
+                checked += 1
+    assert checked >= 30
+    assert report.REL_TOL <= 1e-4  # at least 4 significant digits
+
+
+def test_report_embeds_every_figure_and_html_references_them(run):
+    out = run["out"]
+    md = (out / "report.md").read_text()
+    html = (out / "report.html").read_text()
+    assert html.startswith("<!DOCTYPE html>") and html.rstrip().endswith("</html>")
+    for p in run["paths"]:
+        rel = f"figures/{p.name}"
+        assert f"]({rel})" in md, rel
+        assert f'src="{rel}"' in html, rel
+        assert (out / rel).is_file()
+    # scenario parameters: the fault, the observer, the detection, each controller's gains
+    for text in ("20*q1**2 + 15*qd1 + 14*cos(q1)", "f_plus", "hold_time", "omega_u", "ramp_time"):
+        assert text in md, text
+    assert html.count("<table>") >= 5 and "<pre><code" in html
+    assert "<strong>" in html and "**" not in re.sub(r"<pre>.*?</pre>|<code>.*?</code>", "", html, flags=re.S)
+
+
+def test_controller_colours_fixed_and_distinct():
+    a = figures.controller_colors(["ftc_hinf", "hinf", "smc", "fl"])
+    b = figures.controller_colors(["fl", "mine", "ftc_hinf", "other"])
+    assert a["ftc_hinf"] == b["ftc_hinf"] and a["fl"] == b["fl"]
+    assert len(set(a.values())) == 4 and len(set(b.values())) == 4
+
+
+def test_diverged_episode_is_drawn_as_far_as_it_got(run, robot, tmp_path):
+    """A truncated record ending in non-finite samples (what a diverged episode leaves)."""
+    r = run["results"]["hinf"]
+    k = int(1.6 / r.dt)
+    series = {key: v[:k].copy() for key, v in r.series.items()}
+    series["tau_cmd"][-1] = np.inf
+    series["q"][-1] = np.nan
+    series["p"][-20:] *= 5.0  # blown up before the stop
+    bad = dataclasses.replace(
+        r, t=r.t[:k], series=series, qpos=r.qpos[:k], status="diverged", reason="t=1.600 s: synthetic"
+    )
+    results = {"ftc_hinf": run["results"]["ftc_hinf"], "hinf": bad}
+    doc = json.loads(json.dumps(run["doc"]))
+    doc["controllers"]["hinf"].update(status="diverged", reason=bad.reason)
+    only = ["fig03_actuator_motion", "fig07_paths", "fig08_forces", "fig09_criteria", "fig11_residuals"]
+    only.append("fig13_fault_transient")
+    paths = figures.write_all(results, doc, run["sc"], tmp_path, robot, only=only)
+    assert [p.stem for p in paths] == only
+    for p in paths:
+        _check_png(p)
+    md = (tmp_path / "report.md").read_text()
+    assert "hinf diverged" in md and "synthetic" in md
+
+
+def test_paths_figure_uses_the_planner_in_obstacles_mode(run, robot, tmp_path):
+    data = tomllib.loads((SCENARIO_DIR / "paper.toml").read_text())
+    data["trajectory"] = tomllib.loads((SCENARIO_DIR / "plan_example.toml").read_text())["trajectory"]
+    sc = parse_scenario(data, "obstacles-test", robot)
+    assert sc.trajectory_info["mode"] == "obstacles"
+    ctx = figures.make_context(run["results"], run["doc"], sc, robot)
+    fig = figures.fig07_paths(ctx)
+    labels = [t.get_text() for leg in fig.legends for t in leg.get_texts()]
+    assert "obstacle" in labels and any(lab.startswith("safety margin") for lab in labels), labels
+    assert all(n in labels for n in CONTROLLERS)
+    fig.savefig(tmp_path / "fig07.png", dpi=figures.DPI)
+    _check_png(tmp_path / "fig07.png")
+
+
+def test_markdown_converter_constructs():
+    md = "\n".join(
+        [
+            "# Title <x>",
+            "",
+            "A paragraph with `a|b` and **bold** & more.",
+            "",
+            "| k | v |",
+            "| :--- | ---: |",
+            "| `ITAE` | **1.5** |",
+            "| a \\| b | 2 |",
+            "",
+            "![cap](figures/f.png)",
+            "",
+            "- one",
+            "- two",
+            "",
+            "```toml",
+            "x = '<y>'",
+            "```",
+        ]
+    )
+    h = report.markdown_to_html(md)
+    assert "<h1>Title &lt;x&gt;</h1>" in h
+    assert "<p>A paragraph with <code>a|b</code> and <strong>bold</strong> &amp; more.</p>" in h
+    assert '<td class="r"><strong>1.5</strong></td>' in h and '<td class="l">a | b</td>' in h
+    assert '<img src="figures/f.png" alt="cap">' in h
+    assert "<li>one</li>" in h and "<li>two</li>" in h
+    assert '<pre><code class="language-toml">x = &#x27;&lt;y&gt;&#x27;</code></pre>' in h
+
+
+def test_number_format_round_trips():
+    for v in (0.0030499408085447304, 1.6337376749460843e-06, 2567.2413027943207, 0.029000000000000137, 12.0):
+        assert math.isclose(report.parse_number(report.fmt_number(v)), v, rel_tol=report.REL_TOL)
+    assert report.parse_number(report.fmt_number(None)) is None
+    assert report.parse_number(report.fmt_number([2, 3])) == [2, 3]
+    assert report.parse_number("**0.5**") == 0.5
