@@ -740,18 +740,16 @@ def _model(variant: str, params: dict[str, float]):
         from .robot import DeltaRobot
 
         probot = DeltaRobot(P)
-        if "tmpdir" not in _CACHE:
-            _CACHE["tmpdir"] = tempfile.TemporaryDirectory(prefix="deltaftc-campaign-")
-        d = Path(_CACHE["tmpdir"].name) / hashlib.sha1(key.encode()).hexdigest()[:12]
-        d.mkdir(exist_ok=True)
         # The platform's diaginertia (I/2, I/2, I) sits on the triangle-inequality boundary and the
         # 9-digit formatting can break it for perturbed masses: let MuJoCo balance it (a ~1e-9 change).
         xml = mjcf.build_robot_xml(probot, variant).replace(
             'meshdir="assets"', f'meshdir="{MODEL_DIR / "assets"}" balanceinertia="true"'
         )
-        (d / f"delta_{variant}.xml").write_text(xml)
-        (d / f"scene_{variant}.xml").write_text(mjcf.build_scene_xml(probot, variant))
-        model = load_model(variant, d)  # applies mjcf.INVWEIGHT_SCALE like the shipped plant
+        with tempfile.TemporaryDirectory(prefix="deltaftc-campaign-") as tmp:
+            d = Path(tmp)
+            (d / f"delta_{variant}.xml").write_text(xml)
+            (d / f"scene_{variant}.xml").write_text(mjcf.build_scene_xml(probot, variant))
+            model = load_model(variant, d)  # applies mjcf.INVWEIGHT_SCALE like the shipped plant
     models[key] = model
     return model
 
@@ -1721,6 +1719,13 @@ def run(args: argparse.Namespace) -> int:
         f"campaign {spec.name!r} ({spec.source}): {spec.episodes} episodes x "
         f"{len(spec.controllers)} controllers, {engine}"
     )
+    import threading
+
+    def _term(signum, frame):  # a job scheduler's SIGTERM: stop as cleanly as on Ctrl-C
+        raise KeyboardInterrupt
+
+    main_thread = threading.current_thread() is threading.main_thread()
+    prev = signal.signal(signal.SIGTERM, _term) if main_thread else None
     try:
         o = run_campaign(
             spec,
@@ -1740,6 +1745,9 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         raise
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGTERM, prev)
     if o.skipped:
         print(f"resumed: {o.skipped} episodes were already done, ran {o.ran}")
     if o.summary is not None:

@@ -132,7 +132,12 @@ class Diagnoser:
             self._event(t, "sensor", "encoder", int(i) + 1, "missing samples")
         for t_s, p in samples:
             self._camera_sample(t, t_s, p)
-        if self.camera_ok and self.camera.enabled and t - self._last_delivery > self.timeout + 1e-12 and t > self.timeout:
+        if (
+            self.camera_ok
+            and self.camera.enabled
+            and t - self._last_delivery > self.timeout + 1e-12
+            and t > self.timeout
+        ):
             self.camera_ok = False
             self._event(t, "sensor", "camera", None, "no samples")
         y = np.where(missing, self._last_valid, y_raw)

@@ -88,9 +88,12 @@ def compile_expr(text: str, where: str = "expression", variables: tuple[str, ...
                 a0 = args[0]
                 return lambda env: float(f(a0(env)))
             return lambda env: float(f(*(a(env) for a in args)))
-        what = {"Attribute": "attribute access", "Call": "method call", "Subscript": "indexing", "Lambda": "lambda"}.get(
-            type(node).__name__, type(node).__name__
-        )
+        what = {
+            "Attribute": "attribute access",
+            "Call": "method call",
+            "Subscript": "indexing",
+            "Lambda": "lambda",
+        }.get(type(node).__name__, type(node).__name__)
         raise ConfigError(
             f"{where}: unsupported syntax ({what}) in {text!r}: only numbers, variables, + - * / ** and functions"
         )

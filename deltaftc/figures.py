@@ -397,7 +397,10 @@ def fig07_paths(ctx: _Ctx) -> Figure:
         ax2 = axes[0, 1]
         win = (ctx.tf + TRANSIENT_WINDOW[0], ctx.tf + 0.5)
         if planned:  # the obstacles and margins again, under the zoomed paths
-            _try_plot_plan(ax2, ctx, info, np.zeros((0, 3)), [], with_path=False)
+            if _try_plot_plan(ax2, ctx, info, np.zeros((0, 3)), [], with_path=False):
+                for txt in ax2.texts:  # obstacle numbers outside the zoom must not count for the layout
+                    txt.set_clip_on(True)
+                    txt.set_in_layout(False)
         drawn = []
         if ref is not None:
             pd_ = _series(ref, "p_d", MM)
@@ -407,12 +410,12 @@ def fig07_paths(ctx: _Ctx) -> Figure:
         drawn += _plot_paths_xy(ax2, ctx, win)
         xy = np.concatenate(drawn) if drawn else np.zeros((0, 2))
         xy = xy[np.all(np.isfinite(xy), axis=1)]
-        if len(xy):
+        if len(xy):  # a square window around the zoomed paths
             lo, hi = xy.min(axis=0), xy.max(axis=0)
-            pad = 0.08 * float(max(hi - lo)) + 0.5
-            ax2.set_xlim(lo[0] - pad, hi[0] + pad)
-            ax2.set_ylim(lo[1] - pad, hi[1] + pad)
-        ax2.set_aspect("equal", adjustable="datalim")
+            c, half = (lo + hi) / 2, 0.55 * float(max(hi - lo)) + 0.5
+            ax2.set_xlim(c[0] - half, c[0] + half)
+            ax2.set_ylim(c[1] - half, c[1] + half)
+        ax2.set_aspect("equal", adjustable="box")
         ax2.set_xlabel("x (mm)")
         ax2.set_ylabel("y (mm)")
         ax2.set_title(f"zoom: t = {win[0]:.2f} .. {win[1]:.2f} s (fault transient)", fontsize=10)
@@ -422,8 +425,8 @@ def fig07_paths(ctx: _Ctx) -> Figure:
         label = ctx.label(n)
         if n in clear:
             c, j, _t = clear[n]
-            flag = ": COLLISION" if c < 0 else (": inside margin" if c < margin else "")
-            label += f" (min clearance {c * MM:.1f} mm, obstacle {j}{flag})"
+            flag = ", COLLISION" if c < 0 else (", inside margin" if c < margin else "")
+            label += f": clearance {c * MM:.1f} mm (obst. {j}{flag})"
         ctrl.append(Line2D([], [], color=ctx.colors[n], lw=1.4, label=label))
     closest = [(n, v) for n, v in clear.items() if v[0] < margin]
     for n, (_c, _j, tc) in closest:
@@ -472,7 +475,10 @@ def _try_plot_plan(
     leg = ax.get_legend()
     if leg is not None:
         for h, txt in zip(leg.legend_handles, leg.get_texts(), strict=False):
-            h.set_label(txt.get_text())
+            label = txt.get_text()
+            if len(label) > 32 and " (" in label:  # long planner labels: keep the head
+                label = label.split(" (")[0]
+            h.set_label(label)
             handles.append(h)
         leg.remove()
     return True

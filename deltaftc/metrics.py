@@ -114,7 +114,9 @@ def episode_metrics(r: EpisodeResult) -> dict[str, Any]:
     out["velocity_rmse"] = _rms(np.linalg.norm(r["qd_hat"] - r["qd"], axis=1))
     truth = r["fault"] + r["dist"]
     after = ~before if tf is not None else np.zeros_like(before)
-    out["fault_estimate_rmse"] = _rms(np.linalg.norm(r["fault_est"][after] - truth[after], axis=1)) if after.any() else None
+    out["fault_estimate_rmse"] = (
+        _rms(np.linalg.norm(r["fault_est"][after] - truth[after], axis=1)) if after.any() else None
+    )
     out.update(diagnosis_metrics(r))
     warm = before & (t >= 0.1)
     out["residual_peak_before_fault"] = float(np.abs(r["residual"][warm]).max()) if warm.any() else None

@@ -175,28 +175,33 @@ def is_ftc(name: str, ctrl_type: str | None = None) -> bool:
 
 
 def episode_events(r: EpisodeResult, ftc: bool, isolation_window: float = 0.1) -> list[Event]:
-    """The fault story of one episode, in time order."""
+    """The fault story of one episode, in time order: onset, detection (with the channels isolated
+    at that instant), later isolations, accommodation (FTC controllers), further alarms, divergence."""
     ev: list[Event] = []
     tf = r.fault_time
     if tf is not None:
         ch = ", ".join(str(c) for c in r.faulty_channels) or "-"
-        ev.append(Event(float(tf), "onset", f"{r.controller}: actuator fault onset (channels {ch})", "WARN"))
+        ev.append(Event(float(tf), "onset", f"actuator fault onset (faulty channels {ch})", "WARN"))
     if r.t_detect is not None:
         td = float(r.t_detect)
         first = [c for a, c in r.alarms if abs(a - td) < 1e-12]
         late = "" if tf is None else f", {1e3 * (td - tf):.0f} ms after onset"
         false = " (FALSE ALARM: before the fault)" if tf is not None and td < tf else ""
-        chs = ", ".join(str(c) for c in first) or "?"
-        ev.append(Event(td, "detection", f"{r.controller}: fault detected on channel {chs}{late}{false}", "WARN"))
         thr = np.asarray(r.threshold, float)
         res = np.abs(r["residual"])
         win = (r.t >= td - 1e-12) & (r.t <= td + isolation_window + 1e-12)
+        iso_now, iso_later = [], []
         for c in r.isolated_channels:
             idx = np.flatnonzero(win & (res[:, c - 1] > thr[c - 1]))
             ti = float(r.t[idx[0]]) if len(idx) else td
+            (iso_now if ti <= td + 1e-12 else iso_later).append((ti, c))
+        chs = ", ".join(str(c) for c in first) or "?"
+        iso = f"; isolated to channel {', '.join(str(c) for _, c in iso_now)}" if iso_now else ""
+        ev.append(Event(td, "detection", f"{r.controller}: fault detected on channel {chs}{late}{false}{iso}", "WARN"))
+        for ti, c in iso_later:
             ev.append(Event(ti, "isolation", f"{r.controller}: fault isolated to channel {c}", "WARN"))
         if ftc:
-            ev.append(Event(td, "accommodation", f"{r.controller}: accommodation on (fault estimate compensated)"))
+            ev.append(Event(td, "accommodation", f"{r.controller}: accommodation ON (fault estimate compensated)"))
         for a, c in r.alarms:
             if abs(a - td) > 1e-12:
                 ev.append(Event(float(a), "alarm", f"{r.controller}: alarm on channel {c}", "DEBUG"))
@@ -256,9 +261,13 @@ class _Writer:
         """A vertical line at time t from lo to hi (two rows at the same time)."""
         rr = self.rr
         self.rec.send_columns(
-            path, indexes=self.at([t, t]), columns=rr.Scalars.columns(scalars=np.array([[lo], [hi]], float))
+            path, indexes=self.at([t, t + 1e-9]), columns=rr.Scalars.columns(scalars=np.array([[lo], [hi]], float))
         )
-        self.rec.log(path, rr.SeriesLines(names=[name], colors=[color], widths=[1.5]), static=True)
+        self.rec.log(
+            path,
+            rr.SeriesLines(names=[name], colors=[color], widths=[1.5], aggregation_policy="Off"),
+            static=True,
+        )
 
 
 def _span(*arrays: np.ndarray, pad: float = 0.05) -> tuple[float, float]:
@@ -413,46 +422,52 @@ def _log_scene(w: _Writer, root: str, sc: Any, r: EpisodeResult, color: tuple, f
 
 def _log_series(w: _Writer, c: str, sc: Any, r: EpisodeResult, color: tuple, events: list[Event]) -> None:
     rr, rec = w.rr, w.rec
-    S, L = CHANNEL_COLORS, CHANNEL_LIGHT
+    S, L, grey = CHANNEL_COLORS, CHANNEL_LIGHT, [(110, 110, 110)] * 3
     t0 = float(r.t[0]) if len(r.t) else 0.0
     t1 = float(r.t[-1]) if len(r.t) else 0.0
     w.series(f"/{c}/joint/q", r["q"], _ch_names("q"), S, 2.0)
     w.series(f"/{c}/joint/q_d", r["q_d"], _ch_names("q_d"), L, 1.0)
     e_q = 1e3 * (r["q_d"] - r["q"])
-    w.series(f"/{c}/joint/error", e_q, [f"e_q{i + 1} [mm]" for i in range(3)], S)
+    w.series(f"/{c}/joint/error", e_q, _ch_names("e_q"), S)
     e_p = 1e3 * (r["p_d"] - r["p"])
-    w.series(f"/{c}/task/error", e_p, [f"e_{a} [mm]" for a in "xyz"], S)
-    w.series(f"/{c}/task/error_norm", np.linalg.norm(e_p, axis=1), [f"{c} |e_p| [mm]"], [color], 2.0)
-    w.series(f"/{c}/force/tau_cmd", r["tau_cmd"], _ch_names(f"{c} tau_cmd"), L, 1.0)
-    w.series(f"/{c}/force/tau_sat", r["tau_sat"], _ch_names(f"{c} tau_sat"), S, 1.5)
-    w.series(f"/{c}/force/tau_applied", r["tau_applied"], _ch_names(f"{c} tau_applied"), [(90, 90, 90)] * 3, 1.0)
+    w.series(f"/{c}/task/error", e_p, [f"e_{a}" for a in "xyz"], S)
+    w.series(f"/{c}/task/error_norm", np.linalg.norm(e_p, axis=1), [c], [color], 2.0)
+    w.series(f"/{c}/force/tau_cmd", r["tau_cmd"], _ch_names("cmd"), L, 3.0)
+    w.series(f"/{c}/force/tau_sat", r["tau_sat"], _ch_names("sat"), S, 1.0)
+    w.series(f"/{c}/force/tau_applied", r["tau_applied"], _ch_names("applied"), grey, 1.0)
     sat = float(getattr(sc, "saturation", 100.0))
-    w.constant(f"/{c}/force/limit", [sat, -sat], t0, t1, ["+saturation", "-saturation"], [(0, 0, 0), (0, 0, 0)])
+    w.constant(f"/{c}/force/limit", [sat, -sat], t0, t1, ["+sat", "-sat"], [(0, 0, 0), (0, 0, 0)])
     truth = r["fault"] + r["dist"]
-    w.series(f"/{c}/fault/true", truth, _ch_names("fault+dist "), L, 3.0)
-    w.series(f"/{c}/fault/estimate", r["fault_est"], _ch_names("estimate M z_hat "), S, 1.5)
-    w.series(f"/{c}/residual/value", r["residual"], _ch_names("residual "), S, 1.5)
-    thr = list(np.asarray(r.threshold, float))
-    w.constant(
-        f"/{c}/residual/threshold",
-        thr + [-x for x in thr],
-        t0,
-        t1,
-        _ch_names("+threshold ") + _ch_names("-threshold "),
-        L + L,
-    )
-    w.series(f"/{c}/velocity/true", r["qd"], _ch_names("qd "), L, 3.0)
-    w.series(f"/{c}/velocity/estimate", r["qd_hat"], _ch_names("qd_hat "), S, 1.5)
+    w.series(f"/{c}/fault/true", truth, _ch_names("true"), L, 3.0)
+    w.series(f"/{c}/fault/estimate", r["fault_est"], _ch_names("est"), S, 1.0)
+    w.series(f"/{c}/residual/value", r["residual"], _ch_names("r"), S, 1.5)
+    thr = [float(x) for x in r.threshold]
+    if len(set(thr)) == 1:
+        w.constant(f"/{c}/residual/threshold", [thr[0], -thr[0]], t0, t1, ["+thr", "-thr"], [(0, 0, 0)] * 2)
+    else:
+        w.constant(
+            f"/{c}/residual/threshold", thr + [-x for x in thr], t0, t1, _ch_names("+thr") + _ch_names("-thr"), L + L
+        )
+    w.series(f"/{c}/velocity/true", r["qd"], _ch_names("true"), L, 3.0)
+    w.series(f"/{c}/velocity/estimate", r["qd_hat"], _ch_names("est"), S, 1.0)
 
-    # events: text log, state lanes, vertical markers in the plots
-    if events:
+    # events: text log (the onset is logged once, at /events), state lanes, vertical markers in the plots
+    own = [e for e in events if e.kind != "onset"]
+    if own:
         rec.send_columns(
             f"/{c}/events",
-            indexes=w.at([e.t for e in events]),
-            columns=rr.TextLog.columns(text=[e.text for e in events], level=[e.level for e in events]),
+            indexes=w.at([e.t for e in own]),
+            columns=rr.TextLog.columns(text=[e.text for e in own], level=[e.level for e in own]),
         )
     states = state_changes(r, ftc=any(e.kind == "accommodation" for e in events))
-    rec.send_columns(f"/{c}/status", indexes=w.at([s[0] for s in states]), columns=rr.StateChange.columns(state=[s for _, s in states]))
+    rec.send_columns(
+        f"/{c}/status", indexes=w.at([s[0] for s in states]), columns=rr.StateChange.columns(state=[s for _, s in states])
+    )
+    rec.log(
+        f"/{c}/status",
+        rr.StateConfiguration(values=list(STATE_COLORS), colors=list(STATE_COLORS.values())),
+        static=True,
+    )
     spans = {
         "task": _span(np.linalg.norm(e_p, axis=1), np.zeros(1)),
         "fault": _span(truth, r["fault_est"]),
@@ -462,7 +477,7 @@ def _log_series(w: _Writer, c: str, sc: Any, r: EpisodeResult, color: tuple, eve
     for e in events:
         if e.kind not in ("onset", "detection"):
             continue
-        name = "fault onset" if e.kind == "onset" else f"{c} detection"
+        name = "fault onset" if e.kind == "onset" else "detection"
         for plot, (lo, hi) in spans.items():
             w.marker(f"/{c}/markers/{plot}/{e.kind}", e.t, lo, hi, name, EVENT_COLORS[e.kind])
 
@@ -515,8 +530,11 @@ def _summary_markdown(sc: Any, results: Mapping[str, EpisodeResult]) -> str:
 # blueprint
 # ==========================================================================================
 def build_blueprint(names: list[str], offsets: dict[str, np.ndarray], ftc_names: list[str], video_names: list[str]) -> Any:
-    import rerun as rr
+    """The layout a reviewer gets: an overview tab (3D, fault-state lanes, events, the task error of
+    every controller, the first FTC controller's fault estimate, residuals and forces), a tab per
+    controller with all its plots, the videos (when attached) and the scenario summary."""
     import rerun.blueprint as rrb
+    import rerun.blueprint.components as rrbc
 
     focus = (ftc_names or names)[0] if names else ""
     trail_range = rrb.VisibleTimeRanges(
@@ -526,90 +544,86 @@ def build_blueprint(names: list[str], offsets: dict[str, np.ndarray], ftc_names:
     width = max(xs) - min(xs) + 0.8
     eye = rrb.EyeControls3D(
         kind=rrb.Eye3DKind.Orbital,
-        position=(0.0, -0.55 - 1.05 * width, 0.35),
-        look_target=(0.0, 0.0, -0.3),
+        position=(0.25 * width, -0.45 - 0.95 * width, 0.30),
+        look_target=(0.0, 0.0, -0.28),
         eye_up=(0.0, 0.0, 1.0),
     )
     view3d = rrb.Spatial3DView(
-        name="Robots (one per controller, left to right: " + ", ".join(names) + ")",
+        name="Robots, left to right: " + ", ".join(names) + " (trail: platform path so far; black: desired)",
         origin="/",
         contents=[f"/{n}/world/**" for n in names],
         overrides={f"/{n}/world/trail": trail_range for n in names},
         eye_controls=eye,
         line_grid=rrb.LineGrid3D(visible=False),
     )
-    lanes = rrb.StateTimelineView(name="Fault state", origin="/", contents=[f"/{n}/status" for n in names])
-    log = rrb.TextLogView(name="Events", origin="/", contents=[f"/{n}/events" for n in names])
+    lanes = rrb.StateTimelineView(name="Fault state per controller", origin="/", contents=[f"/{n}/status" for n in names])
+    log = rrb.TextLogView(
+        name="Events (DEBUG: later alarms)",
+        origin="/",
+        contents=["/events"] + [f"/{n}/events" for n in names],
+        columns=rrb.TextLogColumns(
+            timeline_columns=[rrbc.TimelineColumn(TIMELINE)],
+            text_log_columns=[rrbc.TextLogColumn("LogLevel"), rrbc.TextLogColumn("Body")],
+        ),
+        rows=rrb.TextLogRows(filter_by_log_level=["INFO", "WARN", "ERROR"]),
+    )
 
     def markers(plot: str, who: list[str]) -> list[str]:
         return [f"/{n}/markers/{plot}/**" for n in who]
 
-    err_all = rrb.TimeSeriesView(
-        name="Task-space error |p_d - p| [mm], all controllers",
-        origin="/",
-        contents=[f"/{n}/task/error_norm" for n in names] + markers("task", [focus]),
-    )
-    views_fault = []
+    def plot(name: str, contents: list[str], corner: str = "LeftTop", legend: bool = True) -> Any:
+        return rrb.TimeSeriesView(
+            name=name, origin="/", contents=contents, plot_legend=rrb.PlotLegend(corner=corner, visible=legend)
+        )
+
+    channels = "channel 1 red, 2 blue, 3 green"
+    plots = [
+        plot(
+            "Task-space error |p_d - p| [mm], all controllers",
+            [f"/{n}/task/error_norm" for n in names] + markers("task", [focus] if focus else []),
+        )
+    ]
     if focus:
-        views_fault = [
-            rrb.TimeSeriesView(
-                name=f"{focus}: true fault+disturbance (light) vs estimate M z_hat [N]",
-                origin="/",
-                contents=[f"/{focus}/fault/**"] + markers("fault", [focus]),
+        plots += [
+            plot(
+                f"{focus}: fault + disturbance, true (light) vs observer estimate M z_hat [N]; {channels}",
+                [f"/{focus}/fault/**"] + markers("fault", [focus]),
             ),
-            rrb.TimeSeriesView(
-                name=f"{focus}: residual vs threshold [N]",
-                origin="/",
-                contents=[f"/{focus}/residual/**"] + markers("residual", [focus]),
-            ),
-            rrb.TimeSeriesView(
-                name=f"{focus}: motor force, commanded (light) / saturated / applied (grey) [N]",
-                origin="/",
-                contents=[f"/{focus}/force/tau_cmd", f"/{focus}/force/tau_sat", f"/{focus}/force/tau_applied"]
-                + markers("force", [focus]),
+            plot(f"{focus}: residual vs +-threshold [N]; {channels}", [f"/{focus}/residual/**"] + markers("residual", [focus])),
+            plot(
+                f"{focus}: motor force, commanded (light) vs applied = sat + fault + dist [N]",
+                [f"/{focus}/force/tau_cmd", f"/{focus}/force/tau_applied"] + markers("force", [focus]),
+                corner="LeftBottom",
             ),
         ]
     overview = rrb.Horizontal(
-        rrb.Vertical(view3d, lanes, log, row_shares=[0.58, 0.14, 0.28]),
-        rrb.Vertical(err_all, *views_fault),
-        column_shares=[0.48, 0.52],
+        rrb.Vertical(view3d, lanes, log, row_shares=[0.56, 0.17, 0.27]),
+        rrb.Grid(*plots, grid_columns=2),
+        column_shares=[0.42, 0.58],
         name="Overview",
     )
     tabs = [overview]
     for n in names:
         tabs.append(
             rrb.Grid(
-                rrb.TimeSeriesView(name=f"{n}: q (dark) vs q_d (light) [m]", origin=f"/{n}/joint", contents=["$origin/q", "$origin/q_d"]),
-                rrb.TimeSeriesView(name=f"{n}: joint error q_d - q [mm]", origin="/", contents=[f"/{n}/joint/error"]),
-                rrb.TimeSeriesView(
-                    name=f"{n}: task error p_d - p [mm]", origin="/", contents=[f"/{n}/task/error"] + markers("task", [n])
+                plot(f"{n}: q (dark) vs q_d (light) [m]", [f"/{n}/joint/q", f"/{n}/joint/q_d"]),
+                plot(f"{n}: joint error q_d - q [mm]", [f"/{n}/joint/error"] + markers("task", [n])),
+                plot(f"{n}: task error p_d - p [mm]", [f"/{n}/task/error"] + markers("task", [n])),
+                plot(
+                    f"{n}: force commanded (light), saturated, applied (grey), +-saturation [N]",
+                    [f"/{n}/force/**"] + markers("force", [n]),
                 ),
-                rrb.TimeSeriesView(
-                    name=f"{n}: force cmd / sat / applied, +-saturation [N]",
-                    origin="/",
-                    contents=[f"/{n}/force/**"] + markers("force", [n]),
-                ),
-                rrb.TimeSeriesView(
-                    name=f"{n}: fault+dist (light) vs estimate [N]",
-                    origin="/",
-                    contents=[f"/{n}/fault/**"] + markers("fault", [n]),
-                ),
-                rrb.TimeSeriesView(
-                    name=f"{n}: residual vs threshold [N]",
-                    origin="/",
-                    contents=[f"/{n}/residual/**"] + markers("residual", [n]),
-                ),
-                rrb.TimeSeriesView(name=f"{n}: velocity, true (light) vs observer [m/s]", origin="/", contents=[f"/{n}/velocity/**"]),
+                plot(f"{n}: fault + dist, true (light) vs estimate [N]", [f"/{n}/fault/**"] + markers("fault", [n])),
+                plot(f"{n}: residual vs threshold [N]", [f"/{n}/residual/**"] + markers("residual", [n])),
+                plot(f"{n}: slider velocity, true (light) vs observer [m/s]", [f"/{n}/velocity/**"]),
+                rrb.StateTimelineView(name=f"{n}: fault state", origin="/", contents=[f"/{n}/status"]),
                 grid_columns=2,
                 name=n,
             )
         )
     if video_names:
-        tabs.append(
-            rrb.Grid(*[rrb.Spatial2DView(name=f"{n} video", origin=f"/{n}/video") for n in video_names], name="Videos")
-        )
+        tabs.append(rrb.Grid(*[rrb.Spatial2DView(name=f"{n} video", origin=f"/{n}/video") for n in video_names], name="Videos"))
     tabs.append(rrb.TextDocumentView(name="Summary", origin="/scenario"))
-    del rr
     return rrb.Blueprint(
         rrb.Tabs(*tabs, active_tab=0),
         rrb.TimePanel(timeline=TIMELINE, state="collapsed"),
@@ -651,6 +665,18 @@ def write_recording(
         rec.send_recording_name(f"{getattr(sc, 'name', 'episode')}: " + ", ".join(names))
         rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         rec.log("/scenario", rr.TextDocument(_summary_markdown(sc, results), media_type=rr.MediaType.MARKDOWN), static=True)
+        tf = getattr(sc, "fault_time", None)
+        if tf is None:
+            tf = next((r.fault_time for r in results.values() if r.fault_time is not None), None)
+        if tf is not None:
+            chs = sorted({c for r in results.values() for c in r.faulty_channels})
+            rec.send_columns(
+                "/events",
+                indexes=[rr.TimeColumn(TIMELINE, duration=[float(tf)])],
+                columns=rr.TextLog.columns(
+                    text=[f"FAULT ONSET: actuator fault on channels {', '.join(map(str, chs)) or '-'}"], level=["WARN"]
+                ),
+            )
         with_video = []
         for i, n in enumerate(names):
             r = results[n]

@@ -470,7 +470,7 @@ class EpisodeView:
             elif name == "closeup":  # the working plane: path, trail and platform
                 c = np.nanmean(self.r["p_d"], axis=0)
                 cam.lookat[:] = (c[0], c[1], z0 + 0.02)
-                cam.distance, cam.azimuth, cam.elevation = 0.45, 125.0, -22.0
+                cam.distance, cam.azimuth, cam.elevation = 0.5, 125.0, -35.0
             return cam
         cid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, name)
         if cid < 0:
@@ -549,9 +549,8 @@ class EpisodeView:
         scn.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = False
         self._proj = self._projection()
         h, w = plate.shape[:2]
-        self._mm = np.empty((h, w), np.uint8)
+        self._u32 = np.empty(h * w, np.uint32)
         self._mb = np.empty((h, w), bool)
-        self._tmp = np.empty((h, w, 3), np.uint8)
         self._floor_xy = self._floor_coordinates(h, w) if self.floor_z is not None else None
         return plate
 
@@ -664,31 +663,35 @@ class EpisodeView:
         if s.decorations:
             self._highlight(state)
             self._trail(k)
-        frame = self.renderer.render()
+        h, w = s.height, s.width
+        buf = np.empty(h * w * 3 + 1, np.uint8)  # one spare byte: see _composite
+        frame = self.renderer.render(out=buf[:-1].reshape(h, w, 3))
         if self.plate is not None:
-            self._composite(frame)
+            self._composite(buf, frame)
         if s.overlay:
             self._overlay(frame, k, t, state)
         return frame
 
-    def _composite(self, f: np.ndarray) -> None:
-        """frame += plate * (frame is black), with the platform's blob shadow on the plate."""
-        mm, mb, tmp = self._mm, self._mb, self._tmp
-        np.bitwise_or(f[..., 0], f[..., 1], out=mm)
-        np.bitwise_or(mm, f[..., 2], out=mm)
-        np.equal(mm, 0, out=mb)
-        np.multiply(self.plate, mb[..., None], out=tmp)
+    def _composite(self, buf: np.ndarray, f: np.ndarray) -> None:
+        """Fill the black (background) pixels of frame f from the plate, with the platform's blob
+        shadow.  The black test reads each pixel as an unaligned little-endian uint32 (stride 3
+        bytes, hence the spare byte at the end of buf) masked to its 3 bytes."""
+        h, w = f.shape[:2]
+        u = np.ndarray((h * w,), "<u4", buffer=buf, strides=(3,))
+        np.bitwise_and(u, 0xFFFFFF, out=self._u32)
+        np.equal(self._u32, 0, out=self._mb.reshape(-1))
+        mask3 = np.repeat(self._mb, 3, axis=1).reshape(h, w, 3)
+        np.copyto(f, self.plate, where=mask3)
         if self.s.decorations and self._floor_xy is not None:
-            self._blob(tmp)
-        np.add(f, tmp, out=f)
+            self._blob(f, mask3)
 
-    def _blob(self, img: np.ndarray) -> None:
+    def _blob(self, f: np.ndarray, mask3: np.ndarray) -> None:
         c = self.data.xpos[self.platform_body]
         R = 2.5 * SHADOW_SIGMA
         ang = np.linspace(0, 2 * np.pi, 9)
         ring = np.c_[c[0] + R * np.cos(ang), c[1] + R * np.sin(ang), np.full(9, self.floor_z)]
         uv = self.project(ring)
-        h, w = img.shape[:2]
+        h, w = f.shape[:2]
         u0, v0 = np.floor(uv.min(axis=0)).astype(int)
         u1, v1 = np.ceil(uv.max(axis=0)).astype(int) + 1
         u0, v0, u1, v1 = max(u0, 0), max(v0, 0), min(u1, w), min(v1, h)
@@ -697,8 +700,8 @@ class EpisodeView:
         xy = self._floor_xy[v0:v1, u0:u1]
         d2 = (xy[..., 0] - c[0]) ** 2 + (xy[..., 1] - c[1]) ** 2
         shade = 1.0 - SHADOW_STRENGTH * np.exp(-d2 / (SHADOW_SIGMA**2))
-        reg = img[v0:v1, u0:u1]
-        reg[:] = (reg * shade[..., None]).astype(np.uint8)
+        reg = f[v0:v1, u0:u1]
+        np.copyto(reg, (self.plate[v0:v1, u0:u1] * shade[..., None]).astype(np.uint8), where=mask3[v0:v1, u0:u1])
 
     def status_line(self, t: float, state: str) -> tuple[str, tuple[int, int, int]]:
         r = self.r

@@ -419,6 +419,7 @@ def build_markdown(
         L += [f"- `{n}`: {r}"]
     if reasons:
         L.append("")
+    L += _clearance_section(sc, results)
     struct = structured_metrics(doc)
     if struct:
         L += ["## Diagnosis and other structured metrics", ""] + struct
@@ -439,6 +440,31 @@ def build_markdown(
         except OSError:
             pass
     return "\n".join(L).rstrip() + "\n"
+
+
+def _clearance_section(sc: Any, results: dict[str, Any] | None) -> list[str]:
+    """Obstacles mode: how close each end-effector path came to an obstacle (figure 7's numbers)."""
+    if not results:
+        return []
+    from .figures import min_clearance
+
+    clear = min_clearance(results, sc)
+    if not clear:
+        return []
+    margin = float((getattr(sc, "trajectory_info", {}) or {}).get("margin", 0.0) or 0.0)
+    rows = []
+    for n, (c, j, t) in clear.items():
+        verdict = "collision" if c < 0 else ("inside the margin" if c < margin else "clear")
+        rows.append([f"`{n}`", f"{c * 1e3:.2f}", str(j), f"{t:.3f}", verdict])
+    return [
+        "### Obstacle clearance",
+        "",
+        f"Smallest distance of the platform centre's xy path to an obstacle (safety margin {margin * 1e3:g} mm; "
+        "negative: inside the obstacle).",
+        "",
+        *_table(["controller", "min clearance (mm)", "obstacle", "at t (s)", "verdict"], rows),
+        "",
+    ]
 
 
 def _relpath(p: Path, out: Path) -> str:

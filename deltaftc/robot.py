@@ -357,7 +357,9 @@ class DeltaRobot:
                 )
         cp, cq = self.condition_numbers(q, p)
         if cp > cond_max or cq > cond_max:
-            return f"point {_fmt(p)} m is too close to a singularity (cond J_p={cp:.1f}, cond J_q={cq:.1f} > {cond_max})"
+            return (
+                f"point {_fmt(p)} m is too close to a singularity (cond J_p={cp:.1f}, cond J_q={cq:.1f} > {cond_max})"
+            )
         return None
 
     def in_workspace(self, p: np.ndarray, cond_max: float = 20.0) -> bool:

@@ -157,7 +157,9 @@ def _vector(t: _Table, key: str, n: int, default: Any = _REQUIRED) -> list[float
         return v
     if isinstance(v, (int, float)) and not isinstance(v, bool) and n == 3 and key == "threshold":
         return [float(v)] * 3
-    if not (isinstance(v, list) and len(v) == n and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)):
+    if not (
+        isinstance(v, list) and len(v) == n and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)
+    ):
         raise ConfigError(f"{t.where(key)} must be a list of {n} numbers, got {v!r}")
     return [float(x) for x in v]
 
@@ -245,7 +247,9 @@ def parse_scenario(data: dict[str, Any], src: str, robot: DeltaRobot | None = No
         for i, p in enumerate(pts):
             ok = isinstance(p, list) and all(_isnum(x) for x in p) and (len(p) == 3 or (len(p) == 2 and z0 is not None))
             if not ok:
-                raise ConfigError(f"{tr.where('points')}[{i}] must be [x, y, z] in m (or [x, y] with z0 given), got {p!r}")
+                raise ConfigError(
+                    f"{tr.where('points')}[{i}] must be [x, y, z] in m (or [x, y] with z0 given), got {p!r}"
+                )
             arr.append([float(p[0]), float(p[1]), float(p[2]) if len(p) == 3 else z0])
         t_arr = np.array(times, float)
         if np.any(np.diff(t_arr) <= 0):
@@ -393,7 +397,7 @@ def _actuator_fault(src: str, i: int, fd: Any) -> ActuatorFault:
     elif _isnum(nu_raw) and float(nu_raw) > 0:
         nu = float(nu_raw)
     else:
-        raise ConfigError(f"{t.where('nu')} must be a growth rate > 0 in 1/s or \"inf\" (abrupt), got {nu_raw!r}")
+        raise ConfigError(f'{t.where("nu")} must be a growth rate > 0 in 1/s or "inf" (abrupt), got {nu_raw!r}')
     label = t.string("label", ftype)
     if ftype == "expression":
         texts, fns = _exprs(t, "expr", f"actuator fault {i}")

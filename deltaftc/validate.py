@@ -155,8 +155,7 @@ def validate_plant(
     kin = np.empty(n)
     vel = np.empty(n)
     rel = np.empty(n)
-    absmax = 0.0
-    tilt_static = 0.0
+    absmax = hold = tilt_static = 0.0
     for k in range(n):
         q, qd = s.q[k], s.qd[k]
         plant.set_state(q, qd, robot)
@@ -169,12 +168,8 @@ def validate_plant(
         err = a_mj - a_model
         rel[k] = np.linalg.norm(err) / max(float(np.linalg.norm(a_mj)), 1.0)
         absmax = max(absmax, float(np.max(np.abs(err))))
-
-    # gravity: tau = G(q) at rest must hold the mechanism still
-    hold = 0.0
-    for k in range(n):
-        q = s.q[k]
-        plant.set_state(q, None, robot)
+        # gravity: tau = G(q) at rest (same pose, every velocity zero) must hold the mechanism still
+        plant.data.qvel[:] = 0.0
         _, _, G = robot.dynamics(q, np.zeros(3))
         hold = max(hold, float(np.max(np.abs(plant.accel_for(G)))))
 

@@ -10,15 +10,15 @@ import tomllib
 
 import numpy as np
 import pytest
+from deltaftc.controllers.hinf import HInfParams, hinf_gains
+from deltaftc.observers.stw_tosm import STWTOSM, STWTOSMParams
 
 from deltaftc.cli import main
-from deltaftc.controllers.hinf import HInfParams, hinf_gains
 from deltaftc.episode import run_episode
 from deltaftc.errors import ConfigError
 from deltaftc.expr import compile_expr
 from deltaftc.faults import ActuatorFault, profile
 from deltaftc.metrics import criteria, episode_metrics
-from deltaftc.observers.stw_tosm import STWTOSM, STWTOSMParams
 from deltaftc.robot import DeltaRobot
 from deltaftc.scenario import DEFAULT_SCENARIO, load_scenario, parse_scenario
 
@@ -131,15 +131,32 @@ def test_expression_fault_eq48_and_incipient_profile():
     q, qd, tau = np.array([0.1, 0.2, 0.3]), np.array([0.01, 0.02, 0.03]), np.array([1.0, 2.0, 3.0])
     delta, dist = sc.faults.evaluate(1.5 + 1.0, q, qd, tau)
     b = 1.0 - math.exp(-f.nu * 1.0)
-    ref = [2 * 0.2**2 + 5 * 0.01 * 0.3 + 14 * math.sin(0.03), 20 * 0.1**2 + 15 * 0.01 + 14 * math.cos(0.1), 0.3 * 3.0 + 6 * math.cos(0.03)]
+    ref = [
+        2 * 0.2**2 + 5 * 0.01 * 0.3 + 14 * math.sin(0.03),
+        20 * 0.1**2 + 15 * 0.01 + 14 * math.cos(0.1),
+        0.3 * 3.0 + 6 * math.cos(0.03),
+    ]
     assert delta == pytest.approx(b * np.array(ref))
-    assert dist == pytest.approx([0.1 * 0.01 + math.sin(2.5) * 0.1, 0.15 * math.cos(2.5) * 0.2, 0.1 * math.sin(2.5) + 0.8 * 0.09])
+    assert dist == pytest.approx(
+        [0.1 * 0.01 + math.sin(2.5) * 0.1, 0.15 * math.cos(2.5) * 0.2, 0.1 * math.sin(2.5) + 0.8 * 0.09]
+    )
 
 
 # ---------------------------------------------------------------- unit: expressions
 @pytest.mark.parametrize(
     "text",
-    ["__import__('os').system('true')", "q1.__class__", "open('x')", "(lambda: 1)()", "q1 +", "qq1 * 2", "[1, 2]", "q1 if q2 else 0", "x[0]", "sin(q1, key=1)"],
+    [
+        "__import__('os').system('true')",
+        "q1.__class__",
+        "open('x')",
+        "(lambda: 1)()",
+        "q1 +",
+        "qq1 * 2",
+        "[1, 2]",
+        "q1 if q2 else 0",
+        "x[0]",
+        "sin(q1, key=1)",
+    ],
 )
 def test_expression_parser_rejects_unsafe_or_bad_input(text):
     with pytest.raises(ConfigError):
@@ -249,12 +266,39 @@ def test_cli_run_writes_metrics_and_timeseries(tmp_path):
     path = tmp_path / "short.toml"
     path.write_text(_dump_toml(d))
     out = tmp_path / "out"
-    rc = main(["run", str(path), "--out", str(out), "--controllers", "ftc_hinf,fl", "--seed", "5", "--quiet", "--no-figures", "--no-recording"])
+    rc = main(
+        [
+            "run",
+            str(path),
+            "--out",
+            str(out),
+            "--controllers",
+            "ftc_hinf,fl",
+            "--seed",
+            "5",
+            "--quiet",
+            "--no-figures",
+            "--no-recording",
+        ]
+    )
     assert rc == 0
     doc = json.loads((out / "metrics.json").read_text())
     assert doc["scenario"] == "paper" and doc["fault_time"] == 1.5 and doc["seed"] == 5
     assert set(doc["controllers"]) == {"ftc_hinf", "fl"}
-    keys = {"ITAE", "ITASE", "IASE", "rms_error_before_fault", "rms_error_after_fault", "max_error", "control_effort", "control_tv", "velocity_rmse", "detection_time", "isolated_channels", "false_alarms"}
+    keys = {
+        "ITAE",
+        "ITASE",
+        "IASE",
+        "rms_error_before_fault",
+        "rms_error_after_fault",
+        "max_error",
+        "control_effort",
+        "control_tv",
+        "velocity_rmse",
+        "detection_time",
+        "isolated_channels",
+        "false_alarms",
+    }
     assert keys <= set(doc["controllers"]["fl"])
     rows = (out / "timeseries" / "fl.csv").read_text().splitlines()
     assert len(rows) == 1 + 1700
@@ -322,7 +366,11 @@ def _dump_toml(d, prefix=""):
             for item in v:
                 out += f"\n[[{name}]]\n" + _dump_toml(item, name + ".")
         else:
-            scal = {a: b for a, b in v.items() if not isinstance(b, dict) and not (isinstance(b, list) and b and isinstance(b[0], dict))}
+            scal = {
+                a: b
+                for a, b in v.items()
+                if not isinstance(b, dict) and not (isinstance(b, list) and b and isinstance(b[0], dict))
+            }
             sub = {a: b for a, b in v.items() if a not in scal}
             out += f"\n[{name}]\n" + _dump_toml(scal)
             if sub:

@@ -109,6 +109,8 @@ def test_report_embeds_every_figure_and_html_references_them(run):
     for text in ("20*q1**2 + 15*qd1 + 14*cos(q1)", "f_plus", "hold_time", "omega_u", "ramp_time"):
         assert text in md, text
     assert html.count("<table>") >= 5 and "<pre><code" in html
+    if run["sc"].trajectory_info.get("mode") == "obstacles":
+        assert "### Obstacle clearance" in md
     assert "<strong>" in html and "**" not in re.sub(r"<pre>.*?</pre>|<code>.*?</code>", "", html, flags=re.S)
 
 

@@ -42,7 +42,9 @@ def _scenario(path, **changes):
     ],
 )
 def test_encoder_fault_models(ftype, value, check):
-    enc = Encoders(0.0, (SensorFault("encoder", ftype, 2, onset=1.0, duration=1.0, value=value),), np.random.default_rng(0))
+    enc = Encoders(
+        0.0, (SensorFault("encoder", ftype, 2, onset=1.0, duration=1.0, value=value),), np.random.default_rng(0)
+    )
     q = np.array([0.1, 0.2, 0.3])
     assert enc.read(0.5, q) == pytest.approx(q)  # before onset: healthy
     for t in (1.0, 1.5, 1.99):

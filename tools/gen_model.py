@@ -1,7 +1,7 @@
 """Regenerate the MJCF plant and meshes in models/delta3p2us/ from its params.toml.
 
-    python tools/gen_model.py          # write the files
-    python tools/gen_model.py --check  # exit 1 if the checked-in files are stale
+python tools/gen_model.py          # write the files
+python tools/gen_model.py --check  # exit 1 if the checked-in files are stale
 """
 
 import argparse
