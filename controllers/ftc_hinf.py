@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from deltaftc.interface import Estimate, RefSample
-from deltaftc.robot import ModelTerms
+from deltaftc.robot import ModelTerms, _mv
 
 from .hinf import HInf, HInfParams
 
@@ -55,6 +55,11 @@ class FTCHInf(HInf):
         tau = super().control(t, est, ref, terms)
         s = switch_in(t, est.t_detect if est.detected else None, self.params.ramp_time)
         if s > 0.0:
-            f = est.f_hat if self.params.filtered and est.f_hat is not None else terms.M @ est.z
+            if self.params.filtered and est.f_hat is not None:
+                f = est.f_hat
+            elif isinstance(terms, ModelTerms):
+                f = np.array(_mv(terms.f_M, *est.z.tolist()))
+            else:
+                f = terms.M @ est.z
             tau = tau - s * f
         return tau

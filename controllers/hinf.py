@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from deltaftc.interface import Controller, Estimate, RefSample
-from deltaftc.robot import ModelTerms
+from deltaftc.robot import ModelTerms, _mv
 
 
 @dataclass(frozen=True)
@@ -60,6 +60,40 @@ class HInf(Controller):
 
     def control(self, t: float, est: Estimate, ref: RefSample, terms: ModelTerms) -> np.ndarray:
         qd = self.velocity(est)
+        if not isinstance(terms, ModelTerms):
+            return self._control_arrays(est, ref, terms, qd)
+        # Closed form on floats (deltaftc.batch mirrors it over a batch axis), with eq 47 fused:
+        #   K_D de + K_P e + K_I e_int = b de + a e + Bm w,   w = de + b e + a e_int,
+        #   Bm w = M^-1 C w + M^-1 w / wu^2
+        a, b, wu2 = self._gain_consts()
+        q0, q1, q2 = est.q.tolist()
+        v0, v1, v2 = qd.tolist()
+        r0, r1, r2 = ref.q.tolist()
+        rd0, rd1, rd2 = ref.qd.tolist()
+        rdd0, rdd1, rdd2 = ref.qdd.tolist()
+        i0, i1, i2 = self.e_int.tolist()
+        e0, e1, e2 = q0 - r0, q1 - r1, q2 - r2
+        d0, d1, d2 = v0 - rd0, v1 - rd1, v2 - rd2
+        dt = self.dt
+        i0, i1, i2 = i0 + e0 * dt, i1 + e1 * dt, i2 + e2 * dt
+        self.e_int = np.array((i0, i1, i2))
+        w = (d0 + b * e0 + a * i0, d1 + b * e1 + a * i1, d2 + b * e2 + a * i2)
+        vel = (v0, v1, v2)
+        c0, c1, c2 = terms.minv_cw(vel, w)
+        m0, m1, m2 = _mv(terms.f_Minv, *w)
+        u0 = rdd0 - (b * d0 + a * e0) - (c0 + m0 / wu2)
+        u1 = rdd1 - (b * d1 + a * e1) - (c1 + m1 / wu2)
+        u2 = rdd2 - (b * d2 + a * e2) - (c2 + m2 / wu2)
+        return _torque(terms, vel, u0, u1, u2)
+
+    def _gain_consts(self) -> tuple[float, float, float]:
+        p = self.params
+        a = p.omega3 / p.omega1
+        b = math.sqrt(p.omega2**2 + 2 * p.omega1 * p.omega3) / p.omega1
+        return a, b, p.omega_u**2
+
+    def _control_arrays(self, est: Estimate, ref: RefSample, terms, qd: np.ndarray) -> np.ndarray:
+        """The array form of eq 47 (for model-term objects other than ModelTerms)."""
         e = est.q - ref.q
         de = qd - ref.qd
         self.e_int = self.e_int + e * self.dt
@@ -67,3 +101,11 @@ class HInf(Controller):
         KP, KI, KD = hinf_gains(self.params, terms.Minv, C)
         v = ref.qdd - KD @ de - KP @ e - KI @ self.e_int
         return terms.M @ v + C @ qd + terms.G
+
+
+def _torque(terms: ModelTerms, qd: tuple[float, float, float], u0: float, u1: float, u2: float) -> np.ndarray:
+    """tau = M(q) u + C(q, qd) qd + G(q) (the computed-torque structure every controller shares)."""
+    m0, m1, m2 = _mv(terms.f_M, u0, u1, u2)
+    c0, c1, c2 = terms.cw(qd, qd)
+    G = terms.f_G
+    return np.array((m0 + c0 + G[0], m1 + c1 + G[1], m2 + c2 + G[2]))

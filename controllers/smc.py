@@ -18,6 +18,8 @@ import numpy as np
 from deltaftc.interface import Controller, Estimate, RefSample
 from deltaftc.robot import ModelTerms
 
+from .hinf import _torque
+
 
 @dataclass(frozen=True)
 class SMCParams:
@@ -37,8 +39,19 @@ class SMC(Controller):
     def control(self, t: float, est: Estimate, ref: RefSample, terms: ModelTerms) -> np.ndarray:
         w, eta, phi = self.params.omega, self.params.eta, self.params.phi
         lam = k = w
-        e = est.q - ref.q
-        de = est.qd - ref.qd
-        s = de + lam * e
-        v = ref.qdd - lam * de - k * s - eta * np.clip(s / phi, -1.0, 1.0)
-        return terms.M @ v + terms.C(est.qd) @ est.qd + terms.G
+        if not isinstance(terms, ModelTerms):
+            e = est.q - ref.q
+            de = est.qd - ref.qd
+            s = de + lam * e
+            v = ref.qdd - lam * de - k * s - eta * np.clip(s / phi, -1.0, 1.0)
+            return terms.M @ v + terms.C(est.qd) @ est.qd + terms.G
+        # closed form on floats (mirrored by deltaftc.batch)
+        q = est.q.tolist()
+        qd = est.qd.tolist()
+        r, rd, rdd = ref.q.tolist(), ref.qd.tolist(), ref.qdd.tolist()
+        u = []
+        for i in range(3):
+            de = qd[i] - rd[i]
+            s = de + lam * (q[i] - r[i])
+            u.append(rdd[i] - lam * de - k * s - eta * min(max(s / phi, -1.0), 1.0))
+        return _torque(terms, tuple(qd), *u)

@@ -8,7 +8,8 @@ remaining encoder-noise ripple.
 Threshold: fixed per channel, declared in the scenario (N).  The fault-free residual peak
 of each episode is reported beside it (metrics `residual_peak_before_fault`) so the margin
 is visible; `deltaftc run` prints it.  A channel alarms when it stays above its threshold
-for `hold_time`.  What an alarm means (actuator fault, or the echo of a sensor fault) is
+for `hold_time`, and clears only below `release_ratio` x threshold (hysteresis, so a
+residual sitting at the threshold does not chatter).  What an alarm means (actuator fault, or the echo of a sensor fault) is
 decided by `deltaftc.diagnosis`.
 """
 
@@ -25,6 +26,7 @@ class DetectionParams:
     filter_time: float = 0.005  # s
     hold_time: float = 0.003  # s
     isolation_window: float = 0.1  # s
+    release_ratio: float = 0.8  # hysteresis: an alarm clears below release_ratio * threshold
 
 
 @dataclass
@@ -40,7 +42,9 @@ class Detector:
         """Feed M z_hat (N) at time t; returns the filtered residual."""
         a = self.dt / (self.params.filter_time + self.dt) if self.params.filter_time > 0 else 1.0
         self.residual = self.residual + a * (force_estimate - self.residual)
-        over = np.abs(self.residual) > np.asarray(self.params.threshold)
+        thr = np.asarray(self.params.threshold)
+        mag = np.abs(self.residual)
+        over = mag > thr
         for i in range(3):
             if over[i]:
                 if np.isnan(self.above_since[i]):
@@ -50,7 +54,8 @@ class Detector:
                     self.alarms.append((t, i + 1))
             else:
                 self.above_since[i] = np.nan
-                self.alarm_on[i] = False
+                if mag[i] < self.params.release_ratio * thr[i]:
+                    self.alarm_on[i] = False
         return self.residual
 
     def over_threshold(self) -> np.ndarray:

@@ -26,7 +26,7 @@ from .detection import Detector
 from .diagnosis import Diagnoser
 from .interface import Estimate, RefSample
 from .plant import Plant
-from .robot import DeltaRobot
+from .robot import DeltaRobot, _mv
 from .scenario import ControllerSpec, Scenario
 from .sensors import Camera, Encoders
 from .trajectory import Reference, Trajectory
@@ -201,11 +201,24 @@ def run_episode(
     status, reason = "ok", None
     max_viol = max_tilt = 0.0
     last = n
+    # hot loop: rows and attributes bound to locals (about 1 us saved per lookup and step)
+    S_q, S_qd, S_q_meas, S_q_used, S_p_cam, S_kin = (S[x] for x in ("q", "qd", "q_meas", "q_used", "p_cam", "kin_residual"))
+    S_q_d, S_qd_d, S_qd_hat, S_z_hat, S_fault_est, S_residual = (
+        S[x] for x in ("q_d", "qd_d", "qd_hat", "z_hat", "fault_est", "residual")
+    )
+    S_tau_cmd, S_tau_sat, S_fault, S_dist, S_tau_applied = (
+        S[x] for x in ("tau_cmd", "tau_sat", "fault", "dist", "tau_applied")
+    )
+    S_p, S_p_d, S_pd, S_pd_hat = (S[x] for x in ("p", "p_d", "pd", "pd_hat"))
+    ref_q, ref_qd, ref_qdd, ref_p = reference.q, reference.qd, reference.qdd, reference.p
+    camera_on = scenario.camera.enabled  # a disabled camera delivers nothing and draws no noise
+    isfinite = math.isfinite
+    mdata = plant.data
     for k in range(n):
         tk = t[k]
         q_true, qd_true = plant.q, plant.qd
         y_raw = encoders.read(tk, plant.encoders())
-        samples = camera.step(tk, plant.platform_sensor())
+        samples = camera.step(tk, plant.platform_sensor()) if camera_on else []
         y = diag.reading(tk, y_raw, observer.qd_hat, samples)
         try:
             terms = robot.model_terms(y)
@@ -215,36 +228,35 @@ def run_episode(
         if k == 0:
             observer.reset(y)
         else:
-            for i in np.nonzero(diag.encoder_faulty & ~reconstructed)[0]:
-                # bumpless change of source: faulty reading -> reconstruction
-                observer.reset_channel(int(i), float(y[i]), float(diag.cam_velocity[i]))
+            if diag.encoder_faulty.any():
+                for i in np.nonzero(diag.encoder_faulty & ~reconstructed)[0]:
+                    # bumpless change of source: faulty reading -> reconstruction
+                    observer.reset_channel(int(i), float(y[i]), float(diag.cam_velocity[i]))
             observer.update(y, tau_prev, terms, dt)
         reconstructed = diag.encoder_faulty.copy()
-        fault_est = terms.M @ observer.z_hat
+        qd_hat, z_hat = observer.qd_hat, observer.z_hat
+        fault_est = _matvec(terms, "M", z_hat)
         residual = detector.update(tk, fault_est)
         diag.actuator(tk)
-        est = Estimate(y, observer.qd_hat, observer.z_hat, residual, diag.actuator_detected, diag.t_detect, qd_true)
-        ref = RefSample(reference.q[k], reference.qd[k], reference.qdd[k])
+        est = Estimate(y, qd_hat, z_hat, residual, diag.actuator_detected, diag.t_detect, qd_true)
+        ref = RefSample(ref_q[k], ref_qd[k], ref_qdd[k])
         tau_cmd = controller.control(tk, est, ref, terms)
-        tau_sat = np.clip(tau_cmd, -sat, sat)
+        tau_sat = tau_cmd.clip(-sat, sat)
         delta, dist = faults.evaluate(tk, q_true, qd_true, tau_sat)
-        S["q"][k], S["qd"][k], S["q_meas"][k], S["q_used"][k] = q_true, qd_true, y_raw, y
+        S_q[k], S_qd[k], S_q_meas[k], S_q_used[k] = q_true, qd_true, y_raw, y
         if samples:
-            S["p_cam"][k] = samples[-1][1]
-        S["kin_residual"][k] = diag.kin_residual
-        S["q_d"][k], S["qd_d"][k] = reference.q[k], reference.qd[k]
-        S["qd_hat"][k], S["z_hat"][k], S["fault_est"][k], S["residual"][k] = (
-            observer.qd_hat,
-            observer.z_hat,
-            fault_est,
-            residual,
-        )
-        S["tau_cmd"][k], S["tau_sat"][k], S["fault"][k], S["dist"][k] = tau_cmd, tau_sat, delta, dist
-        S["tau_applied"][k] = tau_sat + delta + dist
-        S["p"][k], S["p_d"][k], S["pd"][k] = plant.platform_pos, reference.p[k], plant.platform_vel
-        S["pd_hat"][k] = terms.J @ observer.qd_hat
-        qpos[k] = plant.data.qpos
-        if not (np.all(np.isfinite(tau_cmd)) and np.all(np.isfinite(observer.qd_hat))):
+            S_p_cam[k] = samples[-1][1]
+        S_kin[k] = diag.kin_residual
+        S_q_d[k], S_qd_d[k] = ref_q[k], ref_qd[k]
+        S_qd_hat[k], S_z_hat[k], S_fault_est[k], S_residual[k] = qd_hat, z_hat, fault_est, residual
+        S_tau_cmd[k], S_tau_sat[k], S_fault[k], S_dist[k] = tau_cmd, tau_sat, delta, dist
+        S_tau_applied[k] = tau_sat + delta + dist
+        S_p[k], S_p_d[k], S_pd[k] = plant.platform_pos, ref_p[k], plant.platform_vel
+        S_pd_hat[k] = _matvec(terms, "J", qd_hat)
+        qpos[k] = mdata.qpos
+        c0, c1, c2 = tau_cmd.tolist()
+        v0, v1, v2 = qd_hat.tolist()
+        if not (isfinite(c0) and isfinite(c1) and isfinite(c2) and isfinite(v0) and isfinite(v1) and isfinite(v2)):
             status, reason, last = "diverged", f"t={tk:.3f} s: non-finite control or estimate", k + 1
             break
         plant.step(tau_sat, delta + dist)
@@ -294,6 +306,14 @@ def run_episode(
         wall_time=_time.perf_counter() - wall0,
         extra={"controller_params": _params_dict(controller.params)},
     )
+
+
+def _matvec(terms: Any, name: str, v: np.ndarray) -> np.ndarray:
+    """terms.M @ v or terms.J @ v, in the closed form that deltaftc.batch mirrors (ModelTerms)."""
+    flat = getattr(terms, "f_" + name, None)
+    if flat is None:
+        return getattr(terms, name) @ v
+    return np.array(_mv(flat, *v.tolist()))
 
 
 def declared_faults(scenario: Scenario) -> list[dict[str, Any]]:

@@ -61,6 +61,7 @@ FIGURES: list[tuple[str, str]] = [
     ("fig11_residuals", "Fault-detection residuals against the threshold (Fig. 11)."),
     ("fig12_fault_estimate", "True actuator fault + disturbance against the observer's force-domain estimate."),
     ("fig13_fault_transient", "Zoom on the fault transient: joint errors and fault estimate."),
+    ("fig14_sensor_faults", "Sensor-fault story: measured and reconstructed positions, kinematic residual, decisions."),
 ]
 TRANSIENT_WINDOW = (-0.05, 0.3)  # s around T_f for fig13
 
@@ -175,16 +176,24 @@ def _controller_handles(ctx: _Ctx, lw: float = 1.4) -> list[Any]:
 
 
 def _legend(fig: Figure, handles: list[Any], ncol: int | None = None) -> None:
+    """The figure legend below the axes, with as many columns as fit in the figure's width."""
     if not handles:
         return
-    fig.legend(
-        handles=handles,
-        loc="outside lower center",
-        ncol=ncol or min(len(handles), 5),
-        fontsize=8.5,
-        frameon=False,
-        handlelength=2.6,
-    )
+    ncol = ncol or min(len(handles), 5)
+    renderer = fig.canvas.get_renderer()
+    while True:
+        leg = fig.legend(
+            handles=handles,
+            loc="outside lower center",
+            ncol=ncol,
+            fontsize=8.5,
+            frameon=False,
+            handlelength=2.6,
+        )
+        if ncol == 1 or leg.get_window_extent(renderer).width <= 0.97 * fig.bbox.width:
+            return
+        leg.remove()
+        ncol -= 1
 
 
 def _mark_divergence(ax: Any, ctx: _Ctx, name: str, x: np.ndarray, y: np.ndarray) -> None:
@@ -334,25 +343,14 @@ def _plot_paths_xy(ax: Any, ctx: _Ctx, t_window: tuple[float, float] | None = No
 
 
 def min_clearance(results: dict[str, Any], sc: Any) -> dict[str, tuple[float, int, float]]:
-    """Obstacles mode: per controller the smallest distance (m) of the platform centre's xy path to
-    an obstacle (negative: inside it), the 1-based obstacle and the time.  {} when not available."""
-    info = getattr(sc, "trajectory_info", {}) or {}
-    obstacles = info.get("obstacles") or []
-    if info.get("mode") != "obstacles" or not obstacles:
-        return {}
-    try:
-        from .planning import clearance
-    except ImportError:
-        return {}
+    """Per controller (clearance m, 1-based obstacle, time s) -- see metrics.obstacle_clearance."""
+    from .metrics import obstacle_clearance
+
     out = {}
     for n, r in results.items():
-        p = np.asarray(r["p"], float)[:, :2]
-        good = np.all(np.isfinite(p), axis=1)
-        if not good.any():
-            continue
-        c = np.asarray(clearance(p[good], obstacles), float).reshape(int(good.sum()), -1)
-        k, j = np.unravel_index(int(np.argmin(c)), c.shape)
-        out[n] = (float(c[k, j]), int(j) + 1, float(np.asarray(r.t)[good][k]))
+        c = obstacle_clearance(r, sc)
+        if c is not None:
+            out[n] = c
     return out
 
 
@@ -613,7 +611,7 @@ def fig10_velocity_estimates(ctx: _Ctx) -> Figure:
             err = np.linalg.norm(_series(r, est, MM) - _series(r, true, MM), axis=1)
             ax.plot(r.t, _moving_rms(err, RMS_WINDOW / r.dt), color=ctx.colors[n], lw=1.0, zorder=ctx.z(n))
         _mark_events(ax, ctx)
-        ax.set_yscale("log")
+        ax.set_ylim(bottom=0.0)
         ax.set_ylabel(f"error norm\n{RMS_WINDOW * 1e3:g} ms RMS (mm/s)")
         axes[0, col].set_title(
             "joint space: qd_hat vs qd" if col == 0 else "workspace: pd_hat = J(q) qd_hat vs pd", fontsize=10
@@ -744,6 +742,62 @@ def fig13_fault_transient(ctx: _Ctx) -> Figure:
     return fig
 
 
+def fig14_sensor_faults(ctx: _Ctx) -> Figure:
+    """Measurement error (q_meas - q) and reconstruction error (q_used - q) per channel, the
+    kinematic-consistency residual against its threshold, and every diagnosis decision."""
+    name = next(iter(ctx.results))
+    r = ctx.results[name]
+    fig, axes = _new_figure(f"Sensor faults and their diagnosis ({name})", 3, 2, sharex=True)
+    kin_thr = float(getattr(getattr(ctx.sc, "diagnosis", None), "kin_threshold", 5e-4)) * MM
+    events = list(getattr(r, "events", []) or [])
+    cam = bool(getattr(getattr(ctx.sc, "camera", None), "enabled", False))
+    for i in range(3):
+        ax, axr = axes[i, 0], axes[i, 1]
+        meas = (_series(r, "q_meas") - _series(r, "q"))[:, i] * MM
+        used = (_series(r, "q_used") - _series(r, "q"))[:, i] * MM
+        ax.plot(r.t, meas, color="#d62728", lw=1.8, alpha=0.6, label="measured - true")
+        ax.plot(r.t, used, color="#1f77b4", lw=0.9, label="used for control - true")
+        ax.set_ylabel(f"channel {i + 1} (mm)")
+        kr = _series(r, "kin_residual")[:, i] * MM
+        good = np.isfinite(kr)
+        if good.any():
+            axr.plot(r.t[good], kr[good], color="#2ca02c", lw=0.9, label="q_meas - IK(p_cam)")
+            for s_ in (1, -1):
+                axr.axhline(s_ * kin_thr, color="k", lw=1.0, ls="--")
+            lim = max(3 * kin_thr, min(_absmax(kr[good]) * 1.1, 50 * kin_thr))
+            axr.set_ylim(-lim, lim)
+        else:
+            axr.text(
+                0.5,
+                0.5,
+                "no camera: no kinematic residual" if not cam else "no camera sample",
+                ha="center",
+                va="center",
+                transform=axr.transAxes,
+                color="0.4",
+            )
+        axr.set_ylabel(f"r_kin{i + 1} (mm)")
+        for e in events:
+            if e.get("channel") in (i + 1, None):
+                color = "#9467bd" if e["class"] == "sensor" else "#ff7f0e"
+                for a_ in (ax, axr):
+                    a_.axvline(e["t"], color=color, lw=1.2, ls=":")
+        _mark_events(ax, ctx)
+    axes[0, 0].set_title("position error of the reading (mm)")
+    axes[0, 1].set_title(f"kinematic-consistency residual vs +-{kin_thr:g} mm")
+    _time_axes(axes, ctx, _t_max(ctx))
+    handles = [
+        Line2D([], [], color="#d62728", lw=1.8, alpha=0.6, label="measured - true"),
+        Line2D([], [], color="#1f77b4", lw=0.9, label="used for control - true (reconstruction)"),
+        Line2D([], [], color="#2ca02c", lw=0.9, label="q_meas - IK(p_cam)"),
+        Line2D([], [], color="k", lw=1.0, ls="--", label="kinematic threshold"),
+        Line2D([], [], color="#9467bd", lw=1.2, ls=":", label="decision: sensor fault"),
+        Line2D([], [], color="#ff7f0e", lw=1.2, ls=":", label="decision: actuator fault"),
+    ]
+    _legend(fig, handles + _event_handles(ctx))
+    return fig
+
+
 _DRAW = {
     "fig03_actuator_motion": fig03_actuator_motion,
     "fig04_joint_errors": fig04_joint_errors,
@@ -756,12 +810,14 @@ _DRAW = {
     "fig11_residuals": fig11_residuals,
     "fig12_fault_estimate": fig12_fault_estimate,
     "fig13_fault_transient": fig13_fault_transient,
+    "fig14_sensor_faults": fig14_sensor_faults,
 }
 
 
 def make_context(results: dict[str, Any], doc: dict[str, Any], sc: Any, robot: Any) -> _Ctx:
     first = next(iter(results.values()), None)
-    tf = sc.fault_time if getattr(sc, "fault_time", None) is not None else getattr(first, "fault_time", None)
+    # the scenario is authoritative; the episodes' record is the fallback for a scenario-less call
+    tf = sc.fault_time if hasattr(sc, "fault_time") else getattr(first, "fault_time", None)
     thr = np.asarray(
         doc.get("threshold_N") or (first.threshold if first is not None else sc.detection.threshold), float
     )

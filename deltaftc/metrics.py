@@ -29,6 +29,7 @@ UNITS = {
     "detection_time": "s",
     "detection_delay": "s",
     "residual_peak_before_fault": "N",
+    "min_obstacle_clearance": "m",
 }
 
 
@@ -39,6 +40,24 @@ def criteria(t: np.ndarray, err_norm: np.ndarray, dt: float) -> dict[str, float]
         "ITASE": float(np.sum(t * err_norm**2) * dt),
         "IASE": float(np.sum(err_norm**2) * dt),
     }
+
+
+def obstacle_clearance(r: EpisodeResult, sc: Any) -> tuple[float, int, float] | None:
+    """Smallest distance (m) of the platform centre's xy path to an obstacle of the scenario
+    (negative: inside it), with the 1-based obstacle and the time; None without obstacles."""
+    info = getattr(sc, "trajectory_info", {}) or {}
+    obstacles = info.get("obstacles") or []
+    if info.get("mode") != "obstacles" or not obstacles:
+        return None
+    from .planning import clearance
+
+    p = np.asarray(r["p"], float)[:, :2]
+    good = np.all(np.isfinite(p), axis=1)
+    if not good.any():
+        return None
+    c = np.asarray(clearance(p[good], obstacles), float).reshape(int(good.sum()), -1)
+    k, j = np.unravel_index(int(np.argmin(c)), c.shape)
+    return float(c[k, j]), int(j) + 1, float(np.asarray(r.t)[good][k])
 
 
 def _rms(x: np.ndarray) -> float | None:

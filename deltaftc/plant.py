@@ -125,8 +125,11 @@ class Plant:
         d = self.data
         viol = float(np.max(np.linalg.norm(d.site_xpos[self._loop_a] - d.site_xpos[self._loop_b], axis=1)))
         quat = d.qpos[self.platform_qpos + 3 : self.platform_qpos + 7]
-        w = abs(float(quat @ self._q0_platform)) / max(float(np.linalg.norm(quat)), 1e-300)
-        tilt = 2.0 * math.acos(min(1.0, w))
+        # relative rotation q0^-1 * q; its angle 2 atan2(|v|, |w|) stays accurate for tiny tilts
+        rel = np.empty(4)
+        conj = self._q0_platform * np.array([1.0, -1.0, -1.0, -1.0])
+        mujoco.mju_mulQuat(rel, conj, np.asarray(quat, float))
+        tilt = 2.0 * math.atan2(float(np.linalg.norm(rel[1:])), abs(float(rel[0])))
         nwarn = int(sum(int(d.warning[i].number) for i in range(len(d.warning))))
         return PlantHealth(viol, tilt, nwarn)
 

@@ -51,11 +51,12 @@ from .errors import ConfigError
 
 TIMELINE = "sim_time"
 APPLICATION_ID = "deltaftc"
-ROBOT_SPACING = 0.9  # m between the controllers' robots in the 3D view (base radius 0.34 m)
+ROBOT_SPACING = 0.8  # m between the controllers' robots in the 3D view (base radius 0.34 m)
 
 # colours (RGB 0..255)
 CHANNEL_COLORS = [(228, 26, 28), (55, 126, 184), (77, 175, 74)]
 CHANNEL_LIGHT = [(251, 154, 153), (166, 206, 227), (178, 223, 138)]
+CHANNEL_DARK = [(130, 10, 12), (20, 55, 110), (25, 95, 25)]
 CONTROLLER_PALETTE = [(0, 158, 115), (230, 159, 0), (86, 180, 233), (204, 121, 167), (213, 94, 0), (0, 114, 178)]
 EVENT_COLORS = {"onset": (220, 30, 30), "detection": (255, 140, 0), "accommodation": (0, 160, 90)}
 STATE_COLORS = {
@@ -185,7 +186,7 @@ def episode_events(r: EpisodeResult, ftc: bool, isolation_window: float = 0.1) -
     if r.t_detect is not None:
         td = float(r.t_detect)
         first = [c for a, c in r.alarms if abs(a - td) < 1e-12]
-        late = "" if tf is None else f", {1e3 * (td - tf):.0f} ms after onset"
+        late = "" if tf is None else f" {1e3 * (td - tf):.0f} ms after onset"
         false = " (FALSE ALARM: before the fault)" if tf is not None and td < tf else ""
         thr = np.asarray(r.threshold, float)
         res = np.abs(r["residual"])
@@ -196,8 +197,9 @@ def episode_events(r: EpisodeResult, ftc: bool, isolation_window: float = 0.1) -
             ti = float(r.t[idx[0]]) if len(idx) else td
             (iso_now if ti <= td + 1e-12 else iso_later).append((ti, c))
         chs = ", ".join(str(c) for c in first) or "?"
-        iso = f"; isolated to channel {', '.join(str(c) for _, c in iso_now)}" if iso_now else ""
-        ev.append(Event(td, "detection", f"{r.controller}: fault detected on channel {chs}{late}{false}{iso}", "WARN"))
+        iso = f"; isolated: channel {', '.join(str(c) for _, c in iso_now)}" if iso_now else ""
+        text = f"{r.controller}: fault DETECTED{late} (alarm on channel {chs}){false}{iso}"
+        ev.append(Event(td, "detection", text, "WARN"))
         for ti, c in iso_later:
             ev.append(Event(ti, "isolation", f"{r.controller}: fault isolated to channel {c}", "WARN"))
         if ftc:
@@ -406,14 +408,14 @@ def _log_scene(w: _Writer, root: str, sc: Any, r: EpisodeResult, color: tuple, f
     rec.log(f"{root}/trail", rr.Points3D.from_fields(colors=[color], radii=[0.0015]), static=True)
     # name + fault state above the robot, updated at the state transitions
     states = state_changes(r, ftc)
-    label_pos = [[0.0, 0.0, 0.16]]
+    label_pos = [[0.0, 0.0, -0.62]]  # below the platform, clear of the robot
     times = [s[0] for s in states]
     rec.send_columns(
         f"{root}/label",
         indexes=w.at(times),
         columns=rr.Points3D.columns(
             positions=np.tile(label_pos, (len(states), 1)),
-            labels=[f"{r.controller}: {s}" for _, s in states],
+            labels=[f"{r.controller}\n{s}" for _, s in states],
             colors=[STATE_COLORS.get(s, color) for _, s in states],
         ),
     )
@@ -422,7 +424,7 @@ def _log_scene(w: _Writer, root: str, sc: Any, r: EpisodeResult, color: tuple, f
 
 def _log_series(w: _Writer, c: str, sc: Any, r: EpisodeResult, color: tuple, events: list[Event]) -> None:
     rr, rec = w.rr, w.rec
-    S, L, grey = CHANNEL_COLORS, CHANNEL_LIGHT, [(110, 110, 110)] * 3
+    S, L = CHANNEL_COLORS, CHANNEL_LIGHT
     t0 = float(r.t[0]) if len(r.t) else 0.0
     t1 = float(r.t[-1]) if len(r.t) else 0.0
     w.series(f"/{c}/joint/q", r["q"], _ch_names("q"), S, 2.0)
@@ -434,7 +436,7 @@ def _log_series(w: _Writer, c: str, sc: Any, r: EpisodeResult, color: tuple, eve
     w.series(f"/{c}/task/error_norm", np.linalg.norm(e_p, axis=1), [c], [color], 2.0)
     w.series(f"/{c}/force/tau_cmd", r["tau_cmd"], _ch_names("cmd"), L, 3.0)
     w.series(f"/{c}/force/tau_sat", r["tau_sat"], _ch_names("sat"), S, 1.0)
-    w.series(f"/{c}/force/tau_applied", r["tau_applied"], _ch_names("applied"), grey, 1.0)
+    w.series(f"/{c}/force/tau_applied", r["tau_applied"], _ch_names("applied"), CHANNEL_DARK, 1.5)
     sat = float(getattr(sc, "saturation", 100.0))
     w.constant(f"/{c}/force/limit", [sat, -sat], t0, t1, ["+sat", "-sat"], [(0, 0, 0), (0, 0, 0)])
     truth = r["fault"] + r["dist"]
@@ -544,12 +546,12 @@ def build_blueprint(names: list[str], offsets: dict[str, np.ndarray], ftc_names:
     width = max(xs) - min(xs) + 0.8
     eye = rrb.EyeControls3D(
         kind=rrb.Eye3DKind.Orbital,
-        position=(0.25 * width, -0.45 - 0.95 * width, 0.30),
-        look_target=(0.0, 0.0, -0.28),
+        position=(0.0, -0.72 * width, 0.10),
+        look_target=(0.0, 0.0, -0.33),
         eye_up=(0.0, 0.0, 1.0),
     )
     view3d = rrb.Spatial3DView(
-        name="Robots, left to right: " + ", ".join(names) + " (trail: platform path so far; black: desired)",
+        name="Robots: " + ", ".join(names) + " (coloured trail: platform so far, black: desired path)",
         origin="/",
         contents=[f"/{n}/world/**" for n in names],
         overrides={f"/{n}/world/trail": trail_range for n in names},
@@ -576,7 +578,6 @@ def build_blueprint(names: list[str], offsets: dict[str, np.ndarray], ftc_names:
             name=name, origin="/", contents=contents, plot_legend=rrb.PlotLegend(corner=corner, visible=legend)
         )
 
-    channels = "channel 1 red, 2 blue, 3 green"
     plots = [
         plot(
             "Task-space error |p_d - p| [mm], all controllers",
@@ -586,18 +587,18 @@ def build_blueprint(names: list[str], offsets: dict[str, np.ndarray], ftc_names:
     if focus:
         plots += [
             plot(
-                f"{focus}: fault + disturbance, true (light) vs observer estimate M z_hat [N]; {channels}",
+                f"{focus}: fault+dist true (light) vs estimate M z_hat [N]",
                 [f"/{focus}/fault/**"] + markers("fault", [focus]),
             ),
-            plot(f"{focus}: residual vs +-threshold [N]; {channels}", [f"/{focus}/residual/**"] + markers("residual", [focus])),
+            plot(f"{focus}: residual vs +-threshold [N]", [f"/{focus}/residual/**"] + markers("residual", [focus])),
             plot(
-                f"{focus}: motor force, commanded (light) vs applied = sat + fault + dist [N]",
+                f"{focus}: force commanded (light) vs applied (dark) [N]",
                 [f"/{focus}/force/tau_cmd", f"/{focus}/force/tau_applied"] + markers("force", [focus]),
                 corner="LeftBottom",
             ),
         ]
     overview = rrb.Horizontal(
-        rrb.Vertical(view3d, lanes, log, row_shares=[0.56, 0.17, 0.27]),
+        rrb.Vertical(view3d, lanes, log, row_shares=[0.5, 0.25, 0.25]),
         rrb.Grid(*plots, grid_columns=2),
         column_shares=[0.42, 0.58],
         name="Overview",
@@ -610,7 +611,7 @@ def build_blueprint(names: list[str], offsets: dict[str, np.ndarray], ftc_names:
                 plot(f"{n}: joint error q_d - q [mm]", [f"/{n}/joint/error"] + markers("task", [n])),
                 plot(f"{n}: task error p_d - p [mm]", [f"/{n}/task/error"] + markers("task", [n])),
                 plot(
-                    f"{n}: force commanded (light), saturated, applied (grey), +-saturation [N]",
+                    f"{n}: force commanded (light), saturated, applied (dark), +-saturation [N]",
                     [f"/{n}/force/**"] + markers("force", [n]),
                 ),
                 plot(f"{n}: fault + dist, true (light) vs estimate [N]", [f"/{n}/fault/**"] + markers("fault", [n])),

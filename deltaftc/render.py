@@ -34,6 +34,7 @@ import argparse  # noqa: E402
 import contextlib  # noqa: E402
 import ctypes.util  # noqa: E402
 import dataclasses  # noqa: E402
+import functools  # noqa: E402
 import json  # noqa: E402
 import math  # noqa: E402
 import queue  # noqa: E402
@@ -162,7 +163,10 @@ def make_renderer(model: mujoco.MjModel, width: int, height: int, max_geom: int 
         try:
             cls = _context_class(name)
             with _gl_context_module(cls):
-                r = mujoco.Renderer(model, height, width, max_geom=max_geom)
+                # MuJoCo's own fonts are unused: the smallest scale (the default 150 costs 0.6 s)
+                r = mujoco.Renderer(
+                    model, height, width, max_geom=max_geom, font_scale=mujoco.mjtFontScale.mjFONTSCALE_50
+                )
         except Exception as exc:  # noqa: BLE001 - any failure here means: no usable context
             msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
             errors.append(f"MUJOCO_GL={name}: {msg}")
@@ -215,12 +219,17 @@ class _Font:
         return np.hstack([g.get(c, self._blank) for c in text]) if text else self._blank[:, :0]
 
 
+@functools.lru_cache(maxsize=16)
+def _font(px: int, bold: bool) -> _Font:
+    return _Font(px, bold)
+
+
 class _Text:
     """Text boxes blended into frames: translucent dark box, coloured lines."""
 
     def __init__(self, height: int, scale: float = 1.0):
         px = max(9, round(height / 30 * scale))
-        self.regular, self.bold = _Font(px), _Font(px, bold=True)
+        self.regular, self.bold = _font(px, False), _font(px, True)
         self.pad = max(2, px // 3)
         self.gap = max(1, px // 6)
 
@@ -380,95 +389,79 @@ def _line(g, a, b, rgba, width: float) -> None:
     mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_LINE, width, a, b)
 
 
+_TRAIL_RGBA = np.asarray(COLOR_TRAIL, np.float32)
+
+
 def _rotz(a: float) -> np.ndarray:
     c, s = math.cos(a), math.sin(a)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-class EpisodeView:
-    """Renders frames of one episode: a mujoco.Renderer (own GL context and scene) over a fresh
-    MjData set to the recorded qpos (mj_forward).
+def geoms_needed(r: EpisodeResult, sc: Any = None, simplified: tuple[np.ndarray, np.ndarray] | None = None) -> int:
+    """Scene slots the user geoms of one episode's frames take (path, trail, obstacles, shadow)."""
+    path, trail = simplified or (simplify_polyline(r["p_d"], PATH_TOLERANCE), simplify_polyline(r["p"], PATH_TOLERANCE))
+    shapes, _ = _obstacle_shapes(sc)
+    obst = sum(3 * len(x[1]) if x[0] == "polygon" else 66 for x in shapes)
+    return len(path) + len(trail) + obst + 8
+
+
+class Stage:
+    """What the episodes of one render job share: the MuJoCo model, an MjData, one
+    mujoco.Renderer (one GL context: creating one costs ~0.6 s on llvmpipe), the camera and the
+    background plate.
 
     Cost on llvmpipe: the floor and the sky are static for a fixed camera, so (without real
-    shadows) they are rendered once into a background *plate*; each frame renders only the robot
-    and the decorations over a black clear colour, and the plate fills the black pixels (every
-    lit surface has ambient light, never exactly black).  Static user geoms (path, obstacles)
-    are laid out once in the scene slots after the model's geoms, which mjv_updateScene leaves
-    alone, and the trail grows incrementally (a prefix of one simplified polyline).
+    shadows) they are rendered once into the *plate*; each frame renders only the robot and the
+    decorations over MuJoCo's black clear colour, and the plate fills the black pixels (every lit
+    surface has ambient light, so it is never exactly black).
     """
 
-    def __init__(
-        self,
-        result: EpisodeResult,
-        sc: Any = None,
-        settings: RenderSettings | None = None,
-        model: mujoco.MjModel | None = None,
-    ):
+    def __init__(self, plant: str, settings: RenderSettings, p_ref: np.ndarray, max_geom: int = 4000):
         from .plant import load_model
 
-        if result.n == 0:
-            raise ConfigError(f"episode {result.controller!r} has no recorded steps")
-        self.r = r = result
-        self.s = s = settings or RenderSettings()
-        self.sc = sc
-        self.model = m = model if model is not None else load_model(r.plant)
+        self.s = s = settings
+        self.model = m = load_model(plant)
+        self.plant = plant
         m.vis.quality.shadowsize = int(s.shadowsize) if s.shadows else 64
         m.vis.quality.offsamples = int(s.offsamples)
         # an offscreen buffer of exactly the frame size: the model's 1920x1080 doubles the cost
         m.vis.global_.offwidth, m.vis.global_.offheight = s.width, s.height
         self.data = mujoco.MjData(m)
-        self.px = s.height / 480.0
-        tol = PATH_TOLERANCE
-        self.path_idx = simplify_polyline(r["p_d"], tol)
-        self.trail_idx = simplify_polyline(r["p"], tol)
-        shapes, self.z0 = _obstacle_shapes(sc)
-        self.shapes = shapes if self.z0 is not None else []
-        nstatic = len(self.path_idx) + 12 * sum(len(x[1]) if x[0] == "polygon" else 1 for x in self.shapes)
-        max_geom = m.ngeom + m.nsite + nstatic + len(self.trail_idx) + 64
-        self.renderer = make_renderer(m, s.width, s.height, max_geom=max_geom)
+        self.camera = self._camera(s.camera, np.asarray(p_ref, float))
+        self.renderer = make_renderer(m, s.width, s.height, max_geom=m.ngeom + m.nsite + max_geom)
         scn = self.renderer.scene
+        self.geoms = scn.geoms
         F = mujoco.mjtRndFlag
         self.use_plate = not (s.shadows or s.reflection)
         scn.flags[F.mjRND_SHADOW] = bool(s.shadows)
         scn.flags[F.mjRND_REFLECTION] = bool(s.reflection)
         scn.flags[F.mjRND_SKYBOX] = not self.use_plate
-        self.camera = self._camera(s.camera)
         self.opt = mujoco.MjvOption()
         if self.use_plate:
             self.opt.geomgroup[0] = 0  # the floor is in the plate
-        self._geoms = scn.geoms
-        gid = lambda name: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name)  # noqa: E731
-        chans = [c for c in r.faulty_channels if 1 <= c <= 3]
-        self.hl_full = {gid(f"slider{c}") for c in chans} - {-1}
-        self.hl_tint = {gid(f"rail{c}") for c in chans} - {-1}
-        fl = gid("floor")
+        fl = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "floor")
         self.floor_z = float(m.geom_pos[fl][2]) if fl >= 0 else None
         self.platform_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "platform")
-        self._set_state(0)
-        self.renderer.update_scene(self.data, camera=self.camera, scene_option=self.opt)
-        self.n_model = int(scn.ngeom)
-        self.static_end = self.n_model
-        if s.decorations:
-            self._layout_static()
-        self.trail_start = self.static_end
-        self.trail_done = 0
-        self._err = np.linalg.norm(r["p"] - r["p_d"], axis=1)
-        self.text = _Text(s.height) if s.overlay else None
-        self.legend_text = _Text(s.height, scale=0.8) if s.overlay and s.decorations else None
-        self.plate = self._render_plate() if self.use_plate else None
+        mujoco.mj_forward(m, self.data)
+        self.update()
+        self.n_model = int(scn.ngeom)  # the model's geoms come first; user geoms after them
+        self.owner: Any = None  # the EpisodeView whose user geoms fill the slots after n_model
+        self.plate = self.floor_xy = None
+        self.proj = self._projection()
+        if self.use_plate:
+            self._render_plate()
 
-    # -- setup ---------------------------------------------------------------------------------
-    def _camera(self, name: str):
+    def _camera(self, name: str, p_ref: np.ndarray):
         m = self.model
         if name in FREE_CAMERAS:
             cam = mujoco.MjvCamera()
             mujoco.mjv_defaultFreeCamera(m, cam)
-            z0 = float(self.r["p_d"][0][2])
+            z0 = float(p_ref[0][2])
             if name == "auto":  # the whole robot and its working plane, from the front-right
                 cam.lookat[:] = (0.0, 0.0, 0.6 * z0)
                 cam.distance, cam.azimuth, cam.elevation = 0.95, 125.0, -28.0
             elif name == "closeup":  # the working plane: path, trail and platform
-                c = np.nanmean(self.r["p_d"], axis=0)
+                c = np.nanmean(p_ref, axis=0)
                 cam.lookat[:] = (c[0], c[1], z0 + 0.02)
                 cam.distance, cam.azimuth, cam.elevation = 0.5, 125.0, -35.0
             return cam
@@ -477,19 +470,113 @@ class EpisodeView:
             raise ConfigError(f"--camera: unknown camera {name!r} (expected one of {camera_names(m)})")
         return cid
 
-    def _set_state(self, k: int) -> None:
-        self.data.qpos[:] = self.r.qpos[k]
-        mujoco.mj_forward(self.model, self.data)
+    def update(self) -> None:
+        self.renderer.update_scene(self.data, camera=self.camera, scene_option=self.opt)
 
+    def _render_plate(self) -> None:
+        """Floor and sky alone (no robot), once: the background of every frame."""
+        scn = self.renderer.scene
+        opt = mujoco.MjvOption()
+        for i in range(len(opt.geomgroup)):
+            opt.geomgroup[i] = 1 if i == 0 else 0
+        for i in range(len(opt.sitegroup)):
+            opt.sitegroup[i] = 0
+        self.renderer.update_scene(self.data, camera=self.camera, scene_option=opt)
+        scn.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = True
+        self.plate = self.renderer.render().copy()
+        scn.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = False
+        h, w = self.plate.shape[:2]
+        self.u32 = np.empty(h * w, np.uint32)
+        self.mb = np.empty((h, w), bool)
+        if self.floor_z is not None:
+            self.floor_xy = self._floor_coordinates(h, w)
+        self.owner = None  # the plate's update_scene dropped the user geoms' slots count
+
+    def _projection(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+        """Camera (pos, right, up, forward, focal length in px) of the last update_scene."""
+        cam = self.renderer.scene.camera[0]
+        pos = np.array(cam.pos, float)
+        fwd = np.array(cam.forward, float)
+        up = np.array(cam.up, float)
+        right = np.cross(fwd, up)
+        # MuJoCo's frustum: top/bottom at the near plane give the vertical field of view
+        f = (self.s.height / 2) * cam.frustum_near / (0.5 * (cam.frustum_top - cam.frustum_bottom))
+        return pos, right, up, fwd, float(f)
+
+    def project(self, P: np.ndarray) -> np.ndarray:
+        """Pixel coordinates (u right, v down) of world points P (n, 3)."""
+        pos, right, up, fwd, f = self.proj
+        d = np.atleast_2d(P) - pos
+        z = d @ fwd
+        return np.c_[self.s.width / 2 + f * (d @ right) / z, self.s.height / 2 - f * (d @ up) / z]
+
+    def _floor_coordinates(self, h: int, w: int) -> np.ndarray:
+        """World (x, y) on the floor plane seen through each pixel (far away: 1e9)."""
+        pos, right, up, fwd, f = self.proj
+        u = ((np.arange(w) + 0.5 - w / 2) / f).astype(np.float32)
+        v = ((np.arange(h) + 0.5 - h / 2) / f).astype(np.float32)
+        dirs = (fwd + u[None, :, None] * right - v[:, None, None] * up).astype(np.float32)
+        dz = dirs[..., 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = np.where(dz < -1e-9, (self.floor_z - pos[2]) / dz, np.inf)
+        xy = pos[None, None, :2] + t[..., None] * dirs[..., :2]
+        return np.where(np.isfinite(xy), xy, 1e9).astype(np.float32)
+
+    def close(self) -> None:
+        self.renderer.close()
+
+
+class EpisodeView:
+    """Renders frames of one episode on a Stage: the MjData is set to the recorded qpos
+    (mj_forward), the scene gets the decorations and the frame the overlay.
+
+    User geoms: the desired path and the obstacles are laid out in the scene slots after the
+    model's geoms, which mjv_updateScene leaves alone, so they are written only when this view
+    takes the stage over from another; the trail (a prefix of one simplified polyline) grows
+    by the segments that are new since the last frame.
+    """
+
+    def __init__(
+        self, result: EpisodeResult, sc: Any = None, settings: RenderSettings | None = None, stage: Stage | None = None
+    ):
+        if result.n == 0:
+            raise ConfigError(f"episode {result.controller!r} has no recorded steps")
+        self.r = r = result
+        self.s = s = settings or RenderSettings()
+        self.sc = sc
+        self.path_idx = simplify_polyline(r["p_d"], PATH_TOLERANCE)
+        self.trail_idx = simplify_polyline(r["p"], PATH_TOLERANCE)
+        shapes, self.z0 = _obstacle_shapes(sc)
+        self.shapes = shapes if self.z0 is not None else []
+        self.own_stage = stage is None
+        if stage is None:
+            stage = Stage(r.plant, s, r["p_d"], max_geom=geoms_needed(r, sc, (self.path_idx, self.trail_idx)))
+        elif stage.plant != r.plant:
+            raise ValueError(f"episode {r.controller!r} ran on plant {r.plant!r}, the stage has {stage.plant!r}")
+        self.stage = st = stage
+        m = st.model
+        gid = lambda name: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name)  # noqa: E731
+        chans = [c for c in r.faulty_channels if 1 <= c <= 3]
+        self.hl_full = {gid(f"slider{c}") for c in chans} - {-1}
+        self.hl_tint = {gid(f"rail{c}") for c in chans} - {-1}
+        self.px = s.height / 480.0
+        self.static_end = self.trail_start = st.n_model
+        self.trail_done = 0
+        self._err = np.linalg.norm(r["p"] - r["p_d"], axis=1)
+        self.text = _Text(s.height) if s.overlay else None
+        self.legend_text = _Text(s.height, scale=0.8) if s.overlay and s.decorations else None
+
+    # -- user geoms ----------------------------------------------------------------------------
     def _alloc(self) -> Any:
         i = self.static_end
-        if i >= self.renderer.scene.maxgeom - 4:
+        if i >= self.stage.renderer.scene.maxgeom - 4:
             return None
         self.static_end += 1
-        return self._geoms[i]
+        return self.stage.geoms[i]
 
     def _layout_static(self) -> None:
-        """Desired path and obstacles, once, in the slots after the model's geoms."""
+        """Desired path and obstacles in the slots after the model's geoms."""
+        self.static_end = self.stage.n_model
         pd = self.r["p_d"]
         w = PATH_WIDTH * self.px
         rgba = np.asarray(COLOR_PATH, np.float32)
@@ -498,6 +585,11 @@ class EpisodeView:
             if g is None:
                 break
             _line(g, pd[a], pd[b], rgba, w)
+        self._layout_obstacles()
+        self.trail_start = self.static_end
+        self.trail_done = 0
+
+    def _layout_obstacles(self) -> None:
         z0, h = self.z0, OBSTACLE_HALF_HEIGHT
         edge_rgba = np.asarray((*COLOR_OBSTACLE[:3], 1.0), np.float32)
         for sh in self.shapes:
@@ -515,19 +607,16 @@ class EpisodeView:
                 for a, b in zip(ring[:-1], ring[1:], strict=True):
                     d = b - a
                     L = float(np.hypot(d[0], d[1]))
+                    if L == 0:
+                        continue
                     g = self._alloc()
                     if g is None:
                         return
-                    if L > 0:
-                        mid = (a + b) / 2
-                        _init_geom(
-                            g,
-                            mujoco.mjtGeom.mjGEOM_BOX,
-                            (L / 2, 0.001, h),
-                            (mid[0], mid[1], z0),
-                            _rotz(math.atan2(d[1], d[0])),
-                            COLOR_OBSTACLE,
-                        )
+                    mid = (a + b) / 2
+                    rot = _rotz(math.atan2(d[1], d[0]))
+                    _init_geom(
+                        g, mujoco.mjtGeom.mjGEOM_BOX, (L / 2, 0.001, h), (mid[0], mid[1], z0), rot, COLOR_OBSTACLE
+                    )
             for zz in (z0 - h, z0 + h):  # outlines: the prism's top and bottom edges
                 for a, b in zip(ring[:-1], ring[1:], strict=True):
                     g = self._alloc()
@@ -535,55 +624,51 @@ class EpisodeView:
                         return
                     _line(g, np.array([a[0], a[1], zz]), np.array([b[0], b[1], zz]), edge_rgba, 1.5 * self.px)
 
-    def _render_plate(self) -> np.ndarray:
-        """Floor and sky alone (no robot), once: the background of every frame."""
-        scn = self.renderer.scene
-        opt = mujoco.MjvOption()
-        for i in range(len(opt.geomgroup)):
-            opt.geomgroup[i] = 1 if i == 0 else 0
-        for i in range(len(opt.sitegroup)):
-            opt.sitegroup[i] = 0
-        self.renderer.update_scene(self.data, camera=self.camera, scene_option=opt)
-        scn.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = True
-        plate = self.renderer.render().copy()
-        scn.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = False
-        self._proj = self._projection()
-        h, w = plate.shape[:2]
-        self._u32 = np.empty(h * w, np.uint32)
-        self._mb = np.empty((h, w), bool)
-        self._floor_xy = self._floor_coordinates(h, w) if self.floor_z is not None else None
-        return plate
+    def _trail(self, k: int) -> None:
+        """Segments of the simplified trail up to step k (kept from frame to frame), a head
+        segment to step k, and (without a plate) a blob shadow geom; sets scene.ngeom."""
+        st = self.stage
+        p = self.r["p"]
+        idx = self.trail_idx
+        scn = st.renderer.scene
+        nfix = int(np.searchsorted(idx, k, side="right")) - 1  # kept vertices <= k: idx[0..nfix]
+        nfix = max(0, min(nfix, scn.maxgeom - 3 - self.trail_start))
+        if nfix < self.trail_done:
+            self.trail_done = nfix
+        w = TRAIL_WIDTH * self.px
+        rgba = _TRAIL_RGBA
+        for j in range(self.trail_done, nfix):
+            _line(st.geoms[self.trail_start + j], p[idx[j]], p[idx[j + 1]], rgba, w)
+        self.trail_done = nfix
+        n = self.trail_start + nfix
+        if idx[nfix] != k:
+            _line(st.geoms[n], p[idx[nfix]], p[k], rgba, w)
+            n += 1
+        if not st.use_plate and st.floor_z is not None:
+            c = st.data.xpos[st.platform_body]
+            pos = (c[0], c[1], st.floor_z + 0.001)
+            _init_geom(st.geoms[n], mujoco.mjtGeom.mjGEOM_CYLINDER, (SHADOW_SIGMA, 0.0005, 0), pos, _EYE, COLOR_SHADOW)
+            n += 1
+        scn.ngeom = n
 
-    def _projection(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
-        """Camera (pos, right, up, forward, focal length in px) of the last update_scene."""
-        cam = self.renderer.scene.camera[0]
-        pos = np.array(cam.pos, float)
-        fwd = np.array(cam.forward, float)
-        up = np.array(cam.up, float)
-        right = np.cross(fwd, up)
-        # MuJoCo's frustum: top/bottom at the near plane give the vertical field of view
-        f = (self.s.height / 2) * cam.frustum_near / (0.5 * (cam.frustum_top - cam.frustum_bottom))
-        return pos, right, up, fwd, float(f)
+    def _highlight(self, state: str) -> None:
+        if state not in ("active", "detected") or not (self.hl_full or self.hl_tint):
+            return
+        col = np.asarray(COLOR_FAULT if state == "active" else COLOR_DETECTED, np.float32)
+        geom_t = mujoco.mjtObj.mjOBJ_GEOM
+        geoms = self.stage.geoms
+        for i in range(self.stage.n_model):
+            g = geoms[i]
+            if g.objtype != geom_t:
+                continue
+            if g.objid in self.hl_full:
+                g.rgba[:] = col
+                g.emission = HIGHLIGHT_EMISSION
+            elif g.objid in self.hl_tint:
+                g.rgba[:3] = RAIL_TINT * col[:3] + (1 - RAIL_TINT) * g.rgba[:3]
+                g.emission = 0.3
 
-    def project(self, P: np.ndarray) -> np.ndarray:
-        """Pixel coordinates (u right, v down) of world points P (n, 3), for the plate's camera."""
-        pos, right, up, fwd, f = self._proj
-        d = np.atleast_2d(P) - pos
-        z = d @ fwd
-        return np.c_[self.s.width / 2 + f * (d @ right) / z, self.s.height / 2 - f * (d @ up) / z]
-
-    def _floor_coordinates(self, h: int, w: int) -> np.ndarray:
-        pos, right, up, fwd, f = self._proj
-        u = (np.arange(w) + 0.5 - w / 2) / f
-        v = (np.arange(h) + 0.5 - h / 2) / f
-        dirs = fwd[None, None, :] + u[None, :, None] * right[None, None, :] - v[:, None, None] * up[None, None, :]
-        dz = dirs[..., 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = np.where(dz < -1e-9, (self.floor_z - pos[2]) / dz, np.inf)
-        xy = pos[None, None, :2] + t[..., None] * dirs[..., :2]
-        return np.where(np.isfinite(xy), xy, 1e9).astype(np.float32)
-
-    # -- per frame -----------------------------------------------------------------------------
+    # -- frames --------------------------------------------------------------------------------
     def fault_state(self, t: float) -> str:
         """'none' (no fault in the scenario), 'healthy', 'active' or 'detected' at time t."""
         r = self.r
@@ -595,56 +680,6 @@ class EpisodeView:
             return "detected"
         return "active"
 
-    def _trail(self, k: int) -> None:
-        """Segments of the simplified trail up to step k (a prefix kept from frame to frame),
-        then a head segment to step k, and (without a plate) a blob shadow; sets scene.ngeom."""
-        p = self.r["p"]
-        idx = self.trail_idx
-        scn = self.renderer.scene
-        nfix = int(np.searchsorted(idx, k, side="right")) - 1  # kept vertices <= k: idx[0..nfix]
-        nfix = max(0, min(nfix, scn.maxgeom - 3 - self.trail_start))
-        if nfix < self.trail_done:
-            self.trail_done = nfix
-        w = TRAIL_WIDTH * self.px
-        rgba = self._trail_rgba
-        for j in range(self.trail_done, nfix):
-            _line(self._geoms[self.trail_start + j], p[idx[j]], p[idx[j + 1]], rgba, w)
-        self.trail_done = nfix
-        n = self.trail_start + nfix
-        if idx[nfix] != k:
-            _line(self._geoms[n], p[idx[nfix]], p[k], rgba, w)
-            n += 1
-        if not self.use_plate and self.floor_z is not None:
-            c = self.data.xpos[self.platform_body]
-            _init_geom(
-                self._geoms[n],
-                mujoco.mjtGeom.mjGEOM_CYLINDER,
-                (SHADOW_SIGMA, 0.0005, 0),
-                (c[0], c[1], self.floor_z + 0.001),
-                _EYE,
-                COLOR_SHADOW,
-            )
-            n += 1
-        scn.ngeom = n
-
-    _trail_rgba = np.asarray(COLOR_TRAIL, np.float32)
-
-    def _highlight(self, state: str) -> None:
-        if state not in ("active", "detected") or not (self.hl_full or self.hl_tint):
-            return
-        col = np.asarray(COLOR_FAULT if state == "active" else COLOR_DETECTED, np.float32)
-        geom_t = mujoco.mjtObj.mjOBJ_GEOM
-        for i in range(self.n_model):
-            g = self._geoms[i]
-            if g.objtype != geom_t:
-                continue
-            if g.objid in self.hl_full:
-                g.rgba[:] = col
-                g.emission = HIGHLIGHT_EMISSION
-            elif g.objid in self.hl_tint:
-                g.rgba[:3] = RAIL_TINT * col[:3] + (1 - RAIL_TINT) * g.rgba[:3]
-                g.emission = 0.3
-
     def step_index(self, t: float) -> int:
         """Nearest recorded control step to time t (clamped to the record)."""
         return int(min(max(round(t / self.r.dt), 0), self.r.n - 1))
@@ -653,20 +688,26 @@ class EpisodeView:
         """The RGB frame (H, W, 3) uint8 of control step k, as it goes to the encoder.
 
         t: the frame's time, when it is past the record (diverged episode: the last state is held)."""
-        s = self.s
+        s, st = self.s, self.stage
         k = int(min(max(k, 0), self.r.n - 1))
         tk = float(self.r.t[k])
         t = tk if t is None else max(float(t), tk)
-        self._set_state(k)
-        self.renderer.update_scene(self.data, camera=self.camera, scene_option=self.opt)
+        st.data.qpos[:] = self.r.qpos[k]
+        mujoco.mj_forward(st.model, st.data)
+        st.update()
         state = self.fault_state(tk)
         if s.decorations:
+            if st.owner is not self:
+                self._layout_static()
+                st.owner = self
             self._highlight(state)
             self._trail(k)
+        else:
+            st.owner = None
         h, w = s.height, s.width
         buf = np.empty(h * w * 3 + 1, np.uint8)  # one spare byte: see _composite
-        frame = self.renderer.render(out=buf[:-1].reshape(h, w, 3))
-        if self.plate is not None:
+        frame = st.renderer.render(out=buf[:-1].reshape(h, w, 3))
+        if st.plate is not None:
             self._composite(buf, frame)
         if s.overlay:
             self._overlay(frame, k, t, state)
@@ -676,32 +717,35 @@ class EpisodeView:
         """Fill the black (background) pixels of frame f from the plate, with the platform's blob
         shadow.  The black test reads each pixel as an unaligned little-endian uint32 (stride 3
         bytes, hence the spare byte at the end of buf) masked to its 3 bytes."""
+        st = self.stage
         h, w = f.shape[:2]
         u = np.ndarray((h * w,), "<u4", buffer=buf, strides=(3,))
-        np.bitwise_and(u, 0xFFFFFF, out=self._u32)
-        np.equal(self._u32, 0, out=self._mb.reshape(-1))
-        mask3 = np.repeat(self._mb, 3, axis=1).reshape(h, w, 3)
-        np.copyto(f, self.plate, where=mask3)
-        if self.s.decorations and self._floor_xy is not None:
+        np.bitwise_and(u, 0xFFFFFF, out=st.u32)
+        np.equal(st.u32, 0, out=st.mb.reshape(-1))
+        mask3 = np.repeat(st.mb, 3, axis=1).reshape(h, w, 3)
+        np.copyto(f, st.plate, where=mask3)
+        if self.s.decorations and st.floor_xy is not None:
             self._blob(f, mask3)
 
     def _blob(self, f: np.ndarray, mask3: np.ndarray) -> None:
-        c = self.data.xpos[self.platform_body]
+        """A soft shadow on the floor below the platform (where the floor is visible)."""
+        st = self.stage
+        c = st.data.xpos[st.platform_body]
         R = 2.5 * SHADOW_SIGMA
         ang = np.linspace(0, 2 * np.pi, 9)
-        ring = np.c_[c[0] + R * np.cos(ang), c[1] + R * np.sin(ang), np.full(9, self.floor_z)]
-        uv = self.project(ring)
+        ring = np.c_[c[0] + R * np.cos(ang), c[1] + R * np.sin(ang), np.full(9, st.floor_z)]
+        uv = st.project(ring)
         h, w = f.shape[:2]
         u0, v0 = np.floor(uv.min(axis=0)).astype(int)
         u1, v1 = np.ceil(uv.max(axis=0)).astype(int) + 1
         u0, v0, u1, v1 = max(u0, 0), max(v0, 0), min(u1, w), min(v1, h)
         if u1 <= u0 or v1 <= v0:
             return
-        xy = self._floor_xy[v0:v1, u0:u1]
+        xy = st.floor_xy[v0:v1, u0:u1]
         d2 = (xy[..., 0] - c[0]) ** 2 + (xy[..., 1] - c[1]) ** 2
         shade = 1.0 - SHADOW_STRENGTH * np.exp(-d2 / (SHADOW_SIGMA**2))
-        reg = f[v0:v1, u0:u1]
-        np.copyto(reg, (self.plate[v0:v1, u0:u1] * shade[..., None]).astype(np.uint8), where=mask3[v0:v1, u0:u1])
+        dark = (st.plate[v0:v1, u0:u1] * shade[..., None]).astype(np.uint8)
+        np.copyto(f[v0:v1, u0:u1], dark, where=mask3[v0:v1, u0:u1])
 
     def status_line(self, t: float, state: str) -> tuple[str, tuple[int, int, int]]:
         r = self.r
@@ -753,7 +797,8 @@ class EpisodeView:
         return lines
 
     def close(self) -> None:
-        self.renderer.close()
+        if self.own_stage:
+            self.stage.close()
 
 
 def camera_names(model: mujoco.MjModel) -> list[str]:
@@ -870,12 +915,26 @@ def render_results(
     if s.slowmo is not None and s.slowmo[1] > duration + 1e-9:
         raise ConfigError(f"--slowmo: T1={s.slowmo[1]:g} s is past the episode end ({duration:g} s)")
     times = frame_times(duration, s.fps, s.slowmo)
-    views = {}
+    stages: dict[str, Stage] = {}
+    views: dict[str, EpisodeView] = {}
     writers: list[VideoWriter] = []
     enc = _EncodeThread() if threaded else None
+
+    def cleanup(strict: bool) -> None:
+        steps = ([enc.close] if enc else []) + [w.close for w in writers] + [x.close for x in stages.values()]
+        for step in steps:
+            if strict:
+                step()
+            else:
+                with contextlib.suppress(Exception):
+                    step()
+
     try:
         for name, r in results.items():
-            views[name] = EpisodeView(r, sc, s)
+            if r.plant not in stages:  # one GL context per plant model, shared by its episodes
+                need = sum(geoms_needed(x, sc) for x in results.values() if x.plant == r.plant)
+                stages[r.plant] = Stage(r.plant, s, r["p_d"], max_geom=need)
+            views[name] = EpisodeView(r, sc, s, stage=stages[r.plant])
         for name in results:
             writers.append(VideoWriter(out_dir / f"{_safe(name)}.mp4", s.width, s.height, s.fps, s.crf, s.preset))
         rows, cols = _tile_layout(len(results))
@@ -885,7 +944,7 @@ def render_results(
             writers.append(sbs)
         for j, t in enumerate(times):
             tiles = []
-            for (_name, v), w in zip(views.items(), writers, strict=False):
+            for v, w in zip(views.values(), writers, strict=False):
                 fr = v.render(v.step_index(t), t=t if t > v.r.t[-1] + v.r.dt else None)
                 tiles.append(fr)
                 enc.put(w, fr) if enc else w.write(fr)
@@ -897,13 +956,10 @@ def render_results(
                 enc.put(sbs, big) if enc else sbs.write(big)
             if progress is not None:
                 progress(j + 1, len(times))
-    finally:
-        if enc is not None:
-            enc.close()
-        for w in writers:
-            w.close()
-        for v in views.values():
-            v.close()
+    except BaseException:
+        cleanup(strict=False)
+        raise
+    cleanup(strict=True)
     return out_dir
 
 

@@ -304,16 +304,18 @@ class DeltaRobot:
         return M, C, G
 
     def model_terms(self, q: np.ndarray) -> ModelTerms:
-        """Everything that depends on q only (FK, J, M, M^-1, G), plus a cheap C(qd)."""
-        q = np.asarray(q, float)
-        p = self.forward_kinematics(q)
-        S, dq = self.jacobian_parts(q, p)
-        Sinv = np.linalg.inv(S)
-        J = -Sinv * dq  # -S^-1 diag(dq)
-        P = self.params
-        M = P.m_q * np.eye(3) + P.m_p * J.T @ J
-        G = -P.m_q * P.g * math.sin(P.beta) * np.ones(3) + P.m_p * P.g * J[2, :]
-        return ModelTerms(q, p, J, Sinv, M, np.linalg.inv(M), G, self.n, P.m_p)
+        """Everything that depends on q only (FK, J, M, M^-1, G), plus a cheap C(qd).
+
+        Evaluated in closed form on Python floats (3x3 inverses by cofactors, no numpy on 3x3:
+        about 10x faster than the array version); `deltaftc.batch` mirrors it operation by
+        operation over a batch axis, so both give bit-identical results.  Raises like
+        `forward_kinematics` (WorkspaceError), or LinAlgError for a singular S or M.
+        """
+        kc = self.__dict__.get("_kconst")
+        if kc is None:
+            kc = self._kconst = (_model_constants(self), tuple(self.n.ravel().tolist()), float(self.params.m_p))
+        q0, q1, q2 = np.asarray(q, float).tolist()
+        return ModelTerms._from_flat(_terms_flat(kc[0], q0, q1, q2), (q0, q1, q2), self.n, kc[1], kc[2])
 
     def forward_dynamics(self, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """qdd = M^{-1}(tau - C qd - G)."""
@@ -366,30 +368,265 @@ class DeltaRobot:
         return self.workspace_violation(p, cond_max) is None
 
 
-@dataclass
+def _model_constants(robot: DeltaRobot) -> tuple[float, ...]:
+    """Per-limb geometry and lumped-mass constants of `_terms_flat`, as Python floats."""
+    P = robot.params
+    A, rail, n, d0 = robot.A.tolist(), robot.rail.tolist(), robot.n.tolist(), robot._d0.tolist()
+    ru = (P.r * robot.u).tolist()
+    out: list[float] = []
+    for i in range(3):
+        out += [A[i][0], A[i][1], A[i][2], rail[i][0], rail[i][1], rail[i][2], ru[i][0], ru[i][1], ru[i][2]]
+    for i in range(3):
+        out += [n[i][0], n[i][1], n[i][2], d0[i][0], d0[i][1], d0[i][2]]
+    g0 = -P.m_q * P.g * math.sin(P.beta)
+    out += [P.l**2, P.m_q, P.m_p, g0, P.m_p * P.g]
+    return tuple(float(x) for x in out)
+
+
+def _singular(what: str) -> np.linalg.LinAlgError:
+    return np.linalg.LinAlgError(f"Singular matrix ({what})")
+
+
+def _terms_flat(K: tuple[float, ...], q0: float, q1: float, q2: float) -> tuple:
+    """FK, S^-1, J, M, M^-1, G and the C-factors Lm = -m_p J^T S^-1, Km = M^-1 Lm at q, in scalars.
+
+    Returns ``(p, Sinv, J, M, Minv, G, Lm, Km)`` with every matrix a flat row-major 9-tuple.
+    The FK is the lower intersection of three spheres (same construction and same errors as
+    `DeltaRobot.forward_kinematics`).  Mirrored over a batch axis by `deltaftc.batch._terms_batch`:
+    change both together.
+    """
+    (A0x, A0y, A0z, r0x, r0y, r0z, u0x, u0y, u0z,
+     A1x, A1y, A1z, r1x, r1y, r1z, u1x, u1y, u1z,
+     A2x, A2y, A2z, r2x, r2y, r2z, u2x, u2y, u2z,
+     n0x, n0y, n0z, d0x, d0y, d0z,
+     n1x, n1y, n1z, d1x, d1y, d1z,
+     n2x, n2y, n2z, d2x, d2y, d2z,
+     l2, mq, mp, g0, mpg) = K  # fmt: skip
+    # sphere centres c_i = C_i - r u_i (radius l)
+    c0x, c0y, c0z = A0x + q0 * r0x - u0x, A0y + q0 * r0y - u0y, A0z + q0 * r0z - u0z
+    c1x, c1y, c1z = A1x + q1 * r1x - u1x, A1y + q1 * r1y - u1y, A1z + q1 * r1z - u1z
+    c2x, c2y, c2z = A2x + q2 * r2x - u2x, A2y + q2 * r2y - u2y, A2z + q2 * r2z - u2z
+    ex, ey, ez = c1x - c0x, c1y - c0y, c1z - c0z
+    d = math.sqrt(ex * ex + ey * ey + ez * ez)
+    if d < 1e-12:
+        raise WorkspaceError(f"slider positions {_fmt((q0, q1, q2))} m give a degenerate sphere configuration")
+    ex, ey, ez = ex / d, ey / d, ez / d
+    wx, wy, wz = c2x - c0x, c2y - c0y, c2z - c0z
+    i = ex * wx + ey * wy + ez * wz
+    fx, fy, fz = wx - i * ex, wy - i * ey, wz - i * ez
+    ny = math.sqrt(fx * fx + fy * fy + fz * fz)
+    if ny < 1e-12:
+        raise WorkspaceError(f"slider positions {_fmt((q0, q1, q2))} m give a degenerate sphere configuration")
+    fx, fy, fz = fx / ny, fy / ny, fz / ny
+    gx, gy, gz = ey * fz - ez * fy, ez * fx - ex * fz, ex * fy - ey * fx
+    j = fx * wx + fy * wy + fz * wz
+    x = d * 0.5
+    z2 = math.nan
+    if j != 0.0:
+        y = (i * i + j * j - 2.0 * i * x) / (2.0 * j)
+        z2 = l2 - x * x - y * y
+    if not 0.0 <= z2 < math.inf:
+        raise WorkspaceError(f"slider positions {_fmt((q0, q1, q2))} m have no forward-kinematics solution")
+    z = math.sqrt(z2)
+    bx, by, bz = c0x + x * ex + y * fx, c0y + x * ey + y * fy, c0z + x * ez + y * fz
+    if not bz + z * gz < bz - z * gz:
+        z = -z
+    px, py, pz = bx + z * gx, by + z * gy, bz + z * gz
+    # rod vectors s_i = B_i - C_i (rows of S = J_p) and s_i . n_i (diagonal of J_q)
+    s00, s01, s02 = px + d0x + q0 * n0x, py + d0y + q0 * n0y, pz + d0z + q0 * n0z
+    s10, s11, s12 = px + d1x + q1 * n1x, py + d1y + q1 * n1y, pz + d1z + q1 * n1z
+    s20, s21, s22 = px + d2x + q2 * n2x, py + d2y + q2 * n2y, pz + d2z + q2 * n2z
+    e0 = s00 * n0x + s01 * n0y + s02 * n0z
+    e1 = s10 * n1x + s11 * n1y + s12 * n1z
+    e2 = s20 * n2x + s21 * n2y + s22 * n2z
+    # S^-1 by cofactors
+    a00, a01, a02 = s11 * s22 - s12 * s21, s02 * s21 - s01 * s22, s01 * s12 - s02 * s11
+    a10, a11, a12 = s12 * s20 - s10 * s22, s00 * s22 - s02 * s20, s02 * s10 - s00 * s12
+    a20, a21, a22 = s10 * s21 - s11 * s20, s01 * s20 - s00 * s21, s00 * s11 - s01 * s10
+    det = s00 * a00 + s01 * a10 + s02 * a20
+    if det == 0.0:
+        raise _singular("S")
+    i00, i01, i02, i10, i11, i12, i20, i21, i22 = (
+        a00 / det, a01 / det, a02 / det, a10 / det, a11 / det, a12 / det, a20 / det, a21 / det, a22 / det
+    )
+    # J = -S^-1 diag(s . n)
+    j00, j01, j02 = -(i00 * e0), -(i01 * e1), -(i02 * e2)
+    j10, j11, j12 = -(i10 * e0), -(i11 * e1), -(i12 * e2)
+    j20, j21, j22 = -(i20 * e0), -(i21 * e1), -(i22 * e2)
+    # M = m_q I + m_p J^T J (symmetric)
+    m00 = mq + mp * (j00 * j00 + j10 * j10 + j20 * j20)
+    m11 = mq + mp * (j01 * j01 + j11 * j11 + j21 * j21)
+    m22 = mq + mp * (j02 * j02 + j12 * j12 + j22 * j22)
+    m01 = mp * (j00 * j01 + j10 * j11 + j20 * j21)
+    m02 = mp * (j00 * j02 + j10 * j12 + j20 * j22)
+    m12 = mp * (j01 * j02 + j11 * j12 + j21 * j22)
+    b00, b01, b02 = m11 * m22 - m12 * m12, m02 * m12 - m01 * m22, m01 * m12 - m02 * m11
+    b11, b12, b22 = m00 * m22 - m02 * m02, m02 * m01 - m00 * m12, m00 * m11 - m01 * m01
+    detm = m00 * b00 + m01 * b01 + m02 * b02
+    if detm == 0.0:
+        raise _singular("M")
+    v00, v01, v02, v11, v12, v22 = b00 / detm, b01 / detm, b02 / detm, b11 / detm, b12 / detm, b22 / detm
+    # Lm = -m_p J^T S^-1  (C(qd) = Lm X(qd)),  Km = M^-1 Lm  (M^-1 C(qd) = Km X(qd))
+    l00 = -(mp * (j00 * i00 + j10 * i10 + j20 * i20))
+    l01 = -(mp * (j00 * i01 + j10 * i11 + j20 * i21))
+    l02 = -(mp * (j00 * i02 + j10 * i12 + j20 * i22))
+    l10 = -(mp * (j01 * i00 + j11 * i10 + j21 * i20))
+    l11 = -(mp * (j01 * i01 + j11 * i11 + j21 * i21))
+    l12 = -(mp * (j01 * i02 + j11 * i12 + j21 * i22))
+    l20 = -(mp * (j02 * i00 + j12 * i10 + j22 * i20))
+    l21 = -(mp * (j02 * i01 + j12 * i11 + j22 * i21))
+    l22 = -(mp * (j02 * i02 + j12 * i12 + j22 * i22))
+    k00, k01, k02 = v00 * l00 + v01 * l10 + v02 * l20, v00 * l01 + v01 * l11 + v02 * l21, v00 * l02 + v01 * l12 + v02 * l22
+    k10, k11, k12 = v01 * l00 + v11 * l10 + v12 * l20, v01 * l01 + v11 * l11 + v12 * l21, v01 * l02 + v11 * l12 + v12 * l22
+    k20, k21, k22 = v02 * l00 + v12 * l10 + v22 * l20, v02 * l01 + v12 * l11 + v22 * l21, v02 * l02 + v12 * l12 + v22 * l22
+    return (
+        (px, py, pz),
+        (i00, i01, i02, i10, i11, i12, i20, i21, i22),
+        (j00, j01, j02, j10, j11, j12, j20, j21, j22),
+        (m00, m01, m02, m01, m11, m12, m02, m12, m22),
+        (v00, v01, v02, v01, v11, v12, v02, v12, v22),
+        (g0 + mpg * j20, g0 + mpg * j21, g0 + mpg * j22),
+        (l00, l01, l02, l10, l11, l12, l20, l21, l22),
+        (k00, k01, k02, k10, k11, k12, k20, k21, k22),
+    )
+
+
+def _mv(A: tuple[float, ...], v0: float, v1: float, v2: float) -> tuple[float, float, float]:
+    """A v for a flat row-major 3x3 A."""
+    return (
+        A[0] * v0 + A[1] * v1 + A[2] * v2,
+        A[3] * v0 + A[4] * v1 + A[5] * v2,
+        A[6] * v0 + A[7] * v1 + A[8] * v2,
+    )
+
+
 class ModelTerms:
-    """Model quantities at one slider position q (see DeltaRobot.model_terms)."""
+    """Model quantities at one slider position q (see DeltaRobot.model_terms).
 
-    q: np.ndarray
-    p: np.ndarray
-    J: np.ndarray
-    Sinv: np.ndarray
-    M: np.ndarray
-    Minv: np.ndarray
-    G: np.ndarray
-    n: np.ndarray
-    m_p: float
+    Attributes q, p, J, Sinv, M, Minv, G are numpy arrays made on first access; the hot loop
+    uses the flat float tuples (`f_*`) and the methods `xmat`, `cw`, `minv_cw`, which compute
+    with the Coriolis factorisation
 
+        Jdot(qd) = -S^-1 X(qd),   X(qd) = Sdot(qd) J + diag(Ddot(qd))    (eq 16)
+        C(qd) = m_p J^T Jdot = Lm X(qd),   M^-1 C(qd) = Km X(qd)
+    """
+
+    __slots__ = ("f_q", "f_p", "f_Sinv", "f_J", "f_M", "f_Minv", "f_G", "f_L", "f_K", "f_n", "m_p", "_n", "_arr")
+
+    def __init__(self, q, p, J, Sinv, M, Minv, G, n, m_p):  # noqa: N803 - the model's names
+        """From arrays (the historical signature); the flat factors are derived from them."""
+        f = lambda a: tuple(float(x) for x in np.asarray(a, float).ravel())  # noqa: E731
+        self.f_q, self.f_p, self.f_J, self.f_Sinv = f(q), f(p), f(J), f(Sinv)
+        self.f_M, self.f_Minv, self.f_G = f(M), f(Minv), f(G)
+        L = -float(m_p) * np.asarray(J, float).T @ np.asarray(Sinv, float)
+        self.f_L, self.f_K = f(L), f(np.asarray(Minv, float) @ L)
+        self._n, self.f_n, self.m_p = np.asarray(n, float), f(n), float(m_p)
+        self._arr: dict[str, np.ndarray] = {}
+
+    @classmethod
+    def _from_flat(
+        cls, flat: tuple, q: tuple[float, float, float], n: np.ndarray, f_n: tuple[float, ...], m_p: float
+    ) -> ModelTerms:
+        self = object.__new__(cls)
+        self.f_p, self.f_Sinv, self.f_J, self.f_M, self.f_Minv, self.f_G, self.f_L, self.f_K = flat
+        self.f_q, self._n, self.f_n, self.m_p = q, n, f_n, m_p
+        self._arr = {}
+        return self
+
+    def _a(self, name: str, flat: tuple[float, ...], shape: tuple[int, ...]) -> np.ndarray:
+        a = self._arr.get(name)
+        if a is None:
+            a = self._arr[name] = np.array(flat).reshape(shape)
+        return a
+
+    @property
+    def q(self) -> np.ndarray:
+        return self._a("q", self.f_q, (3,))
+
+    @property
+    def p(self) -> np.ndarray:
+        return self._a("p", self.f_p, (3,))
+
+    @property
+    def J(self) -> np.ndarray:  # noqa: N802
+        return self._a("J", self.f_J, (3, 3))
+
+    @property
+    def Sinv(self) -> np.ndarray:  # noqa: N802
+        return self._a("Sinv", self.f_Sinv, (3, 3))
+
+    @property
+    def M(self) -> np.ndarray:  # noqa: N802
+        return self._a("M", self.f_M, (3, 3))
+
+    @property
+    def Minv(self) -> np.ndarray:  # noqa: N802
+        return self._a("Minv", self.f_Minv, (3, 3))
+
+    @property
+    def G(self) -> np.ndarray:  # noqa: N802
+        return self._a("G", self.f_G, (3,))
+
+    @property
+    def n(self) -> np.ndarray:
+        return self._n
+
+    # -- fast scalar products (flat tuples in, tuples out) -----------------------------------
+    def xmat(self, qd0: float, qd1: float, qd2: float) -> tuple[float, ...]:
+        """X(qd) = Sdot J + diag(Ddot) (flat 3x3): Jdot = -S^-1 X, C = Lm X, M^-1 C = Km X."""
+        J, n = self.f_J, self.f_n
+        j00, j01, j02, j10, j11, j12, j20, j21, j22 = J
+        p0, p1, p2 = _mv(J, qd0, qd1, qd2)
+        s00, s01, s02 = p0 + qd0 * n[0], p1 + qd0 * n[1], p2 + qd0 * n[2]
+        s10, s11, s12 = p0 + qd1 * n[3], p1 + qd1 * n[4], p2 + qd1 * n[5]
+        s20, s21, s22 = p0 + qd2 * n[6], p1 + qd2 * n[7], p2 + qd2 * n[8]
+        return (
+            s00 * j00 + s01 * j10 + s02 * j20 + (s00 * n[0] + s01 * n[1] + s02 * n[2]),
+            s00 * j01 + s01 * j11 + s02 * j21,
+            s00 * j02 + s01 * j12 + s02 * j22,
+            s10 * j00 + s11 * j10 + s12 * j20,
+            s10 * j01 + s11 * j11 + s12 * j21 + (s10 * n[3] + s11 * n[4] + s12 * n[5]),
+            s10 * j02 + s11 * j12 + s12 * j22,
+            s20 * j00 + s21 * j10 + s22 * j20,
+            s20 * j01 + s21 * j11 + s22 * j21,
+            s20 * j02 + s21 * j12 + s22 * j22 + (s20 * n[6] + s21 * n[7] + s22 * n[8]),
+        )
+
+    def xw(self, qd: tuple[float, float, float], w: tuple[float, float, float]) -> tuple[float, float, float]:
+        """X(qd) w without forming X: Sdot (J w) + Ddot * w."""
+        J, n = self.f_J, self.f_n
+        qd0, qd1, qd2 = qd
+        w0, w1, w2 = w
+        p0, p1, p2 = _mv(J, qd0, qd1, qd2)
+        u0, u1, u2 = _mv(J, w0, w1, w2)
+        s00, s01, s02 = p0 + qd0 * n[0], p1 + qd0 * n[1], p2 + qd0 * n[2]
+        s10, s11, s12 = p0 + qd1 * n[3], p1 + qd1 * n[4], p2 + qd1 * n[5]
+        s20, s21, s22 = p0 + qd2 * n[6], p1 + qd2 * n[7], p2 + qd2 * n[8]
+        return (
+            s00 * u0 + s01 * u1 + s02 * u2 + (s00 * n[0] + s01 * n[1] + s02 * n[2]) * w0,
+            s10 * u0 + s11 * u1 + s12 * u2 + (s10 * n[3] + s11 * n[4] + s12 * n[5]) * w1,
+            s20 * u0 + s21 * u1 + s22 * u2 + (s20 * n[6] + s21 * n[7] + s22 * n[8]) * w2,
+        )
+
+    def cw(self, qd: tuple[float, float, float], w: tuple[float, float, float]) -> tuple[float, float, float]:
+        """C(qd) w."""
+        return _mv(self.f_L, *self.xw(qd, w))
+
+    def minv_cw(self, qd: tuple[float, float, float], w: tuple[float, float, float]) -> tuple[float, float, float]:
+        """M^-1 C(qd) w."""
+        return _mv(self.f_K, *self.xw(qd, w))
+
+    # -- array API -----------------------------------------------------------------------------
     def jdot(self, qd: np.ndarray) -> np.ndarray:
         """Jdot at (q, qd) (eq 16): -S^-1 (Sdot J + Ddot)."""
-        pd = self.J @ qd
-        sd = pd + qd[:, None] * self.n
-        Dd = np.einsum("ij,ij->i", sd, self.n)
-        return -self.Sinv @ (sd @ self.J + np.diag(Dd))
+        X = np.array(self.xmat(*np.asarray(qd, float).tolist())).reshape(3, 3)
+        return -self.Sinv @ X
 
-    def C(self, qd: np.ndarray) -> np.ndarray:
+    def C(self, qd: np.ndarray) -> np.ndarray:  # noqa: N802
         """Coriolis/centrifugal matrix C(q, qd) = m_p J^T Jdot (eq 27)."""
-        return self.m_p * self.J.T @ self.jdot(qd)
+        X = np.array(self.xmat(*np.asarray(qd, float).tolist())).reshape(3, 3)
+        return np.array(self.f_L).reshape(3, 3) @ X
+
 
 
 def _fmt(v: np.ndarray) -> str:

@@ -27,7 +27,7 @@ import numpy as np
 
 from .episode import EpisodeResult, run_episode
 from .errors import ConfigError
-from .metrics import UNITS, episode_metrics
+from .metrics import UNITS, episode_metrics, obstacle_clearance
 from .robot import DeltaRobot
 from .scenario import Scenario, load_scenario
 from .trajectory import Trajectory
@@ -101,8 +101,15 @@ def metrics_doc(sc: Scenario, results: dict[str, EpisodeResult]) -> dict[str, An
         "faulty_channels": sc.faults.faulty_channels(),
         "threshold_N": list(sc.detection.threshold),
         "units": UNITS,
-        "controllers": {name: episode_metrics(r) for name, r in results.items()},
+        "controllers": {name: _with_clearance(episode_metrics(r), r, sc) for name, r in results.items()},
     }
+
+
+def _with_clearance(m: dict[str, Any], r: EpisodeResult, sc: Scenario) -> dict[str, Any]:
+    c = obstacle_clearance(r, sc)
+    m["min_obstacle_clearance"] = c[0] if c else None
+    m["margin_violated"] = bool(c[0] < sc.trajectory_info.get("margin", 0.0)) if c else None
+    return m
 
 
 def format_table(doc: dict[str, Any]) -> str:

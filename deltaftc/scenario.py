@@ -328,6 +328,7 @@ def parse_scenario(data: dict[str, Any], src: str, robot: DeltaRobot | None = No
         filter_time=de.num("filter_time", 0.005, 0.0, 1.0, "s"),
         hold_time=de.num("hold_time", 0.003, 0.0, 1.0, "s"),
         isolation_window=de.num("isolation_window", 0.1, 0.0, 10.0, "s"),
+        release_ratio=de.num("release_ratio", 0.8, 0.0, 1.0),
     )
     de.finish()
     top.finish(allowed_extra=TOP_EXTRA_KEYS)

@@ -19,12 +19,13 @@ period's first x2_hat) are frozen across the sub-steps.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from deltaftc.interface import Observer
-from deltaftc.robot import ModelTerms
+from deltaftc.robot import ModelTerms, _mv
 
 
 @dataclass(frozen=True)
@@ -55,36 +56,81 @@ class STWTOSM(Observer):
         self.z_hat = np.zeros(3)
 
     def update(self, y: np.ndarray, tau: np.ndarray, terms: ModelTerms, dt: float) -> None:
-        g2, g1, g0 = self.params.gains
-        n = int(self.params.substeps)
+        p = self.params
+        if getattr(self, "_gains_of", None) is not p:
+            self._gains, self._gains_of = p.gains, p
+        g2, g1, g0 = self._gains
+        n = int(p.substeps)
         h = dt / n
-        a = terms.Minv @ (tau - terms.G)  # N = a - B x2
-        B = terms.Minv @ terms.C(self.qd_hat)
-        # scalar loop: ~8x faster than numpy on 3-vectors (no per-op dispatch/allocation)
-        x1 = [float(v) for v in self.q_hat]
-        x2 = [float(v) for v in self.qd_hat]
-        z = [float(v) for v in self.z_hat]
-        yy = [float(v) for v in y]
-        aa = [float(v) for v in a]
-        (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = B.tolist()
+        if isinstance(terms, ModelTerms):
+            # closed form on floats (deltaftc.batch mirrors these operations over a batch axis)
+            t0, t1, t2 = np.asarray(tau, float).tolist()
+            G = terms.f_G
+            a0, a1, a2 = _mv(terms.f_Minv, t0 - G[0], t1 - G[1], t2 - G[2])  # N = a - B x2
+            B = _mm(terms.f_K, terms.xmat(*self.qd_hat.tolist()))  # B = M^-1 C(qd_hat)
+        else:  # any object with Minv, G and C(qd) (tests use a unit-mass stand-in)
+            a0, a1, a2 = (terms.Minv @ (tau - terms.G)).tolist()
+            B = tuple((terms.Minv @ terms.C(self.qd_hat)).ravel().tolist())
+        b00, b01, b02, b10, b11, b12, b20, b21, b22 = B
+        x10, x11, x12 = self.q_hat.tolist()
+        x20, x21, x22 = self.qd_hat.tolist()
+        z0, z1, z2 = self.z_hat.tolist()
+        y0, y1, y2 = np.asarray(y, float).tolist()
         hg0 = h * g0
+        c = 2.0 / 3.0
+        sqrt = math.sqrt
+        # scalar loop, channels unrolled: ~20x faster than numpy on 3-vectors
         for _ in range(n):
-            bx = (
-                b00 * x2[0] + b01 * x2[1] + b02 * x2[2],
-                b10 * x2[0] + b11 * x2[1] + b12 * x2[2],
-                b20 * x2[0] + b21 * x2[1] + b22 * x2[2],
-            )
-            for i in range(3):
-                e1 = yy[i] - x1[i]
-                if e1 > 0.0:
-                    v = g2 * e1 ** (2.0 / 3.0)
-                    sv = 1.0
-                elif e1 < 0.0:
-                    v = -g2 * (-e1) ** (2.0 / 3.0)
-                    sv = -1.0
-                else:
-                    v = sv = 0.0
-                x1[i] += h * (x2[i] + v)
-                x2[i] += h * (aa[i] - bx[i] + g1 * sv * abs(v) ** 0.5 + z[i])
-                z[i] += hg0 * sv
-        self.q_hat, self.qd_hat, self.z_hat = np.array(x1), np.array(x2), np.array(z)
+            bx0 = b00 * x20 + b01 * x21 + b02 * x22
+            bx1 = b10 * x20 + b11 * x21 + b12 * x22
+            bx2 = b20 * x20 + b21 * x21 + b22 * x22
+            e = y0 - x10
+            if e > 0.0:
+                v, sv = g2 * e**c, 1.0
+            elif e < 0.0:
+                v, sv = -g2 * (-e) ** c, -1.0
+            else:
+                v = sv = 0.0
+            x10 += h * (x20 + v)
+            x20 += h * (a0 - bx0 + g1 * sv * sqrt(abs(v)) + z0)
+            z0 += hg0 * sv
+            e = y1 - x11
+            if e > 0.0:
+                v, sv = g2 * e**c, 1.0
+            elif e < 0.0:
+                v, sv = -g2 * (-e) ** c, -1.0
+            else:
+                v = sv = 0.0
+            x11 += h * (x21 + v)
+            x21 += h * (a1 - bx1 + g1 * sv * sqrt(abs(v)) + z1)
+            z1 += hg0 * sv
+            e = y2 - x12
+            if e > 0.0:
+                v, sv = g2 * e**c, 1.0
+            elif e < 0.0:
+                v, sv = -g2 * (-e) ** c, -1.0
+            else:
+                v = sv = 0.0
+            x12 += h * (x22 + v)
+            x22 += h * (a2 - bx2 + g1 * sv * sqrt(abs(v)) + z2)
+            z2 += hg0 * sv
+        self.q_hat = np.array((x10, x11, x12))
+        self.qd_hat = np.array((x20, x21, x22))
+        self.z_hat = np.array((z0, z1, z2))
+
+
+def _mm(A: tuple[float, ...], B: tuple[float, ...]) -> tuple[float, ...]:
+    """A B for flat row-major 3x3 matrices."""
+    a00, a01, a02, a10, a11, a12, a20, a21, a22 = A
+    b00, b01, b02, b10, b11, b12, b20, b21, b22 = B
+    return (
+        a00 * b00 + a01 * b10 + a02 * b20,
+        a00 * b01 + a01 * b11 + a02 * b21,
+        a00 * b02 + a01 * b12 + a02 * b22,
+        a10 * b00 + a11 * b10 + a12 * b20,
+        a10 * b01 + a11 * b11 + a12 * b21,
+        a10 * b02 + a11 * b12 + a12 * b22,
+        a20 * b00 + a21 * b10 + a22 * b20,
+        a20 * b01 + a21 * b11 + a22 * b21,
+        a20 * b02 + a21 * b12 + a22 * b22,
+    )

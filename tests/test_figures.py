@@ -145,18 +145,52 @@ def test_diverged_episode_is_drawn_as_far_as_it_got(run, robot, tmp_path):
     assert "hinf diverged" in md and "synthetic" in md
 
 
-def test_paths_figure_uses_the_planner_in_obstacles_mode(run, robot, tmp_path):
+POINTS_TRAJECTORY = {
+    "mode": "points",
+    "z0": -0.42,
+    "times": [0.0, 0.3, 1.0, 1.7, 2.4],
+    "points": [[-0.10, -0.08], [-0.09, -0.07], [-0.05, 0.02], [0.02, 0.06], [0.07, 0.03]],
+}
+
+
+@pytest.mark.parametrize("mode", ["obstacles", "points"])
+def test_paths_figure_in_both_trajectory_modes(run, robot, tmp_path, mode):
+    """Obstacles mode draws through planning.plot_plan (obstacles, margins, clearance in the
+    legend); points mode draws the desired path and the accuracy points."""
     data = tomllib.loads((SCENARIO_DIR / "paper.toml").read_text())
-    data["trajectory"] = tomllib.loads((SCENARIO_DIR / "plan_example.toml").read_text())["trajectory"]
-    sc = parse_scenario(data, "obstacles-test", robot)
-    assert sc.trajectory_info["mode"] == "obstacles"
+    if mode == "obstacles":
+        data["trajectory"] = tomllib.loads((SCENARIO_DIR / "plan_example.toml").read_text())["trajectory"]
+    else:
+        data["trajectory"] = POINTS_TRAJECTORY
+    sc = parse_scenario(data, f"{mode}-test", robot)
+    assert sc.trajectory_info["mode"] == mode
     ctx = figures.make_context(run["results"], run["doc"], sc, robot)
     fig = figures.fig07_paths(ctx)
     labels = [t.get_text() for leg in fig.legends for t in leg.get_texts()]
-    assert "obstacle" in labels and any(lab.startswith("safety margin") for lab in labels), labels
-    assert all(n in labels for n in CONTROLLERS)
+    if mode == "obstacles":
+        assert "obstacle" in labels and any(lab.startswith("safety margin") for lab in labels), labels
+        assert all(any(lab.startswith(f"{n}: clearance") for lab in labels) for n in CONTROLLERS), labels
+        assert set(figures.min_clearance(run["results"], sc)) == set(CONTROLLERS)
+    else:
+        assert "accuracy points" in labels and "desired path" in labels, labels
+        assert all(n in labels for n in CONTROLLERS), labels
+        assert figures.min_clearance(run["results"], sc) == {}
     fig.savefig(tmp_path / "fig07.png", dpi=figures.DPI)
     _check_png(tmp_path / "fig07.png")
+
+
+def test_fault_free_scenario_draws_without_fault_marks(run, robot, tmp_path):
+    from deltaftc.faults import FaultSet
+
+    sc = dataclasses.replace(run["sc"], faults=FaultSet())
+    assert sc.fault_time is None
+    ctx = figures.make_context(run["results"], run["doc"], sc, robot)
+    for draw in (figures.fig04_joint_errors, figures.fig07_paths, figures.fig13_fault_transient):
+        fig = draw(ctx)
+        labels = [t.get_text() for leg in fig.legends for t in leg.get_texts()]
+        assert not any(lab.startswith("fault onset") for lab in labels), labels
+        fig.savefig(tmp_path / f"{draw.__name__}.png", dpi=figures.DPI)
+        _check_png(tmp_path / f"{draw.__name__}.png")
 
 
 def test_markdown_converter_constructs():

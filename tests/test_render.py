@@ -1,0 +1,340 @@
+"""Offscreen MP4 rendering (deltaftc.render): decoded videos, fault highlight, frames vs state, no-GL errors.
+
+GL tests (marker ``gl``) skip with the reason when no OpenGL context can be created
+(MUJOCO_GL=egl needs libEGL + Mesa; osmesa needs libOSMesa).  Episodes are short (2 s,
+fault at 1.5 s) and frames small (320x240 at 15 fps).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import subprocess
+import sys
+from pathlib import Path
+from types import SimpleNamespace
+
+import mujoco
+import numpy as np
+import pytest
+
+from deltaftc import render
+from deltaftc.episode import EpisodeResult, run_episode
+from deltaftc.errors import ConfigError, GLUnavailableError
+from deltaftc.scenario import load_scenario
+
+W, H, FPS, DURATION = 320, 240, 15, 2.0
+SETTINGS = render.RenderSettings(width=W, height=H, fps=FPS)
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="module")
+def gl() -> str:
+    try:
+        return render.check_gl()
+    except GLUnavailableError as exc:
+        pytest.skip(f"no OpenGL context for offscreen rendering: {exc}")
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    return dataclasses.replace(load_scenario(), duration=DURATION)
+
+
+@pytest.fixture(scope="module")
+def episode(gl, scenario) -> EpisodeResult:
+    r = run_episode(scenario, scenario.controllers[0])
+    assert r.status == "ok" and r.fault_time == 1.5 and r.t_detect is not None
+    assert r.fault_time < r.t_detect < 1.6
+    return r
+
+
+@pytest.fixture(scope="module")
+def videos(episode, scenario, tmp_path_factory) -> Path:
+    second = dataclasses.replace(episode, controller="copy")
+    out = tmp_path_factory.mktemp("render") / "videos"
+    got = render.render_results({episode.controller: episode, "copy": second}, scenario, out, settings=SETTINGS)
+    assert got == out
+    return out
+
+
+def decode(path: Path) -> tuple[list[np.ndarray], object]:
+    import av
+
+    with av.open(str(path)) as c:
+        st = c.streams.video[0]
+        info = SimpleNamespace(
+            codec=st.codec_context.name,
+            pix_fmt=st.codec_context.pix_fmt,
+            width=st.width,
+            height=st.height,
+            rate=float(st.average_rate),
+        )
+        frames = [f.to_ndarray(format="rgb24") for f in c.decode(st)]
+    return frames, info
+
+
+def slider_masks(r: EpisodeResult, k: int) -> dict[int, np.ndarray]:
+    """Pixels of each faulty slider's geom at step k (segmentation render, same camera), eroded by
+    2 px so that H.264 chroma subsampling at the edges does not matter."""
+    st = render.Stage(r.plant, SETTINGS, r["p_d"])
+    try:
+        st.data.qpos[:] = r.qpos[k]
+        mujoco.mj_forward(st.model, st.data)
+        st.update()
+        st.renderer.enable_segmentation_rendering()
+        seg = st.renderer.render()
+    finally:
+        st.close()
+    out = {}
+    for c in r.faulty_channels:
+        gid = mujoco.mj_name2id(st.model, mujoco.mjtObj.mjOBJ_GEOM, f"slider{c}")
+        m = (seg[..., 0] == gid) & (seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM))
+        for ax in (0, 1):
+            for sh in (-2, 2):
+                m = m & np.roll(m, sh, axis=ax)
+        out[c] = m
+    return out
+
+
+def luma(frame: np.ndarray) -> np.ndarray:
+    return frame.astype(float) @ np.array([0.299, 0.587, 0.114])
+
+
+def median_rgb(frame: np.ndarray, masks: dict[int, np.ndarray]) -> np.ndarray:
+    m = np.zeros(frame.shape[:2], bool)
+    for x in masks.values():
+        m |= x
+    assert m.sum() > 30, "faulty sliders barely visible from the default camera"
+    return np.median(frame[m].astype(float), axis=0)
+
+
+# -- timeline and arguments (no GL) ------------------------------------------------------------
+def test_frame_times_real_time_and_slowmo():
+    t = render.frame_times(2.0, 15)
+    assert len(t) == 30 and t[0] == 0 and np.allclose(np.diff(t), 1 / 15)
+    ts = render.frame_times(2.0, 15, (0.5, 1.0, 4.0))
+    assert abs(len(ts) - (2.0 + 0.5 * 3) * 15) <= 1
+    d = np.diff(ts)
+    assert np.all(d > 0)
+    inside = (ts[:-1] >= 0.5) & (ts[1:] <= 1.0)
+    after = ts[:-1] >= 1.0
+    assert inside.sum() > 20 and np.allclose(d[inside], 1 / 60) and np.allclose(d[after], 1 / 15)
+    assert ts[-1] < 2.0
+
+
+def test_argument_checks():
+    assert render.parse_size("640x480") == (640, 480)
+    assert render.parse_slowmo("1.4:2:4") == (1.4, 2.0, 4.0)
+    for bad in ("640", "641x480", "0x0", "axb"):
+        with pytest.raises(ConfigError, match="--size"):
+            render.parse_size(bad)
+    for bad in ("1:2", "2:1:4", "1:2:0", "a:b:c"):
+        with pytest.raises(ConfigError, match="--slowmo"):
+            render.parse_slowmo(bad)
+
+
+def test_simplified_polyline_within_tolerance():
+    s = np.linspace(0, 2 * np.pi, 2000)
+    p = np.c_[0.1 * np.cos(s), 0.07 * np.sin(2 * s), np.full_like(s, -0.42)]
+    idx = render.simplify_polyline(p, 2e-4)
+    assert idx[0] == 0 and idx[-1] == len(p) - 1 and len(idx) < 200
+    for a, b in zip(idx[:-1], idx[1:], strict=True):  # every point near its chord
+        q, ab = p[a : b + 1] - p[a], p[b] - p[a]
+        u = np.clip(q @ ab / (ab @ ab), 0, 1)
+        assert np.max(np.linalg.norm(q - u[:, None] * ab, axis=1)) <= 2e-4 + 1e-12
+
+
+def test_invalid_mujoco_gl_value_is_a_user_error(monkeypatch):
+    monkeypatch.setenv("MUJOCO_GL", "bogus")
+    monkeypatch.setattr(render, "_GL_OK", None)
+    with pytest.raises(GLUnavailableError) as exc:
+        render.check_gl()
+    msg = str(exc.value)
+    assert "MUJOCO_GL='bogus'" in msg and all(b in msg for b in ("egl", "osmesa", "glfw"))
+
+
+# -- videos --------------------------------------------------------------------------------------
+@pytest.mark.gl
+def test_videos_count_size_codec(videos, episode):
+    assert sorted(p.name for p in videos.iterdir()) == sorted(
+        [f"{episode.controller}.mp4", "copy.mp4", "side_by_side.mp4"]
+    )
+    for name, (w, h) in ((f"{episode.controller}.mp4", (W, H)), ("side_by_side.mp4", (2 * W, H))):
+        frames, info = decode(videos / name)
+        assert abs(len(frames) - DURATION * FPS) <= 1, name
+        assert (info.width, info.height) == (w, h) and frames[0].shape == (h, w, 3)
+        assert info.codec == "h264" and info.pix_fmt == "yuv420p" and info.rate == FPS
+    # side by side: both tiles, synchronised (the second episode is a copy of the first)
+    single, _ = decode(videos / f"{episode.controller}.mp4")
+    sbs, _ = decode(videos / "side_by_side.mp4")
+    j = 20
+    left, right = sbs[j][:, :W].astype(int), sbs[j][:, W:].astype(int)
+    assert np.mean(np.abs(left - single[j].astype(int))) < 4
+    robot = slice(40, H - 40), slice(40, W - 40)  # outside the overlay (controller names differ)
+    assert np.mean(np.abs(left[robot] - right[robot])) < 4
+
+
+@pytest.mark.gl
+def test_frames_show_motion(videos, episode):
+    frames, _ = decode(videos / f"{episode.controller}.mp4")
+    a, b = frames[3].astype(int), frames[25].astype(int)
+    changed = np.max(np.abs(a - b), axis=2) > 40
+    assert changed.sum() > 150  # the robot moved (and the overlay changed)
+    raw0 = render.render_frame(episode, 200, settings=SETTINGS, overlay=False, decorations=False)
+    raw1 = render.render_frame(episode, 1800, settings=SETTINGS, overlay=False, decorations=False)
+    assert (np.max(np.abs(raw0.astype(int) - raw1.astype(int)), axis=2) > 40).sum() > 100
+
+
+@pytest.mark.gl
+def test_fault_highlight_only_after_fault(videos, episode):
+    frames, _ = decode(videos / f"{episode.controller}.mp4")
+    tf, td = episode.fault_time, episode.t_detect
+    for j in (5, 15, 22, 23, 28):
+        t = j / FPS
+        k = int(round(t / episode.dt))
+        rgb = median_rgb(frames[j], slider_masks(episode, k))
+        if t < tf:  # the model's blue
+            assert rgb[2] > rgb[0] + 40, (t, rgb)
+        else:  # detected: red
+            assert t >= td and rgb[0] > 170 and rgb[1] < 90 and rgb[2] < 90, (t, rgb)
+    # between onset and detection (not on the 15 fps grid): amber, from the raw frame
+    k = int(round((tf + 0.5 * (td - tf)) / episode.dt))
+    fr = render.render_frame(episode, k, settings=SETTINGS)
+    rgb = median_rgb(fr, slider_masks(episode, k))
+    assert rgb[0] > 200 and rgb[1] > 130 and rgb[2] < 80, rgb
+    before = render.render_frame(episode, int(round((tf - 0.01) / episode.dt)), settings=SETTINGS)
+    rgb = median_rgb(before, slider_masks(episode, int(round((tf - 0.01) / episode.dt))))
+    assert rgb[2] > rgb[0] + 40, rgb
+
+
+@pytest.mark.gl
+def test_frame_equals_direct_render_of_recorded_state(videos, episode, scenario):
+    k = 1234
+    raw = render.render_frame(episode, k, settings=SETTINGS, overlay=False, decorations=False)
+    # a plain mujoco.Renderer on a fresh MjData at the recorded qpos, same camera and flags
+    st = render.Stage(episode.plant, SETTINGS, episode["p_d"])  # for the camera only
+    cam = st.camera
+    st.close()
+    from deltaftc.plant import load_model
+
+    m = load_model(episode.plant)
+    m.vis.global_.offwidth, m.vis.global_.offheight = W, H
+    d = mujoco.MjData(m)
+    d.qpos[:] = episode.qpos[k]
+    mujoco.mj_forward(m, d)
+    r = render.make_renderer(m, W, H)
+    try:
+        r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
+        r.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
+        r.update_scene(d, camera=cam)
+        direct = r.render()
+    finally:
+        r.close()
+    diff = np.abs(raw.astype(int) - direct.astype(int))
+    assert np.mean(np.max(diff, axis=2) > 3) < 0.002, "plate composite differs from a direct render"
+    # the encoded frame at a known time equals the full raw frame (decorations, overlay) up to H.264 loss
+    frames, _ = decode(videos / f"{episode.controller}.mp4")
+    j = 19
+    full = render.render_frame(episode, int(round(j / FPS / episode.dt)), sc=scenario, settings=SETTINGS)
+    mse = np.mean((luma(frames[j]) - luma(full)) ** 2)
+    assert 10 * np.log10(255**2 / mse) > 32, mse  # luma PSNR in dB (chroma is subsampled by yuv420p)
+    for jj in (j - 1, j + 1):  # the neighbouring frames differ more: the frame is the one at t = j / fps
+        assert np.mean((luma(frames[jj]) - luma(full)) ** 2) > 1.5 * mse
+
+
+@pytest.mark.gl
+def test_obstacles_drawn(episode):
+    sc = SimpleNamespace(
+        trajectory_info={
+            "mode": "obstacles",
+            "z0": -0.42,
+            "obstacles": [
+                {"type": "circle", "center": [-0.06, -0.02], "radius": 0.03},
+                {"type": "polygon", "vertices": [[-0.01, -0.06], [0.04, -0.07], [0.05, -0.02], [0.0, -0.01]]},
+            ],
+        }
+    )
+    a = render.render_frame(episode, 100, settings=SETTINGS, overlay=False)
+    b = render.render_frame(episode, 100, sc=sc, settings=SETTINGS, overlay=False)
+    assert (np.max(np.abs(a.astype(int) - b.astype(int)), axis=2) > 20).sum() > 100
+
+
+@pytest.mark.gl
+def test_cli_render_saved_episodes(episode, tmp_path, capsys):
+    from deltaftc import cli
+
+    (tmp_path / "episodes").mkdir()
+    episode.save(tmp_path / "episodes" / f"{episode.controller}.npz")
+    rc = cli.main(
+        [
+            "render",
+            "--episodes",
+            str(tmp_path),
+            "--size",
+            "160x120",
+            "--fps",
+            "10",
+            "--quiet",
+            "--slowmo",
+            "1.4:1.6:2",
+            "--no-side-by-side",
+        ]
+    )
+    assert rc == 0
+    frames, info = decode(tmp_path / "videos" / f"{episode.controller}.mp4")
+    assert abs(len(frames) - (DURATION + 0.2) * 10) <= 1 and (info.width, info.height) == (160, 120)
+    assert "wrote" in capsys.readouterr().out
+    assert cli.main(["render", "--episodes", str(tmp_path), "--camera", "nope", "--quiet"]) == 2
+    assert "unknown camera 'nope'" in capsys.readouterr().err
+
+
+# -- no GL: one clear line, exit code 2 --------------------------------------------------------
+def _cli_subprocess(env_changes: dict[str, str | None], episodes_dir: Path) -> subprocess.CompletedProcess:
+    env = dict(os.environ)
+    for k, v in env_changes.items():
+        if v is None:
+            env.pop(k, None)
+        else:
+            env[k] = v
+    cmd = [
+        sys.executable,
+        "-c",
+        "import sys; from deltaftc.cli import main; sys.exit(main())",
+        "render",
+        "--episodes",
+        str(episodes_dir),
+        "--out",
+        str(episodes_dir / "o"),
+        "--quiet",
+    ]
+    return subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120, cwd=ROOT)
+
+
+@pytest.fixture(scope="module")
+def saved_episode_dir(tmp_path_factory, scenario) -> Path:
+    """A tiny saved episode (no GL needed to make it)."""
+    sc = dataclasses.replace(scenario, duration=0.05)
+    d = tmp_path_factory.mktemp("saved")
+    (d / "episodes").mkdir()
+    run_episode(sc, sc.controllers[0]).save(d / "episodes" / "x.npz")
+    return d
+
+
+@pytest.mark.parametrize(
+    "env",
+    [
+        pytest.param({"MUJOCO_GL": "glfw", "DISPLAY": None, "WAYLAND_DISPLAY": None}, id="glfw-no-display"),
+        pytest.param({"MUJOCO_GL": "egl", "__EGL_VENDOR_LIBRARY_FILENAMES": "/nonexistent.json"}, id="egl-no-vendor"),
+    ],
+)
+def test_no_gl_context_exits_2_with_one_clear_message(env, saved_episode_dir):
+    p = _cli_subprocess(env, saved_episode_dir)
+    if p.returncode == 0:
+        pytest.skip(f"{env} still gave an OpenGL context here")
+    assert p.returncode == 2, p.stderr
+    err = p.stderr.strip()
+    assert "Traceback" not in err and len(err.splitlines()) == 1, err
+    assert err.startswith("deltaftc render: error: no OpenGL context for offscreen rendering")
+    assert all(f"{b} (" in err for b in ("egl", "osmesa", "glfw")) and "MUJOCO_GL" in err
+    assert not (saved_episode_dir / "o" / "videos").exists()  # failed before writing anything
