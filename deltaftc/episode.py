@@ -349,9 +349,11 @@ def _params_dict(p: Any) -> dict[str, Any]:
 def _warning_text(plant: Plant) -> str:
     import mujoco
 
-    names = [w.name for w in mujoco.mjtWarning if w.name != "mjNWARNING"]
     out = []
-    for i, nm in enumerate(names):
-        if i < len(plant.data.warning) and plant.data.warning[i].number:
-            out.append(nm)
+    for i in range(len(plant.data.warning)):
+        if plant.data.warning[i].number:
+            try:
+                out.append(mujoco.mjtWarning(i).name)
+            except ValueError:
+                out.append(f"warning {i}")
     return ", ".join(out) or "unknown"

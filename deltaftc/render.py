@@ -57,11 +57,14 @@ COLOR_PATH = (0.95, 0.95, 0.95, 1.0)  # desired path p_d
 COLOR_TRAIL = (0.05, 0.85, 1.0, 1.0)  # end-effector trail p
 COLOR_FAULT = (1.0, 0.72, 0.0, 1.0)  # faulty actuator, fault active (amber)
 COLOR_DETECTED = (1.0, 0.08, 0.08, 1.0)  # faulty actuator, fault detected (red)
-COLOR_OBSTACLE = (0.85, 0.2, 0.25, 0.45)
+COLOR_OBSTACLE = (0.62, 0.35, 0.95, 0.45)  # violet: apart from the fault colours
 COLOR_SHADOW = (0.0, 0.0, 0.0, 0.35)  # blob under the platform when the floor is rendered per frame
 HIGHLIGHT_EMISSION = 0.6
 RAIL_TINT = 0.55  # the faulty slider's rail gets the highlight colour mixed with its own
-OBSTACLE_HALF_HEIGHT = 0.03  # m, obstacles drawn as prisms of this half-height around z0
+# obstacles: translucent prisms from z0 - OBSTACLE_DEPTH to z0 - OBSTACLE_GAP, just under the working
+# plane, so the path and the trail at z0 stay visible over them
+OBSTACLE_DEPTH = 0.04  # m
+OBSTACLE_GAP = 0.003  # m
 PATH_TOLERANCE = 2e-4  # m, chord error of the simplified path and trail polylines
 SHADOW_SIGMA = 0.05  # m, radius scale of the platform's blob shadow
 SHADOW_STRENGTH = 0.45
@@ -590,7 +593,8 @@ class EpisodeView:
         self.trail_done = 0
 
     def _layout_obstacles(self) -> None:
-        z0, h = self.z0, OBSTACLE_HALF_HEIGHT
+        h = (OBSTACLE_DEPTH - OBSTACLE_GAP) / 2
+        z0 = self.z0 - OBSTACLE_GAP - h  # the prisms' mid-plane
         edge_rgba = np.asarray((*COLOR_OBSTACLE[:3], 1.0), np.float32)
         for sh in self.shapes:
             if sh[0] == "circle":

@@ -334,7 +334,7 @@ def test_bad_scenarios_exit_2_with_one_clear_line(case, tmp_path, capsys):
         elif case == "units":
             d["actuator"]["saturation"] = "100 N"
         elif case == "unreachable":
-            d["trajectory"]["points"][3] = [0.5, 0.5]
+            d["trajectory"]["goal"] = [0.5, 0.5]
         elif case == "unsafe":
             d["disturbance"]["expr"][0] = "__import__('os').getcwd()"
         elif case == "controller":
