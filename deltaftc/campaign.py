@@ -740,11 +740,7 @@ def _model(variant: str, params: dict[str, float]):
         from .robot import DeltaRobot
 
         probot = DeltaRobot(P)
-        # The platform's diaginertia (I/2, I/2, I) sits on the triangle-inequality boundary and the
-        # 9-digit formatting can break it for perturbed masses: let MuJoCo balance it (a ~1e-9 change).
-        xml = mjcf.build_robot_xml(probot, variant).replace(
-            'meshdir="assets"', f'meshdir="{MODEL_DIR / "assets"}" balanceinertia="true"'
-        )
+        xml = mjcf.build_robot_xml(probot, variant, meshdir=str(MODEL_DIR / "assets"))
         with tempfile.TemporaryDirectory(prefix="deltaftc-campaign-") as tmp:
             d = Path(tmp)
             (d / f"delta_{variant}.xml").write_text(xml)
@@ -1423,7 +1419,8 @@ def write_figures(rows: list[dict[str, Any]], doc: dict[str, Any], out: Path) ->
     paths.append(p)
 
     fig, ax = plt.subplots(figsize=(7, 4.5))
-    for c in ctrls:
+    styles = ["-", "--", "-.", ":"]
+    for j, c in enumerate(ctrls):
         rs = [
             r
             for r in rows
@@ -1436,6 +1433,8 @@ def write_figures(rows: list[dict[str, Any]], doc: dict[str, Any], out: Path) ->
                 np.concatenate([[0.0], d]),
                 np.concatenate([[0.0], y]),
                 where="post",
+                ls=styles[j % len(styles)],
+                lw=max(1.0, 2.6 - 0.5 * j),  # the detector is shared: identical curves stay visible
                 label=f"{c} ({100 * len(d) / len(rs):.0f}% detected)",
             )
     ax.set_xlabel("detection delay [ms]")
@@ -1518,7 +1517,7 @@ def _prepare_dir(out: Path, spec: CampaignSpec, resume: bool, overwrite: bool) -
                     f"{spec.source} now gives digest {spec.digest} (spec or scenario changed); "
                     "use the same spec, another --out, or --overwrite"
                 )
-    elif have or meta.exists():
+    elif have:  # (a campaign.json without parts is a run that stopped before its first episode)
         if not overwrite:
             raise ConfigError(
                 f"--out {out} already holds a campaign ({len(have)} episodes written); "
@@ -1640,13 +1639,20 @@ def run_campaign(
 
 
 def measure_speedup(
-    spec_path_or_obj: CampaignSpec | str | Path, n_episodes: int = 4, workers: tuple[int, ...] = (1, 2)
+    spec_path_or_obj: CampaignSpec | str | Path,
+    n_episodes: int = 4,
+    workers: tuple[int, ...] = (1, 2),
+    repeats: int = 1,
 ) -> dict[str, Any]:
-    """Time the same first `n_episodes` episodes with 1 and 2 local workers (wall clock of the whole
-    campaign call: worker start-up, episodes, parquet and summary; no figures).  The forkserver is
-    warmed first so that neither run pays for its start.  Returns the timings, the speed-up and
-    whether both runs gave identical results; the machine load is included because a shared
-    machine makes the numbers noisy."""
+    """Time the same first `n_episodes` episodes with 1 and 2 local workers.
+
+    Each timing is the wall clock of a whole `run_campaign` call (worker start-up, episodes,
+    parquet and summary; no figures); the forkserver is warmed first so that no run pays for its
+    start.  With `repeats` > 1 the runs alternate (1, 2, 2, 1, ...) and the fastest of each is
+    kept, which damps a load that changes during the measurement.  Returns the timings (all of
+    them in ``runs``), ``speedup`` = t(1 worker) / t(2 workers), whether every run gave identical
+    results, and the load average before and after: on a shared machine the numbers are noisy.
+    """
     spec = spec_path_or_obj if isinstance(spec_path_or_obj, CampaignSpec) else load_campaign(spec_path_or_obj)
     spec = spec.with_episodes(n_episodes)
     _warm_forkserver()
@@ -1656,20 +1662,32 @@ def measure_speedup(
         "duration_s": spec.duration,
         "cpu_count": os.cpu_count(),
         "load_avg_before": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
+        "runs": [],
     }
-    tables = {}
+    order: list[int] = []
+    for k in range(max(1, repeats)):
+        order += list(workers) if k % 2 == 0 else list(reversed(workers))
+    tables = []
     with tempfile.TemporaryDirectory(prefix="deltaftc-speedup-") as tmp:
-        for w in workers:
+        for j, w in enumerate(order):
             t0 = time.perf_counter()
-            o = run_campaign(spec, Path(tmp) / f"w{w}", workers=w, quiet=True, figures=False)
-            res[f"workers_{w}_s"] = time.perf_counter() - t0
+            o = run_campaign(spec, Path(tmp) / f"run{j}-w{w}", workers=w, quiet=True, figures=False)
+            wall = time.perf_counter() - t0
             rows = read_results(o.out)
-            res[f"workers_{w}_episode_wall_sum_s"] = float(sum(r.get("wall_time_s") or 0.0 for r in rows))
-            tables[w] = comparable(rows)
+            res["runs"].append(
+                {
+                    "workers": w,
+                    "wall_s": wall,
+                    "episode_wall_sum_s": float(sum(r.get("wall_time_s") or 0.0 for r in rows)),
+                }
+            )
+            tables.append(comparable(rows))
+    for w in workers:
+        res[f"workers_{w}_s"] = min(r["wall_s"] for r in res["runs"] if r["workers"] == w)
     res["load_avg_after"] = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
     if 1 in workers and 2 in workers:
         res["speedup"] = res["workers_1_s"] / res["workers_2_s"]
-    res["identical"] = all(t == tables[workers[0]] for t in tables.values())
+    res["identical"] = all(t == tables[0] for t in tables)
     return res
 
 

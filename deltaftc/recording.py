@@ -375,44 +375,55 @@ def _log_robot(w: _Writer, root: str, r: EpisodeResult) -> None:
         )
 
 
-def _log_scene(w: _Writer, root: str, sc: Any, r: EpisodeResult, color: tuple, ftc: bool, events: list[Event]) -> None:
+def _log_plane(w: _Writer, root: str, sc: Any, r: EpisodeResult, color: tuple, top: bool) -> None:
+    """Desired path, accuracy points, obstacles with margins and the platform trail under ``root``.
+
+    Radii are in UI points (negative), so lines stay legible at any zoom."""
     rr, rec = w.rr, w.rec
     p_d = r["p_d"]
     if len(p_d):
-        rec.log(f"{root}/path", rr.LineStrips3D([p_d], colors=[(40, 40, 40)], radii=[0.0012]), static=True)
-    pts = np.asarray(getattr(sc, "traj_points", np.zeros((0, 3))), float).reshape(-1, 3)
-    if len(pts):
-        rec.log(f"{root}/waypoints", rr.Points3D(pts, colors=[(40, 40, 40)], radii=[0.004]), static=True)
+        rec.log(f"{root}/path", rr.LineStrips3D([p_d], colors=[(30, 30, 30)], radii=[-1.0]), static=True)
     info = getattr(sc, "trajectory_info", None) or {}
-    if info.get("mode") == "obstacles" or info.get("obstacles"):
+    pts = np.asarray(getattr(sc, "traj_points", np.zeros((0, 3))), float).reshape(-1, 3)
+    if len(pts) and info.get("mode", "points") == "points":  # accuracy points (planned paths are dense)
+        rec.log(f"{root}/waypoints", rr.Points3D(pts, colors=[(30, 30, 30)], radii=[-3.0]), static=True)
+    if info.get("obstacles"):
         z0 = info.get("z0")
         z = float(z0) if z0 is not None else (float(np.mean(p_d[:, 2])) if len(p_d) else 0.0)
         for i, (outline, mline) in enumerate(_obstacle_outlines(info)):
             o3 = np.column_stack([outline, np.full(len(outline), z)])
-            rec.log(f"{root}/obstacles/{i + 1}", rr.LineStrips3D([o3], colors=[(200, 30, 30)], radii=[0.0015]), static=True)
+            base = f"{root}/obstacles/{i + 1}"
+            rec.log(base, rr.LineStrips3D([o3], colors=[(200, 30, 30)], radii=[-1.5]), static=True)
             fan = np.array([[0, k, k + 1] for k in range(1, len(o3) - 2)], dtype=np.uint32)
             if len(fan):
                 rec.log(
-                    f"{root}/obstacles/{i + 1}/fill",
-                    rr.Mesh3D(vertex_positions=o3[:-1], triangle_indices=fan, albedo_factor=(220, 60, 60, 110)),
+                    f"{base}/fill",
+                    rr.Mesh3D(vertex_positions=o3[:-1], triangle_indices=fan, albedo_factor=(220, 60, 60, 90)),
                     static=True,
                 )
             if mline is not None:
                 m3 = np.column_stack([mline, np.full(len(mline), z)])
-                rec.log(
-                    f"{root}/obstacles/{i + 1}/margin",
-                    rr.LineStrips3D([m3], colors=[(240, 150, 40)], radii=[0.0008]),
-                    static=True,
-                )
+                rec.log(f"{base}/margin", rr.LineStrips3D([m3], colors=[(240, 150, 40)], radii=[-1.0]), static=True)
     rec.send_columns(f"{root}/trail", indexes=w.index, columns=rr.Points3D.columns(positions=r["p"]))
-    rec.log(f"{root}/trail", rr.Points3D.from_fields(colors=[color], radii=[0.0015]), static=True)
-    # name + fault state above the robot, updated at the state transitions
+    rec.log(f"{root}/trail", rr.Points3D.from_fields(colors=[color], radii=[-1.5 if top else -1.0]), static=True)
+    if top:  # the platform now (latest-at), labelled
+        rec.send_columns(f"{root}/platform", indexes=w.index, columns=rr.Points3D.columns(positions=r["p"]))
+        rec.log(
+            f"{root}/platform",
+            rr.Points3D.from_fields(colors=[color], radii=[-5.0], labels=[r.controller], show_labels=False),
+            static=True,
+        )
+
+
+def _log_scene(w: _Writer, root: str, sc: Any, r: EpisodeResult, color: tuple, ftc: bool) -> None:
+    rr, rec = w.rr, w.rec
+    _log_plane(w, root, sc, r, color, top=False)
+    # name + fault state below the robot, updated at the state transitions
     states = state_changes(r, ftc)
     label_pos = [[0.0, 0.0, -0.62]]  # below the platform, clear of the robot
-    times = [s[0] for s in states]
     rec.send_columns(
         f"{root}/label",
-        indexes=w.at(times),
+        indexes=w.at([s[0] for s in states]),
         columns=rr.Points3D.columns(
             positions=np.tile(label_pos, (len(states), 1)),
             labels=[f"{r.controller}\n{s}" for _, s in states],
@@ -531,10 +542,17 @@ def _summary_markdown(sc: Any, results: Mapping[str, EpisodeResult]) -> str:
 # ==========================================================================================
 # blueprint
 # ==========================================================================================
-def build_blueprint(names: list[str], offsets: dict[str, np.ndarray], ftc_names: list[str], video_names: list[str]) -> Any:
+def build_blueprint(
+    names: list[str],
+    offsets: dict[str, np.ndarray],
+    ftc_names: list[str],
+    video_names: list[str],
+    plane: tuple[np.ndarray, float] | None = None,
+) -> Any:
     """The layout a reviewer gets: an overview tab (3D, fault-state lanes, events, the task error of
     every controller, the first FTC controller's fault estimate, residuals and forces), a tab per
     controller with all its plots, the videos (when attached) and the scenario summary."""
+    import rerun as rr
     import rerun.blueprint as rrb
     import rerun.blueprint.components as rrbc
 
@@ -557,6 +575,23 @@ def build_blueprint(names: list[str], offsets: dict[str, np.ndarray], ftc_names:
         overrides={f"/{n}/world/trail": trail_range for n in names},
         eye_controls=eye,
         line_grid=rrb.LineGrid3D(visible=False),
+    )
+    if plane is None:
+        plane = (np.array([0.0, 0.0, -0.42]), 0.3)
+    center, extent = plane
+    first = names[0] if names else ""
+    top = rrb.Spatial3DView(
+        name="Top view of the working plane: desired path (black), trails, obstacles (red) + margins (orange)",
+        origin="/",
+        contents=[f"/{first}/top/**"] + [f"/{n}/top/{e}" for n in names[1:] for e in ("trail", "platform")],
+        overrides={f"/{n}/top/trail": trail_range for n in names},
+        eye_controls=rrb.EyeControls3D(
+            kind=rrb.Eye3DKind.Orbital,
+            position=(float(center[0]), float(center[1]), float(center[2]) + 1.25 * extent),
+            look_target=(float(center[0]), float(center[1]), float(center[2])),
+            eye_up=(0.0, 1.0, 0.0),
+        ),
+        line_grid=rrb.LineGrid3D(visible=True, spacing=0.05, plane=rr.components.Plane3D.XY.with_distance(-float(center[2]))),
     )
     lanes = rrb.StateTimelineView(name="Fault state per controller", origin="/", contents=[f"/{n}/status" for n in names])
     log = rrb.TextLogView(
@@ -598,9 +633,13 @@ def build_blueprint(names: list[str], offsets: dict[str, np.ndarray], ftc_names:
             ),
         ]
     overview = rrb.Horizontal(
-        rrb.Vertical(view3d, lanes, log, row_shares=[0.5, 0.25, 0.25]),
-        rrb.Grid(*plots, grid_columns=2),
-        column_shares=[0.42, 0.58],
+        rrb.Vertical(view3d, top, row_shares=[0.5, 0.5]),
+        rrb.Vertical(
+            rrb.Grid(*plots, grid_columns=2),
+            rrb.Horizontal(lanes, log, column_shares=[0.42, 0.58]),
+            row_shares=[0.7, 0.3],
+        ),
+        column_shares=[0.4, 0.6],
         name="Overview",
     )
     tabs = [overview]
@@ -632,6 +671,21 @@ def build_blueprint(names: list[str], offsets: dict[str, np.ndarray], ftc_names:
         rrb.SelectionPanel(state="collapsed"),
         auto_views=False,
     )
+
+
+def _plane(sc: Any, results: Mapping[str, EpisodeResult]) -> tuple[np.ndarray, float]:
+    """Centre and extent (m) of the working plane's content: paths, trails, obstacles."""
+    pts = [r[k][:, :2] for r in results.values() for k in ("p_d", "p") if len(r.t)]
+    info = getattr(sc, "trajectory_info", None) or {}
+    pts += [np.asarray(m if m is not None else o) for o, m in _obstacle_outlines(info)]
+    zs = [r["p_d"][:, 2] for r in results.values() if len(r.t)]
+    if not pts:
+        return np.array([0.0, 0.0, -0.42]), 0.3
+    xy = np.vstack(pts)
+    xy = xy[np.all(np.isfinite(xy), axis=1)]
+    lo, hi = xy.min(axis=0), xy.max(axis=0)
+    z = float(np.nanmean(np.concatenate(zs))) if zs else 0.0
+    return np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, z]), float(max(hi - lo).max() + 0.02)
 
 
 def write_recording(
@@ -687,11 +741,12 @@ def write_recording(
             root = f"/{n}/world"
             rec.log(root, rr.Transform3D(translation=offsets[n]), static=True)
             _log_robot(w, root, r)
-            _log_scene(w, root, sc, r, color, ftc[n], events)
+            _log_scene(w, root, sc, r, color, ftc[n])
+            _log_plane(w, f"/{n}/top", sc, r, color, top=True)
             _log_series(w, n, sc, r, color, events)
             if n in videos and _log_video(w, n, videos[n], float(r.t[-1]) if len(r.t) else 0.0):
                 with_video.append(n)
-        rec.send_blueprint(build_blueprint(names, offsets, [n for n in names if ftc[n]], with_video))
+        rec.send_blueprint(build_blueprint(names, offsets, [n for n in names if ftc[n]], with_video, _plane(sc, results)))
     finally:
         rec.flush()
         rec.disconnect()

@@ -16,11 +16,18 @@ desired path, the end-effector trail, obstacles (obstacle scenarios), a blob sha
 platform and the faulty actuator(s): amber once the fault is active, red once it is detected.
 An overlay gives the time, controller, fault status and tracking error.
 
-Rendering is offscreen OpenGL: ``MUJOCO_GL=egl`` by default (set before mujoco's GL import;
-software Mesa/llvmpipe works), ``osmesa`` as fallback.  Cost on a CPU (llvmpipe) is dominated
-by fragment work: shadow mapping (2.5x slower), the floor reflection pass and multisampling
-are off by default, and the skybox is replaced by a gradient filled in with numpy
-(``measure_fps`` measures render + encode of real frames).
+Rendering is offscreen OpenGL through mujoco.Renderer: ``MUJOCO_GL=egl`` by default (set here
+and applied when the renderer is made, even if mujoco was imported earlier), with ``osmesa``
+as fallback when no EGL display can be initialised; any failure is one GLUnavailableError
+naming the MUJOCO_GL choices (the CLI exits 2).  Software Mesa (llvmpipe) is fast enough at
+640x480 when its cost is kept down (``measure_fps``: render + overlay + H.264 of real frames):
+
+* no shadow mapping, floor reflection or multisampling (each costs 2-3x);
+* the floor and the sky are static for a fixed camera: rendered once as a background plate
+  and composited into each frame with numpy (the skybox pass alone costs as much as the robot);
+* the offscreen buffer is the frame size, not the model's 1920x1080 (half the cost);
+* one GL context per render job (making one costs 0.6 s), path and trail as polylines
+  simplified to 0.2 mm, text from a glyph atlas, encoding in a worker thread.
 """
 
 from __future__ import annotations
@@ -41,6 +48,7 @@ import queue  # noqa: E402
 import sys  # noqa: E402
 import threading  # noqa: E402
 import time  # noqa: E402
+import warnings  # noqa: E402
 from collections.abc import Callable, Sequence  # noqa: E402
 from fractions import Fraction  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -59,7 +67,7 @@ COLOR_FAULT = (1.0, 0.72, 0.0, 1.0)  # faulty actuator, fault active (amber)
 COLOR_DETECTED = (1.0, 0.08, 0.08, 1.0)  # faulty actuator, fault detected (red)
 COLOR_OBSTACLE = (0.62, 0.35, 0.95, 0.45)  # violet: apart from the fault colours
 COLOR_SHADOW = (0.0, 0.0, 0.0, 0.35)  # blob under the platform when the floor is rendered per frame
-HIGHLIGHT_EMISSION = 0.6
+HIGHLIGHT_EMISSION = 0.3
 RAIL_TINT = 0.55  # the faulty slider's rail gets the highlight colour mixed with its own
 # obstacles: translucent prisms from z0 - OBSTACLE_DEPTH to z0 - OBSTACLE_GAP, just under the working
 # plane, so the path and the trail at z0 stay visible over them
@@ -76,7 +84,7 @@ DEFAULT_FPS = 30
 DEFAULT_CAMERA = "auto"
 FREE_CAMERAS = ("auto", "closeup", "free")  # besides the model's cameras (iso, front, top)
 VIDEO_CRF = 23
-VIDEO_PRESET = "veryfast"  # x264: ~same speed as ultrafast here, files 3x smaller
+VIDEO_PRESET = "veryfast"  # x264: ~1.3x the cost of ultrafast here, files 4x smaller
 GL_BACKENDS = ("egl", "osmesa", "glfw")
 _GL_VALID = ("egl", "osmesa", "glfw", "glx")
 
@@ -90,10 +98,11 @@ class RenderSettings:
     fps: int = DEFAULT_FPS
     camera: str = DEFAULT_CAMERA
     slowmo: tuple[float, float, float] | None = None
-    shadows: bool = False  # real shadow mapping: ~2.5x the render cost on llvmpipe
+    shadows: bool = False  # real shadow mapping: ~3x the cost on llvmpipe (blob shadow instead)
     shadowsize: int = 1024
     reflection: bool = False  # floor reflection: a second render pass
     offsamples: int = 0  # multisampling
+    plate: bool = True  # floor and sky rendered once as a background plate (without shadows/reflection)
     decorations: bool = True  # path, trail, obstacles, blob shadow, fault highlight, legend
     overlay: bool = True  # text overlay
     crf: int = VIDEO_CRF
@@ -123,8 +132,42 @@ def _gl_candidates() -> list[str]:
     return [v]
 
 
-def _context_class(name: str):
+def _egl_probe() -> str | None:
+    """Why no EGL device display can be initialised (None: one can), asked with ctypes before
+    mujoco.egl commits PyOpenGL to the EGL platform, which would rule the osmesa fallback out."""
+    from ctypes import POINTER, byref, c_char_p, c_int, c_uint, c_void_p
+
+    lib = ctypes.util.find_library("EGL")
+    if lib is None:
+        return "libEGL not found"
+    try:
+        egl = ctypes.CDLL(lib)
+        egl.eglGetProcAddress.restype, egl.eglGetProcAddress.argtypes = c_void_p, [c_char_p]
+        q, g = egl.eglGetProcAddress(b"eglQueryDevicesEXT"), egl.eglGetProcAddress(b"eglGetPlatformDisplayEXT")
+        if not (q and g):
+            return "EGL without the device extensions (EGL_EXT_device_enumeration, EGL_EXT_platform_device)"
+        query = ctypes.CFUNCTYPE(c_uint, c_int, POINTER(c_void_p), POINTER(c_int))(q)
+        get_display = ctypes.CFUNCTYPE(c_void_p, c_uint, c_void_p, POINTER(c_int))(g)
+        egl.eglInitialize.restype, egl.eglInitialize.argtypes = c_uint, [c_void_p, POINTER(c_int), POINTER(c_int)]
+        devices, n = (c_void_p * 16)(), c_int(0)
+        if not query(16, devices, byref(n)) or n.value == 0:
+            return "no EGL device"
+        major, minor = c_int(0), c_int(0)
+        for i in range(n.value):
+            dpy = get_display(0x313F, devices[i], None)  # EGL_PLATFORM_DEVICE_EXT
+            if dpy and egl.eglInitialize(dpy, byref(major), byref(minor)):
+                return None
+        return "cannot initialise an EGL device display"
+    except Exception as exc:  # noqa: BLE001 - a broken libEGL: report it
+        return f"{type(exc).__name__}: {exc}"
+
+
+def _context_class(name: str, fallback: bool = False):
     if name == "egl":
+        committed = os.environ.get("PYOPENGL_PLATFORM", "").lower() == "egl"
+        why = _egl_probe() if fallback and not committed else None
+        if why is not None:
+            raise ImportError(why)
         if ctypes.util.find_library("EGL") is None:
             raise ImportError("libEGL not found")
         from mujoco.egl import GLContext
@@ -133,6 +176,8 @@ def _context_class(name: str):
             raise ImportError("libOSMesa not found")
         from mujoco.osmesa import GLContext
     else:
+        if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+            raise ImportError("no display (DISPLAY and WAYLAND_DISPLAY are not set)")
         from mujoco.glfw import GLContext
     return GLContext
 
@@ -164,8 +209,9 @@ def make_renderer(model: mujoco.MjModel, width: int, height: int, max_geom: int 
     errors = []
     for name in names:
         try:
-            cls = _context_class(name)
-            with _gl_context_module(cls):
+            cls = _context_class(name, fallback=len(names) > 1)
+            with _gl_context_module(cls), warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # glfw warns on stderr before failing: one message is ours
                 # MuJoCo's own fonts are unused: the smallest scale (the default 150 costs 0.6 s)
                 r = mujoco.Renderer(
                     model, height, width, max_geom=max_geom, font_scale=mujoco.mjtFontScale.mjFONTSCALE_50
@@ -435,7 +481,7 @@ class Stage:
         scn = self.renderer.scene
         self.geoms = scn.geoms
         F = mujoco.mjtRndFlag
-        self.use_plate = not (s.shadows or s.reflection)
+        self.use_plate = s.plate and not (s.shadows or s.reflection)
         scn.flags[F.mjRND_SHADOW] = bool(s.shadows)
         scn.flags[F.mjRND_REFLECTION] = bool(s.reflection)
         scn.flags[F.mjRND_SKYBOX] = not self.use_plate
@@ -593,6 +639,8 @@ class EpisodeView:
         self.trail_done = 0
 
     def _layout_obstacles(self) -> None:
+        if not self.shapes:
+            return
         h = (OBSTACLE_DEPTH - OBSTACLE_GAP) / 2
         z0 = self.z0 - OBSTACLE_GAP - h  # the prisms' mid-plane
         edge_rgba = np.asarray((*COLOR_OBSTACLE[:3], 1.0), np.float32)
@@ -972,44 +1020,57 @@ def _safe(name: str) -> str:
 
 
 def render_frame(
-    result: EpisodeResult, k: int, sc: Any = None, settings: RenderSettings | None = None, **kw: Any
+    result: EpisodeResult,
+    k: int,
+    sc: Any = None,
+    settings: RenderSettings | None = None,
+    stage: Stage | None = None,
+    **kw: Any,
 ) -> np.ndarray:
     """The frame of step k exactly as it goes to the encoder (keyword overrides of RenderSettings,
-    e.g. width=320, height=240, decorations=False, overlay=False)."""
+    e.g. width=320, height=240, decorations=False, overlay=False).  `stage`: reuse one (its size,
+    camera and render flags win) instead of creating a GL context for this frame."""
     s = dataclasses.replace(settings or RenderSettings(), **kw)
-    v = EpisodeView(result, sc, s)
+    if stage is not None:
+        s = dataclasses.replace(s, width=stage.s.width, height=stage.s.height, camera=stage.s.camera)
+    v = EpisodeView(result, sc, s, stage=stage)
     try:
         return v.render(k)
     finally:
         v.close()
 
 
-def measure_fps(
-    width: int = 640, height: int = 480, n_frames: int = 60, settings: RenderSettings | None = None
-) -> float:
-    """Frames per second of render + overlay + H.264 encode for real frames of a short episode
-    of the default scenario (the episode itself is run first and not timed)."""
-    import tempfile
-
+@functools.lru_cache(maxsize=4)
+def _bench_episode(duration: float) -> tuple[EpisodeResult, Any]:
     from .episode import run_episode
     from .scenario import load_scenario
 
-    s = dataclasses.replace(settings or RenderSettings(), width=width, height=height)
     sc = load_scenario()
-    dur = max(0.2, n_frames / s.fps)
-    sc1 = dataclasses.replace(sc, duration=min(sc.duration, dur) if dur <= sc.duration else dur)
-    r = run_episode(sc1, sc1.controllers[0])
-    times = frame_times(sc1.duration, s.fps)[:n_frames]
+    sc = dataclasses.replace(sc, duration=min(sc.duration, duration))
+    return run_episode(sc, sc.controllers[0]), sc
+
+
+def measure_fps(
+    width: int = 640, height: int = 480, n_frames: int = 60, settings: RenderSettings | None = None
+) -> float:
+    """Frames per second of render + overlay + H.264 encode (to a temporary MP4, flushed) of
+    n_frames real frames: the default scenario's first controller, t = j / fps (cycling past
+    the scenario's end).  The episode is run once per process and not timed, nor is the GL
+    context's creation.  `settings` (width/height overridden) selects what is measured."""
+    import tempfile
+
+    s = dataclasses.replace(settings or RenderSettings(), width=width, height=height)
+    r, sc = _bench_episode(round(n_frames / s.fps + 0.05, 3))
+    times = frame_times(sc.duration, s.fps)
     with tempfile.TemporaryDirectory() as tmp:
-        v = EpisodeView(r, sc1, s)
-        w = VideoWriter(Path(tmp) / "bench.mp4", width, height, s.fps, s.crf, s.preset)
-        enc = _EncodeThread()
+        v = EpisodeView(r, sc, s)
         try:
-            v.render(0)  # warm-up (context, shaders)
+            v.render(0)  # warm-up: shaders, plate
+            w = VideoWriter(Path(tmp) / "bench.mp4", width, height, s.fps, s.crf, s.preset)
+            enc = _EncodeThread()
             t0 = time.perf_counter()
             for i in range(n_frames):
-                t = times[i % len(times)]
-                enc.put(w, v.render(v.step_index(t)))
+                enc.put(w, v.render(v.step_index(times[i % len(times)])))
             enc.close()
             w.close()
             dt = time.perf_counter() - t0
@@ -1100,6 +1161,12 @@ def run(args: argparse.Namespace) -> int:
                 if args.scenario:
                     raise
                 print(f"note: scenario {src} not loaded ({exc}); rendering without obstacles", file=sys.stderr)
+        if sc is not None and not all(_same_trajectory(sc, r) for r in results.values()):
+            print(
+                f"note: {sc.source} no longer matches the saved episodes' trajectory; obstacles not drawn",
+                file=sys.stderr,
+            )
+            sc = None
         out = Path(args.out) if args.out else d
         plant = next(iter(results.values())).plant
         duration = max(r.n * r.dt for r in results.values())
@@ -1114,6 +1181,8 @@ def run(args: argparse.Namespace) -> int:
         duration = sc.duration
         plant = sc.plant
         results = None
+    if slowmo is not None and slowmo[1] > duration + 1e-9:
+        raise ConfigError(f"--slowmo: T1={slowmo[1]:g} s is past the episode end ({duration:g} s)")
     _check_camera(plant, settings.camera)
     backend = check_gl()  # fail before the (long) episodes run
     if results is None:
@@ -1147,6 +1216,14 @@ def run(args: argparse.Namespace) -> int:
         f"MUJOCO_GL={backend}, {wall:.1f} s)"
     )
     return 0
+
+
+def _same_trajectory(sc: Any, r: EpisodeResult, tol: float = 1e-3) -> bool:
+    """Whether the episode's desired path passes the scenario's accuracy points (the scenario
+    file may have changed since the run)."""
+    k = np.round(np.asarray(sc.traj_times) / r.dt).astype(int)
+    ok = k < r.n
+    return bool(ok.any()) and bool(np.all(np.abs(r["p_d"][k[ok]] - np.asarray(sc.traj_points)[ok]) < tol))
 
 
 def _check_camera(plant: str, camera: str) -> None:

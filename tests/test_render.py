@@ -74,22 +74,34 @@ def decode(path: Path) -> tuple[list[np.ndarray], object]:
     return frames, info
 
 
-def slider_masks(r: EpisodeResult, k: int) -> dict[int, np.ndarray]:
-    """Pixels of each faulty slider's geom at step k (segmentation render, same camera), eroded by
-    2 px so that H.264 chroma subsampling at the edges does not matter."""
-    st = render.Stage(r.plant, SETTINGS, r["p_d"])
-    try:
-        st.data.qpos[:] = r.qpos[k]
-        mujoco.mj_forward(st.model, st.data)
-        st.update()
-        st.renderer.enable_segmentation_rendering()
-        seg = st.renderer.render()
-    finally:
-        st.close()
+@pytest.fixture(scope="module")
+def stage(episode):
+    """One GL context for the render_frame calls (each new one costs ~0.6 s on llvmpipe)."""
+    st = render.Stage(episode.plant, SETTINGS, episode["p_d"])
+    yield st
+    st.close()
+
+
+@pytest.fixture(scope="module")
+def seg(episode):
+    """A Stage (same camera as the videos) rendering segmentation images."""
+    st = render.Stage(episode.plant, SETTINGS, episode["p_d"])
+    st.renderer.enable_segmentation_rendering()
+    yield st
+    st.close()
+
+
+def slider_masks(st: render.Stage, r: EpisodeResult, k: int) -> dict[int, np.ndarray]:
+    """Pixels of each faulty slider's geom at step k (segmentation render), eroded by 2 px so
+    that H.264 chroma subsampling at the edges does not matter."""
+    st.data.qpos[:] = r.qpos[k]
+    mujoco.mj_forward(st.model, st.data)
+    st.update()
+    img = st.renderer.render()
     out = {}
     for c in r.faulty_channels:
         gid = mujoco.mj_name2id(st.model, mujoco.mjtObj.mjOBJ_GEOM, f"slider{c}")
-        m = (seg[..., 0] == gid) & (seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM))
+        m = (img[..., 0] == gid) & (img[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM))
         for ax in (0, 1):
             for sh in (-2, 2):
                 m = m & np.roll(m, sh, axis=ax)
@@ -176,42 +188,42 @@ def test_videos_count_size_codec(videos, episode):
 
 
 @pytest.mark.gl
-def test_frames_show_motion(videos, episode):
+def test_frames_show_motion(videos, episode, stage):
     frames, _ = decode(videos / f"{episode.controller}.mp4")
     a, b = frames[3].astype(int), frames[25].astype(int)
     changed = np.max(np.abs(a - b), axis=2) > 40
     assert changed.sum() > 150  # the robot moved (and the overlay changed)
-    raw0 = render.render_frame(episode, 200, settings=SETTINGS, overlay=False, decorations=False)
-    raw1 = render.render_frame(episode, 1800, settings=SETTINGS, overlay=False, decorations=False)
+    raw0 = render.render_frame(episode, 200, stage=stage, overlay=False, decorations=False)
+    raw1 = render.render_frame(episode, 1800, stage=stage, overlay=False, decorations=False)
     assert (np.max(np.abs(raw0.astype(int) - raw1.astype(int)), axis=2) > 40).sum() > 100
 
 
 @pytest.mark.gl
-def test_fault_highlight_only_after_fault(videos, episode):
+def test_fault_highlight_only_after_fault(videos, episode, scenario, seg, stage):
     frames, _ = decode(videos / f"{episode.controller}.mp4")
     tf, td = episode.fault_time, episode.t_detect
     for j in (5, 15, 22, 23, 28):
         t = j / FPS
         k = int(round(t / episode.dt))
-        rgb = median_rgb(frames[j], slider_masks(episode, k))
+        rgb = median_rgb(frames[j], slider_masks(seg, episode, k))
         if t < tf:  # the model's blue
             assert rgb[2] > rgb[0] + 40, (t, rgb)
         else:  # detected: red
             assert t >= td and rgb[0] > 170 and rgb[1] < 90 and rgb[2] < 90, (t, rgb)
     # between onset and detection (not on the 15 fps grid): amber, from the raw frame
     k = int(round((tf + 0.5 * (td - tf)) / episode.dt))
-    fr = render.render_frame(episode, k, settings=SETTINGS)
-    rgb = median_rgb(fr, slider_masks(episode, k))
+    fr = render.render_frame(episode, k, stage=stage)
+    rgb = median_rgb(fr, slider_masks(seg, episode, k))
     assert rgb[0] > 200 and rgb[1] > 130 and rgb[2] < 80, rgb
-    before = render.render_frame(episode, int(round((tf - 0.01) / episode.dt)), settings=SETTINGS)
-    rgb = median_rgb(before, slider_masks(episode, int(round((tf - 0.01) / episode.dt))))
+    before = render.render_frame(episode, int(round((tf - 0.01) / episode.dt)), stage=stage)
+    rgb = median_rgb(before, slider_masks(seg, episode, int(round((tf - 0.01) / episode.dt))))
     assert rgb[2] > rgb[0] + 40, rgb
 
 
 @pytest.mark.gl
-def test_frame_equals_direct_render_of_recorded_state(videos, episode, scenario):
+def test_frame_equals_direct_render_of_recorded_state(videos, episode, scenario, stage):
     k = 1234
-    raw = render.render_frame(episode, k, settings=SETTINGS, overlay=False, decorations=False)
+    raw = render.render_frame(episode, k, stage=stage, overlay=False, decorations=False)
     # a plain mujoco.Renderer on a fresh MjData at the recorded qpos, same camera and flags
     st = render.Stage(episode.plant, SETTINGS, episode["p_d"])  # for the camera only
     cam = st.camera
@@ -236,7 +248,7 @@ def test_frame_equals_direct_render_of_recorded_state(videos, episode, scenario)
     # the encoded frame at a known time equals the full raw frame (decorations, overlay) up to H.264 loss
     frames, _ = decode(videos / f"{episode.controller}.mp4")
     j = 19
-    full = render.render_frame(episode, int(round(j / FPS / episode.dt)), sc=scenario, settings=SETTINGS)
+    full = render.render_frame(episode, int(round(j / FPS / episode.dt)), sc=scenario, stage=stage)
     mse = np.mean((luma(frames[j]) - luma(full)) ** 2)
     assert 10 * np.log10(255**2 / mse) > 32, mse  # luma PSNR in dB (chroma is subsampled by yuv420p)
     for jj in (j - 1, j + 1):  # the neighbouring frames differ more: the frame is the one at t = j / fps
@@ -244,7 +256,7 @@ def test_frame_equals_direct_render_of_recorded_state(videos, episode, scenario)
 
 
 @pytest.mark.gl
-def test_obstacles_drawn(episode):
+def test_obstacles_drawn(episode, stage):
     sc = SimpleNamespace(
         trajectory_info={
             "mode": "obstacles",
@@ -255,8 +267,8 @@ def test_obstacles_drawn(episode):
             ],
         }
     )
-    a = render.render_frame(episode, 100, settings=SETTINGS, overlay=False)
-    b = render.render_frame(episode, 100, sc=sc, settings=SETTINGS, overlay=False)
+    a = render.render_frame(episode, 100, stage=stage, overlay=False)
+    b = render.render_frame(episode, 100, sc=sc, stage=stage, overlay=False)
     assert (np.max(np.abs(a.astype(int) - b.astype(int)), axis=2) > 20).sum() > 100
 
 
@@ -290,7 +302,7 @@ def test_cli_render_saved_episodes(episode, tmp_path, capsys):
 
 
 # -- no GL: one clear line, exit code 2 --------------------------------------------------------
-def _cli_subprocess(env_changes: dict[str, str | None], episodes_dir: Path) -> subprocess.CompletedProcess:
+def _cli_subprocess(env_changes: dict[str, str | None], episodes_dir: Path, *extra: str) -> subprocess.CompletedProcess:
     env = dict(os.environ)
     for k, v in env_changes.items():
         if v is None:
@@ -307,6 +319,7 @@ def _cli_subprocess(env_changes: dict[str, str | None], episodes_dir: Path) -> s
         "--out",
         str(episodes_dir / "o"),
         "--quiet",
+        *extra,
     ]
     return subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120, cwd=ROOT)
 
@@ -338,3 +351,17 @@ def test_no_gl_context_exits_2_with_one_clear_message(env, saved_episode_dir):
     assert err.startswith("deltaftc render: error: no OpenGL context for offscreen rendering")
     assert all(f"{b} (" in err for b in ("egl", "osmesa", "glfw")) and "MUJOCO_GL" in err
     assert not (saved_episode_dir / "o" / "videos").exists()  # failed before writing anything
+
+
+def test_default_backend_falls_back_to_osmesa(saved_episode_dir):
+    """MUJOCO_GL unset: egl first; when no EGL display can be initialised, osmesa."""
+    import ctypes.util
+
+    if ctypes.util.find_library("OSMesa") is None:
+        pytest.skip("libOSMesa not installed (Debian/Ubuntu package libosmesa6)")
+    env = {"MUJOCO_GL": None, "__EGL_VENDOR_LIBRARY_FILENAMES": "/nonexistent.json", "PYOPENGL_PLATFORM": None}
+    p = _cli_subprocess(
+        env, saved_episode_dir, "--size", "64x48", "--no-side-by-side", "--out", str(saved_episode_dir / "fallback")
+    )
+    assert p.returncode == 0, p.stderr
+    assert "MUJOCO_GL=osmesa" in p.stdout

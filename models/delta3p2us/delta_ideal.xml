@@ -88,7 +88,7 @@
     </body>
     <body name="platform" pos="0 0 -0.42">
       <freejoint name="platform"/>
-      <inertial pos="0 0 0" mass="0.5" diaginertia="0.000528125 0.000528125 0.00105625"/>
+      <inertial pos="0 0 0" mass="0.5" diaginertia="0.000534125 0.000534125 0.00105625"/>
       <geom name="platform" type="mesh" mesh="platform" material="platform"/>
       <site name="ee" pos="0 0 0" size="0.006" rgba="1 0 0 1"/>
       <site name="plat1a" pos="0.05 0.03 0" size="0.005"/>

@@ -88,7 +88,7 @@
     </body>
     <body name="platform" pos="0 0 -0.42">
       <freejoint name="platform"/>
-      <inertial pos="0 0 0" mass="0.6" diaginertia="0.00063375 0.00063375 0.0012675"/>
+      <inertial pos="0 0 0" mass="0.6" diaginertia="0.00064095 0.00064095 0.0012675"/>
       <geom name="platform" type="mesh" mesh="platform" material="platform"/>
       <site name="ee" pos="0 0 0" size="0.006" rgba="1 0 0 1"/>
       <site name="plat1a" pos="0.05 0.03 0" size="0.005"/>
