@@ -833,6 +833,16 @@ def make_context(results: dict[str, Any], doc: dict[str, Any], sc: Any, robot: A
     )
 
 
+def _has_sensor_story(sc: Any) -> bool:
+    """Sensor faults or a redundant camera: otherwise fig14 has nothing to show."""
+    cam = bool(getattr(getattr(sc, "camera", None), "enabled", False))
+    return cam or bool(getattr(sc, "sensor_faults", ()))
+
+
+# figures drawn only where the scenario has something for them (unless asked for with ``only``)
+_ONLY_WHEN: dict[str, Callable[[Any], bool]] = {"fig14_sensor_faults": _has_sensor_story}
+
+
 def write_all(
     results: dict[str, Any],
     doc: dict[str, Any],
@@ -860,6 +870,8 @@ def write_all(
         raise ValueError(f"unknown figure(s) {unknown}; known: {stems}")
     for stem in stems:
         if only is not None and stem not in only:
+            continue
+        if only is None and stem in _ONLY_WHEN and not _ONLY_WHEN[stem](sc):
             continue
         fig = _DRAW[stem](ctx)
         paths.append(_save(fig, fig_dir / f"{stem}.png"))

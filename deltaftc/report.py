@@ -106,10 +106,12 @@ def fmt_number(v: Any) -> str:
 
 
 def parse_number(cell: str) -> Any:
-    """Inverse of fmt_number (bold stripped): float, int, list or None."""
+    """Inverse of fmt_number (bold stripped): bool, float, int, list or None."""
     s = cell.strip().strip("*").strip()
     if s == MISSING:
         return None
+    if s in ("True", "False"):
+        return s == "True"
     if s.startswith("[") and s.endswith("]"):
         inner = s[1:-1].strip()
         return [parse_number(x) for x in inner.split(",")] if inner else []

@@ -8,8 +8,9 @@ before anything is written.  Outputs in DIR:
     metrics.json            per controller: ITAE/ITASE/IASE, RMS before/after the fault, ...
     timeseries/<ctrl>.csv   one row per control step
     episodes/<ctrl>.npz     the full record (series + MuJoCo qpos), readable by EpisodeResult.load
-    figures/, report.md     (deltaftc.figures / deltaftc.report, when available)
-    recording.rrd           (deltaftc.recording, when available)
+    figures/, report.md     (deltaftc.figures / deltaftc.report; not with --no-figures)
+    recording.rrd           (deltaftc.recording; not with --no-recording)
+    videos/                 (deltaftc.render; with --video)
 
 Exit status: 0; 1 when an episode diverged (its reason is in metrics.json); 2 on bad input.
 """
@@ -17,7 +18,6 @@ Exit status: 0; 1 when an episode diverged (its reason is in metrics.json); 2 on
 from __future__ import annotations
 
 import argparse
-import importlib
 import json
 import sys
 from pathlib import Path
@@ -145,15 +145,6 @@ def write_outputs(out: Path, sc: Scenario, results: dict[str, EpisodeResult], do
     (out / "metrics.json").write_text(json.dumps(doc, indent=2) + "\n")
 
 
-def _optional(modname: str):
-    try:
-        return importlib.import_module(modname)
-    except ModuleNotFoundError as exc:
-        if exc.name != modname:
-            raise
-        return None
-
-
 def run(args: argparse.Namespace) -> int:
     sc, robot, ref = prepare(args)  # every input error surfaces here, before any output
     out = Path(args.out) if args.out else Path("out") / sc.name
@@ -173,19 +164,24 @@ def run(args: argparse.Namespace) -> int:
     peaks = [m["residual_peak_before_fault"] for m in doc["controllers"].values() if m["residual_peak_before_fault"]]
     if peaks:
         print(f"detection threshold [{thr}] N; fault-free residual peak {max(peaks):.2f} N")
+    written = ["metrics.json", "timeseries/", "episodes/"]
     video_dir = None
     if args.video:
-        render = _optional("deltaftc.render")
-        if render is None:
-            raise ConfigError("--video: the renderer (deltaftc.render) is not available in this build")
+        from . import render  # imported here: GL set-up only when asked for
+
         video_dir = render.render_results(results, sc, out / "videos", robot=robot)
+        written.append("videos/")
     if not args.no_figures:
-        figures = _optional("deltaftc.figures")
-        if figures is not None:
-            figures.write_all(results, doc, sc, out, robot)
+        from . import figures
+
+        figures.write_all(results, doc, sc, out, robot)
+        written += ["figures/", "report.md", "report.html"]
     if not args.no_recording:
-        recording = _optional("deltaftc.recording")
-        if recording is not None:
-            recording.write_recording(results, sc, out / "recording.rrd", robot, video_dir=video_dir)
-    print(f"wrote {out}/metrics.json, timeseries/, episodes/" + ("" if args.no_figures else ", figures/"))
+        from . import recording
+
+        recording.write_recording(results, sc, out / "recording.rrd", robot, video_dir=video_dir)
+        written.append("recording.rrd")
+    print(f"wrote {out}/: " + ", ".join(written))
+    if not args.no_recording:
+        print(f"replay: deltaftc view {out / 'recording.rrd'}")
     return 1 if any(m["status"] != "ok" for m in doc["controllers"].values()) else 0

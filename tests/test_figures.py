@@ -58,8 +58,9 @@ def _check_png(path: Path) -> None:
 
 def test_every_figure_written_at_declared_size(run):
     names = [p.name for p in run["paths"]]
-    assert names == [f"{stem}.png" for stem, _ in figures.FIGURES]
-    assert len(names) == 11
+    # the paper scenario has no sensor fault and no camera: fig14 (the sensor story) is left out
+    assert names == [f"{stem}.png" for stem, _ in figures.FIGURES if stem != "fig14_sensor_faults"]
+    assert len(names) == 11  # fig03..fig13
     for p in run["paths"]:
         assert p.parent == run["out"] / "figures"
         _check_png(p)
@@ -230,3 +231,20 @@ def test_number_format_round_trips():
     assert report.parse_number(report.fmt_number(None)) is None
     assert report.parse_number(report.fmt_number([2, 3])) == [2, 3]
     assert report.parse_number("**0.5**") == 0.5
+
+
+def test_sensor_fault_figure_only_where_there_is_a_sensor_story(robot, tmp_path):
+    sc = dataclasses.replace(load_scenario(SCENARIO_DIR / "sensor_faults.toml", robot), duration=2.2)
+    sc = sc.with_controllers(["ftc_hinf"])
+    t = np.arange(int(round(sc.duration / sc.dt_control))) * sc.dt_control
+    ref = Trajectory(sc.traj_times, sc.traj_points).reference(robot, t)
+    results = run_all(sc, robot, ref, quiet=True)
+    doc = metrics_doc(sc, results)
+    paths = figures.write_all(results, doc, sc, tmp_path, robot, report=False)
+    assert [p.name for p in paths][-1] == "fig14_sensor_faults.png"
+    _check_png(paths[-1])
+    # the encoder-2 bias at 2 s is in the reading, and the reconstruction removes it
+    r = results["ftc_hinf"]
+    late = r.t > 2.1
+    assert np.max(np.abs((r["q_meas"] - r["q"])[late, 1])) > 4e-3
+    assert np.max(np.abs((r["q_used"] - r["q"])[late, 1])) < 1e-3
