@@ -452,7 +452,9 @@ class _Faults:
                 b[on & inf] = 1.0
                 k = np.nonzero(on & ~inf)[0]
                 if len(k):
-                    b[k] = [1.0 - math.exp(-n * (t - o)) for n, o in zip(nu[k].tolist(), onset[k].tolist(), strict=True)]
+                    b[k] = [
+                        1.0 - math.exp(-n * (t - o)) for n, o in zip(nu[k].tolist(), onset[k].tolist(), strict=True)
+                    ]
                 out = np.zeros((len(idx), 3))
                 live = b != 0.0
                 if live.any():
@@ -512,7 +514,9 @@ def check_supported(sc: Scenario, spec: ControllerSpec) -> None:
     if sc.sensor_faults:
         raise BatchUnsupportedError(f"{where}: batch mode does not support sensor faults ([[faults.sensor]])")
     if sc.observer_type != "stw_tosm":
-        raise BatchUnsupportedError(f"{where}: batch mode supports the stw_tosm observer only, not {sc.observer_type!r}")
+        raise BatchUnsupportedError(
+            f"{where}: batch mode supports the stw_tosm observer only, not {sc.observer_type!r}"
+        )
     if spec.type not in SUPPORTED_CONTROLLERS:
         raise BatchUnsupportedError(
             f"controller {spec.name!r} of type {spec.type!r}: batch mode supports {', '.join(SUPPORTED_CONTROLLERS)}"
@@ -609,6 +613,7 @@ def run_batch(
     det_p, diag_p = sc0.detection, sc0.diagnosis
     a_det = dt / (det_p.filter_time + dt) if det_p.filter_time > 0 else 1.0
     thr = np.asarray(det_p.threshold)
+    thr_release = det_p.release_ratio * thr
     confirm = diag_p.confirm_time if diag_p.confirm_time >= 0 else 0.0  # no camera
     noisy_col = noisy[:, None]
 
@@ -725,7 +730,9 @@ def run_batch(
                     except Exception as exc:  # noqa: BLE001 - the scalar loop's verdict
                         msg = f"t={tk:.3f} s: model evaluation failed: {exc}"
                     if msg is not None:  # pragma: no cover - the mirror disagrees with the scalar code
-                        raise RuntimeError(f"batch model terms flagged episode {b} at t={tk} but the scalar code does not")
+                        raise RuntimeError(
+                            f"batch model terms flagged episode {b} at t={tk} but the scalar code does not"
+                        )
                     stop(int(b), msg, k)
                 if not active.any():
                     break
@@ -756,7 +763,8 @@ def run_batch(
             over = np.abs(residual) > thr
             above = np.where(over & np.isnan(above), tk, above)
             rise = over & ~alarm_on & (tk - above >= det_p.hold_time - 1e-12)
-            alarm_on = (alarm_on | rise) & over
+            # hysteresis: an alarm clears only below release_ratio x threshold
+            alarm_on = (alarm_on | rise) & ~(~over & (np.abs(residual) < thr_release))
             above = np.where(over, above, np.nan)
             if (rise & active[:, None]).any():
                 for b, i in zip(*np.nonzero(rise & active[:, None]), strict=True):
@@ -784,7 +792,13 @@ def run_batch(
                     isolated[b] |= set(chans)
                     for c in chans:
                         events[b].append(
-                            {"t": float(tk), "class": "actuator", "component": "actuator", "channel": c, "type": "observer residual"}
+                            {
+                                "t": float(tk),
+                                "class": "actuator",
+                                "component": "actuator",
+                                "channel": c,
+                                "type": "observer residual",
+                            }
                         )
             # -- controller --------------------------------------------------------------------------------------
             rq, rqd, rqdd = ref_q[k], ref_qd[k], ref_qdd[k]

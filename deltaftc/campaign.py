@@ -1,7 +1,7 @@
 """`deltaftc campaign`: Monte Carlo fault campaigns over a scenario.
 
     deltaftc campaign SPEC [--out DIR] [--workers N] [--scheduler tcp://HOST:PORT | local] [--resume]
-                           [--episodes N] [--overwrite] [--no-figures] [--quiet]
+                           [--episodes N] [--batch N] [--overwrite] [--no-figures] [--quiet]
 
 A campaign spec (TOML, format in `scenarios/CAMPAIGN.md`) names a scenario and the
 distributions to draw each episode from: fault type, channel, onset, magnitude, growth rate
@@ -23,6 +23,10 @@ Reliability: a worker process that dies mid-episode costs that episode a retry (
 `max_attempts` deaths it is recorded as ``crashed``); an episode that raises is recorded as
 ``error`` and one whose plant diverges as ``diverged``, with the reason; the campaign goes
 on.  ``--resume`` runs only the episodes that have no part file yet.
+
+Batch mode (``--batch N``): each worker steps up to N episodes together (`deltaftc.batch`: the
+model, observer and controllers vectorised over the episodes); the results are those of the
+one-at-a-time run (only ``wall_time_s`` differs).  A worker death costs the whole batch a retry.
 """
 
 from __future__ import annotations
@@ -835,6 +839,137 @@ def _fail_row(controller: str, status: str, reason: str) -> dict[str, Any]:
     return {"controller": controller, "status": status, "reason": reason}
 
 
+def run_task(task: dict[str, Any]) -> dict[str, Any]:
+    """A worker's unit of work: one payload (`run_payload`) or a batch of them (`run_payload_batch`)."""
+    if "batch" in task:
+        return run_payload_batch(task)
+    return run_payload(task)
+
+
+def batch_tasks(payloads: list[dict[str, Any]], batch: int, workers: int) -> list[dict[str, Any]]:
+    """Group consecutive payloads into batch tasks of at most `batch` episodes (fewer when that
+    keeps every worker busy); batch <= 1 returns the payloads unchanged."""
+    if batch <= 1 or not payloads:
+        return payloads
+    size = max(1, min(batch, math.ceil(len(payloads) / max(1, workers))))
+    return [{"index": payloads[i]["index"], "batch": payloads[i : i + size]} for i in range(0, len(payloads), size)]
+
+
+def run_payload_batch(task: dict[str, Any]) -> dict[str, Any]:
+    """Run a batch task: its episodes stepped together per controller by `deltaftc.batch.run_batch`,
+    which returns what `run_payload` would, bit for bit (only ``wall_time_s`` differs: the batch's
+    wall time divided by its size).  Episodes whose set-up fails get their error rows; a group
+    that batch mode cannot run (`BatchUnsupportedError`) or that raises runs one episode at a
+    time, as `run_payload` does.  Never raises."""
+    import warnings
+
+    from .batch import _SHARED, run_batch
+    from .episode import run_episode
+    from .metrics import episode_metrics
+    from .plant import Plant
+    from .scenario import parse_scenario
+
+    payloads = task["batch"]
+    for p in payloads:
+        _apply_hook(p)
+    worker = f"{socket.gethostname()}:{os.getpid()}"
+    rows: dict[int, list[dict[str, Any]]] = {}
+    ready: list[tuple[dict[str, Any], Any, Any, Any]] = []  # (payload, scenario, reference, model)
+    robot = None
+    for p in payloads:
+        try:
+            robot = _robot()
+            sc = parse_scenario(p["scenario"], p["source"], robot)
+            sc = dataclasses.replace(sc.with_controllers(p["controllers"]), duration=float(p["duration"]))
+            ready.append((p, sc, _reference(sc, robot), _model(sc.plant, p["params"])))
+            rows[p["index"]] = []
+        except Exception as exc:  # noqa: BLE001 - recorded, the campaign goes on
+            reason = f"episode set-up failed: {type(exc).__name__}: {exc}"
+            rows[p["index"]] = [_fail_row(c, "error", reason) for c in p["controllers"]]
+    # groups that batch mode may step together: same reference, same shared settings, same controllers
+    groups: dict[Any, list[tuple[dict[str, Any], Any, Any, Any]]] = {}
+    for item in ready:
+        _, sc, ref, _ = item
+        key = (id(ref), tuple(c.name for c in sc.controllers), repr([getattr(sc, k) for k in _SHARED]))
+        groups.setdefault(key, []).append(item)
+
+    def one(p: dict[str, Any], sc: Any, ref: Any, model: Any, cspec: Any) -> dict[str, Any]:
+        t0 = time.perf_counter()
+        try:
+            r = run_episode(sc, cspec, seed=sc.seed, robot=robot, reference=ref, plant=Plant(sc.plant, model=model))
+            m = episode_metrics(r)
+            return {
+                "controller": cspec.name,
+                **m,
+                "faulty_channels": list(r.faulty_channels),
+                "wall_time_s": r.wall_time,
+            }
+        except Exception as exc:  # noqa: BLE001
+            row = _fail_row(cspec.name, "error", f"{type(exc).__name__}: {exc}")
+            row["wall_time_s"] = time.perf_counter() - t0
+            return row
+
+    for items in groups.values():
+        sc0 = items[0][1]
+        for j, cspec in enumerate(sc0.controllers):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)  # overflow in a diverging loop is a result
+                try:
+                    res = run_batch(
+                        sc0,
+                        cspec,
+                        [sc.seed for _, sc, _, _ in items],
+                        scenarios=[sc for _, sc, _, _ in items],
+                        plants=[Plant(sc.plant, model=model) for _, sc, _, model in items],
+                        robot=robot,
+                        reference=items[0][2],
+                    )
+                except Exception:  # noqa: BLE001 - BatchUnsupportedError or a failure: one at a time
+                    res = None
+                for b, (p, sc, ref, model) in enumerate(items):
+                    cs = sc.controllers[j]
+                    if res is None:
+                        row = one(p, sc, ref, model, cs)
+                    else:
+                        r = res[b]
+                        try:
+                            m = episode_metrics(r)
+                            row = {
+                                "controller": cs.name,
+                                **m,
+                                "faulty_channels": list(r.faulty_channels),
+                                "wall_time_s": r.wall_time,
+                            }
+                        except Exception as exc:  # noqa: BLE001
+                            row = _fail_row(cs.name, "error", f"{type(exc).__name__}: {exc}")
+                            row["wall_time_s"] = r.wall_time
+                    rows[p["index"]].append(row)
+    return {
+        "index": task["index"],
+        "worker": worker,
+        "results": [{"index": p["index"], "worker": worker, "rows": rows[p["index"]]} for p in payloads],
+    }
+
+
+def batch_unsupported_reason(payloads: list[dict[str, Any]]) -> str | None:
+    """Why batch mode cannot run the campaign's (first) episode, or None."""
+    from .batch import BatchUnsupportedError, check_supported
+    from .scenario import parse_scenario
+
+    if not payloads:
+        return None
+    p = payloads[0]
+    try:
+        sc = parse_scenario(p["scenario"], p["source"], _robot()).with_controllers(p["controllers"])
+        for cspec in sc.controllers:
+            check_supported(sc, cspec)
+    except BatchUnsupportedError as exc:
+        return str(exc)
+    except Exception:  # noqa: BLE001 - the episode itself will report its error
+        return None
+    return None
+
+
 # ----------------------------------------------------------------------------------------
 # engines
 # ----------------------------------------------------------------------------------------
@@ -847,7 +982,7 @@ def _worker_main(conn) -> None:
             return
         if task is None:
             return
-        out = run_payload(task)
+        out = run_task(task)
         try:
             conn.send(out)
         except OSError:
@@ -1002,7 +1137,7 @@ def run_dask(
     def submit(p: dict[str, Any]) -> None:
         i = p["index"]
         attempts[i] = attempts.get(i, 0) + 1
-        f = client.submit(run_payload, p, key=f"{key_prefix}-ep{i}-try{attempts[i]}", pure=False, retries=0)
+        f = client.submit(run_task, p, key=f"{key_prefix}-ep{i}-try{attempts[i]}", pure=False, retries=0)
         futures[f.key] = (f, p)
         ac.add(f)
 
@@ -1572,8 +1707,13 @@ def run_campaign(
     overwrite: bool = False,
     quiet: bool = True,
     figures: bool = True,
+    batch: int = 1,
 ) -> CampaignOutcome:
-    """Run (or finish, with `resume`) a campaign into `out`; see the module docstring."""
+    """Run (or finish, with `resume`) a campaign into `out`; see the module docstring.
+
+    batch: > 1 steps up to that many episodes together in each worker (`deltaftc.batch`), with
+    results equal to the one-at-a-time run (but ``wall_time_s``); a campaign whose scenario batch
+    mode does not support runs one episode at a time (a note on stderr says why)."""
     from tqdm import tqdm
 
     if not isinstance(spec, CampaignSpec):
@@ -1587,6 +1727,17 @@ def run_campaign(
     done = {i for i in store.done() if i < spec.episodes}
     todo = [i for i in range(spec.episodes) if i not in done]
     payloads = episode_payloads(spec, todo, hook)  # every drawn episode is validated before any runs
+    if batch < 1:
+        raise ConfigError(f"--batch must be >= 1, got {batch}")
+    if batch > 1:
+        why = batch_unsupported_reason(payloads)
+        if why is not None:
+            print(
+                f"campaign {spec.name}: batch mode not available ({why}); running one episode at a time",
+                file=sys.stderr,
+            )
+            batch = 1
+    tasks = batch_tasks(payloads, batch, workers)
 
     tty = sys.stderr.isatty()
     failed = 0
@@ -1620,18 +1771,23 @@ def run_campaign(
         bar.set_postfix(failed=failed)
 
     def on_result(p: dict[str, Any], msg: dict[str, Any], attempts: int) -> None:
+        if "batch" in p:
+            for q, m in zip(p["batch"], msg["results"], strict=True):
+                record(q, m["rows"], m.get("worker"), attempts)
+            return
         record(p, msg["rows"], msg.get("worker"), attempts)
 
     def on_crash(p: dict[str, Any], reason: str, attempts: int) -> None:
-        record(p, [_fail_row(c, "crashed", reason) for c in p["controllers"]], None, attempts)
+        for q in p.get("batch", [p]):
+            record(q, [_fail_row(c, "crashed", reason) for c in q["controllers"]], None, attempts)
 
     try:
         if scheduler is not None or client is not None:
             run_dask(
-                payloads, scheduler, client, workers, spec.max_attempts, f"deltaftc-{spec.digest}", on_result, on_crash
+                tasks, scheduler, client, workers, spec.max_attempts, f"deltaftc-{spec.digest}", on_result, on_crash
             )
         else:
-            run_local(payloads, workers, spec.max_attempts, on_result, on_crash)
+            run_local(tasks, workers, spec.max_attempts, on_result, on_crash)
     finally:
         bar.close()
     doc, res, figs = finalize(out, spec, figures)
@@ -1720,6 +1876,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--episodes", type=int, default=None, help="override the spec's episode count (the first N episodes)"
     )
+    p.add_argument(
+        "--batch",
+        type=int,
+        default=1,
+        metavar="N",
+        help="step up to N episodes together per worker (batch mode, deltaftc.batch; same results; default 1)",
+    )
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -1754,6 +1917,7 @@ def run(args: argparse.Namespace) -> int:
             overwrite=args.overwrite,
             quiet=args.quiet,
             figures=not args.no_figures,
+            batch=args.batch,
         )
     except KeyboardInterrupt:
         n = len(ResultStore(out).done())

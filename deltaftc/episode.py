@@ -202,7 +202,9 @@ def run_episode(
     max_viol = max_tilt = 0.0
     last = n
     # hot loop: rows and attributes bound to locals (about 1 us saved per lookup and step)
-    S_q, S_qd, S_q_meas, S_q_used, S_p_cam, S_kin = (S[x] for x in ("q", "qd", "q_meas", "q_used", "p_cam", "kin_residual"))
+    S_q, S_qd, S_q_meas, S_q_used, S_p_cam, S_kin = (
+        S[x] for x in ("q", "qd", "q_meas", "q_used", "p_cam", "kin_residual")
+    )
     S_q_d, S_qd_d, S_qd_hat, S_z_hat, S_fault_est, S_residual = (
         S[x] for x in ("q_d", "qd_d", "qd_hat", "z_hat", "fault_est", "residual")
     )

@@ -447,7 +447,15 @@ def _terms_flat(K: tuple[float, ...], q0: float, q1: float, q2: float) -> tuple:
     if det == 0.0:
         raise _singular("S")
     i00, i01, i02, i10, i11, i12, i20, i21, i22 = (
-        a00 / det, a01 / det, a02 / det, a10 / det, a11 / det, a12 / det, a20 / det, a21 / det, a22 / det
+        a00 / det,
+        a01 / det,
+        a02 / det,
+        a10 / det,
+        a11 / det,
+        a12 / det,
+        a20 / det,
+        a21 / det,
+        a22 / det,
     )
     # J = -S^-1 diag(s . n)
     j00, j01, j02 = -(i00 * e0), -(i01 * e1), -(i02 * e2)
@@ -476,9 +484,21 @@ def _terms_flat(K: tuple[float, ...], q0: float, q1: float, q2: float) -> tuple:
     l20 = -(mp * (j02 * i00 + j12 * i10 + j22 * i20))
     l21 = -(mp * (j02 * i01 + j12 * i11 + j22 * i21))
     l22 = -(mp * (j02 * i02 + j12 * i12 + j22 * i22))
-    k00, k01, k02 = v00 * l00 + v01 * l10 + v02 * l20, v00 * l01 + v01 * l11 + v02 * l21, v00 * l02 + v01 * l12 + v02 * l22
-    k10, k11, k12 = v01 * l00 + v11 * l10 + v12 * l20, v01 * l01 + v11 * l11 + v12 * l21, v01 * l02 + v11 * l12 + v12 * l22
-    k20, k21, k22 = v02 * l00 + v12 * l10 + v22 * l20, v02 * l01 + v12 * l11 + v22 * l21, v02 * l02 + v12 * l12 + v22 * l22
+    k00, k01, k02 = (
+        v00 * l00 + v01 * l10 + v02 * l20,
+        v00 * l01 + v01 * l11 + v02 * l21,
+        v00 * l02 + v01 * l12 + v02 * l22,
+    )
+    k10, k11, k12 = (
+        v01 * l00 + v11 * l10 + v12 * l20,
+        v01 * l01 + v11 * l11 + v12 * l21,
+        v01 * l02 + v11 * l12 + v12 * l22,
+    )
+    k20, k21, k22 = (
+        v02 * l00 + v12 * l10 + v22 * l20,
+        v02 * l01 + v12 * l11 + v22 * l21,
+        v02 * l02 + v12 * l12 + v22 * l22,
+    )
     return (
         (px, py, pz),
         (i00, i01, i02, i10, i11, i12, i20, i21, i22),
@@ -626,7 +646,6 @@ class ModelTerms:
         """Coriolis/centrifugal matrix C(q, qd) = m_p J^T Jdot (eq 27)."""
         X = np.array(self.xmat(*np.asarray(qd, float).tolist())).reshape(3, 3)
         return np.array(self.f_L).reshape(3, 3) @ X
-
 
 
 def _fmt(v: np.ndarray) -> str:

@@ -1,0 +1,272 @@
+"""Batch mode (deltaftc.batch): B episodes stepped together give what B one-at-a-time
+`run_episode` calls give, bit for bit, and unsupported scenarios say why (issue 9).
+
+Episodes are short (0.25 s) to keep the file fast; the mixes exercise per-episode fault types,
+onsets, growth rates, channels, expression constants, noise seeds and perturbed plants.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import tomllib
+
+import numpy as np
+import pytest
+
+from deltaftc.batch import BatchUnsupportedError, run_batch
+from deltaftc.episode import run_episode
+from deltaftc.metrics import episode_metrics
+from deltaftc.plant import Plant
+from deltaftc.scenario import DEFAULT_SCENARIO, SCENARIO_DIR, load_scenario, parse_scenario
+
+PAPER = tomllib.loads(DEFAULT_SCENARIO.read_text())
+DURATION = 0.25
+EQ48 = PAPER["faults"]["actuator"][0]["expr"]
+
+
+def scenario(faults: list[dict] | None = None, **changes) -> object:
+    """The paper scenario (short), with its actuator faults replaced and some keys changed."""
+    d = copy.deepcopy(PAPER)
+    d["scenario"]["duration"] = DURATION
+    if faults is not None:
+        d["faults"]["actuator"] = faults
+        if not faults:
+            del d["faults"]["actuator"]
+    for k, v in changes.items():
+        sec, key = k.split(".")
+        d.setdefault(sec, {})[key] = v
+    return parse_scenario(d, "test_batch")
+
+
+def assert_same(a, b) -> None:
+    """Two EpisodeResults agree: every series bit for bit (NaN = NaN), qpos, events, metrics."""
+    assert a.status == b.status and a.reason == b.reason
+    assert np.array_equal(a.t, b.t)
+    assert a.series.keys() == b.series.keys()
+    for k in a.series:
+        assert np.array_equal(a.series[k], b.series[k], equal_nan=True), k
+    assert np.array_equal(a.qpos, b.qpos, equal_nan=True)
+    assert a.t_detect == b.t_detect
+    assert a.alarms == b.alarms and a.events == b.events
+    assert a.isolated_channels == b.isolated_channels and a.faulty_channels == b.faulty_channels
+    assert a.max_constraint_violation == b.max_constraint_violation and a.max_tilt == b.max_tilt
+    ma, mb = episode_metrics(a), episode_metrics(b)
+    assert ma.keys() == mb.keys()
+    for k in ma:
+        va, vb = ma[k], mb[k]
+        if isinstance(va, float) and isinstance(vb, float) and np.isnan(va):
+            assert np.isnan(vb), k
+        else:
+            assert va == vb, k
+
+
+MIX = [
+    # (faults, seed): every fault type, with different onsets, growth rates, channels, constants
+    ([{"type": "expression", "label": "eq 48", "onset": 0.1, "nu": 30.0, "expr": EQ48}], 0),
+    (
+        [
+            {
+                "type": "expression",
+                "label": "eq 48 x0.7",
+                "onset": 0.15,
+                "nu": 80.0,
+                "expr": [f"(0.7)*({e})" for e in EQ48],
+            }
+        ],
+        5,
+    ),
+    ([{"type": "bias", "channel": 2, "value": 25.0, "onset": 0.08, "nu": "inf"}], 1),
+    ([{"type": "loss_of_effectiveness", "channel": 1, "k": 0.5, "onset": 0.12, "nu": 40.0}], 2),
+    ([{"type": "stuck", "channel": 3, "value": 10.0, "onset": 0.1}], 3),
+    ([], 4),
+]
+
+
+@pytest.fixture(scope="module")
+def mixed():
+    scs = [scenario(f) for f, _ in MIX]
+    return scs, [s for _, s in MIX]
+
+
+@pytest.mark.parametrize("ctype", ["ftc_hinf", "hinf", "smc", "fl"])
+def test_batch_equals_one_at_a_time_mixed_faults(mixed, ctype):
+    scs, seeds = mixed
+    spec = scs[0].with_controllers([ctype]).controllers[0]
+    batch = run_batch(scs[0], spec, seeds, scenarios=scs)
+    assert len(batch) == len(scs)
+    for s, seed, rb in zip(scs, seeds, batch, strict=True):
+        ra = run_episode(s, spec, seed=seed)
+        assert_same(ra, rb)
+    if ctype == "ftc_hinf":  # the mix is not trivial: faults were detected and compensated
+        assert any(r.t_detect is not None for r in batch)
+
+
+def test_batch_same_scenario_different_seeds():
+    sc = load_scenario()
+    sc = dataclasses.replace(sc, duration=DURATION)
+    spec = sc.controllers[0]
+    seeds = [0, 1, 2]
+    batch = run_batch(sc, spec, seeds)
+    for seed, rb in zip(seeds, batch, strict=True):
+        assert rb.seed == seed
+        assert_same(run_episode(sc, spec, seed=seed), rb)
+    assert not np.array_equal(batch[0]["q_meas"], batch[1]["q_meas"])  # the seeds do matter
+
+
+def test_batch_with_perturbed_plants_and_a_diverging_episode():
+    from deltaftc.campaign import _model
+
+    sc_ok = scenario([{"type": "bias", "channel": 1, "value": -15.0, "onset": 0.1}])
+    sc_bad = scenario([{"type": "bias", "channel": 3, "value": 3000.0, "onset": 0.05}])  # beyond saturation
+    scs = [sc_ok, sc_bad, sc_ok]
+    params = [{"payload": 0.3}, {}, {"m_e": 0.55, "slider_frictionloss": 0.6}]
+    models = [_model("realistic", p) for p in params]
+    spec = sc_ok.controllers[0]
+    seeds = [7, 8, 9]
+    batch = run_batch(sc_ok, spec, seeds, scenarios=scs, plants=[Plant("realistic", model=m) for m in models])
+    for s, seed, m, rb in zip(scs, seeds, models, batch, strict=True):
+        assert_same(run_episode(s, spec, seed=seed, plant=Plant("realistic", model=m)), rb)
+    assert batch[1].status == "diverged" and batch[0].status == "ok"
+    assert len(batch[1].t) < len(batch[0].t)
+
+
+def test_empty_batch():
+    sc = scenario()
+    assert run_batch(sc, sc.controllers[0], []) == []
+
+
+def test_unsupported_features_raise_clear_errors():
+    sc = scenario()
+    spec = sc.controllers[0]
+    sensor = dataclasses.replace(load_scenario(SCENARIO_DIR / "sensor_faults.toml"), duration=DURATION)
+    with pytest.raises(BatchUnsupportedError, match="camera|sensor faults"):
+        run_batch(sensor, sensor.controllers[0], [0])
+    no_cam = dataclasses.replace(sensor, camera=sc.camera)
+    with pytest.raises(BatchUnsupportedError, match="sensor faults"):
+        run_batch(no_cam, no_cam.controllers[0], [0])
+    with pytest.raises(BatchUnsupportedError, match="observer"):
+        run_batch(dataclasses.replace(sc, observer_type="other"), spec, [0])
+    odd = dataclasses.replace(spec, type="mystery", name="mystery")
+    with pytest.raises(BatchUnsupportedError, match="mystery.*supports hinf, ftc_hinf, smc, fl"):
+        run_batch(sc, odd, [0])
+    longer = dataclasses.replace(sc, duration=2 * DURATION)
+    with pytest.raises(BatchUnsupportedError, match="'duration' differs across the batch"):
+        run_batch(sc, spec, [0, 1], scenarios=[sc, longer])
+    moved = dataclasses.replace(sc, traj_points=sc.traj_points + 0.001)
+    with pytest.raises(BatchUnsupportedError, match="trajectory differs"):
+        run_batch(sc, spec, [0, 1], scenarios=[sc, moved])
+    assert issubclass(BatchUnsupportedError, ValueError)
+    with pytest.raises(ValueError, match="scenarios has 1 entries for 2 seeds"):
+        run_batch(sc, spec, [0, 1], scenarios=[sc])
+
+
+# ---------------------------------------------------------------- campaigns in batch mode
+TINY_CAMPAIGN = """
+[campaign]
+name = "tiny-batch"
+scenario = "paper.toml"
+episodes = 5
+seed = 3
+controllers = ["ftc_hinf", "hinf"]
+duration = 0.25
+
+[success]
+rms_error_after_fault = 0.005
+
+[draw]
+plant = "realistic"
+
+[draw.fault]
+type = {choice = ["expression", "bias", "loss_of_effectiveness", "stuck"]}
+onset = {uniform = [0.08, 0.15]}
+nu = {loguniform = [10.0, 100.0]}
+channel = [1, 2, 3]
+scale = {uniform = [0.5, 1.5]}
+bias = {uniform = [-20.0, 20.0]}
+k = {uniform = [0.2, 0.6]}
+stuck = {uniform = [-10.0, 10.0]}
+
+[draw.params]
+payload = {uniform = [0.0, 0.3]}
+m_e_scale = {uniform = [0.9, 1.1]}
+"""
+
+
+def test_campaign_batch_equals_one_at_a_time(tmp_path):
+    from deltaftc import cli
+    from deltaftc.campaign import comparable, read_results, run_campaign
+
+    spec = tmp_path / "tiny.toml"
+    spec.write_text(TINY_CAMPAIGN)
+    run_campaign(spec, tmp_path / "one", workers=1, figures=False)
+    ref = comparable(read_results(tmp_path / "one"))
+    assert len(ref) == 10 and all(r["status"] == "ok" for r in ref)
+    assert len({r["fault_type"] for r in ref}) > 1
+    # batches of 3 and 2 episodes, one worker
+    o = run_campaign(spec, tmp_path / "batch", workers=1, figures=False, batch=3)
+    assert o.ran == 5
+    assert comparable(read_results(tmp_path / "batch")) == ref
+    # the CLI: 2 workers, batches of up to 4 (3 + 2 to keep both busy)
+    argv = ["campaign", str(spec), "--out", str(tmp_path / "cli"), "--workers", "2", "--batch", "4"]
+    assert cli.main([*argv, "--no-figures", "--quiet"]) == 0
+    assert comparable(read_results(tmp_path / "cli")) == ref
+
+
+def test_campaign_batch_tasks_and_bad_batch(tmp_path):
+    from deltaftc.campaign import batch_tasks, run_campaign
+    from deltaftc.errors import ConfigError
+
+    ps = [{"index": i} for i in range(7)]
+    assert batch_tasks(ps, 1, 2) is ps
+    t = batch_tasks(ps, 3, 1)
+    assert [len(x["batch"]) for x in t] == [3, 3, 1] and [x["index"] for x in t] == [0, 3, 6]
+    assert [len(x["batch"]) for x in batch_tasks(ps, 64, 2)] == [4, 3]
+    spec = tmp_path / "tiny.toml"
+    spec.write_text(TINY_CAMPAIGN)
+    with pytest.raises(ConfigError, match="--batch must be >= 1"):
+        run_campaign(spec, tmp_path / "x", batch=0)
+
+
+# ---------------------------------------------------------------- deltaftc bench (not timed)
+def test_bench_pieces_table_and_json(tmp_path):
+    import json
+    import math
+
+    from deltaftc import bench
+
+    env = bench._setup(0.05)
+    cl = bench.bench_closed_loop(env, 1, lambda s: None)
+    r = cl.pop("_result")
+    assert r.status == "ok" and r.n == 50
+    tm, n = bench._bare(env, r)
+    assert n == 50 and tm.cpu >= 0.0 and tm.wall > 0.0
+    assert math.isfinite(cl["ratio"]) and cl["ratio"] > 0
+    assert set(bench.STAGES) <= set(cl["stage_share"])
+    assert abs(sum(cl["stage_share"].values()) - 1.0) < 1e-2
+    bat = bench.bench_batch(True, lambda s: None, duration=0.05, batch=3, sizes=(2, 4))
+    assert bat["identical_to_one_at_a_time"] is True and bat["batch_size"] == 3
+    assert math.isfinite(bat["value"]) and set(bat["campaign_like_ms_per_episode"]) == {"2", "4"}
+    na = {"value": None, "reason": "skipped in the test"}
+    info = bench.machine_info()
+    info["load_avg_after"] = info["load_avg_before"] = None
+    res = bench.assemble(True, cl, {"value": 1.05}, na, {"value": 1.9}, bat, info)
+    keys = {
+        "closed_loop_over_bare_step",
+        "recording_overhead",
+        "render_fps",
+        "campaign_speedup_2_workers",
+        "batch_speedup",
+    }
+    assert keys <= set(res)
+    for k in keys - {"render_fps"}:
+        assert math.isfinite(res[k]), k
+    assert res["targets"]["recording_overhead"]["pass"] is True
+    assert res["targets"]["render_fps"]["pass"] == "n/a"
+    assert res["campaign_ms_per_episode"].keys() == {"2", "4"} and res["stage_share"] == cl["stage_share"]
+    table = bench.format_table(res)
+    for k in keys:
+        assert k in table
+    assert "stage shares" in table and "render: n/a (skipped in the test)" in table
+    doc = json.loads(json.dumps(res, default=bench._json_default))
+    assert keys <= set(doc) and doc["details"]["batch"]["batch_size"] == 3
