@@ -13,8 +13,9 @@ Frames are taken at simulation-time instants t = k / fps (the nearest recorded c
 the MuJoCo state is restored from the recorded qpos with ``mj_forward``), so a video plays in
 real time; ``--slowmo T0:T1:F`` stretches the interval [T0, T1] F times.  The scene shows the
 desired path, the end-effector trail, obstacles (obstacle scenarios), a blob shadow under the
-platform and the faulty actuator(s): amber once the fault is active, red once it is detected.
-An overlay gives the time, controller, fault status and tracking error.
+platform and the faulty actuator(s): yellow once the fault is active, red once it is detected.
+An overlay gives the time, controller, fault status and tracking error, a legend, and a top
+view of the working plane (path, trail, obstacles) oriented like the camera.
 
 Rendering is offscreen OpenGL through mujoco.Renderer: ``MUJOCO_GL=egl`` by default (set here
 and applied when the renderer is made, even if mujoco was imported earlier), with ``osmesa``
@@ -63,7 +64,7 @@ from .errors import ConfigError, DeltaFTCError, GLUnavailableError  # noqa: E402
 # -- look ---------------------------------------------------------------------------------------
 COLOR_PATH = (0.95, 0.95, 0.95, 1.0)  # desired path p_d
 COLOR_TRAIL = (0.05, 0.85, 1.0, 1.0)  # end-effector trail p
-COLOR_FAULT = (1.0, 0.72, 0.0, 1.0)  # faulty actuator, fault active (amber)
+COLOR_FAULT = (1.0, 0.9, 0.0, 1.0)  # faulty actuator, fault active (yellow: apart from the orange platform)
 COLOR_DETECTED = (1.0, 0.08, 0.08, 1.0)  # faulty actuator, fault detected (red)
 COLOR_OBSTACLE = (0.62, 0.35, 0.95, 0.45)  # violet: apart from the fault colours
 COLOR_SHADOW = (0.0, 0.0, 0.0, 0.35)  # blob under the platform when the floor is rendered per frame
@@ -105,6 +106,7 @@ class RenderSettings:
     plate: bool = True  # floor and sky rendered once as a background plate (without shadows/reflection)
     decorations: bool = True  # path, trail, obstacles, blob shadow, fault highlight, legend
     overlay: bool = True  # text overlay
+    inset: bool = True  # top view of path, trail and obstacles in a corner (with overlay and decorations)
     crf: int = VIDEO_CRF
     preset: str = VIDEO_PRESET
 
@@ -281,6 +283,7 @@ class _Text:
         self.regular, self.bold = _font(px, False), _font(px, True)
         self.pad = max(2, px // 3)
         self.gap = max(1, px // 6)
+        self._cache: dict[tuple, tuple[int, int, np.ndarray, np.ndarray]] = {}
 
     def draw(
         self,
@@ -292,29 +295,44 @@ class _Text:
     ) -> None:
         """Lines (text, rgb, bold) in a box with its top-left corner at (x, y); negative x / y
         count from the right / bottom edge."""
-        masks = [((self.bold if b else self.regular).mask(t), rgb) for t, rgb, b in lines]
-        lh = self.regular.h + self.gap
-        W = max(m.shape[1] for m, _ in masks) + 2 * self.pad
-        H = len(masks) * lh - self.gap + 2 * self.pad
+        W, H, A, AC = self._layer(tuple(lines))
         fh, fw = frame.shape[:2]
         x = fw - W + x + 1 if x < 0 else x
         y = fh - H + y + 1 if y < 0 else y
         x0, y0, x1, y1 = max(x, 0), max(y, 0), min(x + W, fw), min(y + H, fh)
         if x1 <= x0 or y1 <= y0:
             return
+        sl = slice(y0 - y, y1 - y), slice(x0 - x, x1 - x)
         reg = frame[y0:y1, x0:x1].astype(np.float32)
-        reg *= 1.0 - alpha
-        reg += alpha * np.float32(15.0)
-        for i, (m, rgb) in enumerate(masks):
-            ty, tx = y + self.pad + i * lh - y0, x + self.pad - x0
-            sy0, sx0 = max(0, -ty), max(0, -tx)
-            sy1, sx1 = min(m.shape[0], reg.shape[0] - ty), min(m.shape[1], reg.shape[1] - tx)
-            if sy1 <= sy0 or sx1 <= sx0:
-                continue
-            a = m[sy0:sy1, sx0:sx1, None].astype(np.float32) * np.float32(1 / 255)
-            dst = reg[ty + sy0 : ty + sy1, tx + sx0 : tx + sx1]
-            dst += a * (np.asarray(rgb, np.float32) - dst)
+        if alpha:
+            reg *= np.float32(1.0 - alpha)
+            reg += np.float32(alpha * 15.0)
+        reg *= A[sl]
+        reg += AC[sl]
         frame[y0:y1, x0:x1] = reg.astype(np.uint8)
+
+    def _layer(self, lines: tuple[tuple[str, tuple[int, int, int], bool], ...]):
+        """(W, H, 1 - coverage (H, W, 1), coverage * colour (H, W, 3)) of a text box, float32;
+        cached, so a static box (legend, controller name) costs two array operations a frame."""
+        hit = self._cache.get(lines)
+        if hit is not None:
+            return hit
+        masks = [((self.bold if b else self.regular).mask(t), rgb) for t, rgb, b in lines]
+        lh = self.regular.h + self.gap
+        W = max(m.shape[1] for m, _ in masks) + 2 * self.pad
+        H = len(masks) * lh - self.gap + 2 * self.pad
+        A = np.zeros((H, W, 1), np.float32)
+        AC = np.zeros((H, W, 3), np.float32)
+        for i, (m, rgb) in enumerate(masks):
+            ty, tx = self.pad + i * lh, self.pad
+            a = m[:, :, None].astype(np.float32) * np.float32(1 / 255)
+            A[ty : ty + m.shape[0], tx : tx + m.shape[1]] = a
+            AC[ty : ty + m.shape[0], tx : tx + m.shape[1]] = a * np.asarray(rgb, np.float32)
+        A = 1.0 - A
+        if len(self._cache) >= 64:
+            self._cache.clear()
+        self._cache[lines] = out = (W, H, A, AC)
+        return out
 
 
 def _rgb(c: Sequence[float]) -> tuple[int, int, int]:
@@ -450,7 +468,7 @@ def geoms_needed(r: EpisodeResult, sc: Any = None, simplified: tuple[np.ndarray,
     """Scene slots the user geoms of one episode's frames take (path, trail, obstacles, shadow)."""
     path, trail = simplified or (simplify_polyline(r["p_d"], PATH_TOLERANCE), simplify_polyline(r["p"], PATH_TOLERANCE))
     shapes, _ = _obstacle_shapes(sc)
-    obst = sum(3 * len(x[1]) if x[0] == "polygon" else 66 for x in shapes)
+    obst = sum(2 * len(x[1]) if x[0] == "polygon" else 1 for x in shapes)
     return len(path) + len(trail) + obst + 8
 
 
@@ -533,6 +551,7 @@ class Stage:
         self.renderer.update_scene(self.data, camera=self.camera, scene_option=opt)
         scn.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = True
         self.plate = self.renderer.render().copy()
+        self.plate_v = self.plate.reshape(-1).view("V3").reshape(self.plate.shape[:2])
         scn.flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = False
         h, w = self.plate.shape[:2]
         self.u32 = np.empty(h * w, np.uint32)
@@ -614,6 +633,7 @@ class EpisodeView:
         self._err = np.linalg.norm(r["p"] - r["p_d"], axis=1)
         self.text = _Text(s.height) if s.overlay else None
         self.legend_text = _Text(s.height, scale=0.8) if s.overlay and s.decorations else None
+        self.inset = _Inset(self) if s.overlay and s.decorations and s.inset else None
 
     # -- user geoms ----------------------------------------------------------------------------
     def _alloc(self) -> Any:
@@ -651,8 +671,6 @@ class EpisodeView:
                 if g is None:
                     return
                 _init_geom(g, mujoco.mjtGeom.mjGEOM_CYLINDER, (rad, h, 0), (c[0], c[1], z0), _EYE, COLOR_OBSTACLE)
-                ang = np.linspace(0, 2 * np.pi, 33)
-                ring = np.c_[c[0] + rad * np.cos(ang), c[1] + rad * np.sin(ang)]
             else:
                 v = sh[1]
                 ring = np.vstack([v, v[:1]])
@@ -669,7 +687,7 @@ class EpisodeView:
                     _init_geom(
                         g, mujoco.mjtGeom.mjGEOM_BOX, (L / 2, 0.001, h), (mid[0], mid[1], z0), rot, COLOR_OBSTACLE
                     )
-            for zz in (z0 - h, z0 + h):  # outlines: the prism's top and bottom edges
+                zz = z0 + h  # the top edges (a cylinder's shading shows its own)
                 for a, b in zip(ring[:-1], ring[1:], strict=True):
                     g = self._alloc()
                     if g is None:
@@ -774,10 +792,10 @@ class EpisodeView:
         u = np.ndarray((h * w,), "<u4", buffer=buf, strides=(3,))
         np.bitwise_and(u, 0xFFFFFF, out=st.u32)
         np.equal(st.u32, 0, out=st.mb.reshape(-1))
-        mask3 = np.repeat(st.mb, 3, axis=1).reshape(h, w, 3)
-        np.copyto(f, st.plate, where=mask3)
+        # whole pixels as 3-byte void scalars: one masked copy per pixel, not per channel
+        np.copyto(f.reshape(-1).view("V3").reshape(h, w), st.plate_v, where=st.mb)
         if self.s.decorations and st.floor_xy is not None:
-            self._blob(f, mask3)
+            self._blob(f, st.mb[:, :, None])
 
     def _blob(self, f: np.ndarray, mask3: np.ndarray) -> None:
         """A soft shadow on the floor below the platform (where the floor is visible)."""
@@ -811,7 +829,9 @@ class EpisodeView:
             return "healthy", (120, 230, 120)
         if state == "active":
             return f"FAULT ACTIVE ({noun} {ch}) since {r.fault_time:.3f} s", _rgb(COLOR_FAULT)
-        return f"fault DETECTED at {r.t_detect:.3f} s ({noun} {ch})", (255, 90, 80)
+        first = [c for tt, c in r.alarms if abs(tt - r.t_detect) < 1e-9]  # the residual(s) that alarmed
+        where = f"alarm: slider {','.join(str(c) for c in first)}" if first else f"{noun} {ch}"
+        return f"fault DETECTED at {r.t_detect:.3f} s ({where})", (255, 90, 80)
 
     def _overlay(self, frame: np.ndarray, k: int, t: float, state: str) -> None:
         r, s = self.r, self.s
@@ -833,6 +853,8 @@ class EpisodeView:
         self.text.draw(frame, lines, m, m)
         if self.legend_text is not None:
             self.legend_text.draw(frame, self._legend_lines(), m, -m, alpha=0.45)
+        if self.inset is not None:
+            self.inset.draw(frame, k, m)
 
     def _legend_lines(self) -> list[tuple[str, tuple[int, int, int], bool]]:
         lines = [
@@ -851,6 +873,113 @@ class EpisodeView:
     def close(self) -> None:
         if self.own_stage:
             self.stage.close()
+
+
+class _Inset:
+    """A top view of the working plane in the bottom-right corner: obstacles, desired path, the
+    trail up to the current step and the current (orange) and desired (white ring) positions,
+    oriented like the 3D camera (its horizontal right is the inset's right).  Drawn with PIL at
+    2x and reduced (anti-aliasing): colour on black plus a coverage mask, so that the reduced
+    colour is premultiplied; the path and obstacles once, the trail incrementally."""
+
+    SS = 2  # supersampling
+    BOX_ALPHA = 0.45  # the translucent dark box behind the drawing
+
+    def __init__(self, view: EpisodeView):
+        from PIL import Image, ImageDraw
+
+        self._Image, self._Draw = Image, ImageDraw
+        self.v = v = view
+        s, r = v.s, v.r
+        self.w, self.h = max(48, round(0.3 * s.width)) // 2 * 2, max(36, round(0.3 * s.height)) // 2 * 2
+        _, right, *_ = v.stage.proj
+        rh = np.asarray(right[:2], float)
+        rh = rh / np.linalg.norm(rh) if np.linalg.norm(rh) > 0.1 else np.array([1.0, 0.0])
+        self.R = np.array([rh, [-rh[1], rh[0]]])  # rows: inset right, inset up (away from the camera)
+        pts = [r["p_d"][:, :2]]
+        for sh in v.shapes:
+            if sh[0] == "circle":
+                pts.append(sh[1] + sh[2] * np.array([[1, 1], [-1, -1], [1, -1], [-1, 1]]))
+            else:
+                pts.append(sh[1])
+        uv = np.vstack(pts) @ self.R.T
+        lo, hi = uv.min(axis=0), uv.max(axis=0)
+        self.title_h = v.legend_text.regular.h + 2
+        pad = 6 * v.px
+        span = np.maximum(hi - lo, 1e-3)
+        self.scale = min((self.w - 2 * pad) / span[0], (self.h - 2 * pad - self.title_h) / span[1])
+        self.c_uv = (lo + hi) / 2
+        self.c_px = np.array([self.w / 2, self.title_h + (self.h - self.title_h) / 2])
+        S = self.SS
+        self.lw_path = max(S, round(1.5 * v.px * S))  # at least 1 px, and 1.5 px for the trail
+        self.lw_trail = max(round(1.5 * S), round(2.0 * v.px * S))
+        self.trail_rgb = _rgb(COLOR_TRAIL)
+        size = (self.w * S, self.h * S)
+        self.base = (Image.new("RGB", size, 0), Image.new("L", size, 0))
+        d = self._draws(self.base)
+        ob = _rgb(COLOR_OBSTACLE)
+        for sh in v.shapes:
+            if sh[0] == "circle":
+                (cx, cy), rad = self.px_of(sh[1])[0], sh[2] * self.scale * S
+                self._both(d, "ellipse", (cx - rad, cy - rad, cx + rad, cy + rad), fill=ob)
+            else:
+                self._both(d, "polygon", [tuple(q) for q in self.px_of(sh[1])], fill=ob)
+        path = [tuple(q) for q in self.px_of(r["p_d"][v.path_idx, :2])]
+        self._both(d, "line", path, fill=_rgb(COLOR_PATH), width=self.lw_path)
+        self.img = tuple(x.copy() for x in self.base)
+        self.done = 0
+
+    def _draws(self, imgs):
+        return tuple(self._Draw.Draw(x) for x in imgs)
+
+    @staticmethod
+    def _both(draws, op: str, xy, **kw) -> None:
+        """The same primitive in colour and (255) in the coverage mask."""
+        c, m = draws
+        getattr(c, op)(xy, **kw)
+        getattr(m, op)(xy, **{k: (255 if k in ("fill", "outline") else x) for k, x in kw.items()})
+
+    def px_of(self, xy: np.ndarray) -> np.ndarray:
+        """Supersampled inset pixel coordinates (x right, y down) of world (x, y) points."""
+        uv = np.atleast_2d(xy) @ self.R.T - self.c_uv
+        return (self.c_px + np.c_[uv[:, 0], -uv[:, 1]] * self.scale) * self.SS
+
+    def draw(self, frame: np.ndarray, k: int, margin: int) -> None:
+        v, r = self.v, self.v.r
+        p, idx = r["p"], v.trail_idx
+        nfix = max(0, int(np.searchsorted(idx, k, side="right")) - 1)
+        if nfix < self.done:
+            self.img, self.done = tuple(x.copy() for x in self.base), 0
+        if nfix > self.done:
+            q = [tuple(x) for x in self.px_of(p[idx[self.done : nfix + 1], :2])]
+            self._both(self._draws(self.img), "line", q, fill=self.trail_rgb, width=self.lw_trail, joint="curve")
+            self.done = nfix
+        img = tuple(x.copy() for x in self.img)
+        d = self._draws(img)
+        if idx[nfix] != k:
+            ab = [tuple(x) for x in self.px_of(p[[idx[nfix], k], :2])]
+            self._both(d, "line", ab, fill=self.trail_rgb, width=self.lw_trail)
+        S = self.SS
+        (dx, dy), (px, py) = self.px_of(r["p_d"][k, :2])[0], self.px_of(p[k, :2])[0]
+        rr = 3.5 * v.px * S
+        self._both(
+            d, "ellipse", (dx - rr, dy - rr, dx + rr, dy + rr), outline=(255, 255, 255), width=max(1, round(v.px * S))
+        )
+        rr = 2.5 * v.px * S
+        self._both(d, "ellipse", (px - rr, py - rr, px + rr, py + rr), fill=(240, 140, 25))
+        rgb = np.asarray(img[0].reduce(S), np.float32)  # premultiplied by coverage (black ground)
+        a = np.asarray(img[1].reduce(S), np.float32)[..., None] * np.float32(1 / 255)
+        fh, fw = frame.shape[:2]
+        x0, y0 = fw - margin - self.w, fh - margin - self.h
+        if x0 < 0 or y0 < 0:
+            return
+        reg = frame[y0 : y0 + self.h, x0 : x0 + self.w].astype(np.float32)
+        reg *= np.float32(1 - self.BOX_ALPHA)
+        reg += np.float32(self.BOX_ALPHA * 15.0)
+        reg *= 1 - a
+        reg += rgb
+        frame[y0 : y0 + self.h, x0 : x0 + self.w] = reg.astype(np.uint8)
+        v.legend_text.draw(frame, [("top view", (220, 220, 220), False)], x0, y0, alpha=0.0)
 
 
 def camera_names(model: mujoco.MjModel) -> list[str]:

@@ -210,11 +210,11 @@ def test_fault_highlight_only_after_fault(videos, episode, scenario, seg, stage)
             assert rgb[2] > rgb[0] + 40, (t, rgb)
         else:  # detected: red
             assert t >= td and rgb[0] > 170 and rgb[1] < 90 and rgb[2] < 90, (t, rgb)
-    # between onset and detection (not on the 15 fps grid): amber, from the raw frame
+    # between onset and detection (not on the 15 fps grid): yellow, from the raw frame
     k = int(round((tf + 0.5 * (td - tf)) / episode.dt))
     fr = render.render_frame(episode, k, stage=stage)
     rgb = median_rgb(fr, slider_masks(seg, episode, k))
-    assert rgb[0] > 200 and rgb[1] > 130 and rgb[2] < 80, rgb
+    assert rgb[0] > 200 and rgb[1] > 180 and rgb[2] < 80, rgb  # yellow, not the orange platform
     before = render.render_frame(episode, int(round((tf - 0.01) / episode.dt)), stage=stage)
     rgb = median_rgb(before, slider_masks(seg, episode, int(round((tf - 0.01) / episode.dt))))
     assert rgb[2] > rgb[0] + 40, rgb
@@ -299,6 +299,64 @@ def test_cli_render_saved_episodes(episode, tmp_path, capsys):
     assert "wrote" in capsys.readouterr().out
     assert cli.main(["render", "--episodes", str(tmp_path), "--camera", "nope", "--quiet"]) == 2
     assert "unknown camera 'nope'" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["--size", "0x0"], "--size"),
+        (["--size", "640"], "--size"),
+        (["--fps", "-1"], "--fps"),
+        (["--fps", "0"], "--fps"),
+        (["--controllers", "nope"], "unknown controller 'nope'"),
+        (["--slowmo", "1:0.5:2"], "--slowmo"),
+    ],
+    ids=lambda x: x if isinstance(x, str) else " ".join(x),
+)
+def test_cli_bad_input_exits_2_with_one_line(args, needle, tmp_path, capsys):
+    """Checked before any episode runs or any GL context is made: no GL needed."""
+    from deltaftc import cli
+
+    assert cli.main(["render", "--out", str(tmp_path / "o"), "--quiet", *args]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("deltaftc render: error: ") and needle in err, err
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.gl
+def test_user_geoms_fit_the_allocation(episode, scenario):
+    """geoms_needed covers what an EpisodeView lays out (path, obstacles, full trail, head)."""
+    need = render.geoms_needed(episode, scenario)
+    v = render.EpisodeView(episode, scenario, SETTINGS)
+    try:
+        assert v.shapes, "the default scenario has obstacles"
+        v.render(episode.n - 2)
+        st = v.stage
+        used = int(st.renderer.scene.ngeom) - st.n_model
+        assert 0 < used <= need
+        assert v.trail_done == len(v.trail_idx) - 1 or v.trail_idx[v.trail_done + 1] > episode.n - 2
+        assert st.renderer.scene.maxgeom >= st.n_model + need
+    finally:
+        v.close()
+
+
+@pytest.mark.gl
+def test_top_view_inset_shows_the_growing_trail(episode, scenario, stage):
+    iw, ih = round(0.3 * W) // 2 * 2, round(0.3 * H) // 2 * 2
+    m = max(3, int(6 * H / 480))
+    box = slice(H - m - ih, H - m), slice(W - m - iw, W - m)
+
+    def cyan(fr: np.ndarray) -> int:  # the trail's colour, over the dark box
+        r, g, b = np.moveaxis(fr.astype(int), 2, 0)
+        return int(((g > r + 60) & (b > r + 80)).sum())
+
+    def trail_px(k: int) -> int:
+        return cyan(render.render_frame(episode, k, sc=scenario, stage=stage)[box])
+
+    a, b, c = trail_px(50), trail_px(1000), trail_px(1900)
+    assert a < b < c and c - a > 20, (a, b, c)
+    no_inset = render.render_frame(episode, 1000, sc=scenario, stage=stage, inset=False)[box]
+    assert cyan(no_inset) < b
 
 
 # -- no GL: one clear line, exit code 2 --------------------------------------------------------
