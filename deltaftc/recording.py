@@ -19,8 +19,13 @@ subtree, so they can be compared in one viewer.  Everything per control step goe
     /<ctrl>/fault/{true,estimate}            true fault + disturbance vs the observer's M z_hat [N]
     /<ctrl>/residual/{value,threshold}       filtered residual vs +-threshold [N]
     /<ctrl>/velocity/{true,estimate}         slider velocity: MuJoCo vs observer [m/s]
-    /<ctrl>/events                           TextLog: fault onset, detection, isolation, accommodation, alarms
-    /<ctrl>/status                           StateChange: nominal / fault / detected / accommodating
+    /<ctrl>/sensor/{q_meas,q_used}           encoder reading and the value the loop used (reconstructed) [m]
+    /<ctrl>/sensor/enc_error/{raw,used}      q_meas - q and q_used - q [mm]
+    /<ctrl>/sensor/kin/{residual,threshold}  kinematic residual q_meas - IK(p_cam) vs +-kin_threshold [mm]
+                                             (the sensor/ subtree only with sensor faults or a camera)
+    /events                                  TextLog: the declared fault onsets (actuator and sensor), once
+    /<ctrl>/events                           TextLog: detection, isolation, sensor faults isolated, accommodation
+    /<ctrl>/status, /<ctrl>/sensor_status    StateChange: actuator and sensor fault state lanes
     /<ctrl>/markers/<plot>/<event>           vertical event markers drawn in the plots
     /<ctrl>/video                            the rendered MP4 (AssetVideo + VideoFrameReference), when given
 
@@ -58,7 +63,13 @@ CHANNEL_COLORS = [(228, 26, 28), (55, 126, 184), (77, 175, 74)]
 CHANNEL_LIGHT = [(251, 154, 153), (166, 206, 227), (178, 223, 138)]
 CHANNEL_DARK = [(130, 10, 12), (20, 55, 110), (25, 95, 25)]
 CONTROLLER_PALETTE = [(0, 158, 115), (230, 159, 0), (86, 180, 233), (204, 121, 167), (213, 94, 0), (0, 114, 178)]
-EVENT_COLORS = {"onset": (220, 30, 30), "detection": (255, 140, 0), "accommodation": (0, 160, 90)}
+EVENT_COLORS = {
+    "onset": (220, 30, 30),
+    "detection": (255, 140, 0),
+    "accommodation": (0, 160, 90),
+    "sensor_onset": (150, 40, 200),
+    "sensor": (40, 170, 200),
+}
 STATE_COLORS = {
     "nominal": (110, 110, 110),
     "fault (undetected)": (220, 30, 30),
@@ -90,11 +101,26 @@ class GeomVisual:
     rgba: tuple[float, float, float, float]
 
 
+def load_stl_triangles(path: Path) -> np.ndarray:
+    """Triangles (k, 3, 3) of an STL file.  Binary STL (what `mjcf.build_meshes` writes through
+    trimesh) is read directly with numpy, which saves trimesh's ~0.3 s import (scipy); other
+    files go through ``trimesh.load``.  tests/test_recording.py checks both agree."""
+    data = Path(path).read_bytes()
+    if len(data) >= 84:
+        k = int(np.frombuffer(data, "<u4", 1, 80)[0])
+        if len(data) == 84 + 50 * k:
+            rec = np.frombuffer(data, np.dtype([("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")]), k, 84)
+            return rec["v"].astype(float)
+    import trimesh
+
+    tm = trimesh.load(str(path), file_type="stl", force="mesh", process=False)
+    return np.asarray(tm.vertices, float)[np.asarray(tm.faces)]
+
+
 @functools.lru_cache(maxsize=4)
 def robot_visuals(variant: str) -> tuple[GeomVisual, ...]:
     """The mesh geoms of ``delta_<variant>.xml``: STL files through trimesh, poses as authored (MjSpec)."""
     import mujoco
-    import trimesh
 
     from .mjcf import model_path
 
@@ -108,8 +134,7 @@ def robot_visuals(variant: str) -> tuple[GeomVisual, ...]:
         if g.type != mujoco.mjtGeom.mjGEOM_MESH or g.meshname not in meshes:
             continue
         m = meshes[g.meshname]
-        tm = trimesh.load(str(meshdir / m.file), force="mesh", process=False)
-        tri = np.asarray(tm.vertices, float)[np.asarray(tm.faces)]  # (k, 3, 3)
+        tri = load_stl_triangles(meshdir / m.file)
         tri = tri * np.asarray(m.scale, float)
         fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
         fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-300)
@@ -146,11 +171,12 @@ def body_poses(variant: str, qpos: np.ndarray) -> tuple[list[str], np.ndarray, n
     n = len(qpos)
     pos = np.empty((n, model.nbody, 3))
     quat = np.empty((n, model.nbody, 4))
-    for k in range(n):
-        data.qpos[:] = qpos[k]
-        mujoco.mj_kinematics(model, data)
-        pos[k] = data.xpos
-        quat[k] = data.xquat
+    qv, xpos, xquat, kin = data.qpos, data.xpos, data.xquat, mujoco.mj_kinematics  # views, bound once
+    for k, row in enumerate(np.asarray(qpos, float)):
+        qv[:] = row
+        kin(model, data)
+        pos[k] = xpos
+        quat[k] = xquat
     names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, i) or f"body{i}" for i in range(model.nbody)]
     return names, pos, quat
 
@@ -165,9 +191,21 @@ def wxyz_to_xyzw(q: np.ndarray) -> np.ndarray:
 @dataclass(frozen=True)
 class Event:
     t: float
-    kind: str  # onset | detection | isolation | accommodation | alarm | diverged
+    kind: str  # onset | sensor_onset | detection | isolation | sensor | accommodation | alarm | diverged
     text: str
     level: str = "INFO"
+
+
+EVENT_ORDER = {
+    "onset": 0,
+    "sensor_onset": 1,
+    "detection": 2,
+    "isolation": 3,
+    "sensor": 4,
+    "accommodation": 5,
+    "alarm": 6,
+    "diverged": 7,
+}
 
 
 def is_ftc(name: str, ctrl_type: str | None = None) -> bool:
@@ -175,19 +213,52 @@ def is_ftc(name: str, ctrl_type: str | None = None) -> bool:
     return name.startswith("ftc") or (ctrl_type or "").startswith("ftc")
 
 
+def declared_onsets(r: EpisodeResult) -> list[Event]:
+    """The declared faults (ground truth, ``r.faults``) as onset events: actuator ("onset") and
+    sensor ("sensor_onset").  Without declared faults, ``r.fault_time`` is an actuator onset."""
+    out = []
+    for f in r.faults:
+        chs = ", ".join(str(c) for c in f.get("channels") or []) or "-"
+        label = f" '{f['label']}'" if f.get("label") else ""
+        if f.get("class") == "sensor":
+            what = f"{f.get('component', 'sensor')} {chs}" if f.get("component") == "encoder" else f.get("component")
+            text = f"SENSOR FAULT ONSET{label}: {what} ({f.get('type', '?')})"
+            out.append(Event(float(f["onset"]), "sensor_onset", text, "WARN"))
+        else:
+            out.append(
+                Event(float(f["onset"]), "onset", f"ACTUATOR FAULT ONSET{label} (faulty channels {chs})", "WARN")
+            )
+    if not r.faults and r.fault_time is not None:
+        chs = ", ".join(str(c) for c in r.faulty_channels) or "-"
+        out.append(Event(float(r.fault_time), "onset", f"ACTUATOR FAULT ONSET (faulty channels {chs})", "WARN"))
+    out.sort(key=lambda e: (e.t, EVENT_ORDER[e.kind]))
+    return out
+
+
+def actuator_onset(r: EpisodeResult) -> float | None:
+    ts = [e.t for e in declared_onsets(r) if e.kind == "onset"]
+    return min(ts) if ts else None
+
+
+def _sensor_text(r: EpisodeResult, e: dict[str, Any]) -> str:
+    comp, ch, why = e.get("component"), e.get("channel"), e.get("type", "")
+    if comp == "encoder":
+        return f"{r.controller}: SENSOR FAULT isolated: encoder {ch} ({why}); reading reconstructed (q_used)"
+    return f"{r.controller}: SENSOR FAULT isolated: {comp} ({why}); {comp} dropped"
+
+
 def episode_events(r: EpisodeResult, ftc: bool, isolation_window: float = 0.1) -> list[Event]:
-    """The fault story of one episode, in time order: onset, detection (with the channels isolated
-    at that instant), later isolations, accommodation (FTC controllers), further alarms, divergence."""
-    ev: list[Event] = []
-    tf = r.fault_time
-    if tf is not None:
-        ch = ", ".join(str(c) for c in r.faulty_channels) or "-"
-        ev.append(Event(float(tf), "onset", f"actuator fault onset (faulty channels {ch})", "WARN"))
+    """The fault story of one episode, in time order: the declared onsets (actuator and sensor),
+    actuator detection (with the channels isolated at that instant), later isolations, sensor
+    faults diagnosed (``r.events``), accommodation (FTC controllers), further alarms, divergence."""
+    ev: list[Event] = list(declared_onsets(r))
+    tf = actuator_onset(r)
     if r.t_detect is not None:
         td = float(r.t_detect)
-        first = [c for a, c in r.alarms if abs(a - td) < 1e-12]
-        late = "" if tf is None else f" {1e3 * (td - tf):.0f} ms after onset"
-        false = " (FALSE ALARM: before the fault)" if tf is not None and td < tf else ""
+        first = [e.get("channel") for e in r.events if e.get("class") == "actuator" and abs(e["t"] - td) < 1e-12]
+        first = first or [c for a, c in r.alarms if abs(a - td) < 1e-12]
+        late = "" if tf is None else f" +{1e3 * (td - tf):.0f} ms"
+        false = " FALSE ALARM (before the fault)" if tf is None or td < tf else ""
         thr = np.asarray(r.threshold, float)
         res = np.abs(r["residual"])
         win = (r.t >= td - 1e-12) & (r.t <= td + isolation_window + 1e-12)
@@ -196,30 +267,32 @@ def episode_events(r: EpisodeResult, ftc: bool, isolation_window: float = 0.1) -
             idx = np.flatnonzero(win & (res[:, c - 1] > thr[c - 1]))
             ti = float(r.t[idx[0]]) if len(idx) else td
             (iso_now if ti <= td + 1e-12 else iso_later).append((ti, c))
-        chs = ", ".join(str(c) for c in first) or "?"
-        iso = f"; isolated: channel {', '.join(str(c) for _, c in iso_now)}" if iso_now else ""
-        text = f"{r.controller}: fault DETECTED{late} (alarm on channel {chs}){false}{iso}"
+        chs = ", ".join(str(c) for c in sorted(set(first))) or "?"
+        iso = f", isolated: ch {', '.join(str(c) for _, c in iso_now)}" if iso_now else ""
+        text = f"{r.controller}: ACTUATOR FAULT DETECTED{late}{false} (alarm ch {chs}){iso}"
         ev.append(Event(td, "detection", text, "WARN"))
         for ti, c in iso_later:
-            ev.append(Event(ti, "isolation", f"{r.controller}: fault isolated to channel {c}", "WARN"))
+            ev.append(Event(ti, "isolation", f"{r.controller}: actuator fault isolated to ch {c}", "WARN"))
         if ftc:
-            ev.append(Event(td, "accommodation", f"{r.controller}: accommodation ON (fault estimate compensated)"))
+            ev.append(Event(td, "accommodation", f"{r.controller}: accommodation ON (compensates M z_hat)"))
         for a, c in r.alarms:
-            if abs(a - td) > 1e-12:
-                ev.append(Event(float(a), "alarm", f"{r.controller}: alarm on channel {c}", "DEBUG"))
+            if a > td + 1e-12:
+                ev.append(Event(float(a), "alarm", f"{r.controller}: alarm ch {c}", "DEBUG"))
+    for e in r.events:
+        if e.get("class") == "sensor":
+            ev.append(Event(float(e["t"]), "sensor", _sensor_text(r, e), "WARN"))
     if r.status != "ok":
         t_end = float(r.t[-1]) if len(r.t) else 0.0
         ev.append(Event(t_end, "diverged", f"{r.controller}: DIVERGED: {r.reason}", "ERROR"))
-    order = {"onset": 0, "detection": 1, "isolation": 2, "accommodation": 3, "alarm": 4, "diverged": 5}
-    ev.sort(key=lambda e: (e.t, order.get(e.kind, 9)))
+    ev.sort(key=lambda e: (e.t, EVENT_ORDER.get(e.kind, 9)))
     return ev
 
 
 def state_changes(r: EpisodeResult, ftc: bool) -> list[tuple[float, str]]:
-    """(time, state) transitions of the episode's fault state (for the StateChange lanes)."""
+    """(time, state) transitions of the episode's actuator-fault state (for the StateChange lanes)."""
     t0 = float(r.t[0]) if len(r.t) else 0.0
     out = [(t0, "nominal")]
-    tf, td = r.fault_time, r.t_detect
+    tf, td = actuator_onset(r), r.t_detect
     if tf is not None and (td is None or tf <= td):
         out.append((float(tf), "fault (undetected)"))
     if td is not None:
@@ -230,18 +303,67 @@ def state_changes(r: EpisodeResult, ftc: bool) -> list[tuple[float, str]]:
     return out
 
 
+def has_sensor_story(r: EpisodeResult) -> bool:
+    """Sensor faults declared or diagnosed, or a platform-position sensor delivering samples."""
+    return (
+        any(f.get("class") == "sensor" for f in r.faults)
+        or any(e.get("class") == "sensor" for e in r.events)
+        or ("kin_residual" in r.series and bool(np.isfinite(r["kin_residual"]).any()))
+    )
+
+
+def sensor_state_changes(r: EpisodeResult) -> list[tuple[float, str]]:
+    """(time, state) transitions of the sensors: ok -> sensor fault (undetected) at a declared onset
+    -> "enc i reconstructed" / "camera dropped" as the diagnosis isolates them."""
+    t0 = float(r.t[0]) if len(r.t) else 0.0
+    out = [(t0, "sensors ok")]
+    onsets = sorted(float(f["onset"]) for f in r.faults if f.get("class") == "sensor")
+    diag = sorted((float(e["t"]), e) for e in r.events if e.get("class") == "sensor")
+    changes = sorted([(t, 0, None) for t in onsets] + [(t, 1, e) for t, e in diag], key=lambda x: (x[0], x[1]))
+    pending, enc, cam = 0, [], False
+    for t, kind, e in changes:
+        if kind == 0:
+            pending += 1
+        else:
+            pending = max(0, pending - 1)
+            if e.get("component") == "encoder":
+                enc.append(int(e.get("channel")))
+            else:
+                cam = True
+        parts = []
+        if enc:
+            parts.append("enc " + ",".join(str(c) for c in sorted(set(enc))) + " reconstructed")
+        if cam:
+            parts.append("camera dropped")
+        if pending:
+            parts.insert(0, "sensor fault (undetected)")
+        state = "; ".join(parts) or "sensors ok"
+        if out and abs(out[-1][0] - t) < 1e-12:
+            out[-1] = (t, state)
+        else:
+            out.append((t, state))
+    return out
+
+
 # ==========================================================================================
 # writing
 # ==========================================================================================
+def time_column(times: Any) -> Any:
+    """The simulation-time index for ``times`` (s), rounded to whole nanoseconds (rerun truncates
+    float seconds, which would put k * 1 ms at k ms - 1 ns for some k)."""
+    ns = np.round(np.asarray(times, float) * 1e9).astype(np.int64)
+    return _rr().TimeColumn(TIMELINE, duration=ns.astype("timedelta64[ns]"))
+
+
 class _Writer:
     def __init__(self, rec: Any, t: np.ndarray):
         self.rr = _rr()
         self.rec = rec
         self.t = np.asarray(t, float)
-        self.index = [self.rr.TimeColumn(TIMELINE, duration=self.t)]
+        self.index = self.at(self.t)
 
     def at(self, times: Any) -> list[Any]:
-        return [self.rr.TimeColumn(TIMELINE, duration=np.asarray(times, float))]
+        return [time_column(times)]
 
     def series(self, path: str, values: np.ndarray, names: list[str], colors: list, widths: float | list = 1.5) -> None:
         rr = self.rr
@@ -305,7 +427,11 @@ def _obstacle_outlines(info: Mapping[str, Any]) -> list[tuple[np.ndarray, np.nda
         if isinstance(ob, Mapping):
             center, radius, verts = ob.get("center"), ob.get("radius"), ob.get("vertices")
         else:
-            center, radius, verts = getattr(ob, "center", None), getattr(ob, "radius", None), getattr(ob, "vertices", None)
+            center, radius, verts = (
+                getattr(ob, "center", None),
+                getattr(ob, "radius", None),
+                getattr(ob, "vertices", None),
+            )
         if verts is not None:
             v = np.asarray(verts, float).reshape(-1, 2)
             outline = np.vstack([v, v[:1]])
@@ -364,12 +490,11 @@ def _log_robot(w: _Writer, root: str, r: EpisodeResult) -> None:
             rec.log(path, rr.Transform3D(translation=p[0], quaternion=q[0]), static=True)
         else:
             rec.send_columns(path, indexes=w.index, columns=rr.Transform3D.columns(translation=p, quaternion=q))
-    for g in visuals:
-        path = f"{root}/robot/{g.body}/{g.name}"
-        rec.log(path, rr.Transform3D(translation=g.pos, quaternion=wxyz_to_xyzw(g.quat)), static=True)
+    for g in visuals:  # the geom's pose in its body and its mesh: one static row
         rgba = [int(round(255 * c)) for c in g.rgba]
         rec.log(
-            path,
+            f"{root}/robot/{g.body}/{g.name}",
+            rr.Transform3D(translation=g.pos, quaternion=wxyz_to_xyzw(g.quat)),
             rr.Mesh3D(vertex_positions=g.vertices, vertex_normals=g.normals, albedo_factor=rgba),
             static=True,
         )
@@ -464,8 +589,12 @@ def _log_series(w: _Writer, c: str, sc: Any, r: EpisodeResult, color: tuple, eve
     w.series(f"/{c}/velocity/true", r["qd"], _ch_names("true"), L, 3.0)
     w.series(f"/{c}/velocity/estimate", r["qd_hat"], _ch_names("est"), S, 1.0)
 
-    # events: text log (the onset is logged once, at /events), state lanes, vertical markers in the plots
-    own = [e for e in events if e.kind != "onset"]
+    sensor = has_sensor_story(r)
+    if sensor:
+        _log_sensor_series(w, c, sc, r)
+
+    # events: text log (the onsets are logged once, at /events), state lanes, vertical markers
+    own = [e for e in events if e.kind not in ("onset", "sensor_onset")]
     if own:
         rec.send_columns(
             f"/{c}/events",
@@ -474,7 +603,9 @@ def _log_series(w: _Writer, c: str, sc: Any, r: EpisodeResult, color: tuple, eve
         )
     states = state_changes(r, ftc=any(e.kind == "accommodation" for e in events))
     rec.send_columns(
-        f"/{c}/status", indexes=w.at([s[0] for s in states]), columns=rr.StateChange.columns(state=[s for _, s in states])
+        f"/{c}/status",
+        indexes=w.at([s[0] for s in states]),
+        columns=rr.StateChange.columns(state=[s for _, s in states]),
     )
     rec.log(
         f"/{c}/status",
@@ -487,12 +618,72 @@ def _log_series(w: _Writer, c: str, sc: Any, r: EpisodeResult, color: tuple, eve
         "residual": _span(r["residual"], np.asarray(thr), -np.asarray(thr)),
         "force": _span(r["tau_sat"], r["tau_cmd"], r["tau_applied"]),
     }
+    if sensor:
+        sensor_states = sensor_state_changes(r)
+        rec.send_columns(
+            f"/{c}/sensor_status",
+            indexes=w.at([s[0] for s in sensor_states]),
+            columns=rr.StateChange.columns(state=[s for _, s in sensor_states]),
+        )
+        values = sorted({s for _, s in sensor_states})
+        rec.log(
+            f"/{c}/sensor_status",
+            rr.StateConfiguration(values=values, colors=[_sensor_state_color(v) for v in values]),
+            static=True,
+        )
+        kin = 1e3 * r["kin_residual"]
+        kthr = 1e3 * float(getattr(getattr(sc, "diagnosis", None), "kin_threshold", 5e-4))
+        spans["sensor"] = _span(1e3 * (r["q_meas"] - r["q"]), 1e3 * (r["q_used"] - r["q"]))
+        spans["kin"] = _span(kin, np.array([kthr, -kthr]))
+    plots = {
+        "onset": ("task", "fault", "residual", "force"),
+        "detection": ("task", "fault", "residual", "force"),
+        "sensor_onset": ("task", "sensor", "kin"),
+        "sensor": ("task", "sensor", "kin"),
+    }
+    seen: dict[tuple[str, str], int] = {}
     for e in events:
-        if e.kind not in ("onset", "detection"):
-            continue
-        name = "fault onset" if e.kind == "onset" else "detection"
-        for plot, (lo, hi) in spans.items():
-            w.marker(f"/{c}/markers/{plot}/{e.kind}", e.t, lo, hi, name, EVENT_COLORS[e.kind])
+        for plot in plots.get(e.kind, ()):
+            if plot not in spans:
+                continue
+            k = seen[(plot, e.kind)] = seen.get((plot, e.kind), 0) + 1
+            lo, hi = spans[plot]
+            path = f"/{c}/markers/{plot}/{e.kind}" + (f"_{k}" if k > 1 else "")
+            w.marker(path, e.t, lo, hi, MARKER_NAMES[e.kind], EVENT_COLORS[e.kind])
+
+
+MARKER_NAMES = {
+    "onset": "fault onset",
+    "detection": "detection",
+    "sensor_onset": "sensor fault onset",
+    "sensor": "sensor fault isolated",
+}
+
+
+def _sensor_state_color(state: str) -> tuple[int, int, int]:
+    if state == "sensors ok":
+        return (110, 110, 110)
+    if "undetected" in state:
+        return (220, 30, 30)
+    if "camera" in state:
+        return (120, 0, 120)
+    return (0, 160, 90)
+
+
+def _log_sensor_series(w: _Writer, c: str, sc: Any, r: EpisodeResult) -> None:
+    """The sensor-fault story: the encoder reading (raw) and the value the loop used after
+    reconstruction, their errors against MuJoCo's true q, the kinematic residual vs its threshold."""
+    S, L = CHANNEL_COLORS, CHANNEL_LIGHT
+    t0 = float(r.t[0]) if len(r.t) else 0.0
+    t1 = float(r.t[-1]) if len(r.t) else 0.0
+    w.series(f"/{c}/sensor/q_meas", r["q_meas"], _ch_names("q_meas"), L, 3.0)
+    w.series(f"/{c}/sensor/q_used", r["q_used"], _ch_names("q_used"), S, 1.0)
+    w.series(f"/{c}/sensor/enc_error/raw", 1e3 * (r["q_meas"] - r["q"]), _ch_names("raw"), L, 3.0)
+    w.series(f"/{c}/sensor/enc_error/used", 1e3 * (r["q_used"] - r["q"]), _ch_names("used"), S, 1.5)
+    if np.isfinite(r["kin_residual"]).any():
+        w.series(f"/{c}/sensor/kin/residual", 1e3 * r["kin_residual"], _ch_names("r_kin"), S, 1.5)
+        kthr = 1e3 * float(getattr(getattr(sc, "diagnosis", None), "kin_threshold", 5e-4))
+        w.constant(f"/{c}/sensor/kin/threshold", [kthr, -kthr], t0, t1, ["+thr", "-thr"], [(0, 0, 0)] * 2)
 
 
 def _log_video(w: _Writer, c: str, video: Path, t_end: float) -> bool:
@@ -509,7 +700,7 @@ def _log_video(w: _Writer, c: str, video: Path, t_end: float) -> bool:
     rec.log(f"/{c}/video", asset, static=True)
     rec.send_columns(
         f"/{c}/video",
-        indexes=[rr.TimeColumn(TIMELINE, duration=ts * 1e-9)],
+        indexes=[rr.TimeColumn(TIMELINE, duration=ts.astype("timedelta64[ns]"))],
         columns=rr.VideoFrameReference.columns_nanos(ts),
     )
     return True
@@ -523,11 +714,15 @@ def _summary_markdown(sc: Any, results: Mapping[str, EpisodeResult]) -> str:
         "",
         str(getattr(sc, "description", "") or ""),
         "",
-        f"* plant: **{getattr(sc, 'plant', '?')}**, fault onset: **{tf if tf is not None else 'none'} s**",
+        f"* plant: **{getattr(sc, 'plant', '?')}**, first fault onset: **{tf if tf is not None else 'none'} s**",
         f"* detection threshold: {list(first.threshold) if first else '-'} N",
+    ]
+    lines += [f"* {e.t:g} s: {e.text}" for e in (declared_onsets(first) if first else [])]
+    lines += [
         "",
-        "| controller | status | detected [s] | isolated | RMS \\|e_p\\| after fault [mm] | max \\|e_p\\| [mm] |",
-        "|---|---|---|---|---|---|",
+        "| controller | status | actuator fault detected [s] | isolated | sensor faults isolated "
+        "| RMS \\|e_p\\| after fault [mm] | max \\|e_p\\| [mm] |",
+        "|---|---|---|---|---|---|---|",
     ]
     for name, r in results.items():
         ep = np.linalg.norm(r["p_d"] - r["p"], axis=1) * 1e3
@@ -535,7 +730,12 @@ def _summary_markdown(sc: Any, results: Mapping[str, EpisodeResult]) -> str:
         rms = f"{np.sqrt(np.mean(after**2)):.3f}" if len(after) else "-"
         mx = f"{ep.max():.3f}" if len(ep) else "-"
         det = f"{r.t_detect:.3f}" if r.t_detect is not None else "-"
-        lines.append(f"| {name} | {r.status} | {det} | {r.isolated_channels} | {rms} | {mx} |")
+        sens = ", ".join(
+            f"{e['component']} {e['channel'] or ''} @ {e['t']:.3f} s".replace("  ", " ")
+            for e in r.events
+            if e.get("class") == "sensor"
+        )
+        lines.append(f"| {name} | {r.status} | {det} | {r.isolated_channels} | {sens or '-'} | {rms} | {mx} |")
     return "\n".join(lines) + "\n"
 
 
@@ -548,6 +748,7 @@ def build_blueprint(
     ftc_names: list[str],
     video_names: list[str],
     plane: tuple[np.ndarray, float] | None = None,
+    sensor_names: list[str] | tuple[str, ...] = (),
 ) -> Any:
     """The layout a reviewer gets: an overview tab (3D, fault-state lanes, events, the task error of
     every controller, the first FTC controller's fault estimate, residuals and forces), a tab per
@@ -564,7 +765,7 @@ def build_blueprint(
     width = max(xs) - min(xs) + 0.8
     eye = rrb.EyeControls3D(
         kind=rrb.Eye3DKind.Orbital,
-        position=(0.0, -0.72 * width, 0.10),
+        position=(0.0, -(0.55 * width + 0.55), 0.08),  # every robot in view, 1 to 6 controllers
         look_target=(0.0, 0.0, -0.33),
         eye_up=(0.0, 0.0, 1.0),
     )
@@ -591,9 +792,15 @@ def build_blueprint(
             look_target=(float(center[0]), float(center[1]), float(center[2])),
             eye_up=(0.0, 1.0, 0.0),
         ),
-        line_grid=rrb.LineGrid3D(visible=True, spacing=0.05, plane=rr.components.Plane3D.XY.with_distance(-float(center[2]))),
+        line_grid=rrb.LineGrid3D(
+            visible=True, spacing=0.05, plane=rr.components.Plane3D.XY.with_distance(-float(center[2]))
+        ),
     )
-    lanes = rrb.StateTimelineView(name="Fault state per controller", origin="/", contents=[f"/{n}/status" for n in names])
+    lanes = rrb.StateTimelineView(
+        name="Fault state per controller" + (" (actuator, sensors)" if sensor_names else ""),
+        origin="/",
+        contents=[f"/{n}/status" for n in names] + [f"/{n}/sensor_status" for n in sensor_names],
+    )
     log = rrb.TextLogView(
         name="Events (DEBUG: later alarms)",
         origin="/",
@@ -632,6 +839,18 @@ def build_blueprint(
                 corner="LeftBottom",
             ),
         ]
+    sfocus = focus if focus in sensor_names else (list(sensor_names) or [""])[0]
+    if sfocus:
+        plots += [
+            plot(
+                f"{sfocus}: encoder error vs true q, raw (light) vs used after reconstruction (dark) [mm]",
+                [f"/{sfocus}/sensor/enc_error/**"] + markers("sensor", [sfocus]),
+            ),
+            plot(
+                f"{sfocus}: kinematic residual q_meas - IK(p_cam) vs +-threshold [mm]",
+                [f"/{sfocus}/sensor/kin/**"] + markers("kin", [sfocus]),
+            ),
+        ]
     overview = rrb.Horizontal(
         rrb.Vertical(view3d, top, row_shares=[0.5, 0.5]),
         rrb.Vertical(
@@ -656,13 +875,20 @@ def build_blueprint(
                 plot(f"{n}: fault + dist, true (light) vs estimate [N]", [f"/{n}/fault/**"] + markers("fault", [n])),
                 plot(f"{n}: residual vs threshold [N]", [f"/{n}/residual/**"] + markers("residual", [n])),
                 plot(f"{n}: slider velocity, true (light) vs observer [m/s]", [f"/{n}/velocity/**"]),
-                rrb.StateTimelineView(name=f"{n}: fault state", origin="/", contents=[f"/{n}/status"]),
+                *_sensor_tab_views(n, n in sensor_names, plot, markers),
+                rrb.StateTimelineView(
+                    name=f"{n}: fault state",
+                    origin="/",
+                    contents=[f"/{n}/status"] + ([f"/{n}/sensor_status"] if n in sensor_names else []),
+                ),
                 grid_columns=2,
                 name=n,
             )
         )
     if video_names:
-        tabs.append(rrb.Grid(*[rrb.Spatial2DView(name=f"{n} video", origin=f"/{n}/video") for n in video_names], name="Videos"))
+        tabs.append(
+            rrb.Grid(*[rrb.Spatial2DView(name=f"{n} video", origin=f"/{n}/video") for n in video_names], name="Videos")
+        )
     tabs.append(rrb.TextDocumentView(name="Summary", origin="/scenario"))
     return rrb.Blueprint(
         rrb.Tabs(*tabs, active_tab=0),
@@ -671,6 +897,22 @@ def build_blueprint(
         rrb.SelectionPanel(state="collapsed"),
         auto_views=False,
     )
+
+
+def _sensor_tab_views(n: str, on: bool, plot: Any, markers: Any) -> list[Any]:
+    if not on:
+        return []
+    return [
+        plot(
+            f"{n}: encoder reading (light) vs q_used by the loop (dark) [m]",
+            [f"/{n}/sensor/q_meas", f"/{n}/sensor/q_used"],
+        ),
+        plot(
+            f"{n}: encoder error, raw (light) vs used (dark) [mm]",
+            [f"/{n}/sensor/enc_error/**"] + markers("sensor", [n]),
+        ),
+        plot(f"{n}: kinematic residual vs threshold [mm]", [f"/{n}/sensor/kin/**"] + markers("kin", [n])),
+    ]
 
 
 def _plane(sc: Any, results: Mapping[str, EpisodeResult]) -> tuple[np.ndarray, float]:
@@ -719,18 +961,16 @@ def write_recording(
     try:
         rec.send_recording_name(f"{getattr(sc, 'name', 'episode')}: " + ", ".join(names))
         rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-        rec.log("/scenario", rr.TextDocument(_summary_markdown(sc, results), media_type=rr.MediaType.MARKDOWN), static=True)
-        tf = getattr(sc, "fault_time", None)
-        if tf is None:
-            tf = next((r.fault_time for r in results.values() if r.fault_time is not None), None)
-        if tf is not None:
-            chs = sorted({c for r in results.values() for c in r.faulty_channels})
+        rec.log(
+            "/scenario", rr.TextDocument(_summary_markdown(sc, results), media_type=rr.MediaType.MARKDOWN), static=True
+        )
+        first = next(iter(results.values()), None)
+        onsets = declared_onsets(first) if first is not None else []
+        if onsets:  # ground truth, the same for every controller: logged once
             rec.send_columns(
                 "/events",
-                indexes=[rr.TimeColumn(TIMELINE, duration=[float(tf)])],
-                columns=rr.TextLog.columns(
-                    text=[f"FAULT ONSET: actuator fault on channels {', '.join(map(str, chs)) or '-'}"], level=["WARN"]
-                ),
+                indexes=[time_column([e.t for e in onsets])],
+                columns=rr.TextLog.columns(text=[e.text for e in onsets], level=[e.level for e in onsets]),
             )
         with_video = []
         for i, n in enumerate(names):
@@ -746,7 +986,16 @@ def write_recording(
             _log_series(w, n, sc, r, color, events)
             if n in videos and _log_video(w, n, videos[n], float(r.t[-1]) if len(r.t) else 0.0):
                 with_video.append(n)
-        rec.send_blueprint(build_blueprint(names, offsets, [n for n in names if ftc[n]], with_video, _plane(sc, results)))
+        rec.send_blueprint(
+            build_blueprint(
+                names,
+                offsets,
+                [n for n in names if ftc[n]],
+                with_video,
+                _plane(sc, results),
+                [n for n in names if has_sensor_story(results[n])],
+            )
+        )
     finally:
         rec.flush()
         rec.disconnect()
