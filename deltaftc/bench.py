@@ -312,22 +312,35 @@ def _optional(what: str, fn: Callable[[], dict[str, Any]], log: Callable[[str], 
         return {"value": None, "reason": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc(limit=3)}
 
 
-def bench_recording(env: dict[str, Any], r: Any) -> dict[str, Any]:
+def bench_recording(env: dict[str, Any], r: Any, reps: int = 3) -> dict[str, Any]:
+    """(episode + write_recording) / episode, CPU time, median over `reps` interleaved pairs.
+
+    ``import rerun`` (about 0.25 s once per process, whatever is recorded) is timed apart and
+    reported as ``first_write_value``: the ratio a one-episode process pays on its first write."""
+    with _timed() as ti:
+        importlib.import_module("rerun")
     rec = importlib.import_module("deltaftc.recording")
-    write_recording = rec.write_recording
+    ratios, ep, wr, sizes = [], [], [], []
     with tempfile.TemporaryDirectory(prefix="deltaftc-bench-") as tmp:
-        path = Path(tmp) / "bench.rrd"
-        with _timed() as te:
-            r = _episode(env)
-        with _timed() as tr:
-            write_recording({r.controller: r}, env["sc"], path, env["robot"])
-        size = path.stat().st_size if path.exists() else None
+        for i in range(reps):
+            path = Path(tmp) / f"bench{i}.rrd"
+            with _timed() as te:
+                r = _episode(env)
+            with _timed() as tr:
+                rec.write_recording({r.controller: r}, env["sc"], path, env["robot"])
+            ratios.append((te.cpu + tr.cpu) / te.cpu)
+            ep.append(te.cpu)
+            wr.append(tr.cpu)
+            sizes.append(path.stat().st_size if path.exists() else None)
+    e, w = _median(ep), _median(wr)
     return {
-        "value": (te.wall + tr.wall) / te.wall,
-        "episode_s": te.wall,
-        "recording_s": tr.wall,
-        "recording_cpu_s": tr.cpu,
-        "rrd_bytes": size,
+        "value": _median(ratios),
+        "ratios": ratios,
+        "first_write_value": (e + w + ti.cpu) / e,
+        "import_rerun_cpu_s": ti.cpu,
+        "episode_cpu_s": e,
+        "recording_cpu_s": w,
+        "rrd_bytes": sizes[-1],
         "periods": r.n,
     }
 
@@ -346,9 +359,9 @@ def bench_campaign(quick: bool) -> dict[str, Any]:
     spec = campaign.load_campaign(SCENARIO_DIR / "campaign_paper.toml")
     if quick:
         n_ep, spec = 4, spec.with_duration(0.5).with_controllers(["ftc_hinf", "hinf"])
-    else:
-        n_ep, spec = 8, spec.with_duration(1.0)
-    out = campaign.measure_speedup(spec, n_episodes=n_ep, workers=(1, 2))
+    else:  # the campaign's own 4 s episodes: worker start-up (~1 s each) must not dominate
+        n_ep = 8
+    out = campaign.measure_speedup(spec, n_episodes=n_ep, workers=(1, 2), repeats=1 if quick else 2)
     out = dict(out)
     out["value"] = out.get("speedup")
     return out
@@ -556,6 +569,12 @@ def format_table(res: dict[str, Any]) -> str:
         "campaign-like batch, ms per episode: "
         + ", ".join(f"B={k}: {v['ms_per_episode']:.0f}" for k, v in b["campaign_like_ms_per_episode"].items())
     )
+    rec = d["recording"]
+    if rec.get("first_write_value") is not None:
+        lines.append(
+            f"recording: {rec['recording_cpu_s']:.2f} s CPU per {rec['episode_cpu_s']:.2f} s episode; a process's "
+            f"first write also pays import rerun ({rec['import_rerun_cpu_s']:.2f} s): {rec['first_write_value']:.2f}x"
+        )
     for key in ("recording", "render", "campaign"):
         if d[key].get("value") is None:
             lines.append(f"{key}: n/a ({d[key].get('reason')})")

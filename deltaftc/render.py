@@ -14,8 +14,15 @@ the MuJoCo state is restored from the recorded qpos with ``mj_forward``), so a v
 real time; ``--slowmo T0:T1:F`` stretches the interval [T0, T1] F times.  The scene shows the
 desired path, the end-effector trail, obstacles (obstacle scenarios), a blob shadow under the
 platform and the faulty actuator(s): yellow once the fault is active, red once it is detected.
-An overlay gives the time, controller, fault status and tracking error, a legend, and a top
-view of the working plane (path, trail, obstacles) oriented like the camera.
+A faulty encoder (sensor fault) gets a wire box around its slider: magenta while the fault is
+active and not yet diagnosed, green once diagnosed (the loop then uses the reconstructed
+reading); the robot itself is not recoloured -- the slider is where it should be, the reading
+is wrong.  With encoder faults the ``auto`` camera turns so that no faulty encoder's slider is
+hidden behind the base.
+An overlay gives the time, controller, actuator-fault status, one line per sensor fault (and
+the camera's state where it fails or is dropped) with the raw and the used reading's error
+against the true slider position, the tracking error, a legend, and a top view of the working
+plane (path, trail, obstacles) oriented like the camera.
 
 Rendering is offscreen OpenGL through mujoco.Renderer: ``MUJOCO_GL=egl`` by default (set here
 and applied when the renderer is made, even if mujoco was imported earlier), with ``osmesa``
@@ -67,6 +74,11 @@ COLOR_TRAIL = (0.05, 0.85, 1.0, 1.0)  # end-effector trail p
 COLOR_FAULT = (1.0, 0.9, 0.0, 1.0)  # faulty actuator, fault active (yellow: apart from the orange platform)
 COLOR_DETECTED = (1.0, 0.08, 0.08, 1.0)  # faulty actuator, fault detected (red)
 COLOR_OBSTACLE = (0.62, 0.35, 0.95, 0.45)  # violet: apart from the fault colours
+# faulty encoder (sensor fault): a wire box around its slider, apart from the actuator colours
+COLOR_SENSOR = (1.0, 0.15, 0.85, 1.0)  # fault active, not yet diagnosed (magenta)
+COLOR_SENSOR_DIAGNOSED = (0.2, 0.9, 0.3, 1.0)  # diagnosed: the reading is reconstructed (green)
+SENSOR_BOX_MARGIN = 0.005  # m, from the slider's faces to the wire box
+SENSOR_BOX_WIDTH = 2.5  # px at 480 lines
 COLOR_SHADOW = (0.0, 0.0, 0.0, 0.35)  # blob under the platform when the floor is rendered per frame
 HIGHLIGHT_EMISSION = 0.3
 RAIL_TINT = 0.55  # the faulty slider's rail gets the highlight colour mixed with its own
@@ -240,7 +252,7 @@ def check_gl() -> str:
 # Text overlay: a glyph atlas (PIL + matplotlib's DejaVu Sans Mono, rasterised once per size)
 # composed with numpy, so the per-frame cost is a few small array copies
 # =============================================================================================
-EXTRA_GLYPHS = "\u25a0\u2014\u00d7"  # black square, em dash, multiplication sign
+EXTRA_GLYPHS = "\u25a0\u25a1\u2014\u00d7"  # black and white squares, em dash, multiplication sign
 
 
 class _Font:
@@ -469,7 +481,7 @@ def geoms_needed(r: EpisodeResult, sc: Any = None, simplified: tuple[np.ndarray,
     path, trail = simplified or (simplify_polyline(r["p_d"], PATH_TOLERANCE), simplify_polyline(r["p"], PATH_TOLERANCE))
     shapes, _ = _obstacle_shapes(sc)
     obst = sum(2 * len(x[1]) if x[0] == "polygon" else 1 for x in shapes)
-    return len(path) + len(trail) + obst + 8
+    return len(path) + len(trail) + obst + 12 * len(_sensor_channels(r)) + 8
 
 
 class Stage:
@@ -483,7 +495,16 @@ class Stage:
     surface has ambient light, so it is never exactly black).
     """
 
-    def __init__(self, plant: str, settings: RenderSettings, p_ref: np.ndarray, max_geom: int = 4000):
+    def __init__(
+        self,
+        plant: str,
+        settings: RenderSettings,
+        p_ref: np.ndarray,
+        max_geom: int = 4000,
+        keep_visible: Sequence[int] = (),
+    ):
+        """keep_visible: slider channels (faulty encoders) the ``auto`` camera must not have
+        behind the base."""
         from .plant import load_model
 
         self.s = s = settings
@@ -494,7 +515,7 @@ class Stage:
         # an offscreen buffer of exactly the frame size: the model's 1920x1080 doubles the cost
         m.vis.global_.offwidth, m.vis.global_.offheight = s.width, s.height
         self.data = mujoco.MjData(m)
-        self.camera = self._camera(s.camera, np.asarray(p_ref, float))
+        self.camera = self._camera(s.camera, np.asarray(p_ref, float), set(keep_visible))
         self.renderer = make_renderer(m, s.width, s.height, max_geom=m.ngeom + m.nsite + max_geom)
         scn = self.renderer.scene
         self.geoms = scn.geoms
@@ -518,7 +539,25 @@ class Stage:
         if self.use_plate:
             self._render_plate()
 
-    def _camera(self, name: str, p_ref: np.ndarray):
+    def _auto_azimuth(self, keep_visible: set[int]) -> float:
+        """125 deg (the front-right view), or that view turned by 120 deg steps so that the
+        slider farthest from the camera, hidden behind the base, is none of keep_visible."""
+        m = self.model
+        xy = {}
+        for c in (1, 2, 3):
+            b = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"slider{c}")
+            if b >= 0:
+                xy[c] = np.asarray(m.body_pos[b][:2], float)  # top-level bodies: home position
+        for az in (125.0, 245.0, 5.0):
+            if not keep_visible or not xy:
+                return az
+            f = np.array([math.cos(math.radians(az)), math.sin(math.radians(az))])
+            back = max(xy, key=lambda c: float(xy[c] @ f))
+            if back not in keep_visible:
+                return az
+        return 125.0
+
+    def _camera(self, name: str, p_ref: np.ndarray, keep_visible: set[int] | None = None):
         m = self.model
         if name in FREE_CAMERAS:
             cam = mujoco.MjvCamera()
@@ -526,7 +565,8 @@ class Stage:
             z0 = float(p_ref[0][2])
             if name == "auto":  # the whole robot and its working plane, from the front-right
                 cam.lookat[:] = (0.0, 0.0, 0.6 * z0)
-                cam.distance, cam.azimuth, cam.elevation = 0.95, 125.0, -28.0
+                cam.distance, cam.elevation = 0.95, -28.0
+                cam.azimuth = self._auto_azimuth(keep_visible or set())
             elif name == "closeup":  # the working plane: path, trail and platform
                 c = np.nanmean(p_ref, axis=0)
                 cam.lookat[:] = (c[0], c[1], z0 + 0.02)
@@ -594,6 +634,148 @@ class Stage:
         self.renderer.close()
 
 
+def _sensor_channels(r: EpisodeResult) -> set[int]:
+    """Encoder channels (1-based) with a declared sensor fault or an encoder diagnosis event."""
+    out = {c for f in r.faults if f.get("component") == "encoder" for c in f.get("channels", [])}
+    out |= {e["channel"] for e in r.events if e.get("component") == "encoder" and e.get("channel")}
+    return {int(c) for c in out if 1 <= int(c) <= 3}
+
+
+@dataclasses.dataclass
+class _SensorItem:
+    """One line of the sensor-fault story: a declared sensor fault (ground truth) with the
+    diagnosis decision that caught it, or a sensor decision that matches no fault."""
+
+    component: str  # "encoder" or "camera"
+    channel: int | None  # encoder channel, or camera axis (1 = x); None: the camera as a whole
+    kind: str  # fault type ("bias", ...) or "false alarm"
+    onset: float | None  # None for a decision without a fault
+    t_detect: float | None  # the decision that caught it
+    t_channel: float | None  # the first decision on this encoder channel (it stays diagnosed after)
+    accommodated: bool  # the loop used a reading other than the raw one after the decision
+
+
+class _SensorStory:
+    """The sensor-fault side of an episode, from r.faults (ground truth), r.events (the
+    decisions) and the series q (true), q_meas (raw reading) and q_used (what the loop used).
+    A camera decision (the camera dropped) is the line of the camera fault it caught, or a
+    false alarm of its own; encoders diagnosed after it are dead-reckoned."""
+
+    def __init__(self, r: EpisodeResult):
+        self.r = r
+        ev = [e for e in r.events if e.get("class") == "sensor"]
+        cam_ev = [e for e in ev if e.get("component") == "camera"]
+        self.t_camera_drop = min((e["t"] for e in cam_ev), default=None)
+        q, qm, qu = (r.series.get(x) for x in ("q", "q_meas", "q_used"))
+        self._q = (q, qm, qu) if q is not None and qm is not None and qu is not None else None
+
+        def first_on(comp: str, ch: int | None) -> float | None:
+            return min(
+                (e["t"] for e in ev if e["component"] == comp and (comp == "camera" or e["channel"] == ch)),
+                default=None,
+            )
+
+        items: list[_SensorItem] = []
+        matched: set[int] = set()
+        for f in r.faults:
+            if f.get("class") != "sensor":
+                continue
+            comp, ch, t0 = f["component"], int(f["channels"][0]), float(f["onset"])
+            hits = [
+                i
+                for i, e in enumerate(ev)
+                if e["component"] == comp and e["t"] >= t0 - 1e-12 and (comp == "camera" or e["channel"] == ch)
+            ]
+            matched |= set(hits)
+            t_det = ev[hits[0]]["t"] if hits else None
+            items.append(_SensorItem(comp, ch, str(f.get("type") or "fault"), t0, t_det, first_on(comp, ch), False))
+        seen: set[tuple[str, int | None]] = {
+            (x.component, x.channel if x.component == "encoder" else None) for x in items
+        }
+        for i, e in enumerate(ev):  # decisions that match no declared fault: false alarms
+            key = (e["component"], e["channel"] if e["component"] == "encoder" else None)
+            if i in matched or key in seen:
+                continue
+            seen.add(key)
+            items.append(_SensorItem(e["component"], key[1], "false alarm", None, e["t"], e["t"], False))
+        for it in items:
+            it.accommodated = it.component == "encoder" and self._accommodated(it)
+        self.items = sorted(items, key=lambda x: (x.component != "encoder", x.channel or 0, x.onset or 0.0))
+
+    def _accommodated(self, it: _SensorItem) -> bool:
+        t = it.t_channel if it.t_channel is not None else it.t_detect
+        if t is None or self._q is None or not it.channel:
+            return False
+        _, qm, qu = self._q
+        k, c = int(round(t / self.r.dt)), it.channel - 1
+        a, b = qm[k:, c], qu[k:, c]
+        return bool(np.any(np.isnan(a) & np.isfinite(b)) or np.any(np.abs(a - b) > 1e-12))
+
+    def __bool__(self) -> bool:
+        return bool(self.items)
+
+    @staticmethod
+    def state(it: _SensorItem, t: float) -> str:
+        """'ok' (before the onset), 'active' (not diagnosed yet) or 'diagnosed' at time t."""
+        eps = 1e-9
+        if it.onset is not None and t < it.onset - eps:
+            return "ok"
+        if it.t_detect is not None and t >= it.t_detect - eps:
+            return "diagnosed"
+        if it.t_channel is not None and t >= it.t_channel - eps:
+            return "diagnosed"  # this encoder was diagnosed (and reconstructed) before this fault
+        return "active" if it.onset is not None else "ok"
+
+    def channel_states(self, t: float) -> dict[int, str]:
+        """Encoder channel -> 'active' / 'diagnosed' for the scene's wire boxes ('active' wins)."""
+        out: dict[int, str] = {}
+        for it in self.items:
+            if it.component != "encoder" or not it.channel or not 1 <= it.channel <= 3:
+                continue
+            s = self.state(it, t)
+            if s == "active" or (s == "diagnosed" and out.get(it.channel) != "active"):
+                out[it.channel] = s
+        return out
+
+    def lines(self, k: int, t: float) -> list[tuple[str, tuple[int, int, int], bool]]:
+        out = []
+        dropped = self.t_camera_drop is not None and t >= self.t_camera_drop - 1e-9
+        for it in self.items:
+            s = self.state(it, t)
+            if it.component == "encoder":
+                name = f"encoder {it.channel}"
+            else:
+                name = "camera" + (f" {'xyz'[it.channel - 1]}" if it.channel and 1 <= it.channel <= 3 else "")
+            if s == "ok":
+                out.append((f"{name}: ok", (150, 215, 150), False))
+                continue
+            if s == "active":
+                out.append((f"{name}: {it.kind} since {it.onset:.3f} s, undiagnosed", _rgb(COLOR_SENSOR), True))
+            else:
+                t_d = it.t_detect if it.t_detect is not None else it.t_channel
+                what = "FALSE ALARM" if it.onset is None else "DETECTED"
+                if it.component == "camera":
+                    how = "dropped"
+                elif not it.accommodated:
+                    how = "raw reading kept"
+                elif dropped:
+                    how = "dead-reckoned"  # reconstructed from the observer velocity: no camera left
+                else:
+                    how = "reconstructed"  # from the camera through the kinematics
+                out.append((f"{name}: {what} {t_d:.3f} s, {how}", _rgb(COLOR_SENSOR_DIAGNOSED), True))
+            if it.component == "encoder" and self._q is not None:
+                q, qm, qu = (float(x[k, it.channel - 1]) for x in self._q)
+                raw = "no sample" if math.isnan(qm) else f"{_mm(qm - q)} mm"
+                out.append((f"  vs true: raw {raw}, used {_mm(qu - q)} mm", (225, 225, 225), False))
+        return out
+
+
+def _mm(x: float) -> str:
+    """Metres as signed millimetres, 2 decimals, no "-0.00"."""
+    v = round(x * 1e3, 2) + 0.0
+    return f"{v:+6.2f}"
+
+
 class EpisodeView:
     """Renders frames of one episode on a Stage: the MjData is set to the recorded qpos
     (mj_forward), the scene gets the decorations and the frame the overlay.
@@ -617,8 +799,11 @@ class EpisodeView:
         shapes, self.z0 = _obstacle_shapes(sc)
         self.shapes = shapes if self.z0 is not None else []
         self.own_stage = stage is None
+        self.sensors = _SensorStory(r)
+        enc = _sensor_channels(r)
         if stage is None:
-            stage = Stage(r.plant, s, r["p_d"], max_geom=geoms_needed(r, sc, (self.path_idx, self.trail_idx)))
+            need = geoms_needed(r, sc, (self.path_idx, self.trail_idx))
+            stage = Stage(r.plant, s, r["p_d"], max_geom=need, keep_visible=sorted(enc))
         elif stage.plant != r.plant:
             raise ValueError(f"episode {r.controller!r} ran on plant {r.plant!r}, the stage has {stage.plant!r}")
         self.stage = st = stage
@@ -627,12 +812,17 @@ class EpisodeView:
         chans = [c for c in r.faulty_channels if 1 <= c <= 3]
         self.hl_full = {gid(f"slider{c}") for c in chans} - {-1}
         self.hl_tint = {gid(f"rail{c}") for c in chans} - {-1}
+        self.enc_geom = {c: g for c in enc if (g := gid(f"slider{c}")) >= 0}  # faulty encoders' sliders
+        acts = [float(f["onset"]) for f in r.faults if f.get("class") == "actuator"]
+        # the actuator fault's onset (r.fault_time is the earliest onset of any fault, sensor ones too)
+        self.act_onset = (min(acts) if acts else None) if r.faults else r.fault_time
         self.px = s.height / 480.0
         self.static_end = self.trail_start = st.n_model
         self.trail_done = 0
         self._err = np.linalg.norm(r["p"] - r["p_d"], axis=1)
         self.text = _Text(s.height) if s.overlay else None
         self.legend_text = _Text(s.height, scale=0.8) if s.overlay and s.decorations else None
+        self.diag_text = _Text(s.height, scale=0.8) if s.overlay and self.sensors else None
         self.inset = _Inset(self) if s.overlay and s.decorations and s.inset else None
 
     # -- user geoms ----------------------------------------------------------------------------
@@ -738,13 +928,43 @@ class EpisodeView:
                 g.rgba[:3] = RAIL_TINT * col[:3] + (1 - RAIL_TINT) * g.rgba[:3]
                 g.emission = 0.3
 
+    _BOX_EDGES = tuple(
+        (a, b) for a in range(8) for b in range(a + 1, 8) if bin(a ^ b).count("1") == 1
+    )  # the 12 edges of a box whose corners are numbered by their (x, y, z) sign bits
+
+    def _sensor_boxes(self, t: float) -> None:
+        """A wire box around each faulty encoder's slider (after the geoms _trail laid out):
+        magenta while its fault is active and undiagnosed, green once diagnosed."""
+        st = self.stage
+        scn = st.renderer.scene
+        n = int(scn.ngeom)
+        w = SENSOR_BOX_WIDTH * self.px
+        signs = np.array([[(i >> j & 1) * 2 - 1 for j in range(3)] for i in range(8)], float)
+        for c, state in self.sensors.channel_states(t).items():
+            g = self.enc_geom.get(c)
+            if g is None or n + 12 > scn.maxgeom:
+                continue
+            aabb = st.model.geom_aabb[g]
+            local = aabb[:3] + signs * (aabb[3:] + SENSOR_BOX_MARGIN)
+            corners = st.data.geom_xpos[g] + local @ st.data.geom_xmat[g].reshape(3, 3).T
+            rgba = self._sensor_rgba[state]
+            for a, b in self._BOX_EDGES:
+                _line(st.geoms[n], corners[a], corners[b], rgba, w)
+                n += 1
+        scn.ngeom = n
+
+    _sensor_rgba = {
+        "active": np.asarray(COLOR_SENSOR, np.float32),
+        "diagnosed": np.asarray(COLOR_SENSOR_DIAGNOSED, np.float32),
+    }
+
     # -- frames --------------------------------------------------------------------------------
     def fault_state(self, t: float) -> str:
         """'none' (no fault in the scenario), 'healthy', 'active' or 'detected' at time t."""
         r = self.r
-        if r.fault_time is None or not r.faulty_channels:
+        if self.act_onset is None or not r.faulty_channels:
             return "none"
-        if t < r.fault_time - 1e-9:
+        if t < self.act_onset - 1e-9:
             return "healthy"
         if r.t_detect is not None and t >= r.t_detect - 1e-9:
             return "detected"
@@ -772,6 +992,8 @@ class EpisodeView:
                 st.owner = self
             self._highlight(state)
             self._trail(k)
+            if self.enc_geom:
+                self._sensor_boxes(tk)
         else:
             st.owner = None
         h, w = s.height, s.width
@@ -817,19 +1039,30 @@ class EpisodeView:
         dark = (st.plate[v0:v1, u0:u1] * shade[..., None]).astype(np.uint8)
         np.copyto(f[v0:v1, u0:u1], dark, where=mask3[v0:v1, u0:u1])
 
-    def status_line(self, t: float, state: str) -> tuple[str, tuple[int, int, int]]:
+    def status_line(self, t: float, state: str, compact: bool = False) -> tuple[str, tuple[int, int, int]]:
+        """The actuator-fault status; compact: the shorter form of the diagnosis box
+        ("actuator: ..." beside the sensor lines)."""
         r = self.r
         ch = ",".join(str(c) for c in r.faulty_channels)
         noun = "slider" if len(r.faulty_channels) == 1 else "sliders"
+        pre = "actuator: " if compact else ""
         if state == "none":
-            return "no fault", (200, 200, 200)
+            if r.t_detect is not None and t >= r.t_detect:
+                return f"{pre}no fault - false alarm at {r.t_detect:.3f} s", (255, 200, 90)
+            return f"{pre}no fault", (200, 200, 200)
         if state == "healthy":
             if r.t_detect is not None and t >= r.t_detect:
-                return f"healthy - false alarm at {r.t_detect:.3f} s", (255, 200, 90)
-            return "healthy", (120, 230, 120)
+                return f"{pre}healthy - false alarm at {r.t_detect:.3f} s", (255, 200, 90)
+            return f"{pre}healthy", (120, 230, 120)
         if state == "active":
-            return f"FAULT ACTIVE ({noun} {ch}) since {r.fault_time:.3f} s", _rgb(COLOR_FAULT)
+            if compact:
+                return f"actuator {ch}: FAULT ACTIVE since {self.act_onset:.3f} s", _rgb(COLOR_FAULT)
+            return f"FAULT ACTIVE ({noun} {ch}) since {self.act_onset:.3f} s", _rgb(COLOR_FAULT)
         first = [c for tt, c in r.alarms if abs(tt - r.t_detect) < 1e-9]  # the residual(s) that alarmed
+        if compact:
+            dec = [e["channel"] for e in r.events if e.get("class") == "actuator" and abs(e["t"] - r.t_detect) < 1e-9]
+            where = ",".join(str(c) for c in (dec or first or r.faulty_channels))
+            return f"actuator {where}: DETECTED {r.t_detect:.3f} s", (255, 90, 80)
         where = f"alarm: slider {','.join(str(c) for c in first)}" if first else f"{noun} {ch}"
         return f"fault DETECTED at {r.t_detect:.3f} s ({where})", (255, 90, 80)
 
@@ -843,14 +1076,22 @@ class EpisodeView:
         if sm is not None and sm[0] <= t < sm[1] and sm[2] != 1:
             tline += f"   slow motion \u00d7{sm[2]:g}" if sm[2] > 1 else f"   fast \u00d7{1 / sm[2]:g}"
         st, col = self.status_line(t, state)
-        lines = [
-            (head, (255, 255, 255), True),
-            (tline, (235, 235, 235), False),
-            (st, col, state in ("active", "detected")),
-            (f"tracking error {self._err[k] * 1e3:7.3f} mm", (235, 235, 235), False),
-        ]
+        status = (st, col, state in ("active", "detected"))
+        err = (f"tracking error {self._err[k] * 1e3:7.3f} mm", (235, 235, 235), False)
+        lines = [(head, (255, 255, 255), True), (tline, (235, 235, 235), False)]
         m = max(3, int(6 * self.px))
-        self.text.draw(frame, lines, m, m)
+        if not self.sensors:
+            self.text.draw(frame, [*lines, status, err], m, m)
+        else:  # the diagnosis (actuator and sensor lines) in a smaller box, top right
+            lines.append(err)
+            self.text.draw(frame, lines, m, m)
+            diag = [(*self.status_line(t, state, compact=True), status[2]), *self.sensors.lines(k, float(r.t[k]))]
+            w0, h0 = self.text._layer(tuple(lines))[:2]
+            w1 = self.diag_text._layer(tuple(diag))[0]
+            if w0 + w1 + 3 * m <= s.width:
+                self.diag_text.draw(frame, diag, -m, m)
+            else:  # a narrow frame: below the first box
+                self.diag_text.draw(frame, diag, m, m + h0 + max(1, m // 2))
         if self.legend_text is not None:
             self.legend_text.draw(frame, self._legend_lines(), m, -m, alpha=0.45)
         if self.inset is not None:
@@ -862,10 +1103,16 @@ class EpisodeView:
             ("\u2014 end-effector trail", _rgb(COLOR_TRAIL), False),
         ]
         if self.hl_full:
-            lines += [
-                ("\u25a0 faulty actuator: fault active", _rgb(COLOR_FAULT), False),
-                ("\u25a0 faulty actuator: detected", _rgb(COLOR_DETECTED), False),
-            ]
+            lines.append(("\u25a0 faulty actuator: fault active", _rgb(COLOR_FAULT), False))
+            if self.r.t_detect is not None:
+                lines.append(("\u25a0 faulty actuator: detected", _rgb(COLOR_DETECTED), False))
+        enc = [x for x in self.sensors.items if x.component == "encoder" and x.channel in self.enc_geom]
+        if any(x.onset is not None and (x.t_detect is None or x.t_detect > x.onset) for x in enc):
+            lines.append(("\u25a1 faulty encoder: undiagnosed", _rgb(COLOR_SENSOR), False))
+        diag = [x for x in enc if x.t_detect is not None or x.t_channel is not None]
+        if diag:
+            what = "reconstructed" if any(x.accommodated for x in diag) else "diagnosed"
+            lines.append((f"\u25a1 faulty encoder: {what}", _rgb(COLOR_SENSOR_DIAGNOSED), False))
         if self.shapes:
             lines.append(("\u25a0 obstacle", _rgb(COLOR_OBSTACLE), False))
         return lines
@@ -1113,8 +1360,10 @@ def render_results(
     try:
         for name, r in results.items():
             if r.plant not in stages:  # one GL context per plant model, shared by its episodes
-                need = sum(geoms_needed(x, sc) for x in results.values() if x.plant == r.plant)
-                stages[r.plant] = Stage(r.plant, s, r["p_d"], max_geom=need)
+                same = [x for x in results.values() if x.plant == r.plant]
+                need = sum(geoms_needed(x, sc) for x in same)
+                chans = sorted(set().union(*(_sensor_channels(x) for x in same)))
+                stages[r.plant] = Stage(r.plant, s, r["p_d"], max_geom=need, keep_visible=chans)
             views[name] = EpisodeView(r, sc, s, stage=stages[r.plant])
         for name in results:
             writers.append(VideoWriter(out_dir / f"{_safe(name)}.mp4", s.width, s.height, s.fps, s.crf, s.preset))

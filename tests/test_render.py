@@ -423,3 +423,137 @@ def test_default_backend_falls_back_to_osmesa(saved_episode_dir):
     )
     assert p.returncode == 0, p.stderr
     assert "MUJOCO_GL=osmesa" in p.stdout
+
+
+# -- sensor faults -------------------------------------------------------------------------------
+SF_DURATION = 2.3  # sensor_faults.toml cut short: the 5 mm encoder-2 bias at 2 s (the freeze at 3 s is past the end)
+
+
+@pytest.fixture(scope="module")
+def sf_scenario():
+    sc = load_scenario(ROOT / "scenarios" / "sensor_faults.toml")
+    return dataclasses.replace(sc, duration=SF_DURATION, controllers=sc.controllers[:1])
+
+
+@pytest.fixture(scope="module")
+def sf_episode(gl, sf_scenario) -> EpisodeResult:
+    r = run_episode(sf_scenario, sf_scenario.controllers[0])
+    enc2 = [e for e in r.events if e["component"] == "encoder" and e["channel"] == 2]
+    assert r.status == "ok" and not r.faulty_channels and r.t_detect is None  # no actuator fault, none detected
+    assert enc2 and 2.0 < enc2[0]["t"] < 2.05 and len(r.events) == 1
+    return r
+
+
+@pytest.fixture(scope="module")
+def sf_stage(sf_episode):
+    st = render.Stage(
+        sf_episode.plant, SETTINGS, sf_episode["p_d"], keep_visible=sorted(render._sensor_channels(sf_episode))
+    )
+    yield st
+    st.close()
+
+
+def magenta(fr: np.ndarray) -> np.ndarray:
+    r, g, b = np.moveaxis(fr.astype(int), 2, 0)
+    return (r > 170) & (b > 140) & (g < 110) & (r - g > 90)
+
+
+def green(fr: np.ndarray) -> np.ndarray:
+    r, g, b = np.moveaxis(fr.astype(int), 2, 0)
+    return (g > 120) & (g - r > 45) & (g - b > 45)
+
+
+def actuator_colours(fr: np.ndarray) -> np.ndarray:
+    """The actuator highlight: yellow (fault active) or red (detected)."""
+    r, g, b = np.moveaxis(fr.astype(int), 2, 0)
+    return ((r > 200) & (g > 180) & (b < 80)) | ((r > 170) & (g < 70) & (b < 70))
+
+
+@pytest.mark.gl
+def test_sensor_fault_marked_only_after_onset(sf_episode, sf_stage):
+    r = sf_episode
+    t_det = r.events[0]["t"]
+    k = lambda t: int(round(t / r.dt))  # noqa: E731
+    scene = {t: render.render_frame(r, k(t), stage=sf_stage, overlay=False) for t in (1.0, 1.99, 2.008, 2.1, 2.29)}
+    for t, fr in scene.items():
+        m, g = int(magenta(fr).sum()), int(green(fr).sum())
+        if t < 2.0:  # healthy: no sensor marker
+            assert m < 5 and g < 5, (t, m, g)
+        elif t < t_det:  # the bias is active and not yet diagnosed: magenta box at slider 2
+            assert m > 40 and g < 5, (t, m, g)
+        else:  # diagnosed, the reading reconstructed: green box
+            assert g > 40 and m < 5, (t, m, g)
+        assert actuator_colours(fr).sum() < 5, t  # no actuator highlight: the scenario has no actuator fault
+    # the box is where slider 2 is: the marker pixels surround its projected centre
+    st = sf_stage
+    st.data.qpos[:] = r.qpos[k(2.008)]
+    mujoco.mj_forward(st.model, st.data)
+    gid = mujoco.mj_name2id(st.model, mujoco.mjtObj.mjOBJ_GEOM, "slider2")
+    u, v = st.project(st.data.geom_xpos[gid])[0]
+    vv, uu = np.nonzero(magenta(scene[2.008]))
+    assert abs(np.median(uu) - u) < 15 and abs(np.median(vv) - v) < 15, (u, v, np.median(uu), np.median(vv))
+    # the slider itself keeps the model's blue (the robot is fine; the reading is wrong)
+    seg = render.Stage(r.plant, SETTINGS, r["p_d"], keep_visible=[1, 2])
+    try:
+        seg.renderer.enable_segmentation_rendering()
+        for t in (2.008, 2.29):
+            masks = slider_masks(seg, dataclasses.replace(r, faulty_channels=[1, 2, 3]), k(t))
+            rgb = median_rgb(scene[t], masks)
+            assert rgb[2] > rgb[0] + 40, (t, rgb)
+    finally:
+        seg.close()
+
+
+@pytest.mark.gl
+def test_sensor_fault_overlay_lines(sf_episode, sf_stage):
+    r = sf_episode
+    v = render.EpisodeView(r, None, SETTINGS, stage=sf_stage)
+    t_det = r.events[0]["t"]
+
+    def text(t: float) -> list[str]:
+        k = int(round(t / r.dt))
+        st, _ = v.status_line(t, v.fault_state(t), compact=True)
+        return [st, *(x[0] for x in v.sensors.lines(k, t))]
+
+    before, active, after = text(1.9), text(2.008), text(2.2)
+    for lines in (before, active, after):  # the actuator line: no fault, never "active" or "detected"
+        assert lines[0] == "actuator: no fault", lines
+        assert not any("FAULT ACTIVE" in x or "actuator" in x and "DETECTED" in x for x in lines), lines
+    assert "encoder 2: ok" in before and "encoder 1: ok" in before
+    assert "encoder 2: bias since 2.000 s, undiagnosed" in active
+    assert f"encoder 2: DETECTED {t_det:.3f} s, reconstructed" in after and "encoder 1: ok" in after
+    # true vs measured vs used reading: the raw reading is 5 mm off, the used one only until the diagnosis
+    assert "  vs true: raw  +5.00 mm, used  +5.00 mm" in active
+    raw_used = [x for x in after if x.startswith("  vs true")][0]
+    assert "raw  +5.00 mm" in raw_used and float(raw_used.split("used")[1].split("mm")[0]) ** 2 < 0.05**2
+    legend = [x[0] for x in v._legend_lines()]
+    assert not any("actuator" in x for x in legend), legend
+    assert any("encoder: undiagnosed" in x for x in legend) and any("encoder: reconstructed" in x for x in legend)
+    # drawn: magenta text only once the fault is active
+    full = {t: render.render_frame(r, int(round(t / r.dt)), stage=sf_stage) for t in (1.9, 2.008)}
+    top = slice(0, H // 3)
+    assert magenta(full[1.9][top]).sum() < 5 and magenta(full[2.008][top]).sum() > 20
+
+
+@pytest.mark.gl
+def test_sensor_fault_video(sf_episode, sf_scenario, tmp_path):
+    """The encoded video, without the overlay (its text has the marker colours too)."""
+    settings = dataclasses.replace(SETTINGS, overlay=False)
+    out = render.render_results(
+        {sf_episode.controller: sf_episode}, sf_scenario, tmp_path, settings=settings, side_by_side=False
+    )
+    frames, _ = decode(out / f"{sf_episode.controller}.mp4")
+    assert abs(len(frames) - SF_DURATION * FPS) <= 1
+    scene = slice(0, H), slice(0, W)
+    t_det = sf_episode.events[0]["t"]
+    for j, fr in enumerate(frames):
+        t = j / FPS
+        m, g = int(magenta(fr[scene]).sum()), int(green(fr[scene]).sum())
+        if t < 2.0:
+            assert m < 5 and g < 5, (t, m, g)
+        elif t < t_det:  # the frame at the onset (2.0 s)
+            assert m > 5 and g < 5, (t, m, g)
+        elif t > t_det + 0.01:
+            assert g > 15 and m < 5, (t, m, g)
+        assert actuator_colours(fr[scene]).sum() < 5, t
+    assert any(2.0 <= j / FPS < t_det for j in range(len(frames)))
