@@ -48,7 +48,7 @@ import numpy as np
 TARGETS: dict[str, tuple[str, float, str]] = {
     # key: (comparison, target, what)
     "closed_loop_over_bare_step": ("<=", 2.0, "closed loop / bare MuJoCo step (same control period)"),
-    "recording_overhead": ("<=", 1.10, "(episode + rerun recording) / episode"),
+    "recording_overhead": ("<=", 1.10, "(episodes + rerun recording) / episodes, as deltaftc run"),
     "render_fps": (">=", 30.0, "render + encode fps at 640x480"),
     "campaign_speedup_2_workers": (">=", 1.8, "campaign throughput, 2 workers / 1 worker"),
     "batch_speedup": (">=", 5.0, "batch (B=64) / one-at-a-time episode throughput"),
@@ -313,36 +313,55 @@ def _optional(what: str, fn: Callable[[], dict[str, Any]], log: Callable[[str], 
 
 
 def bench_recording(env: dict[str, Any], r: Any, reps: int = 3) -> dict[str, Any]:
-    """(episode + write_recording) / episode, CPU time, median over `reps` interleaved pairs.
+    """(episodes + write_recording) / episodes, CPU time, median over `reps` interleaved pairs.
 
-    ``import rerun`` (about 0.25 s once per process, whatever is recorded) is timed apart and
-    reported as ``first_write_value``: the ratio a one-episode process pays on its first write."""
+    The headline is what `deltaftc run` does: the paper scenario's controllers (all four, the
+    bench's episode length), then one recording of them.  Beside it: one controller alone
+    (``single_controller_value``; fixed per-file costs weigh more), and ``first_write_value``,
+    which adds ``import rerun`` (once per process, whatever is recorded)."""
+    from .episode import run_episode
+    from .plant import Plant
+    from .scenario import load_scenario
+
     with _timed() as ti:
         importlib.import_module("rerun")
     rec = importlib.import_module("deltaftc.recording")
-    ratios, ep, wr, sizes = [], [], [], []
+    sc_all = dataclasses.replace(load_scenario(robot=env["robot"]), duration=env["sc"].duration)
+
+    def episodes(sc: Any) -> dict[str, Any]:
+        out = {}
+        for spec in sc.controllers:
+            plant = Plant(sc.plant, substeps=1, model=env["model"])
+            out[spec.name] = run_episode(sc, spec, robot=env["robot"], reference=env["ref"], plant=plant)
+        return out
+
+    res: dict[str, Any] = {"import_rerun_cpu_s": ti.cpu}
     with tempfile.TemporaryDirectory(prefix="deltaftc-bench-") as tmp:
-        for i in range(reps):
-            path = Path(tmp) / f"bench{i}.rrd"
-            with _timed() as te:
-                r = _episode(env)
-            with _timed() as tr:
-                rec.write_recording({r.controller: r}, env["sc"], path, env["robot"])
-            ratios.append((te.cpu + tr.cpu) / te.cpu)
-            ep.append(te.cpu)
-            wr.append(tr.cpu)
-            sizes.append(path.stat().st_size if path.exists() else None)
-    e, w = _median(ep), _median(wr)
-    return {
-        "value": _median(ratios),
-        "ratios": ratios,
-        "first_write_value": (e + w + ti.cpu) / e,
-        "import_rerun_cpu_s": ti.cpu,
-        "episode_cpu_s": e,
-        "recording_cpu_s": w,
-        "rrd_bytes": sizes[-1],
-        "periods": r.n,
-    }
+        for key, sc in (("paper_run", sc_all), ("single_controller", env["sc"])):
+            ratios, ep, wr = [], [], []
+            for i in range(reps):
+                with _timed() as te:
+                    results = episodes(sc)
+                with _timed() as tr:
+                    rec.write_recording(results, sc, Path(tmp) / f"{key}{i}.rrd", env["robot"])
+                ratios.append((te.cpu + tr.cpu) / te.cpu)
+                ep.append(te.cpu)
+                wr.append(tr.cpu)
+            e, w = _median(ep), _median(wr)
+            res[key] = {
+                "controllers": [c.name for c in sc.controllers],
+                "value": _median(ratios),
+                "ratios": ratios,
+                "episodes_cpu_s": e,
+                "recording_cpu_s": w,
+                "first_write_value": (e + w + ti.cpu) / e,
+                "rrd_bytes": (Path(tmp) / f"{key}{reps - 1}.rrd").stat().st_size,
+            }
+    res["value"] = res["paper_run"]["value"]
+    res["single_controller_value"] = res["single_controller"]["value"]
+    res["first_write_value"] = res["paper_run"]["first_write_value"]
+    res["periods"] = env["n"]
+    return res
 
 
 def bench_render(quick: bool) -> dict[str, Any]:
@@ -570,11 +589,14 @@ def format_table(res: dict[str, Any]) -> str:
         + ", ".join(f"B={k}: {v['ms_per_episode']:.0f}" for k, v in b["campaign_like_ms_per_episode"].items())
     )
     rec = d["recording"]
-    if rec.get("first_write_value") is not None:
-        lines.append(
-            f"recording: {rec['recording_cpu_s']:.2f} s CPU per {rec['episode_cpu_s']:.2f} s episode; a process's "
-            f"first write also pays import rerun ({rec['import_rerun_cpu_s']:.2f} s): {rec['first_write_value']:.2f}x"
-        )
+    for key in ("paper_run", "single_controller"):
+        if key in rec:
+            x = rec[key]
+            lines.append(
+                f"recording, {key} ({', '.join(x['controllers'])}): {x['recording_cpu_s']:.2f} s CPU per "
+                f"{x['episodes_cpu_s']:.2f} s of episodes -> {x['value']:.2f}x; with a first import rerun "
+                f"({rec['import_rerun_cpu_s']:.2f} s): {x['first_write_value']:.2f}x"
+            )
     for key in ("recording", "render", "campaign"):
         if d[key].get("value") is None:
             lines.append(f"{key}: n/a ({d[key].get('reason')})")

@@ -1720,6 +1720,8 @@ def run_campaign(
         spec = load_campaign(spec)
     if workers < 1:
         raise ConfigError(f"--workers must be >= 1, got {workers}")
+    if batch < 1:
+        raise ConfigError(f"--batch must be >= 1, got {batch}")
     out = Path(out)
     hook = _hook_from_env()
     wall0 = time.perf_counter()
@@ -1727,8 +1729,6 @@ def run_campaign(
     done = {i for i in store.done() if i < spec.episodes}
     todo = [i for i in range(spec.episodes) if i not in done]
     payloads = episode_payloads(spec, todo, hook)  # every drawn episode is validated before any runs
-    if batch < 1:
-        raise ConfigError(f"--batch must be >= 1, got {batch}")
     if batch > 1:
         why = batch_unsupported_reason(payloads)
         if why is not None:
@@ -1894,6 +1894,8 @@ def run(args: argparse.Namespace) -> int:
     workers = args.workers if args.workers is not None else max(1, os.cpu_count() or 1)
     if workers < 1:
         raise ConfigError(f"--workers must be >= 1, got {workers}")
+    if args.batch < 1:
+        raise ConfigError(f"--batch must be >= 1, got {args.batch}")
     out = Path(args.out) if args.out else Path("out") / f"campaign-{spec.name}"
     engine = f"Dask ({args.scheduler})" if args.scheduler else f"{workers} local worker process(es)"
     print(

@@ -226,6 +226,18 @@ def test_campaign_batch_tasks_and_bad_batch(tmp_path):
     spec.write_text(TINY_CAMPAIGN)
     with pytest.raises(ConfigError, match="--batch must be >= 1"):
         run_campaign(spec, tmp_path / "x", batch=0)
+    assert not (tmp_path / "x").exists()  # refused before anything is written
+
+
+def test_cli_bad_batch_exits_2_without_output(tmp_path, capsys):
+    from deltaftc.cli import main
+
+    spec = tmp_path / "tiny.toml"
+    spec.write_text(TINY_CAMPAIGN)
+    assert main(["campaign", str(spec), "--batch", "0", "--out", str(tmp_path / "y")]) == 2
+    cap = capsys.readouterr()
+    assert "--batch must be >= 1, got 0" in cap.err and cap.out == ""
+    assert not (tmp_path / "y").exists()
 
 
 # ---------------------------------------------------------------- deltaftc bench (not timed)
@@ -250,7 +262,11 @@ def test_bench_pieces_table_and_json(tmp_path):
     na = {"value": None, "reason": "skipped in the test"}
     info = bench.machine_info()
     info["load_avg_after"] = info["load_avg_before"] = None
-    res = bench.assemble(True, cl, {"value": 1.05}, na, {"value": 1.9}, bat, info)
+    rec = bench.bench_recording(env, r, reps=1)
+    assert rec["paper_run"]["controllers"] == ["ftc_hinf", "hinf", "smc", "fl"]
+    assert rec["single_controller"]["controllers"] == ["ftc_hinf"]
+    assert rec["value"] > 1.0 and rec["first_write_value"] >= rec["value"] and rec["paper_run"]["rrd_bytes"] > 0
+    res = bench.assemble(True, cl, dict(rec, value=1.05), na, {"value": 1.9}, bat, info)
     keys = {
         "closed_loop_over_bare_step",
         "recording_overhead",
@@ -268,5 +284,6 @@ def test_bench_pieces_table_and_json(tmp_path):
     for k in keys:
         assert k in table
     assert "stage shares" in table and "render: n/a (skipped in the test)" in table
+    assert "recording, paper_run (ftc_hinf, hinf, smc, fl)" in table
     doc = json.loads(json.dumps(res, default=bench._json_default))
     assert keys <= set(doc) and doc["details"]["batch"]["batch_size"] == 3
