@@ -795,7 +795,6 @@ def run_payload(p: dict[str, Any]) -> dict[str, Any]:
     import warnings
 
     from .episode import run_episode
-    from .metrics import episode_metrics
     from .plant import Plant
     from .scenario import parse_scenario
 
@@ -821,18 +820,24 @@ def run_payload(p: dict[str, Any]) -> dict[str, Any]:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)  # overflow in a diverging loop is a result
                 r = run_episode(sc, cspec, seed=sc.seed, robot=robot, reference=ref, plant=Plant(sc.plant, model=model))
-                m = episode_metrics(r)
-            row = {
-                "controller": cspec.name,
-                **m,
-                "faulty_channels": list(r.faulty_channels),
-                "wall_time_s": r.wall_time,
-            }
+                row = _result_row(cspec.name, r)
         except Exception as exc:  # noqa: BLE001
             row = _fail_row(cspec.name, "error", f"{type(exc).__name__}: {exc}")
             row["wall_time_s"] = time.perf_counter() - t0
         rows.append(row)
     return {"index": p["index"], "worker": worker, "rows": rows}
+
+
+def _result_row(controller: str, r: Any) -> dict[str, Any]:
+    """One results row of an EpisodeResult: its metrics, faulty channels and wall time."""
+    from .metrics import episode_metrics
+
+    return {
+        "controller": controller,
+        **episode_metrics(r),
+        "faulty_channels": list(r.faulty_channels),
+        "wall_time_s": r.wall_time,
+    }
 
 
 def _fail_row(controller: str, status: str, reason: str) -> dict[str, Any]:
@@ -933,13 +938,7 @@ def run_payload_batch(task: dict[str, Any]) -> dict[str, Any]:
                     else:
                         r = res[b]
                         try:
-                            m = episode_metrics(r)
-                            row = {
-                                "controller": cs.name,
-                                **m,
-                                "faulty_channels": list(r.faulty_channels),
-                                "wall_time_s": r.wall_time,
-                            }
+                            row = _result_row(cs.name, r)
                         except Exception as exc:  # noqa: BLE001
                             row = _fail_row(cs.name, "error", f"{type(exc).__name__}: {exc}")
                             row["wall_time_s"] = r.wall_time
