@@ -43,7 +43,6 @@ import socket
 import sys
 import tempfile
 import time
-import tomllib
 import zlib
 from collections import deque
 from collections.abc import Callable, Iterable
@@ -56,6 +55,7 @@ import numpy as np
 from .errors import ConfigError
 from .faults import FAULT_TYPES
 from .mjcf import VARIANTS
+from .tomlfile import read_toml
 
 SPEC_DIR = Path(__file__).resolve().parent.parent / "scenarios"
 HOOK_ENV = "DELTAFTC_CAMPAIGN_TEST_HOOK"  # tests only: JSON, see _apply_hook
@@ -360,18 +360,8 @@ def _json_default(o: Any) -> Any:
 def load_campaign(path: str | Path) -> CampaignSpec:
     """Read and validate a campaign spec; errors name the file, the key and what was expected."""
     path = Path(path)
-    src = str(path)
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise ConfigError(f"{src}: campaign spec not found") from None
-    except (IsADirectoryError, PermissionError) as exc:
-        raise ConfigError(f"{src}: cannot read campaign spec ({exc.strerror})") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{src}: malformed TOML: {exc}") from None
-    return parse_campaign(data, src, base_dir=path.resolve().parent)
+    data = read_toml(path, "campaign spec")
+    return parse_campaign(data, str(path), base_dir=path.resolve().parent)
 
 
 def parse_campaign(

@@ -32,7 +32,6 @@ import argparse
 import heapq
 import json
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -41,6 +40,7 @@ from scipy.interpolate import CubicSpline
 
 from .errors import ConfigError, DeltaFTCError, WorkspaceError
 from .robot import DeltaRobot
+from .tomlfile import read_toml
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_SCENARIO = REPO_ROOT / "scenarios" / "paper.toml"
@@ -1286,14 +1286,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def load_trajectory_table(path: Path) -> dict:
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: scenario file not found") from None
-    except IsADirectoryError:
-        raise ConfigError(f"{path}: is a folder, not a scenario file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: malformed TOML: {exc}") from None
+    data = read_toml(path, "scenario file")
     if "trajectory" not in data:
         raise ConfigError(f"{path}: missing table [trajectory]")
     return data["trajectory"]

@@ -20,13 +20,13 @@ All units SI; angles in radians.
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from .errors import ConfigError, WorkspaceError
+from .tomlfile import read_toml
 
 MODEL_DIR = Path(__file__).resolve().parent.parent / "models" / "delta3p2us"
 PARAMS_FILE = MODEL_DIR / "params.toml"
@@ -121,12 +121,7 @@ def _is_num(x: object) -> bool:
 def load_params(path: str | Path = PARAMS_FILE) -> RobotParams:
     """Read and validate a parameter file; errors name the file and key."""
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: parameter file not found") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: malformed TOML: {exc}") from None
+    data = read_toml(path, "parameter file")
     vals: dict[str, object] = {}
     for section, keys in _SCHEMA.items():
         sec = data.get(section)

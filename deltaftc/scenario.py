@@ -6,7 +6,6 @@ key and the expected value.  The format is documented in `scenarios/README.md`; 
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -25,6 +24,7 @@ from .interface import params_from_table
 from .mjcf import VARIANTS
 from .robot import DeltaRobot
 from .sensors import SENSOR_FAULT_TYPES, SENSORS, CameraParams, SensorFault
+from .tomlfile import read_toml
 
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
 DEFAULT_SCENARIO = SCENARIO_DIR / "paper.toml"
@@ -184,18 +184,7 @@ def _controller_spec(source: str, name: str, table: dict[str, Any]) -> Controlle
 def load_scenario(path: str | Path | None = None, robot: DeltaRobot | None = None) -> Scenario:
     """Read, validate and resolve a scenario file (default: scenarios/paper.toml)."""
     path = Path(path) if path is not None else DEFAULT_SCENARIO
-    src = str(path)
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise ConfigError(f"{src}: scenario file not found") from None
-    except (IsADirectoryError, PermissionError) as exc:
-        raise ConfigError(f"{src}: cannot read scenario file ({exc.strerror})") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{src}: malformed TOML: {exc}") from None
-    return parse_scenario(data, src, robot)
+    return parse_scenario(read_toml(path, "scenario file"), str(path), robot)
 
 
 def parse_scenario(data: dict[str, Any], src: str, robot: DeltaRobot | None = None) -> Scenario:
