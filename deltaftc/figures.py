@@ -784,7 +784,7 @@ def fig14_sensor_faults(ctx: _Ctx) -> Figure:
                     a_.axvline(e["t"], color=color, lw=1.2, ls=":")
         _mark_events(ax, ctx)
     axes[0, 0].set_title("position error of the reading (mm)")
-    axes[0, 1].set_title(f"kinematic-consistency residual vs +-{kin_thr:g} mm")
+    axes[0, 1].set_title(f"kinematic-consistency residual vs ±{kin_thr:g} mm")
     _time_axes(axes, ctx, _t_max(ctx))
     handles = [
         Line2D([], [], color="#d62728", lw=1.8, alpha=0.6, label="measured - true"),
