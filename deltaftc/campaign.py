@@ -3,7 +3,7 @@
     deltaftc campaign SPEC [--out DIR] [--workers N] [--scheduler tcp://HOST:PORT | local] [--resume]
                            [--episodes N] [--batch N] [--overwrite] [--no-figures] [--quiet]
 
-A campaign spec (TOML, format in `scenarios/CAMPAIGN.md`) names a scenario and the
+A campaign spec (TOML, format in `scenarios/README.md`, "Campaign specs") names a scenario and the
 distributions to draw each episode from: fault type, channel, onset, magnitude, growth rate
 nu, noise seed, plant variant and plant-parameter perturbations (masses, payload, friction).
 Episode i's draws come from ``numpy.random.default_rng([campaign_seed, i, crc32(quantity)])``
@@ -1850,7 +1850,7 @@ def comparable(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
 # CLI
 # ----------------------------------------------------------------------------------------
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("spec", help="campaign spec TOML (format: scenarios/CAMPAIGN.md)")
+    p.add_argument("spec", help="campaign spec TOML (format: scenarios/README.md, 'Campaign specs')")
     p.add_argument("--out", default=None, help="output directory (default: out/campaign-<name>)")
     p.add_argument("--workers", type=int, default=None, help="local worker processes (default: CPU count)")
     p.add_argument(

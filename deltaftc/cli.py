@@ -25,7 +25,11 @@ COMMANDS: dict[str, tuple[str, str]] = {
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="deltaftc", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="deltaftc",
+        description="deltaftc: MuJoCo testbed for active fault-tolerant control of a 3[P2(US)] delta robot.",
+        epilog="`deltaftc COMMAND --help` for a command's options; README.md for the whole story.",
+    )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, (modname, help_) in COMMANDS.items():
         try:
