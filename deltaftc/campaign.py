@@ -780,41 +780,49 @@ def _apply_hook(p: dict[str, Any]) -> None:
         os._exit(3)
 
 
-def run_payload(p: dict[str, Any]) -> dict[str, Any]:
-    """Run one episode (every controller of the campaign); never raises."""
+def _setup_episode(p: dict[str, Any], robot: Any) -> tuple[Any, Any, Any]:
+    """A payload's scenario (its controllers and duration), reference and MjModel; may raise."""
+    from .scenario import parse_scenario
+
+    sc = parse_scenario(p["scenario"], p["source"], robot)
+    sc = dataclasses.replace(sc.with_controllers(p["controllers"]), duration=float(p["duration"]))
+    return sc, _reference(sc, robot), _model(sc.plant, p["params"])
+
+
+def _setup_failed(p: dict[str, Any], exc: Exception) -> list[dict[str, Any]]:
+    reason = f"episode set-up failed: {type(exc).__name__}: {exc}"
+    return [_fail_row(c, "error", reason) for c in p["controllers"]]
+
+
+def _episode_row(sc: Any, cspec: Any, robot: Any, ref: Any, model: Any) -> dict[str, Any]:
+    """Run one controller through one episode and return its results row; never raises."""
     import warnings
 
     from .episode import run_episode
     from .plant import Plant
-    from .scenario import parse_scenario
 
+    t0 = time.perf_counter()
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # overflow in a diverging loop is a result
+            r = run_episode(sc, cspec, seed=sc.seed, robot=robot, reference=ref, plant=Plant(sc.plant, model=model))
+            return _result_row(cspec.name, r)
+    except Exception as exc:  # noqa: BLE001
+        row = _fail_row(cspec.name, "error", f"{type(exc).__name__}: {exc}")
+        row["wall_time_s"] = time.perf_counter() - t0
+        return row
+
+
+def run_payload(p: dict[str, Any]) -> dict[str, Any]:
+    """Run one episode (every controller of the campaign); never raises."""
     _apply_hook(p)
     worker = f"{socket.gethostname()}:{os.getpid()}"
-    rows: list[dict[str, Any]] = []
     try:
         robot = _robot()
-        sc = parse_scenario(p["scenario"], p["source"], robot)
-        sc = dataclasses.replace(sc.with_controllers(p["controllers"]), duration=float(p["duration"]))
-        ref = _reference(sc, robot)
-        model = _model(sc.plant, p["params"])
+        sc, ref, model = _setup_episode(p, robot)
     except Exception as exc:  # noqa: BLE001 - recorded, the campaign goes on
-        reason = f"episode set-up failed: {type(exc).__name__}: {exc}"
-        return {
-            "index": p["index"],
-            "worker": worker,
-            "rows": [_fail_row(c, "error", reason) for c in p["controllers"]],
-        }
-    for cspec in sc.controllers:
-        t0 = time.perf_counter()
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", RuntimeWarning)  # overflow in a diverging loop is a result
-                r = run_episode(sc, cspec, seed=sc.seed, robot=robot, reference=ref, plant=Plant(sc.plant, model=model))
-                row = _result_row(cspec.name, r)
-        except Exception as exc:  # noqa: BLE001
-            row = _fail_row(cspec.name, "error", f"{type(exc).__name__}: {exc}")
-            row["wall_time_s"] = time.perf_counter() - t0
-        rows.append(row)
+        return {"index": p["index"], "worker": worker, "rows": _setup_failed(p, exc)}
+    rows = [_episode_row(sc, cspec, robot, ref, model) for cspec in sc.controllers]
     return {"index": p["index"], "worker": worker, "rows": rows}
 
 
@@ -859,10 +867,7 @@ def run_payload_batch(task: dict[str, Any]) -> dict[str, Any]:
     import warnings
 
     from .batch import _SHARED, run_batch
-    from .episode import run_episode
-    from .metrics import episode_metrics
     from .plant import Plant
-    from .scenario import parse_scenario
 
     payloads = task["batch"]
     for p in payloads:
@@ -874,35 +879,16 @@ def run_payload_batch(task: dict[str, Any]) -> dict[str, Any]:
     for p in payloads:
         try:
             robot = _robot()
-            sc = parse_scenario(p["scenario"], p["source"], robot)
-            sc = dataclasses.replace(sc.with_controllers(p["controllers"]), duration=float(p["duration"]))
-            ready.append((p, sc, _reference(sc, robot), _model(sc.plant, p["params"])))
+            ready.append((p, *_setup_episode(p, robot)))
             rows[p["index"]] = []
         except Exception as exc:  # noqa: BLE001 - recorded, the campaign goes on
-            reason = f"episode set-up failed: {type(exc).__name__}: {exc}"
-            rows[p["index"]] = [_fail_row(c, "error", reason) for c in p["controllers"]]
+            rows[p["index"]] = _setup_failed(p, exc)
     # groups that batch mode may step together: same reference, same shared settings, same controllers
     groups: dict[Any, list[tuple[dict[str, Any], Any, Any, Any]]] = {}
     for item in ready:
         _, sc, ref, _ = item
         key = (id(ref), tuple(c.name for c in sc.controllers), repr([getattr(sc, k) for k in _SHARED]))
         groups.setdefault(key, []).append(item)
-
-    def one(p: dict[str, Any], sc: Any, ref: Any, model: Any, cspec: Any) -> dict[str, Any]:
-        t0 = time.perf_counter()
-        try:
-            r = run_episode(sc, cspec, seed=sc.seed, robot=robot, reference=ref, plant=Plant(sc.plant, model=model))
-            m = episode_metrics(r)
-            return {
-                "controller": cspec.name,
-                **m,
-                "faulty_channels": list(r.faulty_channels),
-                "wall_time_s": r.wall_time,
-            }
-        except Exception as exc:  # noqa: BLE001
-            row = _fail_row(cspec.name, "error", f"{type(exc).__name__}: {exc}")
-            row["wall_time_s"] = time.perf_counter() - t0
-            return row
 
     for items in groups.values():
         sc0 = items[0][1]
@@ -924,7 +910,7 @@ def run_payload_batch(task: dict[str, Any]) -> dict[str, Any]:
                 for b, (p, sc, ref, model) in enumerate(items):
                     cs = sc.controllers[j]
                     if res is None:
-                        row = one(p, sc, ref, model, cs)
+                        row = _episode_row(sc, cs, robot, ref, model)
                     else:
                         r = res[b]
                         try:
