@@ -151,13 +151,14 @@ def _setup(duration: float) -> dict[str, Any]:
     return {"robot": robot, "sc": sc, "spec": sc.controllers[0], "ref": ref, "n": n, "model": load_model(sc.plant)}
 
 
-def _episode(env: dict[str, Any]) -> Any:
+def _episode(env: dict[str, Any], sc: Any = None, spec: Any = None) -> Any:
+    """One episode on the bench's shared model and reference (default: its scenario and controller)."""
     from .episode import run_episode
     from .plant import Plant
 
-    sc = env["sc"]
+    sc = env["sc"] if sc is None else sc
     plant = Plant(sc.plant, substeps=1, model=env["model"])
-    return run_episode(sc, env["spec"], robot=env["robot"], reference=env["ref"], plant=plant)
+    return run_episode(sc, env["spec"] if spec is None else spec, robot=env["robot"], reference=env["ref"], plant=plant)
 
 
 def _bare(env: dict[str, Any], r: Any) -> tuple[_Timer, int]:
@@ -312,15 +313,13 @@ def _optional(what: str, fn: Callable[[], dict[str, Any]], log: Callable[[str], 
         return {"value": None, "reason": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc(limit=3)}
 
 
-def bench_recording(env: dict[str, Any], r: Any, reps: int = 3) -> dict[str, Any]:
+def bench_recording(env: dict[str, Any], reps: int = 3) -> dict[str, Any]:
     """(episodes + write_recording) / episodes, CPU time, median over `reps` interleaved pairs.
 
     The headline is what `deltaftc run` does: the paper scenario's controllers (all four, the
     bench's episode length), then one recording of them.  Beside it: one controller alone
     (``single_controller_value``; fixed per-file costs weigh more), and ``first_write_value``,
     which adds ``import rerun`` (once per process, whatever is recorded)."""
-    from .episode import run_episode
-    from .plant import Plant
     from .scenario import load_scenario
 
     with _timed() as ti:
@@ -329,11 +328,7 @@ def bench_recording(env: dict[str, Any], r: Any, reps: int = 3) -> dict[str, Any
     sc_all = dataclasses.replace(load_scenario(robot=env["robot"]), duration=env["sc"].duration)
 
     def episodes(sc: Any) -> dict[str, Any]:
-        out = {}
-        for spec in sc.controllers:
-            plant = Plant(sc.plant, substeps=1, model=env["model"])
-            out[spec.name] = run_episode(sc, spec, robot=env["robot"], reference=env["ref"], plant=plant)
-        return out
+        return {spec.name: _episode(env, sc, spec) for spec in sc.controllers}
 
     res: dict[str, Any] = {"import_rerun_cpu_s": ti.cpu}
     with tempfile.TemporaryDirectory(prefix="deltaftc-bench-") as tmp:
@@ -499,9 +494,9 @@ def run_bench(quick: bool = False, log: Callable[[str], None] = lambda s: None) 
     env = _setup(1.0 if quick else 4.0)
     log("closed loop vs bare MuJoCo step ...")
     cl = bench_closed_loop(env, 3 if quick else 5, log)
-    r = cl.pop("_result")
+    cl.pop("_result")  # the episode itself is not part of the JSON
     log("rerun recording ...")
-    rec = _optional("recording", lambda: bench_recording(env, r), log)
+    rec = _optional("recording", lambda: bench_recording(env), log)
     log("render + encode ...")
     ren = _optional("render", lambda: bench_render(quick), log)
     log("campaign 1 vs 2 workers ...")

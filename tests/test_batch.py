@@ -262,7 +262,7 @@ def test_bench_pieces_table_and_json(tmp_path):
     na = {"value": None, "reason": "skipped in the test"}
     info = bench.machine_info()
     info["load_avg_after"] = info["load_avg_before"] = None
-    rec = bench.bench_recording(env, r, reps=1)
+    rec = bench.bench_recording(env, reps=1)
     assert rec["paper_run"]["controllers"] == ["ftc_hinf", "hinf", "smc", "fl"]
     assert rec["single_controller"]["controllers"] == ["ftc_hinf"]
     assert rec["value"] > 1.0 and rec["first_write_value"] >= rec["value"] and rec["paper_run"]["rrd_bytes"] > 0
