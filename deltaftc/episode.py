@@ -95,6 +95,15 @@ class EpisodeResult:
     def n(self) -> int:
         return len(self.t)
 
+    @property
+    def actuator_fault_time(self) -> float | None:
+        """Onset of the first declared actuator fault (``fault_time`` is the first onset of any
+        fault, sensor faults included); ``fault_time`` for records without declared faults."""
+        if not self.faults:
+            return self.fault_time
+        onsets = [float(f["onset"]) for f in self.faults if f.get("class") != "sensor"]
+        return min(onsets) if onsets else None
+
     def meta(self) -> dict[str, Any]:
         return {
             "controller": self.controller,

@@ -235,11 +235,6 @@ def declared_onsets(r: EpisodeResult) -> list[Event]:
     return out
 
 
-def actuator_onset(r: EpisodeResult) -> float | None:
-    ts = [e.t for e in declared_onsets(r) if e.kind == "onset"]
-    return min(ts) if ts else None
-
-
 def _sensor_text(r: EpisodeResult, e: dict[str, Any]) -> str:
     comp, ch, why = e.get("component"), e.get("channel"), e.get("type", "")
     if comp == "encoder":
@@ -252,7 +247,7 @@ def episode_events(r: EpisodeResult, ftc: bool, isolation_window: float = 0.1) -
     actuator detection (with the channels isolated at that instant), later isolations, sensor
     faults diagnosed (``r.events``), accommodation (FTC controllers), further alarms, divergence."""
     ev: list[Event] = list(declared_onsets(r))
-    tf = actuator_onset(r)
+    tf = r.actuator_fault_time
     if r.t_detect is not None:
         td = float(r.t_detect)
         first = [e.get("channel") for e in r.events if e.get("class") == "actuator" and abs(e["t"] - td) < 1e-12]
@@ -292,7 +287,7 @@ def state_changes(r: EpisodeResult, ftc: bool) -> list[tuple[float, str]]:
     """(time, state) transitions of the episode's actuator-fault state (for the StateChange lanes)."""
     t0 = float(r.t[0]) if len(r.t) else 0.0
     out = [(t0, "nominal")]
-    tf, td = actuator_onset(r), r.t_detect
+    tf, td = r.actuator_fault_time, r.t_detect
     if tf is not None and (td is None or tf <= td):
         out.append((float(tf), "fault (undetected)"))
     if td is not None:

@@ -813,9 +813,7 @@ class EpisodeView:
         self.hl_full = {gid(f"slider{c}") for c in chans} - {-1}
         self.hl_tint = {gid(f"rail{c}") for c in chans} - {-1}
         self.enc_geom = {c: g for c in enc if (g := gid(f"slider{c}")) >= 0}  # faulty encoders' sliders
-        acts = [float(f["onset"]) for f in r.faults if f.get("class") == "actuator"]
-        # the actuator fault's onset (r.fault_time is the earliest onset of any fault, sensor ones too)
-        self.act_onset = (min(acts) if acts else None) if r.faults else r.fault_time
+        self.act_onset = r.actuator_fault_time
         self.px = s.height / 480.0
         self.static_end = self.trail_start = st.n_model
         self.trail_done = 0
