@@ -64,7 +64,9 @@ def _rms(x: np.ndarray) -> float | None:
     return float(np.sqrt(np.mean(x**2))) if len(x) else None
 
 
-def _matches(ev: dict[str, Any], f: dict[str, Any]) -> bool:
+def event_matches_fault(ev: dict[str, Any], f: dict[str, Any]) -> bool:
+    """A diagnosis decision `ev` names the declared fault `f`: at or after its onset, same class
+    and component, and (but for the camera, which is dropped whole) one of its channels."""
     if ev["t"] < f["onset"] - 1e-12 or ev["class"] != f["class"] or ev["component"] != f["component"]:
         return False
     return f["component"] == "camera" or ev["channel"] in f["channels"]
@@ -78,10 +80,10 @@ def diagnosis_metrics(r: EpisodeResult) -> dict[str, Any]:
     several channels) count once.
     """
     faults, events = r.faults, r.events
-    false_times = sorted({round(e["t"], 9) for e in events if not any(_matches(e, f) for f in faults)})
+    false_times = sorted({round(e["t"], 9) for e in events if not any(event_matches_fault(e, f) for f in faults)})
     per_fault = []
     for f in faults:
-        hits = [e for e in events if _matches(e, f)]
+        hits = [e for e in events if event_matches_fault(e, f)]
         t_det = hits[0]["t"] if hits else None
         per_fault.append(
             {

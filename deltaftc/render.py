@@ -67,6 +67,7 @@ import numpy as np  # noqa: E402
 
 from .episode import EpisodeResult  # noqa: E402
 from .errors import ConfigError, DeltaFTCError, GLUnavailableError  # noqa: E402
+from .metrics import event_matches_fault  # noqa: E402
 
 # -- look ---------------------------------------------------------------------------------------
 COLOR_PATH = (0.95, 0.95, 0.95, 1.0)  # desired path p_d
@@ -681,11 +682,7 @@ class _SensorStory:
             if f.get("class") != "sensor":
                 continue
             comp, ch, t0 = f["component"], int(f["channels"][0]), float(f["onset"])
-            hits = [
-                i
-                for i, e in enumerate(ev)
-                if e["component"] == comp and e["t"] >= t0 - 1e-12 and (comp == "camera" or e["channel"] == ch)
-            ]
+            hits = [i for i, e in enumerate(ev) if event_matches_fault(e, f)]
             matched |= set(hits)
             t_det = ev[hits[0]]["t"] if hits else None
             items.append(_SensorItem(comp, ch, str(f.get("type") or "fault"), t0, t_det, first_on(comp, ch), False))
