@@ -12,10 +12,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from deltaftc._jit import jitable
 from deltaftc.interface import Controller, Estimate, RefSample
 from deltaftc.robot import ModelTerms
 
-from .hinf import _torque
+from .hinf import torque
 
 
 @dataclass(frozen=True)
@@ -34,17 +35,19 @@ class FL(Controller):
             de = est.qd - ref.qd
             v = ref.qdd - 2.0 * w * de - w * w * e
             return terms.M @ v + terms.C(est.qd) @ est.qd + terms.G
-        # closed form on floats (mirrored by deltaftc.batch)
-        q0, q1, q2 = est.q.tolist()
-        qd = v0, v1, v2 = est.qd.tolist()
-        r0, r1, r2 = ref.q.tolist()
-        rd0, rd1, rd2 = ref.qd.tolist()
-        rdd0, rdd1, rdd2 = ref.qdd.tolist()
-        kd, kp = 2.0 * w, w * w
-        return _torque(
-            terms,
-            tuple(qd),
-            rdd0 - kd * (v0 - rd0) - kp * (q0 - r0),
-            rdd1 - kd * (v1 - rd1) - kp * (q1 - r1),
-            rdd2 - kd * (v2 - rd2) - kp * (q2 - r2),
-        )
+        f = terms
+        return np.array(
+            fl_law(2.0 * w, w * w, est.q.tolist(), est.qd.tolist(), ref.q.tolist(), ref.qd.tolist(), ref.qdd.tolist(),
+                   f.f_J, f.f_n, f.f_L, f.f_M, f.f_G)
+        )  # fmt: skip
+
+
+@jitable
+def fl_law(kd, kp, q, v, r, rd, rdd, J, n, L, M, G):  # noqa: N803
+    """The FL law in closed form on floats (3-tuples or array rows); returns tau as a 3-tuple."""
+    return torque(
+        J, n, L, M, G, v[0], v[1], v[2],
+        rdd[0] - kd * (v[0] - rd[0]) - kp * (q[0] - r[0]),
+        rdd[1] - kd * (v[1] - rd[1]) - kp * (q[1] - r[1]),
+        rdd[2] - kd * (v[2] - rd[2]) - kp * (q[2] - r[2]),
+    )  # fmt: skip

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from deltaftc._jit import jitable
 from deltaftc.interface import Estimate, RefSample
 from deltaftc.robot import ModelTerms, _mv
 
@@ -38,8 +39,14 @@ class FTCHInfParams(HInfParams):
 
 
 def switch_in(t: float, t_detect: float | None, ramp: float) -> float:
-    """Smooth 0 -> 1 ramp starting at the detection time."""
-    if t_detect is None or t < t_detect:
+    """Smooth 0 -> 1 ramp starting at the detection time (None: not detected)."""
+    return 0.0 if t_detect is None else switch_in_at(t, t_detect, ramp)
+
+
+@jitable
+def switch_in_at(t: float, t_detect: float, ramp: float) -> float:
+    """`switch_in` for a detection at t_detect."""
+    if t < t_detect:
         return 0.0
     if ramp <= 0:
         return 1.0

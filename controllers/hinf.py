@@ -19,8 +19,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from deltaftc._jit import jitable
 from deltaftc.interface import Controller, Estimate, RefSample
-from deltaftc.robot import ModelTerms, _mv
+from deltaftc.robot import ModelTerms, _mv, _xw
 
 
 @dataclass(frozen=True)
@@ -62,29 +63,14 @@ class HInf(Controller):
         qd = self.velocity(est)
         if not isinstance(terms, ModelTerms):
             return self._control_arrays(est, ref, terms, qd)
-        # Closed form on floats (deltaftc.batch mirrors it over a batch axis), with eq 47 fused:
-        #   K_D de + K_P e + K_I e_int = b de + a e + Bm w,   w = de + b e + a e_int,
-        #   Bm w = M^-1 C w + M^-1 w / wu^2
         a, b, wu2 = self._gain_consts()
-        q0, q1, q2 = est.q.tolist()
-        v0, v1, v2 = qd.tolist()
-        r0, r1, r2 = ref.q.tolist()
-        rd0, rd1, rd2 = ref.qd.tolist()
-        rdd0, rdd1, rdd2 = ref.qdd.tolist()
-        i0, i1, i2 = self.e_int.tolist()
-        e0, e1, e2 = q0 - r0, q1 - r1, q2 - r2
-        d0, d1, d2 = v0 - rd0, v1 - rd1, v2 - rd2
-        dt = self.dt
-        i0, i1, i2 = i0 + e0 * dt, i1 + e1 * dt, i2 + e2 * dt
-        self.e_int = np.array((i0, i1, i2))
-        w = (d0 + b * e0 + a * i0, d1 + b * e1 + a * i1, d2 + b * e2 + a * i2)
-        vel = (v0, v1, v2)
-        c0, c1, c2 = terms.minv_cw(vel, w)
-        m0, m1, m2 = _mv(terms.f_Minv, *w)
-        u0 = rdd0 - (b * d0 + a * e0) - (c0 + m0 / wu2)
-        u1 = rdd1 - (b * d1 + a * e1) - (c1 + m1 / wu2)
-        u2 = rdd2 - (b * d2 + a * e2) - (c2 + m2 / wu2)
-        return _torque(terms, vel, u0, u1, u2)
+        f = terms
+        tau, e_int = hinf_law(
+            a, b, wu2, self.dt, est.q.tolist(), qd.tolist(), ref.q.tolist(), ref.qd.tolist(), ref.qdd.tolist(),
+            self.e_int.tolist(), f.f_J, f.f_n, f.f_L, f.f_K, f.f_M, f.f_Minv, f.f_G,
+        )  # fmt: skip
+        self.e_int = np.array(e_int)
+        return np.array(tau)
 
     def _gain_consts(self) -> tuple[float, float, float]:
         p = self.params
@@ -103,9 +89,40 @@ class HInf(Controller):
         return terms.M @ v + C @ qd + terms.G
 
 
-def _torque(terms: ModelTerms, qd: tuple[float, float, float], u0: float, u1: float, u2: float) -> np.ndarray:
+@jitable
+def hinf_law(a, b, wu2, dt, q, v, r, rd, rdd, e_int, J, n, L, K, M, Minv, G):  # noqa: N803
+    """Eq 47 in closed form on floats; returns (tau, new e_int), both 3-tuples.
+
+    Every 3-vector / flat 3x3 argument may be a tuple or an array (the compiled engine passes
+    array rows).  With eq 47 fused:
+        K_D de + K_P e + K_I e_int = b de + a e + Bm w,   w = de + b e + a e_int,
+        Bm w = M^-1 C w + M^-1 w / wu^2
+    """
+    q0, q1, q2 = q[0], q[1], q[2]
+    v0, v1, v2 = v[0], v[1], v[2]
+    e0, e1, e2 = q0 - r[0], q1 - r[1], q2 - r[2]
+    d0, d1, d2 = v0 - rd[0], v1 - rd[1], v2 - rd[2]
+    i0, i1, i2 = e_int[0] + e0 * dt, e_int[1] + e1 * dt, e_int[2] + e2 * dt
+    w0, w1, w2 = d0 + b * e0 + a * i0, d1 + b * e1 + a * i1, d2 + b * e2 + a * i2
+    x0, x1, x2 = _xw(J, n, v0, v1, v2, w0, w1, w2)
+    c0, c1, c2 = _mv(K, x0, x1, x2)  # M^-1 C(qd) w
+    m0, m1, m2 = _mv(Minv, w0, w1, w2)
+    u0 = rdd[0] - (b * d0 + a * e0) - (c0 + m0 / wu2)
+    u1 = rdd[1] - (b * d1 + a * e1) - (c1 + m1 / wu2)
+    u2 = rdd[2] - (b * d2 + a * e2) - (c2 + m2 / wu2)
+    return torque(J, n, L, M, G, v0, v1, v2, u0, u1, u2), (i0, i1, i2)
+
+
+@jitable
+def torque(J, n, L, M, G, v0, v1, v2, u0, u1, u2):  # noqa: N803
     """tau = M(q) u + C(q, qd) qd + G(q) (the computed-torque structure every controller shares)."""
-    m0, m1, m2 = _mv(terms.f_M, u0, u1, u2)
-    c0, c1, c2 = terms.cw(qd, qd)
-    G = terms.f_G
-    return np.array((m0 + c0 + G[0], m1 + c1 + G[1], m2 + c2 + G[2]))
+    m0, m1, m2 = _mv(M, u0, u1, u2)
+    x0, x1, x2 = _xw(J, n, v0, v1, v2, v0, v1, v2)
+    c0, c1, c2 = _mv(L, x0, x1, x2)
+    return (m0 + c0 + G[0], m1 + c1 + G[1], m2 + c2 + G[2])
+
+
+def _torque(terms: ModelTerms, qd: tuple[float, float, float], u0: float, u1: float, u2: float) -> np.ndarray:
+    """`torque` on a ModelTerms, as an array."""
+    f = terms
+    return np.array(torque(f.f_J, f.f_n, f.f_L, f.f_M, f.f_G, qd[0], qd[1], qd[2], u0, u1, u2))

@@ -15,10 +15,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from deltaftc._jit import jitable
 from deltaftc.interface import Controller, Estimate, RefSample
 from deltaftc.robot import ModelTerms
 
-from .hinf import _torque
+from .hinf import torque
 
 
 @dataclass(frozen=True)
@@ -45,13 +46,27 @@ class SMC(Controller):
             s = de + lam * e
             v = ref.qdd - lam * de - k * s - eta * np.clip(s / phi, -1.0, 1.0)
             return terms.M @ v + terms.C(est.qd) @ est.qd + terms.G
-        # closed form on floats (mirrored by deltaftc.batch)
-        q = est.q.tolist()
-        qd = est.qd.tolist()
-        r, rd, rdd = ref.q.tolist(), ref.qd.tolist(), ref.qdd.tolist()
-        u = []
-        for i in range(3):
-            de = qd[i] - rd[i]
-            s = de + lam * (q[i] - r[i])
-            u.append(rdd[i] - lam * de - k * s - eta * min(max(s / phi, -1.0), 1.0))
-        return _torque(terms, tuple(qd), *u)
+        f = terms
+        return np.array(
+            smc_law(lam, k, eta, phi, est.q.tolist(), est.qd.tolist(), ref.q.tolist(), ref.qd.tolist(),
+                    ref.qdd.tolist(), f.f_J, f.f_n, f.f_L, f.f_M, f.f_G)
+        )  # fmt: skip
+
+
+@jitable
+def smc_law(lam, k, eta, phi, q, v, r, rd, rdd, J, n, L, M, G):  # noqa: N803
+    """The SMC law in closed form on floats (3-tuples or array rows); returns tau as a 3-tuple."""
+    u0 = _smc_u(lam, k, eta, phi, q[0], v[0], r[0], rd[0], rdd[0])
+    u1 = _smc_u(lam, k, eta, phi, q[1], v[1], r[1], rd[1], rdd[1])
+    u2 = _smc_u(lam, k, eta, phi, q[2], v[2], r[2], rd[2], rdd[2])
+    return torque(J, n, L, M, G, v[0], v[1], v[2], u0, u1, u2)
+
+
+@jitable
+def _smc_u(lam, k, eta, phi, q, v, r, rd, rdd):
+    de = v - rd
+    s = de + lam * (q - r)
+    x = s / phi
+    x = -1.0 if -1.0 > x else x  # min(max(x, -1), 1), as Python's max/min treat NaN
+    x = 1.0 if 1.0 < x else x
+    return rdd - lam * de - k * s - eta * x

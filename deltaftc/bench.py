@@ -5,15 +5,19 @@
 All in one run, on the realistic plant and the paper scenario (ftc_hinf):
 
 * closed loop over bare step: a plain `run_episode` (sensing, FK, model, observer, detector,
-  diagnosis, controller, faults, in-memory logging) against the bare plant replaying the
-  episode's recorded inputs (per control period: write ctrl and the applied force, then the
-  MuJoCo sub-steps; nothing else), interleaved, same control period, same process;
-* each stage's share, from a profiling run (perf_counter around each stage's call);
+  diagnosis, controller, faults, in-memory logging) in its default engine (compiled,
+  `deltaftc.kernel`) against the bare plant replaying the episode's recorded inputs (per
+  control period: write ctrl and the applied force, then the MuJoCo sub-steps; nothing else)
+  from Python through the mujoco bindings; beside it the same episode in the Python engine and
+  the bare plant driven from compiled code (physics alone); interleaved, same process;
+* each stage's share in the Python engine, from a profiling run (perf_counter around each
+  stage's call), and MuJoCo's share of the compiled loop;
 * rerun recording overhead, (episode + write_recording) / episode;
 * render + overlay + H.264 encode frames per second at 640x480;
 * campaign throughput with 1 and 2 local workers;
-* batch mode (deltaftc.batch, B = 64) against one-at-a-time episodes, and its time per episode
-  for a campaign-like workload at 16, 64 and 256 short episodes (0.25 s quick, 0.5 s full).
+* batch mode (deltaftc.batch, B = 64 compiled episodes on one thread per core) against
+  one-at-a-time episodes in the default (compiled) and the Python engine, wall-clock throughput,
+  and its time per episode for campaign-like workloads of 16, 64 and 256 short episodes.
 
 Timings on a shared machine are noisy: per-period costs are CPU time of this process
 (`time.process_time`, which does not count the time other jobs hold the cores), wall time is
@@ -51,7 +55,7 @@ TARGETS: dict[str, tuple[str, float, str]] = {
     "recording_overhead": ("<=", 1.10, "(episodes + rerun recording) / episodes, as deltaftc run"),
     "render_fps": (">=", 30.0, "render + encode fps at 640x480"),
     "campaign_speedup_2_workers": (">=", 1.8, "campaign throughput, 2 workers / 1 worker"),
-    "batch_speedup": (">=", 5.0, "batch (B=64) / one-at-a-time episode throughput"),
+    "batch_speedup": (">=", 5.0, "batch (B=64) / one-at-a-time episode throughput (same engine, wall)"),
 }
 
 
@@ -151,18 +155,20 @@ def _setup(duration: float) -> dict[str, Any]:
     return {"robot": robot, "sc": sc, "spec": sc.controllers[0], "ref": ref, "n": n, "model": load_model(sc.plant)}
 
 
-def _episode(env: dict[str, Any], sc: Any = None, spec: Any = None) -> Any:
+def _episode(env: dict[str, Any], sc: Any = None, spec: Any = None, engine: str = "auto") -> Any:
     """One episode on the bench's shared model and reference (default: its scenario and controller)."""
     from .episode import run_episode
     from .plant import Plant
 
     sc = env["sc"] if sc is None else sc
     plant = Plant(sc.plant, substeps=1, model=env["model"])
-    return run_episode(sc, env["spec"] if spec is None else spec, robot=env["robot"], reference=env["ref"], plant=plant)
+    spec = env["spec"] if spec is None else spec
+    return run_episode(sc, spec, robot=env["robot"], reference=env["ref"], plant=plant, engine=engine)
 
 
-def _bare(env: dict[str, Any], r: Any) -> tuple[_Timer, int]:
-    """The bare plant replaying the episode's inputs: per period ctrl + applied force + sub-steps."""
+def _bare(env: dict[str, Any], r: Any, compiled: bool = False) -> tuple[_Timer, int]:
+    """The bare plant replaying the episode's inputs: per period ctrl + applied force + sub-steps,
+    driven from Python (mujoco bindings) or from compiled code (`kernel.bare_steps`)."""
     import mujoco
 
     from .plant import Plant
@@ -170,7 +176,7 @@ def _bare(env: dict[str, Any], r: Any) -> tuple[_Timer, int]:
     sc = env["sc"]
     plant = Plant(sc.plant, substeps=1, model=env["model"])
     ts = float(plant.model.opt.timestep)
-    sub = max(1, int(round(sc.dt_control / ts)))
+    sub = plant.substeps = max(1, int(round(sc.dt_control / ts)))
     plant.set_state(env["ref"].q[0], np.zeros(3), env["robot"])
     m, d = plant.model, plant.data
     tau = np.ascontiguousarray(r["tau_sat"])
@@ -178,6 +184,14 @@ def _bare(env: dict[str, Any], r: Any) -> tuple[_Timer, int]:
     dof = plant.slider_dof
     step1, step2 = mujoco.mj_step1, mujoco.mj_step2
     n = len(tau)
+    if compiled:
+        from .kernel import bare_steps
+
+        bare_steps(plant, tau[:1], frc[:1])  # compile or load before timing
+        plant.set_state(env["ref"].q[0], np.zeros(3), env["robot"])
+        with _timed() as tm:
+            bare_steps(plant, tau, frc)
+        return tm, n
     with _timed() as tm:
         for k in range(n):
             d.ctrl[:] = tau[k]
@@ -253,50 +267,71 @@ def _stage_probes(acc: dict[str, float], controller_cls: type) -> Iterator[None]
 
 
 def bench_closed_loop(env: dict[str, Any], reps: int, log: Callable[[str], None]) -> dict[str, Any]:
-    loop_cpu, loop_wall, bare_cpu, bare_wall, ratios, ratios_wall = [], [], [], [], [], []
+    """Per control period: the compiled closed loop (default engine), the Python engine, the bare
+    plant from Python and from compiled code; ratios within each repetition, medians reported."""
+    cols: dict[str, list[float]] = {k: [] for k in ("loop", "loop_py", "bare", "bare_c", "loop_w", "bare_w")}
+    ratios, ratios_c, ratios_py, ratios_wall = [], [], [], []
     r = None
-    _episode(env)  # warm-up (imports, caches)
+    _episode(env)  # warm-up (imports, compiled-code cache)
     for i in range(reps):
         with _timed() as tl:
             r = _episode(env)
         n = r.n
+        with _timed() as tp:
+            rpy = _episode(env, engine="python")
         tb, nb = _bare(env, r)
-        loop_cpu.append(tl.cpu / n * 1e6)
-        loop_wall.append(tl.wall / n * 1e6)
-        bare_cpu.append(tb.cpu / nb * 1e6)
-        bare_wall.append(tb.wall / nb * 1e6)
-        ratios.append(loop_cpu[-1] / bare_cpu[-1])
-        ratios_wall.append(loop_wall[-1] / bare_wall[-1])
+        tc, _ = _bare(env, r, compiled=True)
+        cols["loop"].append(tl.cpu / n * 1e6)
+        cols["loop_py"].append(tp.cpu / rpy.n * 1e6)
+        cols["bare"].append(tb.cpu / nb * 1e6)
+        cols["bare_c"].append(tc.cpu / nb * 1e6)
+        cols["loop_w"].append(tl.wall / n * 1e6)
+        cols["bare_w"].append(tb.wall / nb * 1e6)
+        ratios.append(cols["loop"][-1] / cols["bare"][-1])
+        ratios_c.append(cols["loop"][-1] / cols["bare_c"][-1])
+        ratios_py.append(cols["loop_py"][-1] / cols["bare"][-1])
+        ratios_wall.append(cols["loop_w"][-1] / cols["bare_w"][-1])
         log(
-            f"  rep {i + 1}/{reps}: loop {loop_cpu[-1]:.0f} us, bare {bare_cpu[-1]:.0f} us per period -> {ratios[-1]:.2f}x"
+            f"  rep {i + 1}/{reps}: compiled loop {cols['loop'][-1]:.0f} us, Python engine {cols['loop_py'][-1]:.0f} us, "
+            f"bare {cols['bare'][-1]:.0f} us (compiled {cols['bare_c'][-1]:.0f} us) per period -> {ratios[-1]:.2f}x"
         )
     assert r is not None
-    # stage shares: a profiling run (the probes cost ~0.3 us per call; the headline is the plain run)
+    # stage shares of the Python engine: a profiling run (the probes cost ~0.3 us per call)
     from deltaftc.controllers import REGISTRY
 
     acc: dict[str, float] = {}
     with _stage_probes(acc, REGISTRY[env["spec"].type]), _timed() as tp:
-        rp = _episode(env)
+        rp = _episode(env, engine="python")
     n = rp.n
     total = tp.wall / n * 1e6
     stages = {s: acc.get(s, 0.0) / n * 1e6 for s in STAGES}
     stages["loop glue, plant reads, logging (rest)"] = total - sum(stages.values())
+    loop, bare_c = _median(cols["loop"]), _median(cols["bare_c"])
     return {
         "episode": {"scenario": env["sc"].name, "controller": env["spec"].name, "plant": env["sc"].plant, "periods": n},
         "status": r.status,
+        "engine": r.extra.get("engine"),
         "repetitions": reps,
-        "closed_loop_us_per_period": _median(loop_cpu),
-        "bare_step_us_per_period": _median(bare_cpu),
-        "closed_loop_us_per_period_wall": _median(loop_wall),
-        "bare_step_us_per_period_wall": _median(bare_wall),
+        "closed_loop_us_per_period": loop,
+        "bare_step_us_per_period": _median(cols["bare"]),
+        "bare_step_compiled_us_per_period": bare_c,
+        "python_engine_us_per_period": _median(cols["loop_py"]),
+        "closed_loop_us_per_period_wall": _median(cols["loop_w"]),
+        "bare_step_us_per_period_wall": _median(cols["bare_w"]),
         "ratio_per_repetition": [round(x, 3) for x in ratios],
         "ratio_wall_per_repetition": [round(x, 3) for x in ratios_wall],
         "ratio": _median(ratios),
         "ratio_wall": _median(ratios_wall),
+        "ratio_over_compiled_bare_step": _median(ratios_c),
+        "python_engine_ratio": _median(ratios_py),
+        "compiled_over_python_engine": _median([a / b for a, b in zip(cols["loop_py"], cols["loop"], strict=True)]),
+        "mujoco_share_of_compiled_loop": bare_c / loop,
         "bare_definition": "per period: d.ctrl and d.qfrc_applied written, then 2 x (mj_step2 + mj_step1), "
-        "replaying the episode's recorded inputs",
+        "replaying the episode's recorded inputs, from Python through the mujoco bindings "
+        "(bare_step_compiled: the same from compiled code)",
         "stage_us_per_period": {k: round(v, 2) for k, v in stages.items()},
         "stage_share": {k: round(v / total, 4) for k, v in stages.items()},
+        "stage_shares_engine": "python",
         "profiled_total_us_per_period_wall": round(total, 2),
         "_result": r,
     }
@@ -373,8 +408,8 @@ def bench_campaign(quick: bool) -> dict[str, Any]:
     spec = campaign.load_campaign(SCENARIO_DIR / "campaign_paper.toml")
     if quick:
         n_ep, spec = 4, spec.with_duration(0.5).with_controllers(["ftc_hinf", "hinf"])
-    else:  # the campaign's own 4 s episodes: worker start-up (~1 s each) must not dominate
-        n_ep = 8
+    else:  # the campaign's own 4 s episodes, enough of them that worker start-up (~1 s) does not dominate
+        n_ep = 32
     out = campaign.measure_speedup(spec, n_episodes=n_ep, workers=(1, 2), repeats=1 if quick else 2)
     out = dict(out)
     out["value"] = out.get("speedup")
@@ -432,7 +467,9 @@ def bench_batch(
     def plants(k: int) -> list[Any]:
         return [Plant(sc.plant, substeps=1, model=model) for _ in range(k)]
 
-    single_cpu, single_wall, batch_cpu, batch_wall = [], [], [], []
+    from .batch import default_threads
+
+    single_cpu, single_wall, py_wall, batch_cpu, batch_wall = [], [], [], [], []
     identical = True
     for i in range(rounds):
         ps = plants(n_single)
@@ -441,40 +478,51 @@ def bench_batch(
                 run_episode(scs[b], spec, seed=seeds[b], robot=robot, reference=ref, plant=ps[b])
                 for b in range(n_single)
             ]
+        ps = plants(n_single)
+        with _timed() as tpy:
+            for b in range(n_single):
+                run_episode(scs[b], spec, seed=seeds[b], robot=robot, reference=ref, plant=ps[b], engine="python")
         ps = plants(B)
         with _timed() as tb:
             rb = run_batch(sc, spec, seeds[:B], scenarios=scs[:B], plants=ps, robot=robot, reference=ref)
         single_cpu.append(ts.cpu / n_single)
         single_wall.append(ts.wall / n_single)
+        py_wall.append(tpy.wall / n_single)
         batch_cpu.append(tb.cpu / B)
         batch_wall.append(tb.wall / B)
         for a, b in zip(singles, rb, strict=False):
             same = all(np.array_equal(a.series[k], b.series[k], equal_nan=True) for k in a.series)
             identical &= same and episode_metrics(a) == episode_metrics(b)
         log(
-            f"  round {i + 1}/{rounds}: one-at-a-time {single_cpu[-1] * 1e3:.0f} ms/episode, "
-            f"batch of {B} {batch_cpu[-1] * 1e3:.0f} ms/episode -> {single_cpu[-1] / batch_cpu[-1]:.2f}x"
+            f"  round {i + 1}/{rounds}: one-at-a-time {single_wall[-1] * 1e3:.0f} ms/episode (Python engine "
+            f"{py_wall[-1] * 1e3:.0f} ms), batch of {B} {batch_wall[-1] * 1e3:.0f} ms/episode (wall) -> "
+            f"{single_wall[-1] / batch_wall[-1]:.2f}x"
         )
-    speed = [s / b for s, b in zip(single_cpu, batch_cpu, strict=True)]
+    speed = [s / b for s, b in zip(single_wall, batch_wall, strict=True)]
+    speed_py = [s / b for s, b in zip(py_wall, batch_wall, strict=True)]
     workload = {}
     for size in sizes:
         ps = plants(size)
         with _timed() as tw:
             run_batch(sc, spec, seeds[:size], scenarios=scs[:size], plants=ps, robot=robot, reference=ref)
-        workload[str(size)] = {"ms_per_episode": tw.cpu / size * 1e3, "ms_per_episode_wall": tw.wall / size * 1e3}
-        log(f"  campaign-like batch of {size}: {tw.cpu / size * 1e3:.0f} ms/episode")
+        workload[str(size)] = {"ms_per_episode": tw.wall / size * 1e3, "ms_per_episode_cpu": tw.cpu / size * 1e3}
+        log(f"  campaign-like batch of {size}: {tw.wall / size * 1e3:.1f} ms/episode (wall)")
     n = env["n"]
     return {
         "value": _median(speed),
+        "speedup_over_python_engine": _median(speed_py),
         "batch_size": B,
+        "threads": default_threads(),
         "episode_s": sc.duration,
         "periods": n,
-        "one_at_a_time_ms_per_episode": _median(single_cpu) * 1e3,
-        "batch_ms_per_episode": _median(batch_cpu) * 1e3,
-        "one_at_a_time_us_per_period": _median(single_cpu) / n * 1e6,
-        "batch_us_per_episode_period": _median(batch_cpu) / n * 1e6,
-        "one_at_a_time_ms_per_episode_wall": _median(single_wall) * 1e3,
-        "batch_ms_per_episode_wall": _median(batch_wall) * 1e3,
+        "timer": "wall clock (the batch runs on several threads; CPU time would add them up)",
+        "one_at_a_time_ms_per_episode": _median(single_wall) * 1e3,
+        "python_engine_ms_per_episode": _median(py_wall) * 1e3,
+        "batch_ms_per_episode": _median(batch_wall) * 1e3,
+        "one_at_a_time_us_per_period": _median(single_wall) / n * 1e6,
+        "batch_us_per_episode_period": _median(batch_wall) / n * 1e6,
+        "one_at_a_time_ms_per_episode_cpu": _median(single_cpu) * 1e3,
+        "batch_ms_per_episode_cpu": _median(batch_cpu) * 1e3,
         "speedup_per_round": [round(x, 3) for x in speed],
         "identical_to_one_at_a_time": bool(identical),
         "workload": "bias fault with drawn channel/onset/magnitude + eq 49 disturbance + drawn noise seed, "
@@ -566,22 +614,29 @@ def format_table(res: dict[str, Any]) -> str:
     lines.insert(1, "  ".join("-" * x for x in w))
     lines.append("")
     lines.append(
-        f"closed loop {cl['closed_loop_us_per_period']:.0f} us vs bare {cl['bare_step_us_per_period']:.0f} us per "
-        f"{cl['episode']['periods']}-period episode (CPU; wall {cl['closed_loop_us_per_period_wall']:.0f} vs "
-        f"{cl['bare_step_us_per_period_wall']:.0f} us)"
+        f"closed loop ({cl['engine']}) {cl['closed_loop_us_per_period']:.1f} us vs bare {cl['bare_step_us_per_period']:.1f} us "
+        f"per period of a {cl['episode']['periods']}-period episode (CPU; wall {cl['closed_loop_us_per_period_wall']:.1f} vs "
+        f"{cl['bare_step_us_per_period_wall']:.1f} us)"
     )
-    lines.append("stage shares (profiling run, wall, us per period):")
+    lines.append(
+        f"  bare step from compiled code {cl['bare_step_compiled_us_per_period']:.1f} us -> closed loop / it "
+        f"{cl['ratio_over_compiled_bare_step']:.2f}x (MuJoCo {100 * cl['mujoco_share_of_compiled_loop']:.0f} % of the "
+        f"compiled loop); Python engine {cl['python_engine_us_per_period']:.0f} us = {cl['python_engine_ratio']:.2f}x bare, "
+        f"{cl['compiled_over_python_engine']:.1f}x slower than compiled"
+    )
+    lines.append("Python engine stage shares (profiling run, wall, us per period):")
     for s, us in cl["stage_us_per_period"].items():
         lines.append(f"  {s:<46} {us:8.1f}  {100 * cl['stage_share'][s]:5.1f} %")
     b = d["batch"]
     lines.append(
-        f"batch of {b['batch_size']}: {b['batch_ms_per_episode']:.0f} ms/episode vs one-at-a-time "
-        f"{b['one_at_a_time_ms_per_episode']:.0f} ms ({b['episode_s']} s episodes), identical results: "
+        f"batch of {b['batch_size']} on {b['threads']} threads: {b['batch_ms_per_episode']:.1f} ms/episode vs one-at-a-time "
+        f"{b['one_at_a_time_ms_per_episode']:.1f} ms (Python engine {b['python_engine_ms_per_episode']:.0f} ms -> "
+        f"{b['speedup_over_python_engine']:.1f}x), {b['episode_s']} s episodes, wall; identical results: "
         f"{b['identical_to_one_at_a_time']}"
     )
     lines.append(
-        "campaign-like batch, ms per episode: "
-        + ", ".join(f"B={k}: {v['ms_per_episode']:.0f}" for k, v in b["campaign_like_ms_per_episode"].items())
+        "campaign-like batch, ms per episode (wall): "
+        + ", ".join(f"B={k}: {v['ms_per_episode']:.1f}" for k, v in b["campaign_like_ms_per_episode"].items())
     )
     rec = d["recording"]
     for key in ("paper_run", "single_controller"):

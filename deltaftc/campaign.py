@@ -24,9 +24,11 @@ Reliability: a worker process that dies mid-episode costs that episode a retry (
 ``error`` and one whose plant diverges as ``diverged``, with the reason; the campaign goes
 on.  ``--resume`` runs only the episodes that have no part file yet.
 
-Batch mode (``--batch N``): each worker steps up to N episodes together (`deltaftc.batch`: the
-model, observer and controllers vectorised over the episodes); the results are those of the
-one-at-a-time run (only ``wall_time_s`` differs).  A worker death costs the whole batch a retry.
+Every episode runs in the compiled engine where it can (`deltaftc.kernel`; same numbers as the
+Python engine).  Batch mode (``--batch N``): each worker takes up to N episodes at a time and
+runs them on a pool of threads (`deltaftc.batch`, cores / workers threads); the results are
+those of the one-at-a-time run (only ``wall_time_s`` differs).  A worker death costs the whole
+batch a retry.
 """
 
 from __future__ import annotations
@@ -854,19 +856,25 @@ def batch_tasks(payloads: list[dict[str, Any]], batch: int, workers: int) -> lis
     keeps every worker busy); batch <= 1 returns the payloads unchanged."""
     if batch <= 1 or not payloads:
         return payloads
+    from .batch import default_threads
+
     size = max(1, min(batch, math.ceil(len(payloads) / max(1, workers))))
-    return [{"index": payloads[i]["index"], "batch": payloads[i : i + size]} for i in range(0, len(payloads), size)]
+    threads = max(1, default_threads() // max(1, workers))  # the workers share the cores
+    return [
+        {"index": payloads[i]["index"], "batch": payloads[i : i + size], "threads": threads}
+        for i in range(0, len(payloads), size)
+    ]
 
 
 def run_payload_batch(task: dict[str, Any]) -> dict[str, Any]:
-    """Run a batch task: its episodes stepped together per controller by `deltaftc.batch.run_batch`,
+    """Run a batch task: its episodes run together per controller by `deltaftc.batch.run_batch`,
     which returns what `run_payload` would, bit for bit (only ``wall_time_s`` differs: the batch's
     wall time divided by its size).  Episodes whose set-up fails get their error rows; a group
     that batch mode cannot run (`BatchUnsupportedError`) or that raises runs one episode at a
     time, as `run_payload` does.  Never raises."""
     import warnings
 
-    from .batch import _SHARED, run_batch
+    from .batch import run_batch
     from .plant import Plant
 
     payloads = task["batch"]
@@ -883,12 +891,11 @@ def run_payload_batch(task: dict[str, Any]) -> dict[str, Any]:
             rows[p["index"]] = []
         except Exception as exc:  # noqa: BLE001 - recorded, the campaign goes on
             rows[p["index"]] = _setup_failed(p, exc)
-    # groups that batch mode may step together: same reference, same shared settings, same controllers
+    # groups that batch mode runs together: same reference, same controllers
     groups: dict[Any, list[tuple[dict[str, Any], Any, Any, Any]]] = {}
     for item in ready:
         _, sc, ref, _ = item
-        key = (id(ref), tuple(c.name for c in sc.controllers), repr([getattr(sc, k) for k in _SHARED]))
-        groups.setdefault(key, []).append(item)
+        groups.setdefault((id(ref), tuple(c.name for c in sc.controllers)), []).append(item)
 
     for items in groups.values():
         sc0 = items[0][1]
@@ -904,6 +911,7 @@ def run_payload_batch(task: dict[str, Any]) -> dict[str, Any]:
                         plants=[Plant(sc.plant, model=model) for _, sc, _, model in items],
                         robot=robot,
                         reference=items[0][2],
+                        threads=task.get("threads"),
                     )
                 except Exception:  # noqa: BLE001 - BatchUnsupportedError or a failure: one at a time
                     res = None
@@ -970,7 +978,7 @@ def _mp_context():
     if "forkserver" in mp.get_all_start_methods():
         ctx = mp.get_context("forkserver")
         try:
-            ctx.set_forkserver_preload(["deltaftc.campaign", "deltaftc.episode", "deltaftc.metrics"])
+            ctx.set_forkserver_preload(["deltaftc.campaign", "deltaftc.episode", "deltaftc.metrics", "deltaftc.kernel"])
         except Exception:  # noqa: BLE001 - preloading only saves start-up time
             pass
         return ctx
@@ -1856,7 +1864,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         type=int,
         default=1,
         metavar="N",
-        help="step up to N episodes together per worker (batch mode, deltaftc.batch; same results; default 1)",
+        help="run up to N episodes at a time per worker on threads (batch mode, deltaftc.batch; same results; default 1)",
     )
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

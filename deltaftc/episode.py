@@ -22,6 +22,7 @@ import numpy as np
 from deltaftc.controllers import REGISTRY as CONTROLLERS
 from deltaftc.observers import REGISTRY as OBSERVERS
 
+from ._jit import jitable
 from .detection import Detector
 from .diagnosis import Diagnoser
 from .interface import Estimate, RefSample
@@ -34,6 +35,7 @@ from .trajectory import Reference, Trajectory
 # Divergence limits: an episode that crosses one stops, with the reason recorded.
 MAX_CONSTRAINT_VIOLATION = 1e-3  # m
 MAX_TILT = 1e-2  # rad
+ENGINES = ("auto", "compiled", "python")
 
 SERIES = {
     # name: (columns, unit, description)
@@ -171,9 +173,18 @@ def run_episode(
     reference: Reference | None = None,
     progress: Callable[[int], None] | None = None,
     plant: Plant | None = None,
+    engine: str = "auto",
 ) -> EpisodeResult:
-    """Run one controller through the scenario on a fresh MuJoCo plant; never raises on divergence."""
+    """Run one controller through the scenario on a fresh MuJoCo plant; never raises on divergence.
+
+    engine: ``"python"`` (the loop below), ``"compiled"`` (`deltaftc.kernel`; EngineUnavailable
+    when it cannot run this scenario) or ``"auto"`` (compiled where it can, else Python).  Both
+    give bit-identical results; ``extra["engine"]`` says which ran.
+    """
     import time as _time
+
+    if engine not in ENGINES:
+        raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
 
     wall0 = _time.perf_counter()
     robot = robot or DeltaRobot.default()
@@ -225,7 +236,24 @@ def run_episode(
     camera_on = scenario.camera.enabled  # a disabled camera delivers nothing and draws no noise
     isfinite = math.isfinite
     mdata = plant.data
-    for k in range(n):
+    engine_used, loop = "python", None
+    if engine != "python":
+        from . import kernel
+
+        why = kernel.unsupported_reason(scenario, spec)
+        if why is None:
+            loop = kernel.run_loop(
+                plant, scenario, robot, controller, observer, detector, diag, t, reference, seed, S, qpos, progress
+            )
+            if loop is None:  # a sensor event: the Python engine runs the episode from the start
+                r = run_episode(scenario, spec, seed, robot, reference, progress, plant, engine="python")
+                r.extra["engine"] = "python (compiled engine handed over at a sensor event)"
+                return r
+            status, reason, last, max_viol, max_tilt = loop
+            engine_used = "compiled"
+        elif engine == "compiled":
+            raise kernel.EngineUnavailable(why)
+    for k in range(n if loop is None else 0):
         tk = t[k]
         q_true, qd_true = plant.q, plant.qd
         y_raw = encoders.read(tk, plant.encoders())
@@ -273,19 +301,10 @@ def run_episode(
         plant.step(tau_sat, delta + dist)
         tau_prev = tau_sat
         if k % 10 == 0 or k == n - 1:
-            h = plant.health()
-            max_viol, max_tilt = max(max_viol, h.constraint_violation_m), max(max_tilt, h.tilt_rad)
-            bad = None
-            if not np.all(np.isfinite(plant.data.qpos)):
-                bad = "non-finite MuJoCo state"
-            elif h.warnings:
-                bad = "MuJoCo warning: " + _warning_text(plant)
-            elif h.constraint_violation_m > MAX_CONSTRAINT_VIOLATION:
-                bad = f"loop-closure violation {h.constraint_violation_m:.2e} m > {MAX_CONSTRAINT_VIOLATION} m"
-            elif h.tilt_rad > MAX_TILT:
-                bad = f"platform tilt {h.tilt_rad:.2e} rad > {MAX_TILT} rad"
+            bad, viol, tilt = health_check(plant, tk + dt)
+            max_viol, max_tilt = max(max_viol, viol), max(max_tilt, tilt)
             if bad:
-                status, reason, last = "diverged", f"t={tk + dt:.3f} s: {bad}", k + 1
+                status, reason, last = "diverged", bad, k + 1
                 break
         if progress is not None and (k + 1) % 100 == 0:
             progress(100)
@@ -315,12 +334,48 @@ def run_episode(
         max_constraint_violation=max_viol,
         max_tilt=max_tilt,
         wall_time=_time.perf_counter() - wall0,
-        extra={"controller_params": _params_dict(controller.params)},
+        extra={"controller_params": _params_dict(controller.params), "engine": engine_used},
     )
 
 
+HEALTH_OK, HEALTH_NON_FINITE, HEALTH_WARNING, HEALTH_VIOLATION, HEALTH_TILT = range(5)
+
+
+@jitable
+def health_code(finite: bool, warnings: int, violation: float, tilt: float) -> int:
+    """Which divergence limit the plant crossed (HEALTH_*), HEALTH_OK for none; checked in this order."""
+    if not finite:
+        return HEALTH_NON_FINITE
+    if warnings:
+        return HEALTH_WARNING
+    if violation > MAX_CONSTRAINT_VIOLATION:
+        return HEALTH_VIOLATION
+    if tilt > MAX_TILT:
+        return HEALTH_TILT
+    return HEALTH_OK
+
+
+def health_reason(code: int, plant: Plant, violation: float, tilt: float, t_end: float) -> str:
+    """The divergence reason recorded for a `health_code`."""
+    bad = {
+        HEALTH_NON_FINITE: "non-finite MuJoCo state",
+        HEALTH_WARNING: "MuJoCo warning: " + _warning_text(plant),
+        HEALTH_VIOLATION: f"loop-closure violation {violation:.2e} m > {MAX_CONSTRAINT_VIOLATION} m",
+        HEALTH_TILT: f"platform tilt {tilt:.2e} rad > {MAX_TILT} rad",
+    }[code]
+    return f"t={t_end:.3f} s: {bad}"
+
+
+def health_check(plant: Plant, t_end: float) -> tuple[str | None, float, float]:
+    """(divergence reason or None, loop-closure violation, tilt) of the plant at the end of a period."""
+    h = plant.health()
+    code = health_code(bool(np.all(np.isfinite(plant.data.qpos))), h.warnings, h.constraint_violation_m, h.tilt_rad)
+    reason = health_reason(code, plant, h.constraint_violation_m, h.tilt_rad, t_end) if code else None
+    return reason, h.constraint_violation_m, h.tilt_rad
+
+
 def _matvec(terms: Any, name: str, v: np.ndarray) -> np.ndarray:
-    """terms.M @ v or terms.J @ v, in the closed form that deltaftc.batch mirrors (ModelTerms)."""
+    """terms.M @ v or terms.J @ v, in the closed form (`robot._mv`) the compiled engine uses too (ModelTerms)."""
     flat = getattr(terms, "f_" + name, None)
     if flat is None:
         return getattr(terms, name) @ v

@@ -27,7 +27,7 @@ FUNCTIONS: dict[str, Callable[..., float]] = {
     "sqrt": math.sqrt,
     "abs": abs,
     "tanh": math.tanh,
-    "sign": lambda x: (x > 0) - (x < 0),
+    "sign": lambda x: float(x > 0) - float(x < 0),
     "min": min,
     "max": max,
     "step": lambda x: 1.0 if x >= 0 else 0.0,
@@ -105,3 +105,56 @@ def compile_expr(text: str, where: str = "expression", variables: tuple[str, ...
     except (ValueError, ZeroDivisionError, OverflowError, TypeError):
         pass  # domain errors at the probe point are not syntax errors
     return fn
+
+
+# -- the same expressions as a postfix program, for the compiled engine (deltaftc.kernel) ----------
+# op codes: one (op, arg) pair per instruction; a stack machine evaluates them with the operations
+# `compile_expr` performs (min/max of several arguments fold left, as Python's min/max do).
+OP_CONST, OP_VAR, OP_ADD, OP_SUB, OP_MUL, OP_DIV, OP_POW, OP_NEG, OP_MIN, OP_MAX = range(10)
+OP_FUNC = 16  # + index in FUNC1
+FUNC1 = ("sin", "cos", "tan", "exp", "log", "sqrt", "abs", "tanh", "sign", "step")
+_BINCODE = {ast.Add: OP_ADD, ast.Sub: OP_SUB, ast.Mult: OP_MUL, ast.Div: OP_DIV, ast.Pow: OP_POW}
+
+
+def to_program(text: str, variables: tuple[str, ...] = VARIABLES) -> tuple[list[tuple[int, int]], list[float]]:
+    """``text`` (already accepted by `compile_expr`) as ``(instructions, constants)``."""
+    code: list[tuple[int, int]] = []
+    consts: list[float] = []
+
+    def const(v: float) -> None:
+        code.append((OP_CONST, len(consts)))
+        consts.append(float(v))
+
+    def emit(node: ast.AST) -> None:
+        if isinstance(node, ast.Constant):
+            const(node.value)
+        elif isinstance(node, ast.Name):
+            if node.id in CONSTANTS:
+                const(CONSTANTS[node.id])
+            else:
+                code.append((OP_VAR, variables.index(node.id)))
+        elif isinstance(node, ast.BinOp):
+            emit(node.left)
+            emit(node.right)
+            code.append((_BINCODE[type(node.op)], 0))
+        elif isinstance(node, ast.UnaryOp):
+            emit(node.operand)
+            if isinstance(node.op, ast.USub):
+                code.append((OP_NEG, 0))
+        elif isinstance(node, ast.Call):
+            name = node.func.id  # type: ignore[attr-defined]
+            if name in ("min", "max"):
+                emit(node.args[0])
+                for a in node.args[1:]:
+                    emit(a)
+                    code.append((OP_MIN if name == "min" else OP_MAX, 0))
+            else:
+                if len(node.args) != 1:
+                    raise ConfigError(f"function {name!r} takes one argument in {text!r}")
+                emit(node.args[0])
+                code.append((OP_FUNC + FUNC1.index(name), 0))
+        else:  # pragma: no cover - compile_expr rejected it already
+            raise ConfigError(f"unsupported syntax in {text!r}")
+
+    emit(ast.parse(text.strip() or "0", mode="eval").body)
+    return code, consts

@@ -13,11 +13,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ._jit import jitable
 from .expr import Fn
 
 FAULT_TYPES = ("expression", "bias", "loss_of_effectiveness", "stuck")
 
 
+@jitable
 def profile(t: float, onset: float, nu: float) -> float:
     """beta(t - T_f) of eq 29 (corrected sign); nu = inf gives a step."""
     if t < onset:

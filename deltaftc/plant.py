@@ -13,6 +13,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from ._jit import jitable
 from .errors import WorkspaceError
 from .mjcf import INVWEIGHT_SCALE, VARIANTS, model_path
 from .robot import DeltaRobot
@@ -20,6 +21,38 @@ from .robot import DeltaRobot
 # Largest Newton update (rad or m per coordinate) in `Plant.set_state`; undamped steps from the
 # home pose failed on ~3 % of workspace points or converged to another assembly mode.
 _MAX_NEWTON_STEP = 0.5
+
+
+@jitable
+def loop_violation(site_xpos, ia, ib) -> float:  # arrays
+    """Largest distance between the two sites of a loop-closing connect (m)."""
+    worst = 0.0
+    for k in range(len(ia)):
+        a, b = ia[k], ib[k]
+        dx, dy, dz = (
+            site_xpos[a, 0] - site_xpos[b, 0],
+            site_xpos[a, 1] - site_xpos[b, 1],
+            site_xpos[a, 2] - site_xpos[b, 2],
+        )
+        v = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if v != v:  # NaN propagates, as np.max does
+            return v
+        if v > worst:
+            worst = v
+    return worst
+
+
+@jitable
+def tilt_angle(q0, qpos, adr: int) -> float:  # arrays
+    """Rotation angle (rad) of the quaternion qpos[adr:adr+4] from q0: the relative rotation
+    q0^-1 q (MuJoCo's mju_mulQuat order), angle 2 atan2(|v|, |w|), accurate for tiny tilts."""
+    aw, ax, ay, az = q0[0], -q0[1], -q0[2], -q0[3]
+    bw, bx, by, bz = qpos[adr], qpos[adr + 1], qpos[adr + 2], qpos[adr + 3]
+    w = aw * bw - ax * bx - ay * by - az * bz
+    x = aw * bx + ax * bw + ay * bz - az * by
+    y = aw * by - ax * bz + ay * bw + az * bx
+    z = aw * bz + ax * by - ay * bx + az * bw
+    return 2.0 * math.atan2(math.sqrt(x * x + y * y + z * z), abs(w))
 
 
 def load_model(variant: str = "ideal", model_dir: str | Path | None = None) -> mujoco.MjModel:
@@ -123,13 +156,8 @@ class Plant:
 
     def health(self) -> PlantHealth:
         d = self.data
-        viol = float(np.max(np.linalg.norm(d.site_xpos[self._loop_a] - d.site_xpos[self._loop_b], axis=1)))
-        quat = d.qpos[self.platform_qpos + 3 : self.platform_qpos + 7]
-        # relative rotation q0^-1 * q; its angle 2 atan2(|v|, |w|) stays accurate for tiny tilts
-        rel = np.empty(4)
-        conj = self._q0_platform * np.array([1.0, -1.0, -1.0, -1.0])
-        mujoco.mju_mulQuat(rel, conj, np.asarray(quat, float))
-        tilt = 2.0 * math.atan2(float(np.linalg.norm(rel[1:])), abs(float(rel[0])))
+        viol = loop_violation(d.site_xpos, self._loop_a, self._loop_b)
+        tilt = tilt_angle(self._q0_platform, d.qpos, self.platform_qpos + 3)
         nwarn = int(sum(int(d.warning[i].number) for i in range(len(d.warning))))
         return PlantHealth(viol, tilt, nwarn)
 

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ._jit import jitable
 from .errors import ConfigError, WorkspaceError
 from .tomlfile import read_toml
 
@@ -302,8 +303,8 @@ class DeltaRobot:
         """Everything that depends on q only (FK, J, M, M^-1, G), plus a cheap C(qd).
 
         Evaluated in closed form on Python floats (3x3 inverses by cofactors, no numpy on 3x3:
-        about 10x faster than the array version); `deltaftc.batch` mirrors it operation by
-        operation over a batch axis, so both give bit-identical results.  Raises like
+        about 10x faster than the array version); the compiled engine (`deltaftc.kernel`) compiles
+        the same `_terms_core`, so both engines give bit-identical results.  Raises like
         `forward_kinematics` (WorkspaceError), or LinAlgError for a singular S or M.
         """
         kc = self.__dict__.get("_kconst")
@@ -382,14 +383,41 @@ def _singular(what: str) -> np.linalg.LinAlgError:
     return np.linalg.LinAlgError(f"Singular matrix ({what})")
 
 
+# error codes of `_terms_core` (its compiled callers cannot raise formatted exceptions)
+TERMS_OK, TERMS_DEGENERATE, TERMS_NO_FK, TERMS_SINGULAR_S, TERMS_SINGULAR_M = 0, 1, 2, 3, 4
+
+
 def _terms_flat(K: tuple[float, ...], q0: float, q1: float, q2: float) -> tuple:
     """FK, S^-1, J, M, M^-1, G and the C-factors Lm = -m_p J^T S^-1, Km = M^-1 Lm at q, in scalars.
 
     Returns ``(p, Sinv, J, M, Minv, G, Lm, Km)`` with every matrix a flat row-major 9-tuple.
     The FK is the lower intersection of three spheres (same construction and same errors as
-    `DeltaRobot.forward_kinematics`).  Mirrored over a batch axis by `deltaftc.batch._terms_batch`:
-    change both together.
+    `DeltaRobot.forward_kinematics`).
     """
+    code, flat = _terms_core(K, q0, q1, q2)
+    if code:
+        raise terms_error(code, (q0, q1, q2))
+    return flat
+
+
+def terms_error(code: int, q: tuple[float, float, float]) -> Exception:
+    """The exception `_terms_flat` raises for a `_terms_core` error code at slider positions q."""
+    if code == TERMS_DEGENERATE:
+        return WorkspaceError(f"slider positions {_fmt(q)} m give a degenerate sphere configuration")
+    if code == TERMS_NO_FK:
+        return WorkspaceError(f"slider positions {_fmt(q)} m have no forward-kinematics solution")
+    return _singular("S" if code == TERMS_SINGULAR_S else "M")
+
+
+_NAN3 = (math.nan, math.nan, math.nan)
+_NAN9 = (math.nan, math.nan, math.nan, math.nan, math.nan, math.nan, math.nan, math.nan, math.nan)
+
+
+@jitable
+def _terms_core(K, q0: float, q1: float, q2: float) -> tuple:  # tuple or array of 51
+    """`_terms_flat` returning ``(error code, flat)`` instead of raising (flat is NaN on error);
+    compiled into the compiled engine (deltaftc.kernel) as it is."""
+    bad = (_NAN3, _NAN9, _NAN9, _NAN9, _NAN9, _NAN3, _NAN9, _NAN9)
     (A0x, A0y, A0z, r0x, r0y, r0z, u0x, u0y, u0z,
      A1x, A1y, A1z, r1x, r1y, r1z, u1x, u1y, u1z,
      A2x, A2y, A2z, r2x, r2y, r2z, u2x, u2y, u2z,
@@ -404,14 +432,14 @@ def _terms_flat(K: tuple[float, ...], q0: float, q1: float, q2: float) -> tuple:
     ex, ey, ez = c1x - c0x, c1y - c0y, c1z - c0z
     d = math.sqrt(ex * ex + ey * ey + ez * ez)
     if d < 1e-12:
-        raise WorkspaceError(f"slider positions {_fmt((q0, q1, q2))} m give a degenerate sphere configuration")
+        return TERMS_DEGENERATE, bad
     ex, ey, ez = ex / d, ey / d, ez / d
     wx, wy, wz = c2x - c0x, c2y - c0y, c2z - c0z
     i = ex * wx + ey * wy + ez * wz
     fx, fy, fz = wx - i * ex, wy - i * ey, wz - i * ez
     ny = math.sqrt(fx * fx + fy * fy + fz * fz)
     if ny < 1e-12:
-        raise WorkspaceError(f"slider positions {_fmt((q0, q1, q2))} m give a degenerate sphere configuration")
+        return TERMS_DEGENERATE, bad
     fx, fy, fz = fx / ny, fy / ny, fz / ny
     gx, gy, gz = ey * fz - ez * fy, ez * fx - ex * fz, ex * fy - ey * fx
     j = fx * wx + fy * wy + fz * wz
@@ -421,7 +449,7 @@ def _terms_flat(K: tuple[float, ...], q0: float, q1: float, q2: float) -> tuple:
         y = (i * i + j * j - 2.0 * i * x) / (2.0 * j)
         z2 = l2 - x * x - y * y
     if not 0.0 <= z2 < math.inf:
-        raise WorkspaceError(f"slider positions {_fmt((q0, q1, q2))} m have no forward-kinematics solution")
+        return TERMS_NO_FK, bad
     z = math.sqrt(z2)
     bx, by, bz = c0x + x * ex + y * fx, c0y + x * ey + y * fy, c0z + x * ez + y * fz
     if not bz + z * gz < bz - z * gz:
@@ -440,7 +468,7 @@ def _terms_flat(K: tuple[float, ...], q0: float, q1: float, q2: float) -> tuple:
     a20, a21, a22 = s10 * s21 - s11 * s20, s01 * s20 - s00 * s21, s00 * s11 - s01 * s10
     det = s00 * a00 + s01 * a10 + s02 * a20
     if det == 0.0:
-        raise _singular("S")
+        return TERMS_SINGULAR_S, bad
     i00, i01, i02, i10, i11, i12, i20, i21, i22 = (
         a00 / det,
         a01 / det,
@@ -467,7 +495,7 @@ def _terms_flat(K: tuple[float, ...], q0: float, q1: float, q2: float) -> tuple:
     b11, b12, b22 = m00 * m22 - m02 * m02, m02 * m01 - m00 * m12, m00 * m11 - m01 * m01
     detm = m00 * b00 + m01 * b01 + m02 * b02
     if detm == 0.0:
-        raise _singular("M")
+        return TERMS_SINGULAR_M, bad
     v00, v01, v02, v11, v12, v22 = b00 / detm, b01 / detm, b02 / detm, b11 / detm, b12 / detm, b22 / detm
     # Lm = -m_p J^T S^-1  (C(qd) = Lm X(qd)),  Km = M^-1 Lm  (M^-1 C(qd) = Km X(qd))
     l00 = -(mp * (j00 * i00 + j10 * i10 + j20 * i20))
@@ -494,7 +522,7 @@ def _terms_flat(K: tuple[float, ...], q0: float, q1: float, q2: float) -> tuple:
         v02 * l01 + v12 * l11 + v22 * l21,
         v02 * l02 + v12 * l12 + v22 * l22,
     )
-    return (
+    return TERMS_OK, (
         (px, py, pz),
         (i00, i01, i02, i10, i11, i12, i20, i21, i22),
         (j00, j01, j02, j10, j11, j12, j20, j21, j22),
@@ -506,12 +534,49 @@ def _terms_flat(K: tuple[float, ...], q0: float, q1: float, q2: float) -> tuple:
     )
 
 
+@jitable
 def _mv(A: tuple[float, ...], v0: float, v1: float, v2: float) -> tuple[float, float, float]:
     """A v for a flat row-major 3x3 A."""
     return (
         A[0] * v0 + A[1] * v1 + A[2] * v2,
         A[3] * v0 + A[4] * v1 + A[5] * v2,
         A[6] * v0 + A[7] * v1 + A[8] * v2,
+    )
+
+
+@jitable
+def _xmat(J, n, qd0: float, qd1: float, qd2: float) -> tuple[float, ...]:  # flat 9-tuples
+    """X(qd) = Sdot J + diag(Ddot) for flat J and n (see ModelTerms)."""
+    j00, j01, j02, j10, j11, j12, j20, j21, j22 = J
+    p0, p1, p2 = _mv(J, qd0, qd1, qd2)
+    s00, s01, s02 = p0 + qd0 * n[0], p1 + qd0 * n[1], p2 + qd0 * n[2]
+    s10, s11, s12 = p0 + qd1 * n[3], p1 + qd1 * n[4], p2 + qd1 * n[5]
+    s20, s21, s22 = p0 + qd2 * n[6], p1 + qd2 * n[7], p2 + qd2 * n[8]
+    return (
+        s00 * j00 + s01 * j10 + s02 * j20 + (s00 * n[0] + s01 * n[1] + s02 * n[2]),
+        s00 * j01 + s01 * j11 + s02 * j21,
+        s00 * j02 + s01 * j12 + s02 * j22,
+        s10 * j00 + s11 * j10 + s12 * j20,
+        s10 * j01 + s11 * j11 + s12 * j21 + (s10 * n[3] + s11 * n[4] + s12 * n[5]),
+        s10 * j02 + s11 * j12 + s12 * j22,
+        s20 * j00 + s21 * j10 + s22 * j20,
+        s20 * j01 + s21 * j11 + s22 * j21,
+        s20 * j02 + s21 * j12 + s22 * j22 + (s20 * n[6] + s21 * n[7] + s22 * n[8]),
+    )
+
+
+@jitable
+def _xw(J, n, qd0: float, qd1: float, qd2: float, w0: float, w1: float, w2: float) -> tuple[float, float, float]:
+    """X(qd) w without forming X: Sdot (J w) + Ddot * w."""
+    p0, p1, p2 = _mv(J, qd0, qd1, qd2)
+    u0, u1, u2 = _mv(J, w0, w1, w2)
+    s00, s01, s02 = p0 + qd0 * n[0], p1 + qd0 * n[1], p2 + qd0 * n[2]
+    s10, s11, s12 = p0 + qd1 * n[3], p1 + qd1 * n[4], p2 + qd1 * n[5]
+    s20, s21, s22 = p0 + qd2 * n[6], p1 + qd2 * n[7], p2 + qd2 * n[8]
+    return (
+        s00 * u0 + s01 * u1 + s02 * u2 + (s00 * n[0] + s01 * n[1] + s02 * n[2]) * w0,
+        s10 * u0 + s11 * u1 + s12 * u2 + (s10 * n[3] + s11 * n[4] + s12 * n[5]) * w1,
+        s20 * u0 + s21 * u1 + s22 * u2 + (s20 * n[6] + s21 * n[7] + s22 * n[8]) * w2,
     )
 
 
@@ -528,7 +593,7 @@ class ModelTerms:
 
     __slots__ = ("f_q", "f_p", "f_Sinv", "f_J", "f_M", "f_Minv", "f_G", "f_L", "f_K", "f_n", "m_p", "_n", "_arr")
 
-    def __init__(self, q, p, J, Sinv, M, Minv, G, n, m_p):  # noqa: N803 - the model's names
+    def __init__(self, q, p, J, Sinv, M, Minv, G, n, m_p):  # noqa: N803- the model's names
         """From arrays (the historical signature); the flat factors are derived from them."""
         f = lambda a: tuple(float(x) for x in np.asarray(a, float).ravel())  # noqa: E731
         self.f_q, self.f_p, self.f_J, self.f_Sinv = f(q), f(p), f(J), f(Sinv)
@@ -589,39 +654,11 @@ class ModelTerms:
     # -- fast scalar products (flat tuples in, tuples out) -----------------------------------
     def xmat(self, qd0: float, qd1: float, qd2: float) -> tuple[float, ...]:
         """X(qd) = Sdot J + diag(Ddot) (flat 3x3): Jdot = -S^-1 X, C = Lm X, M^-1 C = Km X."""
-        J, n = self.f_J, self.f_n
-        j00, j01, j02, j10, j11, j12, j20, j21, j22 = J
-        p0, p1, p2 = _mv(J, qd0, qd1, qd2)
-        s00, s01, s02 = p0 + qd0 * n[0], p1 + qd0 * n[1], p2 + qd0 * n[2]
-        s10, s11, s12 = p0 + qd1 * n[3], p1 + qd1 * n[4], p2 + qd1 * n[5]
-        s20, s21, s22 = p0 + qd2 * n[6], p1 + qd2 * n[7], p2 + qd2 * n[8]
-        return (
-            s00 * j00 + s01 * j10 + s02 * j20 + (s00 * n[0] + s01 * n[1] + s02 * n[2]),
-            s00 * j01 + s01 * j11 + s02 * j21,
-            s00 * j02 + s01 * j12 + s02 * j22,
-            s10 * j00 + s11 * j10 + s12 * j20,
-            s10 * j01 + s11 * j11 + s12 * j21 + (s10 * n[3] + s11 * n[4] + s12 * n[5]),
-            s10 * j02 + s11 * j12 + s12 * j22,
-            s20 * j00 + s21 * j10 + s22 * j20,
-            s20 * j01 + s21 * j11 + s22 * j21,
-            s20 * j02 + s21 * j12 + s22 * j22 + (s20 * n[6] + s21 * n[7] + s22 * n[8]),
-        )
+        return _xmat(self.f_J, self.f_n, qd0, qd1, qd2)
 
     def xw(self, qd: tuple[float, float, float], w: tuple[float, float, float]) -> tuple[float, float, float]:
         """X(qd) w without forming X: Sdot (J w) + Ddot * w."""
-        J, n = self.f_J, self.f_n
-        qd0, qd1, qd2 = qd
-        w0, w1, w2 = w
-        p0, p1, p2 = _mv(J, qd0, qd1, qd2)
-        u0, u1, u2 = _mv(J, w0, w1, w2)
-        s00, s01, s02 = p0 + qd0 * n[0], p1 + qd0 * n[1], p2 + qd0 * n[2]
-        s10, s11, s12 = p0 + qd1 * n[3], p1 + qd1 * n[4], p2 + qd1 * n[5]
-        s20, s21, s22 = p0 + qd2 * n[6], p1 + qd2 * n[7], p2 + qd2 * n[8]
-        return (
-            s00 * u0 + s01 * u1 + s02 * u2 + (s00 * n[0] + s01 * n[1] + s02 * n[2]) * w0,
-            s10 * u0 + s11 * u1 + s12 * u2 + (s10 * n[3] + s11 * n[4] + s12 * n[5]) * w1,
-            s20 * u0 + s21 * u1 + s22 * u2 + (s20 * n[6] + s21 * n[7] + s22 * n[8]) * w2,
-        )
+        return _xw(self.f_J, self.f_n, qd[0], qd[1], qd[2], w[0], w[1], w[2])
 
     def cw(self, qd: tuple[float, float, float], w: tuple[float, float, float]) -> tuple[float, float, float]:
         """C(qd) w."""

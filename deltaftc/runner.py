@@ -1,6 +1,7 @@
 """`deltaftc run`: the main job -- a fault episode per controller on the MuJoCo plant.
 
-    deltaftc run [SCENARIO] [--out DIR] [--controllers a,b] [--seed N] [--video] [--no-figures] [--no-recording]
+    deltaftc run [SCENARIO] [--out DIR] [--controllers a,b] [--seed N] [--engine E] [--video] [--no-figures]
+                 [--no-recording]
 
 Everything that can be wrong with the input (scenario, controllers, trajectory) is checked
 before anything is written.  Outputs in DIR:
@@ -55,6 +56,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--video", action="store_true", help="also render MP4 videos (deltaftc render)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures and the report")
     p.add_argument("--no-recording", action="store_true", help="skip the rerun recording")
+    p.add_argument(
+        "--engine",
+        choices=("auto", "compiled", "python"),
+        default="auto",
+        help="episode loop: compiled (deltaftc.kernel), python, or auto = compiled where supported (same numbers)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -70,12 +77,21 @@ def prepare(args: argparse.Namespace) -> tuple[Scenario, DeltaRobot, Any]:
         if args.seed < 0:
             raise ConfigError(f"--seed must be >= 0, got {args.seed}")
         sc = sc.with_seed(args.seed)
+    if getattr(args, "engine", "auto") == "compiled":
+        from .kernel import unsupported_reason
+
+        for spec in sc.controllers:
+            why = unsupported_reason(sc, spec)
+            if why:
+                raise ConfigError(f"--engine compiled: {why} (use --engine auto or python)")
     t = np.arange(int(round(sc.duration / sc.dt_control))) * sc.dt_control
     ref = Trajectory(sc.traj_times, sc.traj_points).reference(robot, t)
     return sc, robot, ref
 
 
-def run_all(sc: Scenario, robot: DeltaRobot, ref: Any, quiet: bool = False) -> dict[str, EpisodeResult]:
+def run_all(
+    sc: Scenario, robot: DeltaRobot, ref: Any, quiet: bool = False, engine: str = "auto"
+) -> dict[str, EpisodeResult]:
     from tqdm import tqdm
 
     n = len(ref.t)
@@ -86,7 +102,7 @@ def run_all(sc: Scenario, robot: DeltaRobot, ref: Any, quiet: bool = False) -> d
     ) as bar:
         for spec in sc.controllers:
             bar.set_description(spec.name)
-            results[spec.name] = run_episode(sc, spec, robot=robot, reference=ref, progress=bar.update)
+            results[spec.name] = run_episode(sc, spec, robot=robot, reference=ref, progress=bar.update, engine=engine)
             bar.update(n - (results[spec.name].n // 100) * 100)
     return results
 
@@ -152,7 +168,7 @@ def run(args: argparse.Namespace) -> int:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise ConfigError(f"--out {out}: cannot create directory ({exc.strerror})") from None
-    results = run_all(sc, robot, ref, quiet=args.quiet)
+    results = run_all(sc, robot, ref, quiet=args.quiet, engine=args.engine)
     doc = metrics_doc(sc, results)
     write_outputs(out, sc, results, doc)
     print(f"scenario {sc.name!r} ({sc.source}), plant {sc.plant}, seed {sc.seed}, fault at {sc.fault_time} s")

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from deltaftc._jit import jitable
 from deltaftc.interface import Observer
 from deltaftc.robot import ModelTerms, _mv
 
@@ -63,7 +64,7 @@ class STWTOSM(Observer):
         n = int(p.substeps)
         h = dt / n
         if isinstance(terms, ModelTerms):
-            # closed form on floats (deltaftc.batch mirrors these operations over a batch axis)
+            # closed form on floats (the compiled engine, deltaftc.kernel, compiles the same functions)
             t0, t1, t2 = np.asarray(tau, float).tolist()
             G = terms.f_G
             a0, a1, a2 = _mv(terms.f_Minv, t0 - G[0], t1 - G[1], t2 - G[2])  # N = a - B x2
@@ -71,54 +72,63 @@ class STWTOSM(Observer):
         else:  # any object with Minv, G and C(qd) (tests use a unit-mass stand-in)
             a0, a1, a2 = (terms.Minv @ (tau - terms.G)).tolist()
             B = tuple((terms.Minv @ terms.C(self.qd_hat)).ravel().tolist())
-        b00, b01, b02, b10, b11, b12, b20, b21, b22 = B
-        x10, x11, x12 = self.q_hat.tolist()
-        x20, x21, x22 = self.qd_hat.tolist()
-        z0, z1, z2 = self.z_hat.tolist()
-        y0, y1, y2 = np.asarray(y, float).tolist()
-        hg0 = h * g0
-        c = 2.0 / 3.0
-        sqrt = math.sqrt
-        # scalar loop, channels unrolled: ~20x faster than numpy on 3-vectors
-        for _ in range(n):
-            bx0 = b00 * x20 + b01 * x21 + b02 * x22
-            bx1 = b10 * x20 + b11 * x21 + b12 * x22
-            bx2 = b20 * x20 + b21 * x21 + b22 * x22
-            e = y0 - x10
-            if e > 0.0:
-                v, sv = g2 * e**c, 1.0
-            elif e < 0.0:
-                v, sv = -g2 * (-e) ** c, -1.0
-            else:
-                v = sv = 0.0
-            x10 += h * (x20 + v)
-            x20 += h * (a0 - bx0 + g1 * sv * sqrt(abs(v)) + z0)
-            z0 += hg0 * sv
-            e = y1 - x11
-            if e > 0.0:
-                v, sv = g2 * e**c, 1.0
-            elif e < 0.0:
-                v, sv = -g2 * (-e) ** c, -1.0
-            else:
-                v = sv = 0.0
-            x11 += h * (x21 + v)
-            x21 += h * (a1 - bx1 + g1 * sv * sqrt(abs(v)) + z1)
-            z1 += hg0 * sv
-            e = y2 - x12
-            if e > 0.0:
-                v, sv = g2 * e**c, 1.0
-            elif e < 0.0:
-                v, sv = -g2 * (-e) ** c, -1.0
-            else:
-                v = sv = 0.0
-            x12 += h * (x22 + v)
-            x22 += h * (a2 - bx2 + g1 * sv * sqrt(abs(v)) + z2)
-            z2 += hg0 * sv
-        self.q_hat = np.array((x10, x11, x12))
-        self.qd_hat = np.array((x20, x21, x22))
-        self.z_hat = np.array((z0, z1, z2))
+        x1, x2, z = stw_tosm_substeps(
+            n, h, g2, g1, g0, a0, a1, a2, B, self.q_hat.tolist(), self.qd_hat.tolist(), self.z_hat.tolist(),
+            np.asarray(y, float).tolist(),
+        )  # fmt: skip
+        self.q_hat, self.qd_hat, self.z_hat = np.array(x1), np.array(x2), np.array(z)
 
 
+@jitable
+def stw_tosm_substeps(n, h, g2, g1, g0, a0, a1, a2, B, x1, x2, z, y):  # noqa: N803
+    """n explicit-Euler sub-steps of eq 51 with N = a - B x2_hat held (3-tuples or array rows in,
+    3-tuples (x1_hat, x2_hat, z_hat) out).  Channels unrolled on floats: ~20x faster than numpy
+    on 3-vectors in the Python engine, and the compiled engine (deltaftc.kernel) compiles it."""
+    b00, b01, b02, b10, b11, b12, b20, b21, b22 = B[0], B[1], B[2], B[3], B[4], B[5], B[6], B[7], B[8]
+    x10, x11, x12 = x1[0], x1[1], x1[2]
+    x20, x21, x22 = x2[0], x2[1], x2[2]
+    z0, z1, z2 = z[0], z[1], z[2]
+    y0, y1, y2 = y[0], y[1], y[2]
+    hg0 = h * g0
+    c = 2.0 / 3.0
+    for _ in range(n):
+        bx0 = b00 * x20 + b01 * x21 + b02 * x22
+        bx1 = b10 * x20 + b11 * x21 + b12 * x22
+        bx2 = b20 * x20 + b21 * x21 + b22 * x22
+        e = y0 - x10
+        if e > 0.0:
+            v, sv = g2 * e**c, 1.0
+        elif e < 0.0:
+            v, sv = -g2 * (-e) ** c, -1.0
+        else:
+            v = sv = 0.0
+        x10 += h * (x20 + v)
+        x20 += h * (a0 - bx0 + g1 * sv * math.sqrt(abs(v)) + z0)
+        z0 += hg0 * sv
+        e = y1 - x11
+        if e > 0.0:
+            v, sv = g2 * e**c, 1.0
+        elif e < 0.0:
+            v, sv = -g2 * (-e) ** c, -1.0
+        else:
+            v = sv = 0.0
+        x11 += h * (x21 + v)
+        x21 += h * (a1 - bx1 + g1 * sv * math.sqrt(abs(v)) + z1)
+        z1 += hg0 * sv
+        e = y2 - x12
+        if e > 0.0:
+            v, sv = g2 * e**c, 1.0
+        elif e < 0.0:
+            v, sv = -g2 * (-e) ** c, -1.0
+        else:
+            v = sv = 0.0
+        x12 += h * (x22 + v)
+        x22 += h * (a2 - bx2 + g1 * sv * math.sqrt(abs(v)) + z2)
+        z2 += hg0 * sv
+    return (x10, x11, x12), (x20, x21, x22), (z0, z1, z2)
+
+
+@jitable
 def _mm(A: tuple[float, ...], B: tuple[float, ...]) -> tuple[float, ...]:
     """A B for flat row-major 3x3 matrices."""
     a00, a01, a02, a10, a11, a12, a20, a21, a22 = A

@@ -1,5 +1,5 @@
-"""Batch mode (deltaftc.batch): B episodes stepped together give what B one-at-a-time
-`run_episode` calls give, bit for bit, and unsupported scenarios say why (issue 9).
+"""Batch mode (deltaftc.batch): B compiled episodes run together on threads give what B one-at-a-time
+`run_episode(..., engine="python")` calls give, bit for bit, and unsupported scenarios say why (issue 9).
 
 Episodes are short (0.25 s) to keep the file fast; the mixes exercise per-episode fault types,
 onsets, growth rates, channels, expression constants, noise seeds and perturbed plants.
@@ -96,7 +96,7 @@ def test_batch_equals_one_at_a_time_mixed_faults(mixed, ctype):
     batch = run_batch(scs[0], spec, seeds, scenarios=scs)
     assert len(batch) == len(scs)
     for s, seed, rb in zip(scs, seeds, batch, strict=True):
-        ra = run_episode(s, spec, seed=seed)
+        ra = run_episode(s, spec, seed=seed, engine="python")
         assert_same(ra, rb)
     if ctype == "ftc_hinf":  # the mix is not trivial: faults were detected and compensated
         assert any(r.t_detect is not None for r in batch)
@@ -110,7 +110,7 @@ def test_batch_same_scenario_different_seeds():
     batch = run_batch(sc, spec, seeds)
     for seed, rb in zip(seeds, batch, strict=True):
         assert rb.seed == seed
-        assert_same(run_episode(sc, spec, seed=seed), rb)
+        assert_same(run_episode(sc, spec, seed=seed, engine="python"), rb)
     assert not np.array_equal(batch[0]["q_meas"], batch[1]["q_meas"])  # the seeds do matter
 
 
@@ -126,7 +126,7 @@ def test_batch_with_perturbed_plants_and_a_diverging_episode():
     seeds = [7, 8, 9]
     batch = run_batch(sc_ok, spec, seeds, scenarios=scs, plants=[Plant("realistic", model=m) for m in models])
     for s, seed, m, rb in zip(scs, seeds, models, batch, strict=True):
-        assert_same(run_episode(s, spec, seed=seed, plant=Plant("realistic", model=m)), rb)
+        assert_same(run_episode(s, spec, seed=seed, plant=Plant("realistic", model=m), engine="python"), rb)
     assert batch[1].status == "diverged" and batch[0].status == "ok"
     assert len(batch[1].t) < len(batch[0].t)
 
@@ -150,12 +150,11 @@ def test_unsupported_features_raise_clear_errors():
     odd = dataclasses.replace(spec, type="mystery", name="mystery")
     with pytest.raises(BatchUnsupportedError, match="mystery.*supports hinf, ftc_hinf, smc, fl"):
         run_batch(sc, odd, [0])
-    longer = dataclasses.replace(sc, duration=2 * DURATION)
-    with pytest.raises(BatchUnsupportedError, match="'duration' differs across the batch"):
-        run_batch(sc, spec, [0, 1], scenarios=[sc, longer])
+    longer = dataclasses.replace(sc, duration=2 * DURATION)  # episodes are independent: any mix runs
     moved = dataclasses.replace(sc, traj_points=sc.traj_points + 0.001)
-    with pytest.raises(BatchUnsupportedError, match="trajectory differs"):
-        run_batch(sc, spec, [0, 1], scenarios=[sc, moved])
+    rs = run_batch(sc, spec, [0, 1, 2], scenarios=[sc, longer, moved], threads=2)
+    assert [r.n for r in rs] == [250, 500, 250]
+    assert_same(rs[2], run_episode(moved, spec, seed=2, engine="python"))
     assert issubclass(BatchUnsupportedError, ValueError)
     with pytest.raises(ValueError, match="scenarios has 1 entries for 2 seeds"):
         run_batch(sc, spec, [0, 1], scenarios=[sc])
