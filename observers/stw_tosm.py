@@ -82,8 +82,8 @@ class STWTOSM(Observer):
 @jitable
 def stw_tosm_substeps(n, h, g2, g1, g0, a0, a1, a2, B, x1, x2, z, y):  # noqa: N803
     """n explicit-Euler sub-steps of eq 51 with N = a - B x2_hat held (3-tuples or array rows in,
-    3-tuples (x1_hat, x2_hat, z_hat) out).  Channels unrolled on floats: ~20x faster than numpy
-    on 3-vectors in the Python engine, and the compiled engine (deltaftc.kernel) compiles it."""
+    3-tuples (x1_hat, x2_hat, z_hat) out).  Scalar floats: ~20x faster than numpy on 3-vectors
+    in the Python engine, and the compiled engine (deltaftc.kernel) compiles it."""
     b00, b01, b02, b10, b11, b12, b20, b21, b22 = B[0], B[1], B[2], B[3], B[4], B[5], B[6], B[7], B[8]
     x10, x11, x12 = x1[0], x1[1], x1[2]
     x20, x21, x22 = x2[0], x2[1], x2[2]
@@ -95,37 +95,22 @@ def stw_tosm_substeps(n, h, g2, g1, g0, a0, a1, a2, B, x1, x2, z, y):  # noqa: N
         bx0 = b00 * x20 + b01 * x21 + b02 * x22
         bx1 = b10 * x20 + b11 * x21 + b12 * x22
         bx2 = b20 * x20 + b21 * x21 + b22 * x22
-        e = y0 - x10
-        if e > 0.0:
-            v, sv = g2 * e**c, 1.0
-        elif e < 0.0:
-            v, sv = -g2 * (-e) ** c, -1.0
-        else:
-            v = sv = 0.0
-        x10 += h * (x20 + v)
-        x20 += h * (a0 - bx0 + g1 * sv * math.sqrt(abs(v)) + z0)
-        z0 += hg0 * sv
-        e = y1 - x11
-        if e > 0.0:
-            v, sv = g2 * e**c, 1.0
-        elif e < 0.0:
-            v, sv = -g2 * (-e) ** c, -1.0
-        else:
-            v = sv = 0.0
-        x11 += h * (x21 + v)
-        x21 += h * (a1 - bx1 + g1 * sv * math.sqrt(abs(v)) + z1)
-        z1 += hg0 * sv
-        e = y2 - x12
-        if e > 0.0:
-            v, sv = g2 * e**c, 1.0
-        elif e < 0.0:
-            v, sv = -g2 * (-e) ** c, -1.0
-        else:
-            v = sv = 0.0
-        x12 += h * (x22 + v)
-        x22 += h * (a2 - bx2 + g1 * sv * math.sqrt(abs(v)) + z2)
-        z2 += hg0 * sv
+        x10, x20, z0 = _channel(y0 - x10, x10, x20, z0, a0, bx0, g2, g1, h, hg0, c)
+        x11, x21, z1 = _channel(y1 - x11, x11, x21, z1, a1, bx1, g2, g1, h, hg0, c)
+        x12, x22, z2 = _channel(y2 - x12, x12, x22, z2, a2, bx2, g2, g1, h, hg0, c)
     return (x10, x11, x12), (x20, x21, x22), (z0, z1, z2)
+
+
+@jitable
+def _channel(e, x1, x2, z, a, bx, g2, g1, h, hg0, c):
+    """One Euler sub-step of eq 51 on one channel, e = y - x1_hat."""
+    if e > 0.0:
+        v, sv = g2 * e**c, 1.0
+    elif e < 0.0:
+        v, sv = -g2 * (-e) ** c, -1.0
+    else:
+        v = sv = 0.0
+    return x1 + h * (x2 + v), x2 + h * (a - bx + g1 * sv * math.sqrt(abs(v)) + z), z + hg0 * sv
 
 
 @jitable

@@ -14,11 +14,11 @@ import tomllib
 
 import numpy as np
 import pytest
+from helpers import assert_same_episode
 
 from deltaftc.episode import run_episode
 from deltaftc.expr import FUNC1, VARIABLES, compile_expr, to_program
 from deltaftc.kernel import EngineUnavailable, unsupported_reason
-from deltaftc.metrics import episode_metrics
 from deltaftc.scenario import DEFAULT_SCENARIO, SCENARIO_DIR, load_scenario, parse_scenario
 
 PAPER = tomllib.loads(DEFAULT_SCENARIO.read_text())
@@ -46,21 +46,7 @@ def both(sc, name: str, **kw):
 
 def assert_same(a, b) -> None:
     assert a.extra["engine"] == "python" and b.extra["engine"] == "compiled"
-    assert a.status == b.status and a.reason == b.reason
-    assert np.array_equal(a.t, b.t)
-    assert a.series.keys() == b.series.keys()
-    for k in a.series:
-        assert np.array_equal(a.series[k], b.series[k], equal_nan=True), k
-    assert np.array_equal(a.qpos, b.qpos, equal_nan=True)
-    assert a.t_detect == b.t_detect and a.alarms == b.alarms and a.events == b.events
-    assert a.isolated_channels == b.isolated_channels
-    assert a.max_constraint_violation == b.max_constraint_violation and a.max_tilt == b.max_tilt
-    ma, mb = episode_metrics(a), episode_metrics(b)
-    for k in ma:
-        if isinstance(ma[k], float) and np.isnan(ma[k]):
-            assert np.isnan(mb[k]), k
-        else:
-            assert ma[k] == mb[k], k
+    assert_same_episode(a, b)
 
 
 @pytest.fixture(scope="module")
