@@ -7,8 +7,8 @@ results (tests/test_kernel.py holds them equal):
 * ``compiled`` -- this module: the whole period (encoders, model terms, STW-TOSM observer,
   detector, actuator diagnosis, controller, saturation, actuator faults, disturbance, logging)
   and the MuJoCo steps themselves, called through their C entry points, in one jitted
-  function that runs a chunk of periods per call.  The per-period cost drops from ~5x to
-  ~1.2x a bare MuJoCo step (`deltaftc bench`).
+  function that runs a chunk of periods per call.  A period costs about what the bare MuJoCo
+  step costs from Python, against ~5x in the Python engine (`deltaftc bench`).
 
 The compiled engine does not re-implement the science: it compiles the same scalar functions the
 Python engine calls (`robot._terms_core`, `_xmat`, `_xw`, `_mv`, `observers.stw_tosm.stw_tosm_substeps`,
@@ -37,6 +37,7 @@ import ctypes
 import hashlib
 import math
 import os
+import sys
 import threading
 from functools import lru_cache
 from pathlib import Path
@@ -340,6 +341,9 @@ def _build():
         cache = True
     except OSError:  # read-only home: compile in every process
         cache = False
+    if not cache or not any(cache_dir.rglob("*.nbi")):
+        where = f"cached in {cache_dir}" if cache else "not cached: set DELTAFTC_CACHE_DIR to a writable folder"
+        print(f"deltaftc: compiling the episode loop (first use, ~10 s; {where})", file=sys.stderr, flush=True)
     jit = numba.njit(cache=cache, nogil=True, error_model="numpy")
     return jit(_chunk), jit(_bare)
 
