@@ -368,13 +368,14 @@ def bench_recording(env: dict[str, Any], reps: int = 3) -> dict[str, Any]:
     res: dict[str, Any] = {"import_rerun_cpu_s": ti.cpu}
     with tempfile.TemporaryDirectory(prefix="deltaftc-bench-") as tmp:
         for key, sc in (("paper_run", sc_all), ("single_controller", env["sc"])):
-            ratios, ep, wr = [], [], []
+            ratios, ratios_wall, ep, wr = [], [], [], []
             for i in range(reps):
                 with _timed() as te:
                     results = episodes(sc)
                 with _timed() as tr:
                     rec.write_recording(results, sc, Path(tmp) / f"{key}{i}.rrd", env["robot"])
                 ratios.append((te.cpu + tr.cpu) / te.cpu)
+                ratios_wall.append((te.wall + tr.wall) / te.wall)
                 ep.append(te.cpu)
                 wr.append(tr.cpu)
             e, w = _median(ep), _median(wr)
@@ -382,6 +383,7 @@ def bench_recording(env: dict[str, Any], reps: int = 3) -> dict[str, Any]:
                 "controllers": [c.name for c in sc.controllers],
                 "value": _median(ratios),
                 "ratios": ratios,
+                "wall_value": _median(ratios_wall),
                 "episodes_cpu_s": e,
                 "recording_cpu_s": w,
                 "first_write_value": (e + w + ti.cpu) / e,
@@ -644,7 +646,7 @@ def format_table(res: dict[str, Any]) -> str:
             x = rec[key]
             lines.append(
                 f"recording, {key} ({', '.join(x['controllers'])}): {x['recording_cpu_s']:.2f} s CPU per "
-                f"{x['episodes_cpu_s']:.2f} s of episodes -> {x['value']:.2f}x; with a first import rerun "
+                f"{x['episodes_cpu_s']:.2f} s of episodes -> {x['value']:.2f}x (wall {x['wall_value']:.2f}x); with a first import rerun "
                 f"({rec['import_rerun_cpu_s']:.2f} s): {x['first_write_value']:.2f}x"
             )
     for key in ("recording", "render", "campaign"):

@@ -978,7 +978,9 @@ def _mp_context():
     if "forkserver" in mp.get_all_start_methods():
         ctx = mp.get_context("forkserver")
         try:
-            ctx.set_forkserver_preload(["deltaftc.campaign", "deltaftc.episode", "deltaftc.metrics", "deltaftc.kernel"])
+            ctx.set_forkserver_preload(
+                ["deltaftc.campaign", "deltaftc.episode", "deltaftc.metrics", "deltaftc._forkserver"]
+            )
         except Exception:  # noqa: BLE001 - preloading only saves start-up time
             pass
         return ctx

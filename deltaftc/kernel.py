@@ -198,6 +198,18 @@ def kernel():  # a numba dispatcher
     return _KERNEL
 
 
+def warm() -> None:
+    """Compile or load the kernel by running ten periods of the paper episode (a worker pool's
+    forkserver calls this once, so that every forked worker inherits the loaded code)."""
+    import dataclasses
+
+    from .episode import run_episode
+    from .scenario import load_scenario
+
+    sc = dataclasses.replace(load_scenario(), duration=0.01)
+    run_episode(sc, sc.controllers[0], engine="compiled")
+
+
 def bare_steps(plant: Any, tau: np.ndarray, force: np.ndarray) -> None:
     """The bare plant in compiled code (the bench's physics-only baseline): per period write the
     motor commands ``tau[k]`` and slider forces ``force[k]``, then the MuJoCo sub-steps; nothing else."""

@@ -96,6 +96,11 @@ def run_all(
 
     n = len(ref.t)
     results: dict[str, EpisodeResult] = {}
+    if engine != "python":
+        from . import kernel
+
+        if kernel.available() is None:
+            kernel.kernel()  # says so, before the progress bar, when the loop still has to be compiled
     tty = sys.stderr.isatty()
     with tqdm(
         total=n * len(sc.controllers), unit="step", disable=quiet, file=sys.stderr, mininterval=0.1 if tty else 5.0

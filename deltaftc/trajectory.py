@@ -58,8 +58,9 @@ class Trajectory:
         q = np.empty((n, 3))
         qd = np.empty((n, 3))
         qdd = np.empty((n, 3))
+        clear = _clearly_inside(robot, p, cond_max)
         for k in range(n):
-            why = robot.workspace_violation(p[k], cond_max)
+            why = None if clear[k] else robot.workspace_violation(p[k], cond_max)
             if why is not None:
                 raise WorkspaceError(f"desired trajectory at t={t[k]:.3f} s: {why}")
             q[k] = robot.inverse_kinematics(p[k])
@@ -68,3 +69,15 @@ class Trajectory:
             Jd = robot.jacobian_dot(q[k], qd[k], p[k])
             qdd[k] = np.linalg.solve(J, pdd[k] - Jd @ qd[k])
         return Reference(np.asarray(t, float), p, pd, pdd, q, qd, qdd)
+
+
+def _clearly_inside(robot: DeltaRobot, p: np.ndarray, cond_max: float) -> np.ndarray:
+    """Samples the vectorised workspace test passes with a margin (1 % on the condition numbers,
+    1 um on the slider range): `robot.workspace_violation` cannot reject them, so the exact
+    per-sample check (and its message) is only run on the others."""
+    from .planning import _batch_workspace
+
+    ok, kin = _batch_workspace(robot, np.asarray(p, float), 0.99 * cond_max)
+    P = robot.params
+    q = np.where(ok[:, None], kin["q"], 0.0)
+    return ok & np.all((q >= P.q_min + 1e-6) & (q <= P.q_max - 1e-6), axis=1)

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import dataclasses
 import subprocess
-import time
 from collections import defaultdict
 from pathlib import Path
 
@@ -103,17 +102,12 @@ class Recorded:
     results: dict[str, EpisodeResult]
     path: Path
     rrd: Rrd
-    episode_cpu: float
-    record_cpu: float
 
 
 def _record(sc, robot, path: Path) -> Recorded:
-    c0 = time.process_time()
     results = {spec.name: run_episode(sc, spec, robot=robot) for spec in sc.controllers}
-    c1 = time.process_time()
     recording.write_recording(results, sc, path, robot)
-    c2 = time.process_time()
-    return Recorded(sc, results, path, Rrd(path), c1 - c0, c2 - c1)
+    return Recorded(sc, results, path, Rrd(path))
 
 
 @pytest.fixture(scope="module")
@@ -373,10 +367,29 @@ def test_scenario_summary_document(paper):
         assert f"| {ctrl} | ok |" in text
 
 
-def test_recording_cost_is_small_against_the_episodes(paper):
-    """The issue's target is (episode + recording) / episode <= 1.10 (measured by `deltaftc bench`
-    and reported); here a loose CPU bound that still catches per-step logging (~100 us a call)."""
-    assert paper.record_cpu < 0.5 * paper.episode_cpu, (paper.record_cpu, paper.episode_cpu)
+def test_recording_is_columnar_not_per_step(robot, tmp_path, monkeypatch):
+    """The cost target ((episode + recording) / episode) is measured by `deltaftc bench`; here the
+    structure behind it, without a clock: the number of rerun calls does not grow with the number
+    of steps (per-step `log` calls cost ~100 us each), and so neither does the recording's work."""
+    import rerun as rr
+
+    calls = {"n": 0}
+    for name in ("log", "send_columns"):
+        orig = getattr(rr.RecordingStream, name)
+
+        def counted(self, *a, _orig=orig, **kw):
+            calls["n"] += 1
+            return _orig(self, *a, **kw)
+
+        monkeypatch.setattr(rr.RecordingStream, name, counted)
+    counts = []
+    for duration in (0.5, 1.0):
+        sc = dataclasses.replace(load_scenario(None, robot), duration=duration).with_controllers(["ftc_hinf", "hinf"])
+        results = {spec.name: run_episode(sc, spec, robot=robot) for spec in sc.controllers}
+        calls["n"] = 0
+        recording.write_recording(results, sc, tmp_path / f"r{duration}.rrd", robot)
+        counts.append(calls["n"])
+    assert counts[0] == counts[1] and 50 < counts[0] < 1000, counts  # twice the steps, the same calls
 
 
 # ---------------------------------------------------------------------------------------------
