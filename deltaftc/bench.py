@@ -452,7 +452,7 @@ def bench_batch(
     batch: int | None = None,
     sizes: tuple[int, ...] = WORKLOAD_SIZES,
 ) -> dict[str, Any]:
-    """Batch mode against one-at-a-time episodes (B = `batch`, default 16 quick / 64 full), and
+    """Batch mode against one-at-a-time episodes (B = `batch`, default 64), and
     the batch's time per episode for campaign-like workloads of `sizes` episodes."""
     from .batch import run_batch
     from .episode import run_episode

@@ -240,7 +240,7 @@ def run_episode(
     if engine != "python":
         from . import kernel
 
-        why = kernel.unsupported_reason(scenario, spec)
+        why = kernel.unsupported_reason(scenario, spec, plant)
         if why is None:
             loop = kernel.run_loop(
                 plant, scenario, robot, controller, observer, detector, diag, t, reference, seed, S, qpos, progress

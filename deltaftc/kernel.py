@@ -27,7 +27,9 @@ MuJoCo is called from the kernel through its C functions ``mj_step1`` / ``mj_ste
 addresses of the plant's ``MjModel`` / ``MjData`` (the same library the Python bindings wrap).
 The plant's Python health check (loop closure, tilt, MuJoCo warnings) runs between chunks, at
 the same steps as in the Python engine.  The kernel releases the GIL, so threads can run several
-episodes at once (`deltaftc.batch`).  Compiled code is cached on disk (numba ``cache=True``) in
+episodes at once (`deltaftc.batch`).  MuJoCo *warnings* end an episode as in the Python engine; a
+MuJoCo *error* (mju_error: a corrupt model, an exhausted arena) raised inside the kernel cannot
+unwind through compiled code and aborts the process -- run such a model with ``engine="python"``.  Compiled code is cached on disk (numba ``cache=True``) in
 a directory keyed by the source of every compiled function, so an edit recompiles.
 """
 
@@ -86,11 +88,13 @@ def available() -> str | None:
     return None
 
 
-def unsupported_reason(sc: Any, spec: Any) -> str | None:
-    """Why the compiled engine cannot run this scenario/controller, or None."""
+def unsupported_reason(sc: Any, spec: Any, plant: Any = None) -> str | None:
+    """Why the compiled engine cannot run this scenario/controller (on this plant), or None."""
     why = available()
     if why:
         return why
+    if plant is not None and plant.model.nu != 3:
+        return f"the compiled engine drives three motors; this plant's model has {plant.model.nu} actuators"
     where = f"scenario {sc.name!r} ({sc.source})"
     if sc.camera.enabled:
         return f"{where}: the compiled engine does not model the camera ([sensors.camera] enabled)"
@@ -232,8 +236,6 @@ def run_loop(
 
     n = len(t)
     m, d = plant.model, plant.data
-    if m.nu != 3:
-        return None
     fn1, fn2 = _mujoco_steps()
     sc = scenario
     std = sc.encoder_noise_std
