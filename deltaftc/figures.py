@@ -26,6 +26,8 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
+from .sensor_story import has_sensor_story
+
 DPI = 100
 FIGSIZE_IN = (10.0, 7.0)
 FIGSIZE_PX = (int(FIGSIZE_IN[0] * DPI), int(FIGSIZE_IN[1] * DPI))  # (width, height) of every PNG
@@ -833,14 +835,13 @@ def make_context(results: dict[str, Any], doc: dict[str, Any], sc: Any, robot: A
     )
 
 
-def _has_sensor_story(sc: Any) -> bool:
-    """Sensor faults or a redundant camera: otherwise fig14 has nothing to show."""
-    cam = bool(getattr(getattr(sc, "camera", None), "enabled", False))
-    return cam or bool(getattr(sc, "sensor_faults", ()))
+def _any_sensor_story(results: dict[str, Any]) -> bool:
+    """Sensor faults, sensor decisions or a redundant camera's samples: otherwise fig14 has nothing to show."""
+    return any(has_sensor_story(r) for r in results.values())
 
 
-# figures drawn only where the scenario has something for them (unless asked for with ``only``)
-_ONLY_WHEN: dict[str, Callable[[Any], bool]] = {"fig14_sensor_faults": _has_sensor_story}
+# figures drawn only where the episodes have something for them (unless asked for with ``only``)
+_ONLY_WHEN: dict[str, Callable[[dict[str, Any]], bool]] = {"fig14_sensor_faults": _any_sensor_story}
 
 
 def write_all(
@@ -871,7 +872,7 @@ def write_all(
     for stem in stems:
         if only is not None and stem not in only:
             continue
-        if only is None and stem in _ONLY_WHEN and not _ONLY_WHEN[stem](sc):
+        if only is None and stem in _ONLY_WHEN and not _ONLY_WHEN[stem](results):
             continue
         fig = _DRAW[stem](ctx)
         paths.append(_save(fig, fig_dir / f"{stem}.png"))

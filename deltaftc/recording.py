@@ -53,6 +53,7 @@ import numpy as np
 
 from .episode import EpisodeResult
 from .errors import ConfigError
+from .sensor_story import has_sensor_story, sensor_state_changes
 
 TIMELINE = "sim_time"
 APPLICATION_ID = "deltaftc"
@@ -295,48 +296,6 @@ def state_changes(r: EpisodeResult, ftc: bool) -> list[tuple[float, str]]:
     if r.status != "ok":
         out.append((float(r.t[-1]) if len(r.t) else t0, "diverged"))
     out.sort(key=lambda x: x[0])
-    return out
-
-
-def has_sensor_story(r: EpisodeResult) -> bool:
-    """Sensor faults declared or diagnosed, or a platform-position sensor delivering samples."""
-    return (
-        any(f.get("class") == "sensor" for f in r.faults)
-        or any(e.get("class") == "sensor" for e in r.events)
-        or ("kin_residual" in r.series and bool(np.isfinite(r["kin_residual"]).any()))
-    )
-
-
-def sensor_state_changes(r: EpisodeResult) -> list[tuple[float, str]]:
-    """(time, state) transitions of the sensors: ok -> sensor fault (undetected) at a declared onset
-    -> "enc i reconstructed" / "camera dropped" as the diagnosis isolates them."""
-    t0 = float(r.t[0]) if len(r.t) else 0.0
-    out = [(t0, "sensors ok")]
-    onsets = sorted(float(f["onset"]) for f in r.faults if f.get("class") == "sensor")
-    diag = sorted((float(e["t"]), e) for e in r.events if e.get("class") == "sensor")
-    changes = sorted([(t, 0, None) for t in onsets] + [(t, 1, e) for t, e in diag], key=lambda x: (x[0], x[1]))
-    pending, enc, cam = 0, [], False
-    for t, kind, e in changes:
-        if kind == 0:
-            pending += 1
-        else:
-            pending = max(0, pending - 1)
-            if e.get("component") == "encoder":
-                enc.append(int(e.get("channel")))
-            else:
-                cam = True
-        parts = []
-        if enc:
-            parts.append("enc " + ",".join(str(c) for c in sorted(set(enc))) + " reconstructed")
-        if cam:
-            parts.append("camera dropped")
-        if pending:
-            parts.insert(0, "sensor fault (undetected)")
-        state = "; ".join(parts) or "sensors ok"
-        if out and abs(out[-1][0] - t) < 1e-12:
-            out[-1] = (t, state)
-        else:
-            out.append((t, state))
     return out
 
 

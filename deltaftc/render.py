@@ -67,7 +67,7 @@ import numpy as np  # noqa: E402
 
 from .episode import EpisodeResult  # noqa: E402
 from .errors import ConfigError, DeltaFTCError, GLUnavailableError  # noqa: E402
-from .metrics import event_matches_fault  # noqa: E402
+from .sensor_story import SensorStory, sensor_channels  # noqa: E402
 
 # -- look ---------------------------------------------------------------------------------------
 COLOR_PATH = (0.95, 0.95, 0.95, 1.0)  # desired path p_d
@@ -482,7 +482,7 @@ def geoms_needed(r: EpisodeResult, sc: Any = None, simplified: tuple[np.ndarray,
     path, trail = simplified or (simplify_polyline(r["p_d"], PATH_TOLERANCE), simplify_polyline(r["p"], PATH_TOLERANCE))
     shapes, _ = _obstacle_shapes(sc)
     obst = sum(2 * len(x[1]) if x[0] == "polygon" else 1 for x in shapes)
-    return len(path) + len(trail) + obst + 12 * len(_sensor_channels(r)) + 8
+    return len(path) + len(trail) + obst + 12 * len(sensor_channels(r)) + 8
 
 
 class Stage:
@@ -635,136 +635,38 @@ class Stage:
         self.renderer.close()
 
 
-def _sensor_channels(r: EpisodeResult) -> set[int]:
-    """Encoder channels (1-based) with a declared sensor fault or an encoder diagnosis event."""
-    out = {c for f in r.faults if f.get("component") == "encoder" for c in f.get("channels", [])}
-    out |= {e["channel"] for e in r.events if e.get("component") == "encoder" and e.get("channel")}
-    return {int(c) for c in out if 1 <= int(c) <= 3}
-
-
-@dataclasses.dataclass
-class _SensorItem:
-    """One line of the sensor-fault story: a declared sensor fault (ground truth) with the
-    diagnosis decision that caught it, or a sensor decision that matches no fault."""
-
-    component: str  # "encoder" or "camera"
-    channel: int | None  # encoder channel, or camera axis (1 = x); None: the camera as a whole
-    kind: str  # fault type ("bias", ...) or "false alarm"
-    onset: float | None  # None for a decision without a fault
-    t_detect: float | None  # the decision that caught it
-    t_channel: float | None  # the first decision on this encoder channel (it stays diagnosed after)
-    accommodated: bool  # the loop used a reading other than the raw one after the decision
-
-
-class _SensorStory:
-    """The sensor-fault side of an episode, from r.faults (ground truth), r.events (the
-    decisions) and the series q (true), q_meas (raw reading) and q_used (what the loop used).
-    A camera decision (the camera dropped) is the line of the camera fault it caught, or a
-    false alarm of its own; encoders diagnosed after it are dead-reckoned."""
-
-    def __init__(self, r: EpisodeResult):
-        self.r = r
-        ev = [e for e in r.events if e.get("class") == "sensor"]
-        cam_ev = [e for e in ev if e.get("component") == "camera"]
-        self.t_camera_drop = min((e["t"] for e in cam_ev), default=None)
-        q, qm, qu = (r.series.get(x) for x in ("q", "q_meas", "q_used"))
-        self._q = (q, qm, qu) if q is not None and qm is not None and qu is not None else None
-
-        def first_on(comp: str, ch: int | None) -> float | None:
-            return min(
-                (e["t"] for e in ev if e["component"] == comp and (comp == "camera" or e["channel"] == ch)),
-                default=None,
-            )
-
-        items: list[_SensorItem] = []
-        matched: set[int] = set()
-        for f in r.faults:
-            if f.get("class") != "sensor":
-                continue
-            comp, ch, t0 = f["component"], int(f["channels"][0]), float(f["onset"])
-            hits = [i for i, e in enumerate(ev) if event_matches_fault(e, f)]
-            matched |= set(hits)
-            t_det = ev[hits[0]]["t"] if hits else None
-            items.append(_SensorItem(comp, ch, str(f.get("type") or "fault"), t0, t_det, first_on(comp, ch), False))
-        seen: set[tuple[str, int | None]] = {
-            (x.component, x.channel if x.component == "encoder" else None) for x in items
-        }
-        for i, e in enumerate(ev):  # decisions that match no declared fault: false alarms
-            key = (e["component"], e["channel"] if e["component"] == "encoder" else None)
-            if i in matched or key in seen:
-                continue
-            seen.add(key)
-            items.append(_SensorItem(e["component"], key[1], "false alarm", None, e["t"], e["t"], False))
-        for it in items:
-            it.accommodated = it.component == "encoder" and self._accommodated(it)
-        self.items = sorted(items, key=lambda x: (x.component != "encoder", x.channel or 0, x.onset or 0.0))
-
-    def _accommodated(self, it: _SensorItem) -> bool:
-        t = it.t_channel if it.t_channel is not None else it.t_detect
-        if t is None or self._q is None or not it.channel:
-            return False
-        _, qm, qu = self._q
-        k, c = int(round(t / self.r.dt)), it.channel - 1
-        a, b = qm[k:, c], qu[k:, c]
-        return bool(np.any(np.isnan(a) & np.isfinite(b)) or np.any(np.abs(a - b) > 1e-12))
-
-    def __bool__(self) -> bool:
-        return bool(self.items)
-
-    @staticmethod
-    def state(it: _SensorItem, t: float) -> str:
-        """'ok' (before the onset), 'active' (not diagnosed yet) or 'diagnosed' at time t."""
-        eps = 1e-9
-        if it.onset is not None and t < it.onset - eps:
-            return "ok"
-        if it.t_detect is not None and t >= it.t_detect - eps:
-            return "diagnosed"
-        if it.t_channel is not None and t >= it.t_channel - eps:
-            return "diagnosed"  # this encoder was diagnosed (and reconstructed) before this fault
-        return "active" if it.onset is not None else "ok"
-
-    def channel_states(self, t: float) -> dict[int, str]:
-        """Encoder channel -> 'active' / 'diagnosed' for the scene's wire boxes ('active' wins)."""
-        out: dict[int, str] = {}
-        for it in self.items:
-            if it.component != "encoder" or not it.channel or not 1 <= it.channel <= 3:
-                continue
-            s = self.state(it, t)
-            if s == "active" or (s == "diagnosed" and out.get(it.channel) != "active"):
-                out[it.channel] = s
-        return out
-
-    def lines(self, k: int, t: float) -> list[tuple[str, tuple[int, int, int], bool]]:
-        out = []
-        dropped = self.t_camera_drop is not None and t >= self.t_camera_drop - 1e-9
-        for it in self.items:
-            s = self.state(it, t)
-            if it.component == "encoder":
-                name = f"encoder {it.channel}"
+def _story_lines(story: SensorStory, k: int, t: float) -> list[tuple[str, tuple[int, int, int], bool]]:
+    """The overlay's sensor lines at step k (time t): one per story item, plus raw/used vs true."""
+    out = []
+    dropped = story.t_camera_drop is not None and t >= story.t_camera_drop - 1e-9
+    for it in story.items:
+        s = story.state(it, t)
+        if it.component == "encoder":
+            name = f"encoder {it.channel}"
+        else:
+            name = "camera" + (f" {'xyz'[it.channel - 1]}" if it.channel and 1 <= it.channel <= 3 else "")
+        if s == "ok":
+            out.append((f"{name}: ok", (150, 215, 150), False))
+            continue
+        if s == "active":
+            out.append((f"{name}: {it.kind} since {it.onset:.3f} s, undiagnosed", _rgb(COLOR_SENSOR), True))
+        else:
+            t_d = it.t_detect if it.t_detect is not None else it.t_channel
+            what = "FALSE ALARM" if it.onset is None else "DETECTED"
+            if it.component == "camera":
+                how = "dropped"
+            elif not it.accommodated:
+                how = "raw reading kept"
+            elif dropped:
+                how = "dead-reckoned"  # reconstructed from the observer velocity: no camera left
             else:
-                name = "camera" + (f" {'xyz'[it.channel - 1]}" if it.channel and 1 <= it.channel <= 3 else "")
-            if s == "ok":
-                out.append((f"{name}: ok", (150, 215, 150), False))
-                continue
-            if s == "active":
-                out.append((f"{name}: {it.kind} since {it.onset:.3f} s, undiagnosed", _rgb(COLOR_SENSOR), True))
-            else:
-                t_d = it.t_detect if it.t_detect is not None else it.t_channel
-                what = "FALSE ALARM" if it.onset is None else "DETECTED"
-                if it.component == "camera":
-                    how = "dropped"
-                elif not it.accommodated:
-                    how = "raw reading kept"
-                elif dropped:
-                    how = "dead-reckoned"  # reconstructed from the observer velocity: no camera left
-                else:
-                    how = "reconstructed"  # from the camera through the kinematics
-                out.append((f"{name}: {what} {t_d:.3f} s, {how}", _rgb(COLOR_SENSOR_DIAGNOSED), True))
-            if it.component == "encoder" and self._q is not None:
-                q, qm, qu = (float(x[k, it.channel - 1]) for x in self._q)
-                raw = "no sample" if math.isnan(qm) else f"{_mm(qm - q)} mm"
-                out.append((f"  vs true: raw {raw}, used {_mm(qu - q)} mm", (225, 225, 225), False))
-        return out
+                how = "reconstructed"  # from the camera through the kinematics
+            out.append((f"{name}: {what} {t_d:.3f} s, {how}", _rgb(COLOR_SENSOR_DIAGNOSED), True))
+        if it.component == "encoder" and story.series is not None:
+            q, qm, qu = (float(x[k, it.channel - 1]) for x in story.series)
+            raw = "no sample" if math.isnan(qm) else f"{_mm(qm - q)} mm"
+            out.append((f"  vs true: raw {raw}, used {_mm(qu - q)} mm", (225, 225, 225), False))
+    return out
 
 
 def _mm(x: float) -> str:
@@ -796,8 +698,8 @@ class EpisodeView:
         shapes, self.z0 = _obstacle_shapes(sc)
         self.shapes = shapes if self.z0 is not None else []
         self.own_stage = stage is None
-        self.sensors = _SensorStory(r)
-        enc = _sensor_channels(r)
+        self.sensors = SensorStory(r)
+        enc = sensor_channels(r)
         if stage is None:
             need = geoms_needed(r, sc, (self.path_idx, self.trail_idx))
             stage = Stage(r.plant, s, r["p_d"], max_geom=need, keep_visible=sorted(enc))
@@ -1034,6 +936,10 @@ class EpisodeView:
         dark = (st.plate[v0:v1, u0:u1] * shade[..., None]).astype(np.uint8)
         np.copyto(f[v0:v1, u0:u1], dark, where=mask3[v0:v1, u0:u1])
 
+    def sensor_lines(self, k: int, t: float) -> list[tuple[str, tuple[int, int, int], bool]]:
+        """The overlay's sensor lines (text, colour, bold) at step k, time t."""
+        return _story_lines(self.sensors, k, t)
+
     def status_line(self, t: float, state: str, compact: bool = False) -> tuple[str, tuple[int, int, int]]:
         """The actuator-fault status; compact: the shorter form of the diagnosis box
         ("actuator: ..." beside the sensor lines)."""
@@ -1080,7 +986,10 @@ class EpisodeView:
         else:  # the diagnosis (actuator and sensor lines) in a smaller box, top right
             lines.append(err)
             self.text.draw(frame, lines, m, m)
-            diag = [(*self.status_line(t, state, compact=True), status[2]), *self.sensors.lines(k, float(r.t[k]))]
+            diag = [
+                (*self.status_line(t, state, compact=True), status[2]),
+                *_story_lines(self.sensors, k, float(r.t[k])),
+            ]
             w0, h0 = self.text._layer(tuple(lines))[:2]
             w1 = self.diag_text._layer(tuple(diag))[0]
             if w0 + w1 + 3 * m <= s.width:
@@ -1357,7 +1266,7 @@ def render_results(
             if r.plant not in stages:  # one GL context per plant model, shared by its episodes
                 same = [x for x in results.values() if x.plant == r.plant]
                 need = sum(geoms_needed(x, sc) for x in same)
-                chans = sorted(set().union(*(_sensor_channels(x) for x in same)))
+                chans = sorted(set().union(*(sensor_channels(x) for x in same)))
                 stages[r.plant] = Stage(r.plant, s, r["p_d"], max_geom=need, keep_visible=chans)
             views[name] = EpisodeView(r, sc, s, stage=stages[r.plant])
         for name in results:

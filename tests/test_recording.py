@@ -18,7 +18,7 @@ import pyarrow as pa
 import pytest
 from rerun.chunk import RrdReader
 
-from deltaftc import recording
+from deltaftc import recording, sensor_story
 from deltaftc.cli import main as cli_main
 from deltaftc.episode import SERIES, EpisodeResult, run_episode
 from deltaftc.plant import load_model
@@ -473,7 +473,7 @@ def test_sensor_state_changes_unit():
         events=[{"t": 1.2, "class": "sensor", "component": "camera", "channel": None, "type": "no samples"}],
         faults=[{"class": "sensor", "component": "camera", "channels": [None], "onset": 1.0, "label": "", "type": "x"}],
     )
-    assert recording.sensor_state_changes(r) == [
+    assert sensor_story.sensor_state_changes(r) == [
         (0.0, "sensors ok"),
         (1.0, "sensor fault (undetected)"),
         (1.2, "camera dropped"),

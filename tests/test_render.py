@@ -22,6 +22,7 @@ from deltaftc import render
 from deltaftc.episode import EpisodeResult, run_episode
 from deltaftc.errors import ConfigError, GLUnavailableError
 from deltaftc.scenario import load_scenario
+from deltaftc.sensor_story import sensor_channels
 
 W, H, FPS, DURATION = 320, 240, 15, 2.0
 SETTINGS = render.RenderSettings(width=W, height=H, fps=FPS)
@@ -446,9 +447,7 @@ def sf_episode(gl, sf_scenario) -> EpisodeResult:
 
 @pytest.fixture(scope="module")
 def sf_stage(sf_episode):
-    st = render.Stage(
-        sf_episode.plant, SETTINGS, sf_episode["p_d"], keep_visible=sorted(render._sensor_channels(sf_episode))
-    )
+    st = render.Stage(sf_episode.plant, SETTINGS, sf_episode["p_d"], keep_visible=sorted(sensor_channels(sf_episode)))
     yield st
     st.close()
 
@@ -513,7 +512,7 @@ def test_sensor_fault_overlay_lines(sf_episode, sf_stage):
     def text(t: float) -> list[str]:
         k = int(round(t / r.dt))
         st, _ = v.status_line(t, v.fault_state(t), compact=True)
-        return [st, *(x[0] for x in v.sensors.lines(k, t))]
+        return [st, *(x[0] for x in v.sensor_lines(k, t))]
 
     before, active, after = text(1.9), text(2.008), text(2.2)
     for lines in (before, active, after):  # the actuator line: no fault, never "active" or "detected"
