@@ -279,6 +279,7 @@ def run_loop(
     alarms = np.zeros((3 * n + 3, 2))
     stack = np.zeros(max(8, len(ops) + 1))
     env = np.zeros(len(_expr.VARIABLES))
+    work = np.zeros(12)
     ref_q, ref_qd, ref_qdd, ref_p = (np.ascontiguousarray(x, float) for x in (reference.q, reference.qd,
                                                                             reference.qdd, reference.p))  # fmt: skip
     run = kernel()
@@ -291,7 +292,7 @@ def run_loop(
         code, kk = run(
             k, k1, fn1, fn2, m._address, d._address, d.qpos, d.qvel, d.xpos, d.ctrl, d.qfrc_applied, d.sensordata,
             d.site_xpos, warn, ip, fp, K, nflat, loop_a, loop_b, plant._q0_platform, t, noise, ref_q, ref_qd, ref_qdd,
-            ref_p, fa, ops, args, consts, prog, st, out, qpos, alarms, stack, env,
+            ref_p, fa, ops, args, consts, prog, st, out, qpos, alarms, stack, env, work,
         )  # fmt: skip
         if code == NEEDS_PYTHON:
             return None
@@ -438,7 +439,7 @@ def _eval_program(ops, args, consts, start, end, env, stack):
 def _chunk(  # the whole period, flat on purpose
     k0, k1, fn1, fn2, m_ptr, d_ptr, qpos, qvel, xpos, ctrl, qfrc, sens, site_xpos, warn,
     ip, fp, K, nflat, loop_a, loop_b, q0p, t, noise, rq, rqd, rqdd, rp,
-    fa, ops, args, consts, prog, st, out, qlog, alarms, stack, env,
+    fa, ops, args, consts, prog, st, out, qlog, alarms, stack, env, work,
 ):  # fmt: skip
     """Periods k0..k1 (inclusive) of the episode loop; returns (code, k).  Mirrors episode.run_episode."""
     sq0, sq1, sq2, sd0, sd1, sd2 = ip[0], ip[1], ip[2], ip[3], ip[4], ip[5]
@@ -550,7 +551,8 @@ def _chunk(  # the whole period, flat on purpose
         else:
             tau = fl_law(kd, kp, (y0, y1, y2), x2, r_q, r_qd, r_qdd, J, nflat, L, M, G)
         # saturation (ndarray.clip)
-        ts = [tau[0], tau[1], tau[2]]
+        ts, dl, ds, o = work[0:3], work[3:6], work[6:9], work[9:12]  # scratch rows: no allocation per period
+        ts[0], ts[1], ts[2] = tau[0], tau[1], tau[2]
         for i in range(3):
             if ts[i] < -sat:
                 ts[i] = -sat
@@ -559,12 +561,12 @@ def _chunk(  # the whole period, flat on purpose
         # actuator faults and disturbance on the true state (FaultSet.evaluate)
         env[0], env[1], env[2], env[3], env[4], env[5], env[6] = tk, qt0, qt1, qt2, vt0, vt1, vt2
         env[7], env[8], env[9] = ts[0], ts[1], ts[2]
-        dl = [0.0, 0.0, 0.0]
+        dl[0] = dl[1] = dl[2] = 0.0
         for j in range(nfaults):
             b = profile(tk, fa[j, 1], fa[j, 2])
             if b == 0.0:
                 continue
-            o = [0.0, 0.0, 0.0]
+            o[0] = o[1] = o[2] = 0.0
             ftype, c = int(fa[j, 0]), int(fa[j, 3])
             if ftype == 0:
                 for i in range(3):
@@ -577,7 +579,7 @@ def _chunk(  # the whole period, flat on purpose
                 o[c] = fa[j, 4] - ts[c]
             for i in range(3):
                 dl[i] += b * o[i]
-        ds = [0.0, 0.0, 0.0]
+        ds[0] = ds[1] = ds[2] = 0.0
         if dist_on:
             for i in range(3):
                 ds[i] = _eval_program(ops, args, consts, prog[3 * nfaults + i, 0], prog[3 * nfaults + i, 1], env, stack)
