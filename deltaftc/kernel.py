@@ -11,26 +11,29 @@ results (tests/test_kernel.py holds them equal):
   step costs from Python, against ~5x in the Python engine (`deltaftc bench`).
 
 The compiled engine does not re-implement the science: it compiles the same scalar functions the
-Python engine calls (`robot._terms_core`, `_xmat`, `_xw`, `_mv`, `observers.stw_tosm.stw_tosm_substeps`,
-`controllers.hinf.hinf_law`, `smc_law`, `fl_law`, `ftc_hinf.switch_in_at`, `faults.profile`; all
-marked `@jitable`).  What is written here is the glue -- the order of the loop, the detector's
-filter/threshold/hold logic (`Detector.update`), the actuator decision of `Diagnoser.actuator` without
-a camera, the fault dispatch of `FaultSet.evaluate` and a stack machine for the expressions
-(`expr.to_program`) -- and it mirrors those functions line by line: change both together.
+Python engine calls (`robot._terms_core`, `_xmat`, `_xw`, `_mv`, `stw_tosm_substeps`, `hinf_law`,
+`smc_law`, `fl_law`, `switch_in_at`, `faults.profile`, `plant.loop_violation`, `plant.tilt_angle`,
+`episode.health_code`; all marked `@jitable`).  What is written here is the glue -- the order of
+the loop, the detector's filter/threshold/hold logic (`Detector.update`), the actuator decision of
+`Diagnoser.actuator` without a camera, the fault dispatch of `FaultSet.evaluate` and a stack
+machine for the expressions (`expr.to_program`) -- and it mirrors those functions line by line:
+change both together.
 
 Supported (else `unsupported_reason` names why and the Python engine runs): no camera, no sensor
-faults, the ``stw_tosm`` observer, the controllers ``hinf`` / ``ftc_hinf`` / ``smc`` / ``fl``.
-Anything the Python engine would treat as a sensor event (a missing or frozen encoder sample)
-stops the kernel, and the episode is run again by the Python engine from the start.
+faults, the ``stw_tosm`` observer, the controllers ``hinf`` / ``ftc_hinf`` / ``smc`` / ``fl``, a
+plant with three motors.  Anything the Python engine would treat as a sensor event (a missing or
+frozen encoder sample) stops the kernel, and the episode is run again by the Python engine from
+the start.
 
 MuJoCo is called from the kernel through its C functions ``mj_step1`` / ``mj_step2`` on the
-addresses of the plant's ``MjModel`` / ``MjData`` (the same library the Python bindings wrap).
-The plant's Python health check (loop closure, tilt, MuJoCo warnings) runs between chunks, at
-the same steps as in the Python engine.  The kernel releases the GIL, so threads can run several
-episodes at once (`deltaftc.batch`).  MuJoCo *warnings* end an episode as in the Python engine; a
-MuJoCo *error* (mju_error: a corrupt model, an exhausted arena) raised inside the kernel cannot
-unwind through compiled code and aborts the process -- run such a model with ``engine="python"``.  Compiled code is cached on disk (numba ``cache=True``) in
-a directory keyed by the source of every compiled function, so an edit recompiles.
+addresses of the plant's ``MjModel`` / ``MjData`` (the same library the Python bindings wrap);
+the plant's health check (loop closure, tilt, MuJoCo warnings) runs in the kernel at the same
+steps as in the Python engine.  The kernel releases the GIL, so threads can run several episodes
+at once (`deltaftc.batch`).  MuJoCo *warnings* end an episode as in the Python engine; a MuJoCo
+*error* (mju_error: a corrupt model, an exhausted arena) raised inside the kernel cannot unwind
+through compiled code and aborts the process -- run such a model with ``engine="python"``.
+Compiled code is cached on disk (numba ``cache=True``) in a directory keyed by the source of
+every compiled module, so an edit recompiles.
 """
 
 from __future__ import annotations
@@ -176,20 +179,24 @@ _call_mj = None  # the numba intrinsic calling a MuJoCo step function (made by _
 _BUILD_LOCK = threading.Lock()
 
 
-def _source_key() -> str:
-    """Hash of the source of every module whose functions the kernel compiles."""
+def source_modules() -> list[Any]:
+    """Every module whose functions the kernel compiles (their source keys the on-disk cache)."""
     import deltaftc.controllers.fl as m_fl
     import deltaftc.controllers.ftc_hinf as m_ftc
     import deltaftc.controllers.hinf as m_hinf
     import deltaftc.controllers.smc as m_smc
     import deltaftc.observers.stw_tosm as m_obs
 
-    from . import faults, robot
+    from . import _jit, episode, faults, plant, robot
 
+    return [robot, faults, plant, episode, _jit, _expr, m_hinf, m_ftc, m_smc, m_fl, m_obs, sys.modules[__name__]]
+
+
+def _source_key() -> str:
+    """Hash of the source of `source_modules`: an edit to any of them recompiles."""
     h = hashlib.sha256()
-    for m in (robot, faults, _expr, m_hinf, m_ftc, m_smc, m_fl, m_obs):
+    for m in source_modules():
         h.update(Path(m.__file__).read_bytes())
-    h.update(Path(__file__).read_bytes())
     return h.hexdigest()[:16]
 
 

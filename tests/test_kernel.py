@@ -166,3 +166,18 @@ def test_unsupported_scenarios_run_in_python_or_refuse():
     paper = load_scenario()
     assert unsupported_reason(paper, paper.controllers[0]) is None
     assert "mystery" in unsupported_reason(paper, dataclasses.replace(spec, type="mystery", name="mystery"))
+
+
+def test_cache_key_covers_every_compiled_module():
+    # a jitable function from a module outside the key would be served stale from the disk cache
+    import inspect
+
+    from deltaftc import kernel
+
+    used = {
+        inspect.getmodule(v).__name__
+        for v in vars(kernel).values()
+        if inspect.isfunction(v) and v.__module__.startswith("deltaftc") and v.__module__ != "deltaftc.kernel"
+    }
+    keyed = {m.__name__ for m in kernel.source_modules()}
+    assert used and used <= keyed, used - keyed
