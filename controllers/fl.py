@@ -28,16 +28,21 @@ class FL(Controller):
     name = "fl"
     Params = FLParams
 
-    def control(self, t: float, est: Estimate, ref: RefSample, terms: ModelTerms) -> np.ndarray:
+    def gains(self) -> tuple[float, float]:
+        """(K_d, K_p) = (2 omega, omega^2): critically damped."""
         w = self.params.omega
+        return 2.0 * w, w * w
+
+    def control(self, t: float, est: Estimate, ref: RefSample, terms: ModelTerms) -> np.ndarray:
+        kd, kp = self.gains()
         if not isinstance(terms, ModelTerms):
             e = est.q - ref.q
             de = est.qd - ref.qd
-            v = ref.qdd - 2.0 * w * de - w * w * e
+            v = ref.qdd - kd * de - kp * e
             return terms.M @ v + terms.C(est.qd) @ est.qd + terms.G
         f = terms
         return np.array(
-            fl_law(2.0 * w, w * w, est.q.tolist(), est.qd.tolist(), ref.q.tolist(), ref.qd.tolist(), ref.qdd.tolist(),
+            fl_law(kd, kp, est.q.tolist(), est.qd.tolist(), ref.q.tolist(), ref.qd.tolist(), ref.qdd.tolist(),
                    f.f_J, f.f_n, f.f_L, f.f_M, f.f_G)
         )  # fmt: skip
 

@@ -37,9 +37,13 @@ class SMC(Controller):
     name = "smc"
     Params = SMCParams
 
+    def gains(self) -> tuple[float, float, float, float]:
+        """(lambda, k, eta, phi) of the law: lambda = k = omega (the tuning protocol)."""
+        p = self.params
+        return float(p.omega), float(p.omega), float(p.eta), float(p.phi)
+
     def control(self, t: float, est: Estimate, ref: RefSample, terms: ModelTerms) -> np.ndarray:
-        w, eta, phi = self.params.omega, self.params.eta, self.params.phi
-        lam = k = w
+        lam, k, eta, phi = self.gains()
         if not isinstance(terms, ModelTerms):
             e = est.q - ref.q
             de = est.qd - ref.qd

@@ -15,9 +15,12 @@ decided by `deltaftc.diagnosis`.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from ._jit import jitable
 
 
 @dataclass(frozen=True)
@@ -38,25 +41,43 @@ class Detector:
     alarm_on: np.ndarray = field(default_factory=lambda: np.zeros(3, bool))
     alarms: list[tuple[float, int]] = field(default_factory=list)  # (time, 1-based channel) rising edges
 
+    @property
+    def gain(self) -> float:
+        """Per-step gain of the first-order residual filter (1: no filter)."""
+        return self.dt / (self.params.filter_time + self.dt) if self.params.filter_time > 0 else 1.0
+
     def update(self, t: float, force_estimate: np.ndarray) -> np.ndarray:
         """Feed M z_hat (N) at time t; returns the filtered residual."""
-        a = self.dt / (self.params.filter_time + self.dt) if self.params.filter_time > 0 else 1.0
-        self.residual = self.residual + a * (force_estimate - self.residual)
-        thr = np.asarray(self.params.threshold)
-        mag = np.abs(self.residual)
-        over = mag > thr
+        a, p = self.gain, self.params
+        res, above, on = self.residual.tolist(), self.above_since.tolist(), self.alarm_on.tolist()
+        fe = np.asarray(force_estimate, float).tolist()
         for i in range(3):
-            if over[i]:
-                if np.isnan(self.above_since[i]):
-                    self.above_since[i] = t
-                if not self.alarm_on[i] and t - self.above_since[i] >= self.params.hold_time - 1e-12:
-                    self.alarm_on[i] = True
-                    self.alarms.append((t, i + 1))
-            else:
-                self.above_since[i] = np.nan
-                if mag[i] < self.params.release_ratio * thr[i]:
-                    self.alarm_on[i] = False
+            res[i], above[i], on[i], rose = detector_channel(
+                t, res[i], fe[i], a, float(p.threshold[i]), above[i], on[i], p.hold_time, p.release_ratio
+            )
+            if rose:
+                self.alarms.append((t, i + 1))
+        self.residual, self.above_since, self.alarm_on = np.array(res), np.array(above), np.array(on, bool)
         return self.residual
 
     def over_threshold(self) -> np.ndarray:
         return np.abs(self.residual) > np.asarray(self.params.threshold)
+
+
+@jitable
+def detector_channel(t, r, fe, a, thr, above, alarm, hold, release):
+    """One channel of `Detector.update`: filter the force estimate fe into the residual r, then
+    the threshold, hold and hysteresis logic.  Returns (r, above_since, alarm_on, alarm rose)."""
+    r = r + a * (fe - r)
+    mag = abs(r)
+    rose = False
+    if mag > thr:
+        if above != above:  # NaN: not above the threshold until now
+            above = t
+        if not alarm and t - above >= hold - 1e-12:
+            alarm = rose = True
+    else:
+        above = math.nan
+        if mag < release * thr:
+            alarm = False
+    return r, above, alarm, rose

@@ -262,7 +262,7 @@ def run_episode(
         try:
             terms = robot.model_terms(y)
         except Exception as exc:  # reading outside the model's domain: the episode has diverged
-            status, reason, last = "diverged", f"t={tk:.3f} s: model evaluation failed: {exc}", k
+            status, reason, last = "diverged", model_failure_reason(tk, exc), k
             break
         if k == 0:
             observer.reset(y)
@@ -296,7 +296,7 @@ def run_episode(
         c0, c1, c2 = tau_cmd.tolist()
         v0, v1, v2 = qd_hat.tolist()
         if not (isfinite(c0) and isfinite(c1) and isfinite(c2) and isfinite(v0) and isfinite(v1) and isfinite(v2)):
-            status, reason, last = "diverged", f"t={tk:.3f} s: non-finite control or estimate", k + 1
+            status, reason, last = "diverged", non_finite_reason(tk), k + 1
             break
         plant.step(tau_sat, delta + dist)
         tau_prev = tau_sat
@@ -336,6 +336,16 @@ def run_episode(
         wall_time=_time.perf_counter() - wall0,
         extra={"controller_params": _params_dict(controller.params), "engine": engine_used},
     )
+
+
+def model_failure_reason(t: float, exc: Exception) -> str:
+    """The divergence reason when the controller's model cannot be evaluated at the reading."""
+    return f"t={t:.3f} s: model evaluation failed: {exc}"
+
+
+def non_finite_reason(t: float) -> str:
+    """The divergence reason when the command or the velocity estimate is not finite."""
+    return f"t={t:.3f} s: non-finite control or estimate"
 
 
 HEALTH_OK, HEALTH_NON_FINITE, HEALTH_WARNING, HEALTH_VIOLATION, HEALTH_TILT = range(5)

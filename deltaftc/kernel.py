@@ -11,10 +11,10 @@ results (tests/test_kernel.py holds them equal):
   step costs from Python, against ~5x in the Python engine (`deltaftc bench`).
 
 The compiled engine does not re-implement the science: it compiles the same scalar functions the
-Python engine calls (`robot._terms_core`, `_xmat`, `_xw`, `_mv`, `stw_tosm_substeps`, `hinf_law`,
-`smc_law`, `fl_law`, `switch_in_at`, `faults.profile`, `plant.loop_violation`, `plant.tilt_angle`,
-`episode.health_code`; all marked `@jitable`).  What is written here is the glue -- the order of
-the loop, the detector's filter/threshold/hold logic (`Detector.update`), the actuator decision of
+Python engine calls (`robot._terms_core`, `_xmat`, `_xw`, `_mv`, `stw_tosm_step`, `hinf_law`,
+`smc_law`, `fl_law`, `switch_in_at`, `detection.detector_channel`, `faults.profile`,
+`plant.loop_violation`, `plant.tilt_angle`, `episode.health_code`; all marked `@jitable`).  What
+is written here is the glue -- the order of the loop, the actuator decision of
 `Diagnoser.actuator` without a camera, the fault dispatch of `FaultSet.evaluate` and a stack
 machine for the expressions (`expr.to_program`) -- and it mirrors those functions line by line:
 change both together.
@@ -54,15 +54,16 @@ from deltaftc.controllers.fl import fl_law
 from deltaftc.controllers.ftc_hinf import switch_in_at
 from deltaftc.controllers.hinf import hinf_law
 from deltaftc.controllers.smc import smc_law
-from deltaftc.observers.stw_tosm import _mm, stw_tosm_substeps
+from deltaftc.observers.stw_tosm import stw_tosm_step
 
 from . import expr as _expr
 from ._jit import jitable
+from .detection import detector_channel
 from .episode import health_code
 from .errors import DeltaFTCError
 from .faults import profile
 from .plant import loop_violation, tilt_angle
-from .robot import _mv, _terms_core, _xmat
+from .robot import _mv, _terms_core
 
 SUPPORTED_CONTROLLERS = {"hinf": 0, "ftc_hinf": 1, "smc": 2, "fl": 3}
 FAULT_CODES = {"expression": 0, "bias": 1, "loss_of_effectiveness": 2, "stuck": 3}
@@ -187,9 +188,23 @@ def source_modules() -> list[Any]:
     import deltaftc.controllers.smc as m_smc
     import deltaftc.observers.stw_tosm as m_obs
 
-    from . import _jit, episode, faults, plant, robot
+    from . import _jit, detection, episode, faults, plant, robot
 
-    return [robot, faults, plant, episode, _jit, _expr, m_hinf, m_ftc, m_smc, m_fl, m_obs, sys.modules[__name__]]
+    return [
+        robot,
+        faults,
+        plant,
+        episode,
+        detection,
+        _jit,
+        _expr,
+        m_hinf,
+        m_ftc,
+        m_smc,
+        m_fl,
+        m_obs,
+        sys.modules[__name__],
+    ]
 
 
 def _source_key() -> str:
@@ -238,7 +253,7 @@ def run_loop(
     """Run the episode loop compiled; fills S and qpos in place and updates the detector's and the
     diagnoser's decisions.  Returns (status, reason, last, max violation, max tilt), or None when
     the Python engine must run the episode instead (a sensor event)."""
-    from .episode import health_reason
+    from .episode import health_reason, model_failure_reason, non_finite_reason
     from .robot import _model_constants, terms_error
 
     n = len(t)
@@ -249,22 +264,22 @@ def run_loop(
     noise = np.random.default_rng(seed).normal(0.0, std, (n, 3)) if std > 0 else np.zeros((n, 3))  # = Encoders.read
     kind = SUPPORTED_CONTROLLERS[controller.name]
     cp = controller.params
-    a = b = wu2 = lam = eta = phi = kd = kp = ramp = 0.0
+    a = b = wu2 = lam = k_s = eta = phi = kd = kp = ramp = 0.0
     if kind <= 1:
         a, b, wu2 = controller._gain_consts()
         ramp = float(getattr(cp, "ramp_time", 0.0))
     elif kind == 2:
-        lam, eta, phi = float(cp.omega), float(cp.eta), float(cp.phi)
+        lam, k_s, eta, phi = controller.gains()
     else:
-        kd, kp = 2.0 * cp.omega, cp.omega * cp.omega
+        kd, kp = controller.gains()
     op = observer.params
     g2, g1, g0 = op.gains
     obs_n = int(op.substeps)
     dp = detector.params
-    det_a = detector.dt / (dp.filter_time + detector.dt) if dp.filter_time > 0 else 1.0
+    det_a = detector.gain
     thr = np.asarray(dp.threshold, float)
     fp = np.array(
-        [controller.dt, sc.saturation, a, b, wu2, lam, lam, eta, phi, kd, kp, ramp, g2, g1, g0, sc.dt_control / obs_n,
+        [controller.dt, sc.saturation, a, b, wu2, lam, k_s, eta, phi, kd, kp, ramp, g2, g1, g0, sc.dt_control / obs_n,
          det_a, thr[0], thr[1], thr[2], dp.hold_time, dp.release_ratio, dp.isolation_window, diag.confirm],
         float,
     )  # fmt: skip
@@ -282,7 +297,9 @@ def run_loop(
     st[_ABOVE : _ABOVE + 3] = np.nan
     st[_PREV : _PREV + 3] = np.nan
     st[_CAND] = np.nan
-    out = np.stack([S[k] for k in S])  # (21, n, 3) in SERIES order, NaN
+    out = np.full((len(S), n, 3), np.nan)  # every series (SERIES order) as a row of one block
+    for i, name in enumerate(S):
+        S[name] = out[i]
     alarms = np.zeros((3 * n + 3, 2))
     stack = np.zeros(max(8, len(ops) + 1))
     env = np.zeros(len(_expr.VARIABLES))
@@ -305,10 +322,10 @@ def run_loop(
             return None
         if code == MODEL_FAILED:
             exc = terms_error(int(st[_TERMSERR]), tuple(float(x) for x in st[_YFAIL : _YFAIL + 3]))
-            status, reason, last = "diverged", f"t={t[kk]:.3f} s: model evaluation failed: {exc}", kk
+            status, reason, last = "diverged", model_failure_reason(t[kk], exc), kk
             break
         if code == NON_FINITE:
-            status, reason, last = "diverged", f"t={t[kk]:.3f} s: non-finite control or estimate", kk + 1
+            status, reason, last = "diverged", non_finite_reason(t[kk]), kk + 1
             break
         if code == UNHEALTHY:
             reason = health_reason(int(st[_HCODE]), plant, float(st[_HVIOL]), float(st[_HTILT]), t[kk] + sc.dt_control)
@@ -318,8 +335,6 @@ def run_loop(
             progress(100 * ((k1 + 1) // 100 - k // 100))
         k = k1 + 1
     max_viol, max_tilt = float(st[_VMAX]), float(st[_TMAX])
-    for i, name in enumerate(S):
-        S[name][...] = out[i]
     # the decisions, as the Python engine's objects hold them
     na = int(st[_NALARM])
     detector.alarms = [(t[int(kk)], int(c)) for kk, c in alarms[:na]]
@@ -486,35 +501,24 @@ def _chunk(  # the whole period, flat on purpose
             x2 = (0.0, 0.0, 0.0)
             z = (0.0, 0.0, 0.0)
         else:
-            tp = st[_TAUP : _TAUP + 3]
-            a0, a1, a2 = _mv(Minv, tp[0] - G[0], tp[1] - G[1], tp[2] - G[2])
-            B = _mm(Km, _xmat(J, nflat, st[_X2], st[_X2 + 1], st[_X2 + 2]))
-            x1, x2, z = stw_tosm_substeps(
-                obs_n, h, g2, g1, g0, a0, a1, a2, B, st[_X1 : _X1 + 3], st[_X2 : _X2 + 3], st[_Z : _Z + 3],
-                (y0, y1, y2),
+            x1, x2, z = stw_tosm_step(
+                obs_n, h, g2, g1, g0, st[_TAUP : _TAUP + 3], Minv, G, Km, J, nflat, st[_X1 : _X1 + 3],
+                st[_X2 : _X2 + 3], st[_Z : _Z + 3], (y0, y1, y2),
             )  # fmt: skip
         for i in range(3):
             st[_X1 + i], st[_X2 + i], st[_Z + i] = x1[i], x2[i], z[i]
         fe = _mv(M, z[0], z[1], z[2])
-        # Detector.update
+        # Detector.update (the same per-channel function)
         for i in range(3):
-            r = st[_RES + i] + det_a * (fe[i] - st[_RES + i])
-            st[_RES + i] = r
-            thr = fp[17 + i]
-            mag = abs(r)
-            if mag > thr:
-                if math.isnan(st[_ABOVE + i]):
-                    st[_ABOVE + i] = tk
-                if st[_ALARM + i] == 0.0 and tk - st[_ABOVE + i] >= hold - 1e-12:
-                    st[_ALARM + i] = 1.0
-                    na = int(st[_NALARM])
-                    if na < alarms.shape[0]:
-                        alarms[na, 0], alarms[na, 1] = k, i + 1
-                    st[_NALARM] = na + 1
-            else:
-                st[_ABOVE + i] = math.nan
-                if mag < release * thr:
-                    st[_ALARM + i] = 0.0
+            r, above, on, rose = detector_channel(
+                tk, st[_RES + i], fe[i], det_a, fp[17 + i], st[_ABOVE + i], st[_ALARM + i] != 0.0, hold, release
+            )
+            st[_RES + i], st[_ABOVE + i], st[_ALARM + i] = r, above, 1.0 if on else 0.0
+            if rose:
+                na = int(st[_NALARM])
+                if na < alarms.shape[0]:
+                    alarms[na, 0], alarms[na, 1] = k, i + 1
+                st[_NALARM] = na + 1
         over = (
             abs(st[_RES]) > fp[17],
             abs(st[_RES + 1]) > fp[18],

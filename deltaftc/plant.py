@@ -158,7 +158,7 @@ class Plant:
         d = self.data
         viol = loop_violation(d.site_xpos, self._loop_a, self._loop_b)
         tilt = tilt_angle(self._q0_platform, d.qpos, self.platform_qpos + 3)
-        nwarn = int(sum(int(d.warning[i].number) for i in range(len(d.warning))))
+        nwarn = int(d.warning.number.sum())
         return PlantHealth(viol, tilt, nwarn)
 
     # -- stepping --------------------------------------------------------------------------

@@ -988,7 +988,7 @@ class EpisodeView:
             self.text.draw(frame, lines, m, m)
             diag = [
                 (*self.status_line(t, state, compact=True), status[2]),
-                *_story_lines(self.sensors, k, float(r.t[k])),
+                *self.sensor_lines(k, float(r.t[k])),
             ]
             w0, h0 = self.text._layer(tuple(lines))[:2]
             w1 = self.diag_text._layer(tuple(diag))[0]

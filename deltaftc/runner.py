@@ -99,7 +99,7 @@ def run_all(
     if engine != "python":
         from . import kernel
 
-        if kernel.available() is None:
+        if any(kernel.unsupported_reason(sc, spec) is None for spec in sc.controllers):
             kernel.kernel()  # says so, before the progress bar, when the loop still has to be compiled
     tty = sys.stderr.isatty()
     with tqdm(

@@ -26,7 +26,7 @@ import numpy as np
 
 from deltaftc._jit import jitable
 from deltaftc.interface import Observer
-from deltaftc.robot import ModelTerms, _mv
+from deltaftc.robot import ModelTerms, _mv, _xmat
 
 
 @dataclass(frozen=True)
@@ -63,20 +63,25 @@ class STWTOSM(Observer):
         g2, g1, g0 = self._gains
         n = int(p.substeps)
         h = dt / n
-        if isinstance(terms, ModelTerms):
-            # closed form on floats (the compiled engine, deltaftc.kernel, compiles the same functions)
-            t0, t1, t2 = np.asarray(tau, float).tolist()
-            G = terms.f_G
-            a0, a1, a2 = _mv(terms.f_Minv, t0 - G[0], t1 - G[1], t2 - G[2])  # N = a - B x2
-            B = _mm(terms.f_K, terms.xmat(*self.qd_hat.tolist()))  # B = M^-1 C(qd_hat)
+        x1, x2, z, y = self.q_hat.tolist(), self.qd_hat.tolist(), self.z_hat.tolist(), np.asarray(y, float).tolist()
+        if isinstance(terms, ModelTerms):  # closed form on floats (what the compiled engine compiles)
+            f = terms
+            tau = np.asarray(tau, float).tolist()
+            x1, x2, z = stw_tosm_step(n, h, g2, g1, g0, tau, f.f_Minv, f.f_G, f.f_K, f.f_J, f.f_n, x1, x2, z, y)
         else:  # any object with Minv, G and C(qd) (tests use a unit-mass stand-in)
             a0, a1, a2 = (terms.Minv @ (tau - terms.G)).tolist()
             B = tuple((terms.Minv @ terms.C(self.qd_hat)).ravel().tolist())
-        x1, x2, z = stw_tosm_substeps(
-            n, h, g2, g1, g0, a0, a1, a2, B, self.q_hat.tolist(), self.qd_hat.tolist(), self.z_hat.tolist(),
-            np.asarray(y, float).tolist(),
-        )  # fmt: skip
+            x1, x2, z = stw_tosm_substeps(n, h, g2, g1, g0, a0, a1, a2, B, x1, x2, z, y)
         self.q_hat, self.qd_hat, self.z_hat = np.array(x1), np.array(x2), np.array(z)
+
+
+@jitable
+def stw_tosm_step(n, h, g2, g1, g0, tau, Minv, G, K, J, nflat, x1, x2, z, y):  # noqa: N803
+    """One control period of eq 51 on the analytical model's flat terms: N = a - B x2_hat with
+    a = M^-1 (tau - G) and B = M^-1 C(x2_hat) = K X(x2_hat) held over the sub-steps."""
+    a0, a1, a2 = _mv(Minv, tau[0] - G[0], tau[1] - G[1], tau[2] - G[2])
+    B = _mm(K, _xmat(J, nflat, x2[0], x2[1], x2[2]))
+    return stw_tosm_substeps(n, h, g2, g1, g0, a0, a1, a2, B, x1, x2, z, y)
 
 
 @jitable
