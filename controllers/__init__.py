@@ -1,11 +1,11 @@
 """Controllers (importable as ``deltaftc.controllers``): registry name -> class."""
 
-from deltaftc.interface import Controller
+from deltaftc.controllers.fl import FL
+from deltaftc.controllers.ftc_hinf import FTCHInf
+from deltaftc.controllers.hinf import HInf
+from deltaftc.controllers.smc import SMC
 
-from .fl import FL
-from .ftc_hinf import FTCHInf
-from .hinf import HInf
-from .smc import SMC
+from deltaftc.interface import Controller
 
 REGISTRY: dict[str, type[Controller]] = {c.name: c for c in (FTCHInf, HInf, SMC, FL)}
 

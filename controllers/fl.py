@@ -2,7 +2,7 @@
 
     tau = M(q) (qdd_d - K_d de - K_p e) + C(q, qd) qd + G(q)
 
-Gains come from the common tuning protocol (deltaftc.tuning): K_p = w^2, K_d = 2 w
+Gains come from the common tuning protocol (deltaftc.controllers.tuning): K_p = w^2, K_d = 2 w
 (critically damped) with w matched to the fault-free error bandwidth of `hinf`.
 """
 
@@ -11,12 +11,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from deltaftc.controllers.hinf import torque
 
 from deltaftc._jit import jitable
 from deltaftc.interface import Controller, Estimate, RefSample
-from deltaftc.robot import ModelTerms
-
-from .hinf import torque
+from deltaftc.model.robot import ModelTerms
 
 
 @dataclass(frozen=True)

@@ -19,12 +19,11 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from deltaftc.controllers.hinf import HInf, HInfParams
 
 from deltaftc._jit import jitable
 from deltaftc.interface import Estimate, RefSample
-from deltaftc.robot import ModelTerms, _mv
-
-from .hinf import HInf, HInfParams
+from deltaftc.model.robot import ModelTerms, _mv
 
 
 @dataclass(frozen=True)

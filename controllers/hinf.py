@@ -21,7 +21,7 @@ import numpy as np
 
 from deltaftc._jit import jitable
 from deltaftc.interface import Controller, Estimate, RefSample
-from deltaftc.robot import ModelTerms, _mv, _xw
+from deltaftc.model.robot import ModelTerms, _mv, _xw
 
 
 @dataclass(frozen=True)

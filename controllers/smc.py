@@ -3,7 +3,7 @@ term smoothed by a boundary layer of width phi:
 
     tau = M(q) (qdd_d - lambda de - k s - eta sat(s / phi)) + C(q, qd) qd + G(q)
 
-Tuning protocol (deltaftc.tuning): the linear part is the same critically damped loop as
+Tuning protocol (deltaftc.controllers.tuning): the linear part is the same critically damped loop as
 `fl`, lambda = k = w with w matched to the fault-free error bandwidth of `hinf`; on top of
 it the switching term (gain eta in m/s^2, the uncertainty bound a designer would declare)
 acts with a boundary layer of width phi (m/s), the conventional anti-chattering device.
@@ -14,12 +14,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from deltaftc.controllers.hinf import torque
 
 from deltaftc._jit import jitable
 from deltaftc.interface import Controller, Estimate, RefSample
-from deltaftc.robot import ModelTerms
-
-from .hinf import torque
+from deltaftc.model.robot import ModelTerms
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,4 @@
-"""`jitable`: mark a scalar function as compilable into the compiled engine (deltaftc.kernel).
+"""`jitable`: mark a scalar function as compilable into the compiled engine (deltaftc.engine.kernel).
 
 The function stays an ordinary Python function (the Python engine calls it as it is); numba's
 ``register_jitable`` only records that a jitted caller may compile it inline.  That is how the

@@ -21,8 +21,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from .errors import ConfigError
-from .robot import DeltaRobot, ModelTerms
+from deltaftc.errors import ConfigError
+from deltaftc.model.robot import DeltaRobot, ModelTerms
 
 
 @dataclass

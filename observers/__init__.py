@@ -1,8 +1,8 @@
 """Observers (importable as ``deltaftc.observers``): registry name -> class."""
 
-from deltaftc.interface import Observer
+from deltaftc.observers.stw_tosm import STWTOSM
 
-from .stw_tosm import STWTOSM
+from deltaftc.interface import Observer
 
 REGISTRY: dict[str, type[Observer]] = {STWTOSM.name: STWTOSM}
 

@@ -26,7 +26,7 @@ import numpy as np
 
 from deltaftc._jit import jitable
 from deltaftc.interface import Observer
-from deltaftc.robot import ModelTerms, _mv, _xmat
+from deltaftc.model.robot import ModelTerms, _mv, _xmat
 
 
 @dataclass(frozen=True)
@@ -88,7 +88,7 @@ def stw_tosm_step(n, h, g2, g1, g0, tau, Minv, G, K, J, nflat, x1, x2, z, y):  #
 def stw_tosm_substeps(n, h, g2, g1, g0, a0, a1, a2, B, x1, x2, z, y):  # noqa: N803
     """n explicit-Euler sub-steps of eq 51 with N = a - B x2_hat held (3-tuples or array rows in,
     3-tuples (x1_hat, x2_hat, z_hat) out).  Scalar floats: ~20x faster than numpy on 3-vectors
-    in the Python engine, and the compiled engine (deltaftc.kernel) compiles it."""
+    in the Python engine, and the compiled engine (deltaftc.engine.kernel) compiles it."""
     b00, b01, b02, b10, b11, b12, b20, b21, b22 = B[0], B[1], B[2], B[3], B[4], B[5], B[6], B[7], B[8]
     x10, x11, x12 = x1[0], x1[1], x1[2]
     x20, x21, x22 = x2[0], x2[1], x2[2]

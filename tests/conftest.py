@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from deltaftc.robot import DeltaRobot
+from deltaftc.model.robot import DeltaRobot
 
 
 @pytest.fixture(scope="session")

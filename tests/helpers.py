@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from deltaftc.metrics import episode_metrics
+from deltaftc.analysis.metrics import episode_metrics
 
 
 def assert_same_episode(a, b) -> None:

@@ -1,4 +1,4 @@
-"""Batch mode (deltaftc.batch): B compiled episodes run together on threads give what B one-at-a-time
+"""Batch mode (deltaftc.engine.batch): B compiled episodes run together on threads give what B one-at-a-time
 `run_episode(..., engine="python")` calls give, bit for bit, and unsupported scenarios say why (issue 9).
 
 Episodes are short (0.25 s) to keep the file fast; the mixes exercise per-episode fault types,
@@ -15,10 +15,11 @@ import numpy as np
 import pytest
 from helpers import assert_same_episode as assert_same
 
-from deltaftc.batch import BatchUnsupportedError, run_batch
-from deltaftc.episode import run_episode
-from deltaftc.plant import Plant
-from deltaftc.scenario import DEFAULT_SCENARIO, SCENARIO_DIR, load_scenario, parse_scenario
+from deltaftc.engine.batch import BatchUnsupportedError, run_batch
+from deltaftc.engine.episode import run_episode
+from deltaftc.resources import DEFAULT_SCENARIO, SCENARIO_DIR
+from deltaftc.scenario.scenario import load_scenario, parse_scenario
+from deltaftc.sim.plant import Plant
 
 PAPER = tomllib.loads(DEFAULT_SCENARIO.read_text())
 DURATION = 0.25
@@ -93,7 +94,7 @@ def test_batch_same_scenario_different_seeds():
 
 
 def test_batch_with_perturbed_plants_and_a_diverging_episode():
-    from deltaftc.campaign import _model
+    from deltaftc.campaign.campaign import _model
 
     sc_ok = scenario([{"type": "bias", "channel": 1, "value": -15.0, "onset": 0.1}])
     sc_bad = scenario([{"type": "bias", "channel": 3, "value": 3000.0, "onset": 0.05}])  # beyond saturation
@@ -172,7 +173,7 @@ m_e_scale = {uniform = [0.9, 1.1]}
 
 def test_campaign_batch_equals_one_at_a_time(tmp_path):
     from deltaftc import cli
-    from deltaftc.campaign import comparable, read_results, run_campaign
+    from deltaftc.campaign.campaign import comparable, read_results, run_campaign
 
     spec = tmp_path / "tiny.toml"
     spec.write_text(TINY_CAMPAIGN)
@@ -191,7 +192,7 @@ def test_campaign_batch_equals_one_at_a_time(tmp_path):
 
 
 def test_campaign_batch_tasks_and_bad_batch(tmp_path):
-    from deltaftc.campaign import batch_tasks, run_campaign
+    from deltaftc.campaign.campaign import batch_tasks, run_campaign
     from deltaftc.errors import ConfigError
 
     ps = [{"index": i} for i in range(7)]
@@ -222,7 +223,7 @@ def test_bench_pieces_table_and_json(tmp_path):
     import json
     import math
 
-    from deltaftc import bench
+    from deltaftc.cli import bench
 
     env = bench._setup(0.05)
     cl = bench.bench_closed_loop(env, 1, lambda s: None)

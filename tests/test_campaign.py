@@ -1,4 +1,4 @@
-"""Monte Carlo campaigns (deltaftc.campaign): spec validation, determinism across workers and
+"""Monte Carlo campaigns (deltaftc.campaign.campaign): spec validation, determinism across workers and
 engines, worker deaths, resume after an interruption, divergence, the CLI.
 
 Campaigns here are tiny (0.3 s episodes, one controller, 4 episodes) to keep the file fast.
@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 from deltaftc import cli
-from deltaftc.campaign import (
+from deltaftc.campaign.campaign import (
     HOOK_ENV,
     ResultStore,
     comparable,
@@ -192,7 +192,7 @@ def _cli_proc(spec_path: Path, out: Path, *extra: str, hook: dict | None = None)
     env = dict(os.environ)
     if hook:
         env[HOOK_ENV] = json.dumps(hook)
-    cmd = [sys.executable, "-m", "deltaftc.cli", "campaign", str(spec_path), "--out", str(out), "--workers", "1"]
+    cmd = [sys.executable, "-m", "deltaftc", "campaign", str(spec_path), "--out", str(out), "--workers", "1"]
     return subprocess.Popen(
         cmd + ["--quiet", "--no-figures", *extra],
         env=env,

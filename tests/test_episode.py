@@ -13,14 +13,15 @@ import pytest
 from deltaftc.controllers.hinf import HInfParams, hinf_gains
 from deltaftc.observers.stw_tosm import STWTOSM, STWTOSMParams
 
+from deltaftc.analysis.metrics import criteria, episode_metrics
 from deltaftc.cli import main
-from deltaftc.episode import run_episode
+from deltaftc.engine.episode import run_episode
 from deltaftc.errors import ConfigError
-from deltaftc.expr import compile_expr
-from deltaftc.faults import ActuatorFault, profile
-from deltaftc.metrics import criteria, episode_metrics
-from deltaftc.robot import DeltaRobot
-from deltaftc.scenario import DEFAULT_SCENARIO, load_scenario, parse_scenario
+from deltaftc.model.robot import DeltaRobot
+from deltaftc.resources import DEFAULT_SCENARIO
+from deltaftc.scenario.scenario import load_scenario, parse_scenario
+from deltaftc.sim.expr import compile_expr
+from deltaftc.sim.faults import ActuatorFault, profile
 
 PAPER = tomllib.loads(DEFAULT_SCENARIO.read_text())
 

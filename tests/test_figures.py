@@ -1,4 +1,4 @@
-"""Figures and report of `deltaftc run` (deltaftc.figures, deltaftc.report).
+"""Figures and report of `deltaftc run` (deltaftc.viz.figures, deltaftc.viz.report).
 
 One short closed-loop run (paper scenario cut to 2 s, two controllers; the fault at 1.5 s and
 its detection stay inside) is shared by the module; every figure is checked for existence,
@@ -18,11 +18,12 @@ import numpy as np
 import pytest
 from matplotlib.image import imread
 
-from deltaftc import figures, report
-from deltaftc.robot import DeltaRobot
-from deltaftc.runner import metrics_doc, run_all, write_outputs
-from deltaftc.scenario import SCENARIO_DIR, load_scenario, parse_scenario
-from deltaftc.trajectory import Trajectory
+from deltaftc.cli.run import metrics_doc, run_all, write_outputs
+from deltaftc.model.robot import DeltaRobot
+from deltaftc.resources import SCENARIO_DIR
+from deltaftc.scenario.scenario import load_scenario, parse_scenario
+from deltaftc.scenario.trajectory import Trajectory
+from deltaftc.viz import figures, report
 
 CONTROLLERS = ["ftc_hinf", "hinf"]
 
@@ -181,7 +182,7 @@ def test_paths_figure_in_both_trajectory_modes(run, robot, tmp_path, mode):
 
 
 def test_fault_free_scenario_draws_without_fault_marks(run, robot, tmp_path):
-    from deltaftc.faults import FaultSet
+    from deltaftc.sim.faults import FaultSet
 
     sc = dataclasses.replace(run["sc"], faults=FaultSet())
     assert sc.fault_time is None

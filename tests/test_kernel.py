@@ -1,4 +1,4 @@
-"""The compiled engine (deltaftc.kernel) gives the Python engine's episodes bit for bit (issue 9).
+"""The compiled engine (deltaftc.engine.kernel) gives the Python engine's episodes bit for bit (issue 9).
 
 Every series, qpos, decision and divergence reason of `run_episode(engine="compiled")` must
 equal `run_episode(engine="python")` on the real MuJoCo plant: the paper episode for every
@@ -16,10 +16,11 @@ import numpy as np
 import pytest
 from helpers import assert_same_episode
 
-from deltaftc.episode import run_episode
-from deltaftc.expr import FUNC1, VARIABLES, compile_expr, to_program
-from deltaftc.kernel import EngineUnavailable, unsupported_reason
-from deltaftc.scenario import DEFAULT_SCENARIO, SCENARIO_DIR, load_scenario, parse_scenario
+from deltaftc.engine.episode import run_episode
+from deltaftc.engine.kernel import EngineUnavailable, unsupported_reason
+from deltaftc.resources import DEFAULT_SCENARIO, SCENARIO_DIR
+from deltaftc.scenario.scenario import load_scenario, parse_scenario
+from deltaftc.sim.expr import FUNC1, VARIABLES, compile_expr, to_program
 
 PAPER = tomllib.loads(DEFAULT_SCENARIO.read_text())
 
@@ -134,7 +135,7 @@ def test_diverging_episode_equal(changes, why):
 def test_sensor_event_hands_over_to_python():
     # encoder 1 clamped by its MuJoCo sensor cutoff, noise far below one ulp: its reading repeats bit
     # for bit, which the diagnoser calls a frozen encoder -- a sensor event only the Python engine handles
-    from deltaftc.plant import Plant
+    from deltaftc.sim.plant import Plant
 
     sc = scenario(0.1, **{"sensors.encoder_noise_std": 1e-30})
     spec = sc.controllers[0]
@@ -172,12 +173,12 @@ def test_cache_key_covers_every_compiled_module():
     # a jitable function from a module outside the key would be served stale from the disk cache
     import inspect
 
-    from deltaftc import kernel
+    from deltaftc.engine import kernel
 
     used = {
         inspect.getmodule(v).__name__
         for v in vars(kernel).values()
-        if inspect.isfunction(v) and v.__module__.startswith("deltaftc") and v.__module__ != "deltaftc.kernel"
+        if inspect.isfunction(v) and v.__module__.startswith("deltaftc") and v.__module__ != "deltaftc.engine.kernel"
     }
     keyed = {m.__name__ for m in kernel.source_modules()}
     assert used and used <= keyed, used - keyed

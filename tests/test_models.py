@@ -5,8 +5,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from deltaftc import mjcf
-from deltaftc.plant import Plant, load_model
+from deltaftc.sim import mjcf
+from deltaftc.sim.plant import Plant, load_model
 
 XMLS = [mjcf.model_path(v, scene) for v in mjcf.VARIANTS for scene in (True, False)]
 DURATION = 3.0  # s of random forcing

@@ -13,7 +13,8 @@ from scipy.sparse.csgraph import dijkstra
 
 from deltaftc import cli
 from deltaftc.errors import ConfigError, DeltaFTCError, WorkspaceError
-from deltaftc.planning import (
+from deltaftc.model.robot import DeltaRobot
+from deltaftc.scenario.planning import (
     EXAMPLE_SCENARIO,
     Arc,
     Circle,
@@ -27,7 +28,6 @@ from deltaftc.planning import (
     reachable,
     trajectory_from_config,
 )
-from deltaftc.robot import DeltaRobot
 
 Z0 = -0.42
 REL = 5e-3  # the brief: within 0.5 % of the exact shortest path

@@ -18,11 +18,14 @@ import pyarrow as pa
 import pytest
 from rerun.chunk import RrdReader
 
-from deltaftc import recording, sensor_story
+from deltaftc.analysis import sensor_story
 from deltaftc.cli import main as cli_main
-from deltaftc.episode import SERIES, EpisodeResult, run_episode
-from deltaftc.plant import load_model
-from deltaftc.scenario import SCENARIO_DIR, load_scenario
+from deltaftc.engine.episode import run_episode
+from deltaftc.record import SERIES, EpisodeResult
+from deltaftc.resources import SCENARIO_DIR
+from deltaftc.scenario.scenario import load_scenario
+from deltaftc.sim.plant import load_model
+from deltaftc.viz import recording
 
 PAPER_CONTROLLERS = ["ftc_hinf", "hinf", "smc", "fl"]
 
@@ -288,7 +291,7 @@ def test_controllers_side_by_side_in_3d(paper):
 def test_stl_reader_agrees_with_trimesh():
     import trimesh
 
-    from deltaftc.mjcf import model_path
+    from deltaftc.sim.mjcf import model_path
 
     xml = model_path("realistic", scene=False)
     spec = mujoco.MjSpec.from_file(str(xml))

@@ -1,4 +1,4 @@
-"""Offscreen MP4 rendering (deltaftc.render): decoded videos, fault highlight, frames vs state, no-GL errors.
+"""Offscreen MP4 rendering (deltaftc.viz.render): decoded videos, fault highlight, frames vs state, no-GL errors.
 
 GL tests (marker ``gl``) skip with the reason when no OpenGL context can be created
 (MUJOCO_GL=egl needs libEGL + Mesa; osmesa needs libOSMesa).  Episodes are short (2 s,
@@ -18,11 +18,12 @@ import mujoco
 import numpy as np
 import pytest
 
-from deltaftc import render
-from deltaftc.episode import EpisodeResult, run_episode
+from deltaftc.analysis.sensor_story import sensor_channels
+from deltaftc.engine.episode import run_episode
 from deltaftc.errors import ConfigError, GLUnavailableError
-from deltaftc.scenario import load_scenario
-from deltaftc.sensor_story import sensor_channels
+from deltaftc.record import EpisodeResult
+from deltaftc.scenario.scenario import load_scenario
+from deltaftc.viz import render
 
 W, H, FPS, DURATION = 320, 240, 15, 2.0
 SETTINGS = render.RenderSettings(width=W, height=H, fps=FPS)
@@ -229,7 +230,7 @@ def test_frame_equals_direct_render_of_recorded_state(videos, episode, scenario,
     st = render.Stage(episode.plant, SETTINGS, episode["p_d"])  # for the camera only
     cam = st.camera
     st.close()
-    from deltaftc.plant import load_model
+    from deltaftc.sim.plant import load_model
 
     m = load_model(episode.plant)
     m.vis.global_.offwidth, m.vis.global_.offheight = W, H

@@ -1,4 +1,4 @@
-"""The analytical model (deltaftc.robot): kinematics, Jacobians, dynamics identities, parameter files."""
+"""The analytical model (deltaftc.model.robot): kinematics, Jacobians, dynamics identities, parameter files."""
 
 import math
 import re
@@ -9,7 +9,8 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from deltaftc.errors import ConfigError, WorkspaceError
-from deltaftc.robot import PARAMS_FILE, DeltaRobot, load_params
+from deltaftc.model.robot import DeltaRobot, load_params
+from deltaftc.resources import PARAMS_FILE
 
 
 def _states(robot, points, seed=0):

@@ -10,10 +10,11 @@ import tomllib
 import numpy as np
 import pytest
 
-from deltaftc.episode import run_episode
-from deltaftc.metrics import episode_metrics
-from deltaftc.scenario import SCENARIO_DIR, load_scenario, parse_scenario
-from deltaftc.sensors import Camera, CameraParams, Encoders, SensorFault
+from deltaftc.analysis.metrics import episode_metrics
+from deltaftc.engine.episode import run_episode
+from deltaftc.resources import SCENARIO_DIR
+from deltaftc.scenario.scenario import load_scenario, parse_scenario
+from deltaftc.sim.sensors import Camera, CameraParams, Encoders, SensorFault
 
 SENSOR = SCENARIO_DIR / "sensor_faults.toml"
 MIXED = SCENARIO_DIR / "mixed_faults.toml"

@@ -6,7 +6,7 @@ import re
 import pytest
 
 from deltaftc.cli import main
-from deltaftc.robot import PARAMS_FILE
+from deltaftc.resources import PARAMS_FILE
 
 FAST = ["--samples", "30", "--duration", "0.3"]
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"

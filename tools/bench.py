@@ -5,7 +5,7 @@ python tools/bench.py [--json FILE] [--quick]
 
 import sys
 
-from deltaftc.bench import main
+from deltaftc.cli.bench import main
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -7,7 +7,7 @@ python tools/gen_model.py --check  # exit 1 if the checked-in files are stale
 import argparse
 import sys
 
-from deltaftc import mjcf
+from deltaftc.sim import mjcf
 
 
 def main() -> int:

@@ -15,9 +15,10 @@ import tomllib
 
 import numpy as np
 
-from deltaftc.episode import run_episode
-from deltaftc.metrics import episode_metrics
-from deltaftc.scenario import DEFAULT_SCENARIO, parse_scenario
+from deltaftc.analysis.metrics import episode_metrics
+from deltaftc.engine.episode import run_episode
+from deltaftc.resources import DEFAULT_SCENARIO
+from deltaftc.scenario.scenario import parse_scenario
 
 CASES = [(50.0, 10), (100.0, 1), (100.0, 10), (100.0, 50), (200.0, 10), (1000.0, 10)]
 

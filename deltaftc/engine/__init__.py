@@ -1,0 +1,1 @@
+"""The episode loop around the MuJoCo plant, in two engines (Python and compiled), and batches of episodes."""

@@ -1,0 +1,14 @@
+"""Imported by the campaign's forkserver (`campaign._mp_context`) before it forks workers: loads
+the compiled episode loop once, so that every worker starts with it instead of loading it."""
+
+from __future__ import annotations
+
+import contextlib
+
+from deltaftc.errors import DeltaFTCError
+
+with contextlib.suppress(DeltaFTCError, ImportError, OSError):  # only start-up time is at stake
+    from deltaftc.engine.kernel import available, warm
+
+    if available() is None:
+        warm()

@@ -1,0 +1,83 @@
+"""Residual-based actuator-fault detection from the observer's lumped estimate (paper §6).
+
+Residual (per channel, in N): r = LPF( M(q) z_hat ), the force-domain image of eq 58, so a
+fault on one actuator shows on its own channel (z_hat itself is M^-1 delta_tau and spreads
+over all channels).  The low-pass filter (time constant `filter_time`) removes the
+remaining encoder-noise ripple.
+
+Threshold: fixed per channel, declared in the scenario (N).  The fault-free residual peak
+of each episode is reported beside it (metrics `residual_peak_before_fault`) so the margin
+is visible; `deltaftc run` prints it.  A channel alarms when it stays above its threshold
+for `hold_time`, and clears only below `release_ratio` x threshold (hysteresis, so a
+residual sitting at the threshold does not chatter).  What an alarm means (actuator fault, or the echo of a sensor fault) is
+decided by `deltaftc.fdi.diagnosis`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from deltaftc._jit import jitable
+
+
+@dataclass(frozen=True)
+class DetectionParams:
+    threshold: tuple[float, float, float] = (4.0, 4.0, 4.0)  # N per channel
+    filter_time: float = 0.005  # s
+    hold_time: float = 0.003  # s
+    isolation_window: float = 0.1  # s
+    release_ratio: float = 0.8  # hysteresis: an alarm clears below release_ratio * threshold
+
+
+@dataclass
+class Detector:
+    params: DetectionParams
+    dt: float
+    residual: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    above_since: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    alarm_on: np.ndarray = field(default_factory=lambda: np.zeros(3, bool))
+    alarms: list[tuple[float, int]] = field(default_factory=list)  # (time, 1-based channel) rising edges
+
+    @property
+    def gain(self) -> float:
+        """Per-step gain of the first-order residual filter (1: no filter)."""
+        return self.dt / (self.params.filter_time + self.dt) if self.params.filter_time > 0 else 1.0
+
+    def update(self, t: float, force_estimate: np.ndarray) -> np.ndarray:
+        """Feed M z_hat (N) at time t; returns the filtered residual."""
+        a, p = self.gain, self.params
+        res, above, on = self.residual.tolist(), self.above_since.tolist(), self.alarm_on.tolist()
+        fe = np.asarray(force_estimate, float).tolist()
+        for i in range(3):
+            res[i], above[i], on[i], rose = detector_channel(
+                t, res[i], fe[i], a, float(p.threshold[i]), above[i], on[i], p.hold_time, p.release_ratio
+            )
+            if rose:
+                self.alarms.append((t, i + 1))
+        self.residual, self.above_since, self.alarm_on = np.array(res), np.array(above), np.array(on, bool)
+        return self.residual
+
+    def over_threshold(self) -> np.ndarray:
+        return np.abs(self.residual) > np.asarray(self.params.threshold)
+
+
+@jitable
+def detector_channel(t, r, fe, a, thr, above, alarm, hold, release):
+    """One channel of `Detector.update`: filter the force estimate fe into the residual r, then
+    the threshold, hold and hysteresis logic.  Returns (r, above_since, alarm_on, alarm rose)."""
+    r = r + a * (fe - r)
+    mag = abs(r)
+    rose = False
+    if mag > thr:
+        if above != above:  # NaN: not above the threshold until now
+            above = t
+        if not alarm and t - above >= hold - 1e-12:
+            alarm = rose = True
+    else:
+        above = math.nan
+        if mag < release * thr:
+            alarm = False
+    return r, above, alarm, rose

@@ -1,0 +1,126 @@
+"""The record of one episode: `EpisodeResult`, its time series (`SERIES`) and its events.
+
+A leaf module: metrics, figures, recordings and videos read episodes through it without
+importing the simulation.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+SERIES = {
+    # name: (columns, unit, description)
+    "q": (3, "m", "true slider positions (MuJoCo)"),
+    "qd": (3, "m/s", "true slider velocities (MuJoCo)"),
+    "q_meas": (3, "m", "encoder readings (noisy, with sensor faults; NaN = missing sample)"),
+    "q_used": (3, "m", "position reading used for control (reconstructed where a sensor is faulty)"),
+    "p_cam": (3, "m", "platform position sensor sample delivered this step (NaN when none)"),
+    "kin_residual": (3, "m", "kinematic-consistency residual q_meas - IK(p_cam) at the latest camera sample"),
+    "q_d": (3, "m", "desired slider positions"),
+    "qd_d": (3, "m/s", "desired slider velocities"),
+    "qd_hat": (3, "m/s", "observer velocity estimate"),
+    "z_hat": (3, "m/s^2", "observer lumped fault/uncertainty estimate (eq 58)"),
+    "fault_est": (3, "N", "force-domain fault estimate M z_hat"),
+    "residual": (3, "N", "filtered residual"),
+    "tau_cmd": (3, "N", "controller force command (before saturation)"),
+    "tau_sat": (3, "N", "saturated command sent to the motors"),
+    "fault": (3, "N", "true actuator fault delta_tau"),
+    "dist": (3, "N", "true disturbance d"),
+    "tau_applied": (3, "N", "total force on the sliders: tau_sat + delta_tau + d"),
+    "p": (3, "m", "true platform position (MuJoCo)"),
+    "p_d": (3, "m", "desired platform position"),
+    "pd": (3, "m/s", "true platform velocity (MuJoCo)"),
+    "pd_hat": (3, "m/s", "workspace velocity estimate J(q_meas) qd_hat"),
+}
+
+
+@dataclass
+class EpisodeResult:
+    """The record of one controller's episode: time series (one row per control step) and events."""
+
+    controller: str
+    scenario: str
+    plant: str
+    seed: int
+    dt: float
+    fault_time: float | None
+    faulty_channels: list[int]
+    threshold: list[float]
+    t: np.ndarray
+    series: dict[str, np.ndarray]
+    qpos: np.ndarray  # full MuJoCo qpos per step (for replay, rendering, recordings)
+    status: str = "ok"  # "ok" or "diverged"
+    reason: str | None = None
+    t_detect: float | None = None
+    alarms: list[tuple[float, int]] = field(default_factory=list)
+    events: list[dict[str, Any]] = field(default_factory=list)  # diagnosis decisions
+    faults: list[dict[str, Any]] = field(default_factory=list)  # the declared faults (ground truth)
+    isolated_channels: list[int] = field(default_factory=list)
+    max_constraint_violation: float = 0.0
+    max_tilt: float = 0.0
+    wall_time: float = 0.0
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        return self.series[key]
+
+    @property
+    def n(self) -> int:
+        return len(self.t)
+
+    @property
+    def actuator_fault_time(self) -> float | None:
+        """Onset of the first declared actuator fault (``fault_time`` is the first onset of any
+        fault, sensor faults included); ``fault_time`` for records without declared faults."""
+        if not self.faults:
+            return self.fault_time
+        onsets = [float(f["onset"]) for f in self.faults if f.get("class") != "sensor"]
+        return min(onsets) if onsets else None
+
+    def meta(self) -> dict[str, Any]:
+        return {
+            "controller": self.controller,
+            "scenario": self.scenario,
+            "plant": self.plant,
+            "seed": self.seed,
+            "dt": self.dt,
+            "fault_time": self.fault_time,
+            "faulty_channels": self.faulty_channels,
+            "threshold": self.threshold,
+            "status": self.status,
+            "reason": self.reason,
+            "t_detect": self.t_detect,
+            "alarms": self.alarms,
+            "events": self.events,
+            "faults": self.faults,
+            "isolated_channels": self.isolated_channels,
+            "max_constraint_violation": self.max_constraint_violation,
+            "max_tilt": self.max_tilt,
+            "wall_time": self.wall_time,
+            "extra": self.extra,
+        }
+
+    def save(self, path: Path) -> None:
+        """Write an .npz with every series, qpos and a JSON `meta` entry."""
+        np.savez_compressed(path, t=self.t, qpos=self.qpos, meta=json.dumps(self.meta()), **self.series)
+
+    @classmethod
+    def load(cls, path: Path) -> EpisodeResult:
+        z = np.load(path, allow_pickle=False)
+        meta = json.loads(str(z["meta"]))
+        series = {k: z[k] for k in z.files if k not in ("t", "qpos", "meta")}
+        meta["alarms"] = [tuple(a) for a in meta["alarms"]]
+        return cls(t=z["t"], qpos=z["qpos"], series=series, **meta)
+
+    def write_csv(self, path: Path) -> None:
+        cols = ["t"]
+        data = [self.t[:, None]]
+        for k, arr in self.series.items():
+            cols += [f"{k}{i + 1}" if k not in ("p", "p_d", "pd", "pd_hat") else f"{k}_{'xyz'[i]}" for i in range(3)]
+            data.append(arr)
+        np.savetxt(path, np.hstack(data), delimiter=",", header=",".join(cols), comments="", fmt="%.9g")

@@ -1,0 +1,1 @@
+"""What an episode is asked to do: scenario files, the reference trajectory and path planning (paper §7)."""

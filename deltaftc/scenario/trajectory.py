@@ -1,0 +1,83 @@
+"""Desired trajectory (paper §7, eqs 59-61): accuracy points P_i at T_i -> clamped cubic
+splines x_d(t), y_d(t), z_d(t) (zero velocity at both ends) -> joint space through the
+inverse kinematics, J and Jdot (qd_d = J^-1 pd_d, qdd_d = J^-1 (pdd_d - Jdot qd_d)).
+
+Every control-rate sample is checked against the workspace, the slider range and a
+singularity bound; a violation names the time and the point.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+from deltaftc.errors import WorkspaceError
+from deltaftc.model.robot import DeltaRobot
+
+
+@dataclass(frozen=True)
+class Reference:
+    """Desired motion sampled on the control grid: arrays of shape (n, 3)."""
+
+    t: np.ndarray
+    p: np.ndarray
+    pd: np.ndarray
+    pdd: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+
+
+class Trajectory:
+    """Clamped cubic spline through accuracy points, held at the last point after T_f."""
+
+    def __init__(self, times: np.ndarray, points: np.ndarray):
+        times = np.asarray(times, float)
+        points = np.asarray(points, float)
+        if points.ndim != 2 or points.shape[1] != 3 or len(times) != len(points) or len(times) < 2:
+            raise ValueError("need n >= 2 accuracy points of shape (n, 3) with n times")
+        if np.any(np.diff(times) <= 0):
+            raise ValueError("accuracy-point times must increase strictly")
+        self.times, self.points = times, points
+        self.spline = CubicSpline(times, points, bc_type="clamped", axis=0)  # eq 60
+        self._d1, self._d2 = self.spline.derivative(1), self.spline.derivative(2)
+
+    def sample(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(p, pd, pdd) at times t (clamped to the spline's interval: rest before and after)."""
+        t = np.asarray(t, float)
+        tc = np.clip(t, self.times[0], self.times[-1])
+        inside = ((t >= self.times[0]) & (t <= self.times[-1]))[..., None]
+        return self.spline(tc), self._d1(tc) * inside, self._d2(tc) * inside
+
+    def reference(self, robot: DeltaRobot, t: np.ndarray, cond_max: float = 20.0) -> Reference:
+        """Joint-space reference on the grid t, checking every sample."""
+        p, pd, pdd = self.sample(t)
+        n = len(t)
+        q = np.empty((n, 3))
+        qd = np.empty((n, 3))
+        qdd = np.empty((n, 3))
+        clear = _clearly_inside(robot, p, cond_max)
+        for k in range(n):
+            why = None if clear[k] else robot.workspace_violation(p[k], cond_max)
+            if why is not None:
+                raise WorkspaceError(f"desired trajectory at t={t[k]:.3f} s: {why}")
+            q[k] = robot.inverse_kinematics(p[k])
+            J = robot.jacobian(q[k], p[k])
+            qd[k] = np.linalg.solve(J, pd[k])
+            Jd = robot.jacobian_dot(q[k], qd[k], p[k])
+            qdd[k] = np.linalg.solve(J, pdd[k] - Jd @ qd[k])
+        return Reference(np.asarray(t, float), p, pd, pdd, q, qd, qdd)
+
+
+def _clearly_inside(robot: DeltaRobot, p: np.ndarray, cond_max: float) -> np.ndarray:
+    """Samples the vectorised workspace test passes with a margin (1 % on the condition numbers,
+    1 um on the slider range): `robot.workspace_violation` cannot reject them, so the exact
+    per-sample check (and its message) is only run on the others."""
+    from deltaftc.scenario.planning import _batch_workspace
+
+    ok, kin = _batch_workspace(robot, np.asarray(p, float), 0.99 * cond_max)
+    P = robot.params
+    q = np.where(ok[:, None], kin["q"], 0.0)
+    return ok & np.all((q >= P.q_min + 1e-6) & (q <= P.q_max - 1e-6), axis=1)

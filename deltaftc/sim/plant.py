@@ -1,0 +1,241 @@
+"""The MuJoCo plant: named accessors over `MjModel`/`MjData` (in the spirit of dm_control's physics).
+
+The plant is the truth.  Controllers and observers never touch this object; the episode
+loop reads encoder *sensors* from it and writes actuator forces into it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from deltaftc._jit import jitable
+from deltaftc.errors import WorkspaceError
+from deltaftc.model.robot import DeltaRobot
+from deltaftc.sim.mjcf import INVWEIGHT_SCALE, VARIANTS, model_path
+
+# Largest Newton update (rad or m per coordinate) in `Plant.set_state`; undamped steps from the
+# home pose failed on ~3 % of workspace points or converged to another assembly mode.
+_MAX_NEWTON_STEP = 0.5
+
+
+@jitable
+def loop_violation(site_xpos, ia, ib) -> float:  # arrays
+    """Largest distance between the two sites of a loop-closing connect (m)."""
+    worst = 0.0
+    for k in range(len(ia)):
+        a, b = ia[k], ib[k]
+        dx, dy, dz = (
+            site_xpos[a, 0] - site_xpos[b, 0],
+            site_xpos[a, 1] - site_xpos[b, 1],
+            site_xpos[a, 2] - site_xpos[b, 2],
+        )
+        v = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if v != v:  # NaN propagates, as np.max does
+            return v
+        if v > worst:
+            worst = v
+    return worst
+
+
+@jitable
+def tilt_angle(q0, qpos, adr: int) -> float:  # arrays
+    """Rotation angle (rad) of the quaternion qpos[adr:adr+4] from q0: the relative rotation
+    q0^-1 q (MuJoCo's mju_mulQuat order), angle 2 atan2(|v|, |w|), accurate for tiny tilts."""
+    aw, ax, ay, az = q0[0], -q0[1], -q0[2], -q0[3]
+    bw, bx, by, bz = qpos[adr], qpos[adr + 1], qpos[adr + 2], qpos[adr + 3]
+    w = aw * bw - ax * bx - ay * by - az * bz
+    x = aw * bx + ax * bw + ay * bz - az * by
+    y = aw * by - ax * bz + ay * bw + az * bx
+    z = aw * bz + ax * by - ay * bx + az * bw
+    return 2.0 * math.atan2(math.sqrt(x * x + y * y + z * z), abs(w))
+
+
+def load_model(variant: str = "ideal", model_dir: str | Path | None = None) -> mujoco.MjModel:
+    """Load ``scene_<variant>.xml`` (from the shipped model directory, or ``model_dir`` holding files
+    written by ``mjcf.generate``) with the invweight scaling the plant relies on (mjcf.INVWEIGHT_SCALE)."""
+    if variant not in VARIANTS:
+        raise ValueError(f"unknown plant variant {variant!r}; expected one of {VARIANTS}")
+    path = model_path(variant) if model_dir is None else Path(model_dir) / f"scene_{variant}.xml"
+    model = mujoco.MjModel.from_xml_path(str(path))
+    model.body_invweight0[:] *= INVWEIGHT_SCALE  # stiffer loop closure, see mjcf.INVWEIGHT_SCALE
+    return model
+
+
+@dataclass(frozen=True)
+class PlantHealth:
+    """Integrity of the simulated mechanism at one instant."""
+
+    constraint_violation_m: float  # max distance between the two sites of any loop-closing connect
+    tilt_rad: float  # rotation angle of the platform from its initial orientation
+    warnings: int  # MuJoCo warnings raised so far
+
+
+class Plant:
+    """One MuJoCo delta plant (variant ``ideal`` or ``realistic``).
+
+    Parameters
+    ----------
+    variant: ``"ideal"`` or ``"realistic"``.
+    substeps: MuJoCo steps per call of :meth:`step` (the control period is ``substeps * timestep``).
+    """
+
+    def __init__(self, variant: str = "ideal", substeps: int = 2, model: mujoco.MjModel | None = None):
+        if variant not in VARIANTS:
+            raise ValueError(f"unknown plant variant {variant!r}; expected one of {VARIANTS}")
+        self.variant = variant
+        if model is None:
+            model = load_model(variant)
+        self.model = model
+        self.data = mujoco.MjData(self.model)
+        self.substeps = int(substeps)
+        m = self.model
+        jid = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"q{k}") for k in (1, 2, 3)]
+        self.slider_qpos = np.array([m.jnt_qposadr[j] for j in jid])
+        self.slider_dof = np.array([m.jnt_dofadr[j] for j in jid])
+        self.other_dof = np.array([i for i in range(m.nv) if i not in set(self.slider_dof)])
+        pj = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "platform")
+        self.platform_qpos = int(m.jnt_qposadr[pj])
+        self.platform_dof = int(m.jnt_dofadr[pj])
+        self.platform_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "platform")
+        self.ee_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "ee")
+        self.loops = []
+        for k in (1, 2, 3):
+            for s in "ab":
+                a = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"rod{k}{s}_end")
+                b = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"plat{k}{s}")
+                self.loops.append((a, b))
+        self._loop_a = np.array([a for a, _ in self.loops])
+        self._loop_b = np.array([b for _, b in self.loops])
+        adr = {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_SENSOR, i): m.sensor_adr[i] for i in range(m.nsensor)}
+        self.encoder_adr = np.array([adr[f"enc{k}"] for k in (1, 2, 3)])
+        self.platform_pos_adr = int(adr["platform_pos"])
+        self._q0_platform = self.data.qpos[self.platform_qpos + 3 : self.platform_qpos + 7].copy()
+        mujoco.mj_forward(self.model, self.data)
+
+    # -- named accessors (truth) --------------------------------------------------------
+    @property
+    def time(self) -> float:
+        return float(self.data.time)
+
+    @property
+    def dt(self) -> float:
+        """Control period: MuJoCo steps per call times the timestep."""
+        return self.substeps * float(self.model.opt.timestep)
+
+    @property
+    def q(self) -> np.ndarray:
+        return self.data.qpos[self.slider_qpos].copy()
+
+    @property
+    def qd(self) -> np.ndarray:
+        return self.data.qvel[self.slider_dof].copy()
+
+    @property
+    def qdd(self) -> np.ndarray:
+        return self.data.qacc[self.slider_dof].copy()
+
+    @property
+    def platform_pos(self) -> np.ndarray:
+        return self.data.xpos[self.platform_body].copy()
+
+    @property
+    def platform_vel(self) -> np.ndarray:
+        return self.data.qvel[self.platform_dof : self.platform_dof + 3].copy()
+
+    def encoders(self) -> np.ndarray:
+        """Noise-free encoder readings (MuJoCo `jointpos` sensors); noise is added by the sensor model."""
+        return self.data.sensordata[self.encoder_adr].copy()
+
+    def platform_sensor(self) -> np.ndarray:
+        return self.data.sensordata[self.platform_pos_adr : self.platform_pos_adr + 3].copy()
+
+    def health(self) -> PlantHealth:
+        d = self.data
+        viol = loop_violation(d.site_xpos, self._loop_a, self._loop_b)
+        tilt = tilt_angle(self._q0_platform, d.qpos, self.platform_qpos + 3)
+        nwarn = int(d.warning.number.sum())
+        return PlantHealth(viol, tilt, nwarn)
+
+    # -- stepping --------------------------------------------------------------------------
+    def step(self, ctrl: np.ndarray, joint_force: np.ndarray | None = None) -> None:
+        """Advance one control period with motor commands ``ctrl`` (N, clamped by ctrlrange ±100 N)
+        and extra generalized forces on the sliders (actuator fault + disturbance), held over the period."""
+        d = self.data
+        d.ctrl[:] = ctrl
+        if joint_force is not None:
+            d.qfrc_applied[self.slider_dof] = joint_force
+        # mj_step2 then mj_step1: the position/velocity stage (and so the sensors) is always
+        # evaluated at the state the step ends in, so readings are not one timestep stale.
+        m = self.model
+        for _ in range(self.substeps):
+            mujoco.mj_step2(m, d)
+            mujoco.mj_step1(m, d)
+
+    # -- state assignment ------------------------------------------------------------------
+    def _loop_residual(self) -> tuple[np.ndarray, np.ndarray]:
+        """Stacked loop-closure residuals (18,) and their Jacobian (18, nv) at the current qpos."""
+        m, d = self.model, self.data
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        res = np.empty(3 * len(self.loops))
+        jac = np.empty((3 * len(self.loops), m.nv))
+        ja = np.empty((3, m.nv))
+        jb = np.empty((3, m.nv))
+        for k, (a, b) in enumerate(self.loops):
+            res[3 * k : 3 * k + 3] = d.site_xpos[a] - d.site_xpos[b]
+            mujoco.mj_jacSite(m, d, ja, None, a)
+            mujoco.mj_jacSite(m, d, jb, None, b)
+            jac[3 * k : 3 * k + 3] = ja - jb
+        return res, jac
+
+    def set_state(self, q: np.ndarray, qd: np.ndarray | None = None, robot: DeltaRobot | None = None) -> float:
+        """Put the mechanism at slider positions q and velocities qd, closing the loops with
+        MuJoCo's own kinematics (Newton on the connect residuals).  Returns the residual (m).
+
+        The platform is seeded at the analytic FK solution when `robot` is given, otherwise at
+        its current position; MuJoCo's loop closure then decides where it really is.
+        """
+        m, d = self.model, self.data
+        q = np.asarray(q, float)
+        mujoco.mj_resetData(m, d)
+        d.qpos[self.slider_qpos] = q
+        if robot is not None:
+            d.qpos[self.platform_qpos : self.platform_qpos + 3] = robot.forward_kinematics(q)
+        dq = np.zeros(m.nv)
+        res_norm = np.inf
+        for _ in range(50):
+            res, jac = self._loop_residual()
+            res_norm = float(np.max(np.abs(res)))
+            if res_norm < 1e-13:
+                break
+            step, *_ = np.linalg.lstsq(jac[:, self.other_dof], -res, rcond=None)
+            big = float(np.max(np.abs(step)))
+            if big > _MAX_NEWTON_STEP:  # damped: full steps from home diverge or flip the assembly
+                step *= _MAX_NEWTON_STEP / big
+            dq[:] = 0.0
+            dq[self.other_dof] = step
+            mujoco.mj_integratePos(m, d.qpos, dq, 1.0)
+        if res_norm > 1e-9:
+            raise WorkspaceError(f"MuJoCo loop closure failed at q={q} (residual {res_norm:.2e} m)")
+        d.qvel[:] = 0.0
+        if qd is not None:
+            qd = np.asarray(qd, float)
+            _, jac = self._loop_residual()
+            v, *_ = np.linalg.lstsq(jac[:, self.other_dof], -jac[:, self.slider_dof] @ qd, rcond=None)
+            d.qvel[self.slider_dof] = qd
+            d.qvel[self.other_dof] = v
+        d.ctrl[:] = 0.0
+        d.qfrc_applied[:] = 0.0
+        mujoco.mj_forward(m, d)
+        return res_norm
+
+    def accel_for(self, tau: np.ndarray) -> np.ndarray:
+        """MuJoCo's slider accelerations for motor forces tau at the current state (no stepping)."""
+        self.data.ctrl[:] = tau
+        mujoco.mj_forward(self.model, self.data)
+        return self.qdd

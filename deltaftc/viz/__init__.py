@@ -1,0 +1,1 @@
+"""Looking at episodes: figures, reports, rerun recordings and offscreen videos."""
