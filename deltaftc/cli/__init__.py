@@ -1,17 +1,27 @@
 """The `deltaftc` command line.  Each sub-command lives in its own module, which provides
 ``add_arguments(parser)`` and ``run(args) -> int``; this file only dispatches.
 
-User errors (`DeltaFTCError`) print one clear line and exit 2, never a traceback.
+Exit codes: 0 ok; 1 an episode diverged (the command says which); 2 bad input -- a `DeltaFTCError`,
+printed as one line of at most 300 characters with control characters escaped; 3 an internal error --
+one line naming the crash report file that holds the traceback.  Never a raw traceback on stderr.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
+import tempfile
+import time
+import traceback
+from pathlib import Path
 
 from deltaftc import __version__
 from deltaftc.errors import DeltaFTCError
+
+EXIT_OK, EXIT_DIVERGED, EXIT_BAD_INPUT, EXIT_INTERNAL = 0, 1, 2, 3
+MAX_MESSAGE = 300  # characters of an error line
 
 # name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -29,38 +39,64 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    """The parser; only the command named in ``argv`` is imported (the others are listed by their help)."""
     parser = argparse.ArgumentParser(
         prog="deltaftc",
         description="deltaftc: MuJoCo testbed for active fault-tolerant control of a 3[P2(US)] delta robot.",
-        epilog="`deltaftc COMMAND --help` for a command's options; README.md for the whole story.",
+        epilog="`deltaftc COMMAND --help` for a command's options; README.md for the whole story. "
+        "Exit codes: 0 ok, 1 an episode diverged, 2 bad input, 3 internal error.",
     )
     parser.add_argument("--version", action="version", version=f"deltaftc {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    wanted = next((a for a in (sys.argv[1:] if argv is None else argv) if not a.startswith("-")), None)
     for name, (modname, help_) in COMMANDS.items():
-        try:
-            mod = importlib.import_module(modname)
-        except ModuleNotFoundError as exc:
-            if exc.name != modname:
-                raise
-            continue  # command not built yet
         p = sub.add_parser(name, help=help_, description=help_)
-        mod.add_arguments(p)
-        p.set_defaults(_run=mod.run)
+        if name == wanted:
+            mod = importlib.import_module(modname)
+            mod.add_arguments(p)
+            p.set_defaults(_run=mod.run)
     return parser
 
 
+def one_line(text: str, limit: int = MAX_MESSAGE) -> str:
+    """``text`` as one printable line of at most ``limit`` characters (control characters escaped)."""
+    out = "".join(c if c.isprintable() else repr(c)[1:-1] for c in " ".join(str(text).split("\n")))
+    return out if len(out) <= limit else out[: limit - 1] + "…"
+
+
+def crash_report(command: str, exc: BaseException) -> Path:
+    """Write the traceback of an internal error to a file and return its path."""
+    folder = Path(tempfile.gettempdir()) / "deltaftc-crash"
+    folder.mkdir(parents=True, exist_ok=True)
+    fd, name = tempfile.mkstemp(prefix=f"{command}-{time.strftime('%Y%m%d-%H%M%S')}-", suffix=".txt", dir=folder)
+    with os.fdopen(fd, "w") as f:
+        f.write(f"deltaftc {__version__} {command}: {sys.argv!r}\n\n")
+        f.write("".join(traceback.format_exception(exc)))
+    return Path(name)
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    """Run the command line; returns the exit code (0 ok, 1 diverged, 2 bad input, 3 internal error)."""
+    parser = build_parser(argv)
     args = parser.parse_args(argv)
+    prefix = f"deltaftc {args.command}"
     try:
         return int(args._run(args) or 0)
     except DeltaFTCError as exc:
-        print(f"deltaftc {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+        print(one_line(f"{prefix}: error: {exc}"), file=sys.stderr)
+        return EXIT_BAD_INPUT
     except KeyboardInterrupt:
-        print(f"deltaftc {args.command}: interrupted", file=sys.stderr)
+        print(f"{prefix}: interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:  # an internal error: one line and a crash report, never a raw traceback
+        try:
+            where = f"crash report: {crash_report(args.command, exc)}"
+        except OSError as io:
+            where = f"no crash report: {io.strerror}"
+        what = one_line(f"{prefix}: internal error: {type(exc).__name__}: {exc}", MAX_MESSAGE - len(where) - 3)
+        print(f"{what} ({where})", file=sys.stderr)
+        return EXIT_INTERNAL
 
 
 if __name__ == "__main__":
