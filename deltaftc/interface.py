@@ -16,12 +16,11 @@ line in its package's registry.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
 
-from deltaftc.errors import ConfigError
 from deltaftc.model.robot import DeltaRobot, ModelTerms
 
 
@@ -45,30 +44,6 @@ class RefSample:
     q: np.ndarray
     qd: np.ndarray
     qdd: np.ndarray
-
-
-def params_from_table(cls: type, table: dict[str, Any], where: str) -> Any:
-    """Build a parameter dataclass from a TOML table, rejecting unknown keys and bad types."""
-    names = {f.name: f for f in fields(cls)}
-    kw: dict[str, Any] = {}
-    for k, v in table.items():
-        if k not in names:
-            raise ConfigError(f"{where}: unknown key '{k}' (expected one of {sorted(names)})")
-        default = getattr(cls(), k)
-        if isinstance(default, bool):
-            if not isinstance(v, bool):
-                raise ConfigError(f"{where}: key '{k}' must be true or false, got {v!r}")
-        elif isinstance(default, (int, float)):
-            if isinstance(v, bool) or not isinstance(v, (int, float)):
-                raise ConfigError(f"{where}: key '{k}' must be a number, got {v!r}")
-            v = float(v)
-        elif isinstance(default, str) and not isinstance(v, str):
-            raise ConfigError(f"{where}: key '{k}' must be a string, got {v!r}")
-        kw[k] = v
-    try:
-        return cls(**kw)
-    except ValueError as exc:
-        raise ConfigError(f"{where}: {exc}") from None
 
 
 class Observer(ABC):

@@ -1,12 +1,13 @@
-"""Monte Carlo campaigns (deltaftc.campaign.campaign): spec validation, determinism across workers and
-engines, worker deaths, resume after an interruption, divergence, the CLI.
+"""Monte Carlo campaigns (deltaftc.campaign): spec validation, determinism across workers and
+executors, worker deaths, resume after an interruption, divergence, the CLI.
 
-Campaigns here are tiny (0.3 s episodes, one controller, 4 episodes) to keep the file fast.
+Campaigns here are tiny (0.3 s episodes, one controller, 4 episodes) to keep the file fast.  Slow
+episodes and dying workers come from the test hooks in tests/campaign_hooks (on the PYTHONPATH of
+the processes these tests start).
 """
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
 import signal
@@ -19,9 +20,7 @@ from pathlib import Path
 import pytest
 
 from deltaftc import cli
-from deltaftc.campaign.campaign import (
-    HOOK_ENV,
-    ResultStore,
+from deltaftc.campaign import (
     comparable,
     draw_episode,
     load_campaign,
@@ -30,8 +29,11 @@ from deltaftc.campaign.campaign import (
     read_results,
     run_campaign,
 )
+from deltaftc.campaign.store import ResultStore
 
 REPO = Path(__file__).resolve().parent.parent
+HOOKS = Path(__file__).resolve().parent / "campaign_hooks"  # its sitecustomize.py reads HOOK_ENV
+HOOK_ENV = "DELTAFTC_TEST_WORKER_HOOK"
 N_EP = 4
 
 TINY = """
@@ -84,6 +86,12 @@ def _toml_value(v: object) -> str:
     if isinstance(v, dict):
         return "{" + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + "}"
     return json.dumps(v)
+
+
+def hook_env(hook: dict) -> dict[str, str]:
+    """The environment of a process whose campaign workers run `hook` before each episode."""
+    path = os.pathsep.join(p for p in (str(HOOKS), os.environ.get("PYTHONPATH")) if p)
+    return {"PYTHONPATH": path, HOOK_ENV: json.dumps(hook)}
 
 
 def by_episode(rows: list[dict]) -> dict[int, dict]:
@@ -158,7 +166,8 @@ def test_dask_local_cluster_identical_and_survives_a_dead_worker(spec_path, refe
     distributed = pytest.importorskip("distributed")
     marker = tmp_path / "markers"
     marker.mkdir()
-    monkeypatch.setenv(HOOK_ENV, json.dumps({"crash_once": [1], "marker_dir": str(marker), "how": "exit"}))
+    for k, v in hook_env({"crash_once": [1], "marker_dir": str(marker), "how": "exit"}).items():
+        monkeypatch.setenv(k, v)  # read by the Dask worker processes the cluster starts
     with distributed.LocalCluster(processes=True, n_workers=2, threads_per_worker=1, dashboard_address=None) as cluster:
         rc = cli.main(
             ["campaign", str(spec_path), "--out", str(tmp_path / "o"), "--scheduler", cluster.scheduler_address]
@@ -169,13 +178,22 @@ def test_dask_local_cluster_identical_and_survives_a_dead_worker(spec_path, refe
     assert by_episode(read_results(tmp_path / "o")) == reference
 
 
-def test_killed_worker_costs_a_retry_not_a_result(spec_path, reference, tmp_path, monkeypatch):
+def test_killed_worker_costs_a_retry_not_a_result(spec_path, reference, tmp_path):
     marker = tmp_path / "markers"
     marker.mkdir()
     hook = {"crash_once": [1], "crash_always": [3], "marker_dir": str(marker), "how": "kill"}
-    monkeypatch.setenv(HOOK_ENV, json.dumps(hook))
-    spec = dataclasses.replace(load_campaign(spec_path), max_attempts=2)
-    run_campaign(spec, tmp_path / "o", workers=2, figures=False)
+    # the campaign runs in a process of its own, whose worker processes start with the hook
+    code = (
+        "import dataclasses, sys\n"
+        "from deltaftc.campaign import load_campaign, run_campaign\n"
+        "spec = dataclasses.replace(load_campaign(sys.argv[1]), max_attempts=2)\n"
+        "run_campaign(spec, sys.argv[2], workers=2, figures=False)\n"
+    )
+    env = {**os.environ, **hook_env(hook)}
+    cmd = [sys.executable, "-c", code, str(spec_path), str(tmp_path / "o")]
+    done = subprocess.run(cmd, env=env, cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert (marker / "crashed-1").exists()  # a worker really died on episode 1
     raw = read_results(tmp_path / "o")
     rows = by_episode(raw)
     assert sorted(rows) == list(range(N_EP))  # every episode exactly once
@@ -189,9 +207,7 @@ def test_killed_worker_costs_a_retry_not_a_result(spec_path, reference, tmp_path
 
 
 def _cli_proc(spec_path: Path, out: Path, *extra: str, hook: dict | None = None) -> subprocess.Popen:
-    env = dict(os.environ)
-    if hook:
-        env[HOOK_ENV] = json.dumps(hook)
+    env = {**os.environ, **(hook_env(hook) if hook else {})}
     cmd = [sys.executable, "-m", "deltaftc", "campaign", str(spec_path), "--out", str(out), "--workers", "1"]
     return subprocess.Popen(
         cmd + ["--quiet", "--no-figures", *extra],

@@ -5,6 +5,7 @@ key and the expected value.  The format is documented in `scenarios/README.md`; 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -12,12 +13,11 @@ from typing import Any
 
 import numpy as np
 
-from deltaftc.config import read_toml
+from deltaftc.config import REQUIRED, Table, is_number, params_from_table, read_toml
 from deltaftc.controllers import REGISTRY as CONTROLLERS
 from deltaftc.errors import ConfigError
 from deltaftc.fdi.detection import DetectionParams
 from deltaftc.fdi.diagnosis import DiagnosisParams
-from deltaftc.interface import params_from_table
 from deltaftc.model.robot import DeltaRobot
 from deltaftc.observers import REGISTRY as OBSERVERS
 from deltaftc.resources import DEFAULT_SCENARIO, scenario_path
@@ -85,84 +85,11 @@ class Scenario:
 
 
 def _replace(s: Scenario, **kw: Any) -> Scenario:
-    import dataclasses
-
     return dataclasses.replace(s, **kw)
 
 
-class _Table:
-    """A TOML table with the file name and its dotted path, for error messages."""
-
-    def __init__(self, source: str, path: str, data: Any, required: bool = True):
-        if data is None and not required:
-            data = {}
-        if not isinstance(data, dict):
-            raise ConfigError(f"{source}: [{path}] must be a table")
-        self.source, self.path, self.data = source, path, data
-        self.used: set[str] = set()
-
-    def where(self, key: str) -> str:
-        return f"{self.source}: key '{self.path}.{key}'" if self.path else f"{self.source}: key '{key}'"
-
-    def _get(self, key: str, default: Any, expect: str) -> Any:
-        self.used.add(key)
-        if key not in self.data:
-            if default is _REQUIRED:
-                raise ConfigError(f"{self.where(key)} is missing (expected {expect})")
-            return default
-        return self.data[key]
-
-    def num(self, key: str, default: Any = None, lo: float = -math.inf, hi: float = math.inf, unit: str = "") -> float:
-        expect = f"a number in [{lo}, {hi}]{' ' + unit if unit else ''}"
-        v = self._get(key, default, expect)
-        if v is default and default is not _REQUIRED:
-            return v
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (lo <= float(v) <= hi):
-            raise ConfigError(f"{self.where(key)} must be {expect}, got {v!r}")
-        return float(v)
-
-    def string(self, key: str, default: Any = None, choices: tuple[str, ...] | None = None) -> str:
-        expect = f"one of {list(choices)}" if choices else "a string"
-        v = self._get(key, default, expect)
-        if v is default and default is not _REQUIRED:
-            return v
-        if not isinstance(v, str) or (choices and v not in choices):
-            raise ConfigError(f"{self.where(key)} must be {expect}, got {v!r}")
-        return v
-
-    def raw(self, key: str, default: Any = None) -> Any:
-        return self._get(key, default, "a value")
-
-    def sub(self, key: str, required: bool = False) -> _Table:
-        v = self._get(key, _REQUIRED if required else None, "a table")
-        return _Table(self.source, f"{self.path}.{key}" if self.path else key, v, required=False)
-
-    def finish(self, allowed_extra: tuple[str, ...] = ()) -> None:
-        for k in self.data:
-            if k not in self.used and k not in allowed_extra:
-                raise ConfigError(
-                    f"{self.where(k)} is unknown (expected one of {sorted(self.used | set(allowed_extra))})"
-                )
-
-
-_REQUIRED = object()
-
-
-def _vector(t: _Table, key: str, n: int, default: Any = _REQUIRED) -> list[float]:
-    v = t.raw(key, default)
-    if v is default and default is not _REQUIRED:
-        return v
-    if isinstance(v, (int, float)) and not isinstance(v, bool) and n == 3 and key == "threshold":
-        return [float(v)] * 3
-    if not (
-        isinstance(v, list) and len(v) == n and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)
-    ):
-        raise ConfigError(f"{t.where(key)} must be a list of {n} numbers, got {v!r}")
-    return [float(x) for x in v]
-
-
-def _exprs(t: _Table, key: str, what: str) -> tuple[tuple[str, ...], tuple[Any, ...]]:
-    v = t.raw(key, _REQUIRED)
+def _exprs(t: Table, key: str, what: str) -> tuple[tuple[str, ...], tuple[Any, ...]]:
+    v = t.get(key, REQUIRED)
     if not (isinstance(v, list) and len(v) == 3 and all(isinstance(x, str) for x in v)):
         raise ConfigError(f"{t.where(key)} must be a list of 3 expression strings (one per channel), got {v!r}")
     fns = tuple(compile_expr(s, f"{t.where(key)}[{i}] ({what})") for i, s in enumerate(v))
@@ -170,8 +97,8 @@ def _exprs(t: _Table, key: str, what: str) -> tuple[tuple[str, ...], tuple[Any, 
 
 
 def _controller_spec(source: str, name: str, table: dict[str, Any]) -> ControllerSpec:
-    t = _Table(source, f"controller.{name}", table, required=False)
-    ctype = t.string("type", name, tuple(CONTROLLERS))
+    t = Table(source, f"controller.{name}", table)
+    ctype = t.choice("type", tuple(CONTROLLERS), name)
     cls = CONTROLLERS[ctype]
     params_tab = {k: v for k, v in table.items() if k != "type"}
     params = params_from_table(cls.Params, params_tab, f"{source}: [controller.{name}]")
@@ -187,24 +114,21 @@ def load_scenario(path: str | Path | None = None, robot: DeltaRobot | None = Non
 
 def parse_scenario(data: dict[str, Any], src: str, robot: DeltaRobot | None = None) -> Scenario:
     robot = robot or DeltaRobot.default()
-    top = _Table(src, "", data)
+    top = Table(src, "", data)
     sc = top.sub("scenario", required=True)
-    name = sc.string("name", _REQUIRED)
+    name = sc.string("name", REQUIRED)
     description = sc.string("description", "")
-    duration = sc.num("duration", _REQUIRED, 0.01, 600.0, "s")
+    duration = sc.num("duration", REQUIRED, 0.01, 600.0, "s")
     dt = sc.num("dt_control", 0.001, 1e-4, 0.01, "s")
-    plant = sc.string("plant", "realistic", VARIANTS)
+    plant = sc.choice("plant", VARIANTS, "realistic")
     seed = sc.num("seed", 0, 0, 2**32 - 1)
     if not float(seed).is_integer():
         raise ConfigError(f"{sc.where('seed')} must be an integer, got {seed!r}")
-    ctrl_names = sc.raw("controllers", ["ftc_hinf", "hinf", "smc", "fl"])
-    if not (isinstance(ctrl_names, list) and ctrl_names and all(isinstance(c, str) for c in ctrl_names)):
-        raise ConfigError(f"{sc.where('controllers')} must be a non-empty list of controller names, got {ctrl_names!r}")
+    ctrl_names = sc.strings("controllers", ["ftc_hinf", "hinf", "smc", "fl"], "controller names")
     sc.finish()
 
     ctab = top.sub("controller")
-    for cname in ctab.data:
-        ctab.used.add(cname)
+    ctab.entries()
     specs = []
     for cname in ctrl_names:
         table = ctab.data.get(cname, {})
@@ -220,19 +144,23 @@ def parse_scenario(data: dict[str, Any], src: str, robot: DeltaRobot | None = No
 
     # trajectory
     tr = top.sub("trajectory", required=True)
-    mode = tr.string("mode", "points", ("points", "obstacles"))
+    mode = tr.choice("mode", ("points", "obstacles"), "points")
     info: dict[str, Any] = {"mode": mode}
     if mode == "points":
-        times = tr.raw("times", _REQUIRED)
-        pts = tr.raw("points", _REQUIRED)
+        times = tr.get("times", REQUIRED)
+        pts = tr.get("points", REQUIRED)
         z0 = tr.num("z0", None, -2.0, 2.0, "m")
-        if not (isinstance(times, list) and len(times) >= 2 and all(_isnum(x) for x in times)):
+        if not (isinstance(times, list) and len(times) >= 2 and all(is_number(x) for x in times)):
             raise ConfigError(f"{tr.where('times')} must be a list of >= 2 times in s, got {times!r}")
         if not (isinstance(pts, list) and len(pts) == len(times)):
             raise ConfigError(f"{tr.where('points')} must be a list of {len(times)} points (one per time)")
         arr = []
         for i, p in enumerate(pts):
-            ok = isinstance(p, list) and all(_isnum(x) for x in p) and (len(p) == 3 or (len(p) == 2 and z0 is not None))
+            ok = (
+                isinstance(p, list)
+                and all(is_number(x) for x in p)
+                and (len(p) == 3 or (len(p) == 2 and z0 is not None))
+            )
             if not ok:
                 raise ConfigError(
                     f"{tr.where('points')}[{i}] must be [x, y, z] in m (or [x, y] with z0 given), got {p!r}"
@@ -259,16 +187,15 @@ def parse_scenario(data: dict[str, Any], src: str, robot: DeltaRobot | None = No
     sens = top.sub("sensors")
     noise = sens.num("encoder_noise_std", 1e-5, 0.0, 0.01, "m")
     cam_t = sens.sub("camera")
+    present = bool(cam_t.data)  # [sensors.camera] without keys is a camera with the defaults
     camera = CameraParams(
-        enabled=bool(cam_t.raw("enabled", True)) if cam_t.data else False,
+        enabled=cam_t.boolean("enabled", True) and present,
         rate=cam_t.num("rate", 200.0, 1.0, 10000.0, "Hz"),
         noise_std=cam_t.num("noise_std", 2e-5, 0.0, 0.01, "m"),
         latency=cam_t.num("latency", 0.01, 0.0, 1.0, "s"),
     )
-    if not isinstance(cam_t.data.get("enabled", True), bool):
-        raise ConfigError(f"{cam_t.where('enabled')} must be true or false, got {cam_t.data['enabled']!r}")
     cam_t.finish()
-    sens.finish(allowed_extra=SENSOR_EXTRA_KEYS)
+    sens.finish()
 
     act = top.sub("actuator")
     sat = act.num("saturation", 100.0, 1e-3, 1e4, "N")
@@ -276,25 +203,24 @@ def parse_scenario(data: dict[str, Any], src: str, robot: DeltaRobot | None = No
 
     flt = top.sub("faults")
     afaults = []
-    alist = flt.raw("actuator", [])
+    alist = flt.get("actuator", [])
     if not isinstance(alist, list):
         raise ConfigError(f"{flt.where('actuator')} must be an array of tables [[faults.actuator]]")
     for i, fd in enumerate(alist):
         afaults.append(_actuator_fault(src, i, fd))
-    slist = flt.raw("sensor", [])
+    slist = flt.get("sensor", [])
     if not isinstance(slist, list):
         raise ConfigError(f"{flt.where('sensor')} must be an array of tables [[faults.sensor]]")
     sfaults = tuple(_sensor_fault(src, i, fd) for i, fd in enumerate(slist))
     if any(f.sensor == "camera" for f in sfaults) and not camera.enabled:
         raise ConfigError(f"{src}: a [[faults.sensor]] on the camera needs [sensors.camera] (enabled = true)")
-    flt.finish(allowed_extra=FAULT_EXTRA_KEYS)
+    flt.finish()
 
     dg = top.sub("diagnosis")
-    diag = params_from_table(DiagnosisParams, dg.data, f"{src}: [diagnosis]")
-    dg.used |= set(dg.data)
+    diag = params_from_table(DiagnosisParams, dg.entries(), f"{src}: [diagnosis]")
 
     dist_t = top.sub("disturbance")
-    if "expr" in dist_t.data:
+    if "expr" in dist_t:
         texts, fns = _exprs(dist_t, "expr", "disturbance")
         dist = Disturbance(fns, texts)  # type: ignore[arg-type]
     else:
@@ -302,12 +228,16 @@ def parse_scenario(data: dict[str, Any], src: str, robot: DeltaRobot | None = No
     dist_t.finish()
 
     ob = top.sub("observer")
-    otype = ob.string("type", "stw_tosm", tuple(OBSERVERS))
+    otype = ob.choice("type", tuple(OBSERVERS), "stw_tosm")
     otab = {k: v for k, v in ob.data.items() if k != "type"}
     oparams = params_from_table(OBSERVERS[otype].Params, otab, f"{src}: [observer]")
 
     de = top.sub("detection")
-    thr = _vector(de, "threshold", 3, [4.0, 4.0, 4.0])
+    thr_raw = de.get("threshold")
+    if isinstance(thr_raw, (int, float)) and not isinstance(thr_raw, bool):
+        thr = [float(thr_raw)] * 3  # one threshold for every channel
+    else:
+        thr = de.numbers("threshold", 3, [4.0, 4.0, 4.0])
     if any(x <= 0 for x in thr):
         raise ConfigError(f"{de.where('threshold')} must be > 0 N, got {thr}")
     det = DetectionParams(
@@ -318,7 +248,7 @@ def parse_scenario(data: dict[str, Any], src: str, robot: DeltaRobot | None = No
         release_ratio=de.num("release_ratio", 0.8, 0.0, 1.0),
     )
     de.finish()
-    top.finish(allowed_extra=TOP_EXTRA_KEYS)
+    top.finish()
 
     return Scenario(
         source=src,
@@ -346,28 +276,18 @@ def parse_scenario(data: dict[str, Any], src: str, robot: DeltaRobot | None = No
     )
 
 
-# Extension points: other modules (sensor faults, recording) may accept extra keys here.
-SENSOR_EXTRA_KEYS: tuple[str, ...] = ()
-FAULT_EXTRA_KEYS: tuple[str, ...] = ()
-TOP_EXTRA_KEYS: tuple[str, ...] = ()
-
-
-def _isnum(x: Any) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(float(x))
-
-
 def _sensor_fault(src: str, i: int, fd: Any) -> SensorFault:
-    t = _Table(src, f"faults.sensor[{i}]", fd)
-    sensor = t.string("sensor", "encoder", SENSORS)
-    ftype = t.string("type", _REQUIRED, SENSOR_FAULT_TYPES)
-    onset = t.num("onset", _REQUIRED, 0.0, 1e4, "s")
+    t = Table(src, f"faults.sensor[{i}]", fd)
+    sensor = t.choice("sensor", SENSORS, "encoder")
+    ftype = t.choice("type", SENSOR_FAULT_TYPES, REQUIRED)
+    onset = t.num("onset", REQUIRED, 0.0, 1e4, "s")
     duration = t.num("duration", math.inf, 0.0, 1e4, "s")
-    ch = t.num("channel", _REQUIRED, 1, 3)
+    ch = t.num("channel", REQUIRED, 1, 3)
     if not float(ch).is_integer():
         raise ConfigError(f"{t.where('channel')} must be 1, 2 or 3, got {ch!r}")
     units = {"bias": "m", "drift": "m/s", "gain": "(dimensionless)", "noise_burst": "m"}
     if ftype in units:
-        val = t.num("value", _REQUIRED, -1.0 if ftype != "noise_burst" else 0.0, 1.0, units[ftype])
+        val = t.num("value", REQUIRED, -1.0 if ftype != "noise_burst" else 0.0, 1.0, units[ftype])
     else:
         val = 0.0
     label = t.string("label", f"{sensor} {ftype}")
@@ -376,13 +296,13 @@ def _sensor_fault(src: str, i: int, fd: Any) -> SensorFault:
 
 
 def _actuator_fault(src: str, i: int, fd: Any) -> ActuatorFault:
-    t = _Table(src, f"faults.actuator[{i}]", fd)
-    ftype = t.string("type", _REQUIRED, FAULT_TYPES)
-    onset = t.num("onset", _REQUIRED, 0.0, 1e4, "s")
-    nu_raw = t.raw("nu", "inf")
+    t = Table(src, f"faults.actuator[{i}]", fd)
+    ftype = t.choice("type", FAULT_TYPES, REQUIRED)
+    onset = t.num("onset", REQUIRED, 0.0, 1e4, "s")
+    nu_raw = t.get("nu", "inf")
     if nu_raw == "inf":
         nu = math.inf
-    elif _isnum(nu_raw) and float(nu_raw) > 0:
+    elif is_number(nu_raw) and float(nu_raw) > 0:
         nu = float(nu_raw)
     else:
         raise ConfigError(f'{t.where("nu")} must be a growth rate > 0 in 1/s or "inf" (abrupt), got {nu_raw!r}')
@@ -391,12 +311,12 @@ def _actuator_fault(src: str, i: int, fd: Any) -> ActuatorFault:
         texts, fns = _exprs(t, "expr", f"actuator fault {i}")
         t.finish()
         return ActuatorFault(ftype, onset, nu, exprs=fns, texts=texts, label=label)  # type: ignore[arg-type]
-    ch = t.num("channel", _REQUIRED, 1, 3)
+    ch = t.num("channel", REQUIRED, 1, 3)
     if not float(ch).is_integer():
         raise ConfigError(f"{t.where('channel')} must be 1, 2 or 3, got {ch!r}")
     if ftype == "loss_of_effectiveness":
-        val = t.num("k", _REQUIRED, 0.0, 1.0)
+        val = t.num("k", REQUIRED, 0.0, 1.0)
     else:
-        val = t.num("value", _REQUIRED, -1e4, 1e4, "N")
+        val = t.num("value", REQUIRED, -1e4, 1e4, "N")
     t.finish()
     return ActuatorFault(ftype, onset, nu, channel=int(ch), value=val, label=label)

@@ -1,0 +1,193 @@
+"""A campaign's summary: per controller (and per fault type) the success rate, the criteria
+quantiles, detection and isolation rates; as a dict (``summary.json``) and as Markdown."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from deltaftc.campaign.spec import CampaignSpec
+
+STATUSES = ("ok", "diverged", "error", "crashed")
+CRITERIA = ("ITAE", "ITASE", "IASE")
+
+
+def is_success(row: dict[str, Any], bounds: dict[str, float]) -> bool:
+    """Status ok and every bounded metric within its bound."""
+    if row.get("status") != "ok":
+        return False
+    for k, b in bounds.items():
+        v = row.get(k)
+        if v is None or not (float(v) <= b):
+            return False
+    return True
+
+
+def _q(vals: list[float], q: float) -> float | None:
+    return float(np.percentile(vals, q)) if vals else None
+
+
+def _stats(vals: list[float]) -> dict[str, Any]:
+    return {
+        "n": len(vals),
+        "median": _q(vals, 50),
+        "p95": _q(vals, 95),
+        "mean": float(np.mean(vals)) if vals else None,
+        "min": float(np.min(vals)) if vals else None,
+        "max": float(np.max(vals)) if vals else None,
+    }
+
+
+def _rate(num: int, den: int) -> float | None:
+    return num / den if den else None
+
+
+def _group_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """Counts, rates and quantiles over one group of rows (a controller, a fault type)."""
+    n = len(rows)
+    status = {s: sum(r["status"] == s for r in rows) for s in STATUSES}
+    ok = [r for r in rows if r["status"] == "ok"]
+    ran = [r for r in rows if r["status"] in ("ok", "diverged")]
+    faulty = [r for r in ran if r.get("fault_onset") is not None]
+    detected = [r for r in faulty if r.get("detection_delay") is not None]
+    iso_exact = sum(set(r.get("isolated_channels") or []) == set(r.get("faulty_channels") or []) for r in detected)
+    iso_cont = sum(set(r.get("faulty_channels") or []) <= set(r.get("isolated_channels") or []) for r in detected)
+    d: dict[str, Any] = {
+        "episodes": n,
+        **status,
+        "success": sum(bool(r.get("success")) for r in rows),
+        "success_rate": _rate(sum(bool(r.get("success")) for r in rows), n),
+    }
+    for k in (*CRITERIA, "rms_error_after_fault"):
+        d[k] = _stats([float(r[k]) for r in ok if r.get(k) is not None])
+    d["detection_rate"] = _rate(len(detected), len(faulty))
+    d["false_alarm_rate"] = _rate(sum((r.get("false_alarms") or 0) > 0 for r in ran), len(ran))
+    d["isolation_exact"] = _rate(iso_exact, len(detected))
+    d["isolation_contains"] = _rate(iso_cont, len(detected))
+    d["detection_delay"] = _stats([float(r["detection_delay"]) for r in detected])
+    return d
+
+
+def summarize(rows: list[dict[str, Any]], spec: CampaignSpec) -> dict[str, Any]:
+    """The summary document of a campaign's rows (with their ``success`` column)."""
+    ctrls = [c for c in spec.controllers if any(r["controller"] == c for r in rows)]
+    by_c = {c: [r for r in rows if r["controller"] == c] for c in ctrls}
+    types = sorted({r.get("fault_type") for r in rows if r.get("fault_type") is not None})
+    return {
+        "campaign": spec.name,
+        "source": spec.source,
+        "scenario": spec.scenario_path,
+        "digest": spec.digest,
+        "episodes": len({r["episode"] for r in rows}),
+        "duration_s": spec.duration,
+        "success_bounds": spec.success,
+        "definitions": {
+            "success": "status ok and every [success] metric <= its bound",
+            "criteria": "ITAE/ITASE/IASE/rms quantiles over episodes with status ok",
+            "detection_rate": "detected (first true alarm after onset) / episodes that ran (ok or diverged)",
+            "false_alarm_rate": "episodes with an alarm before the onset / episodes that ran",
+            "isolation_exact": "isolated channels == faulty channels, over detected episodes",
+            "isolation_contains": "faulty channels within the isolated ones, over detected episodes",
+            "detection_delay": "s, over detected episodes",
+        },
+        "controllers": {c: _group_summary(rs) for c, rs in by_c.items()},
+        "by_fault_type": {
+            c: {t: _group_summary([r for r in rs if r.get("fault_type") == t]) for t in types} for c, rs in by_c.items()
+        },
+    }
+
+
+def _f(v: Any, fmt: str) -> str:
+    """A table cell: ``fmt`` is a format spec, or "%", "mm", "ms" for a rate, a length in m, a time in s."""
+    if v is None:
+        return "-"
+    if fmt == "%":
+        return f"{100 * v:.0f}%"
+    if fmt == "mm":
+        return f"{v * 1e3:.2f}"
+    if fmt == "ms":
+        return f"{v * 1e3:.0f}"
+    return format(v, fmt)
+
+
+def summary_table(doc: dict[str, Any]) -> str:
+    """Markdown table: one row per controller."""
+    head = [
+        "controller",
+        "eps",
+        "success",
+        "ITAE med",
+        "ITAE p95",
+        "ITASE med",
+        "ITASE p95",
+        "IASE med",
+        "IASE p95",
+        "RMS post med [mm]",
+        "RMS post p95 [mm]",
+        "detect",
+        "false al.",
+        "iso exact",
+        "iso contains",
+        "delay med [ms]",
+        "delay p95 [ms]",
+        "diverged",
+        "error",
+        "crashed",
+    ]
+    lines = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
+    for c, s in doc["controllers"].items():
+        cells = [
+            c,
+            str(s["episodes"]),
+            _f(s["success_rate"], "%"),
+            _f(s["ITAE"]["median"], ".3e"),
+            _f(s["ITAE"]["p95"], ".3e"),
+            _f(s["ITASE"]["median"], ".3e"),
+            _f(s["ITASE"]["p95"], ".3e"),
+            _f(s["IASE"]["median"], ".3e"),
+            _f(s["IASE"]["p95"], ".3e"),
+            _f(s["rms_error_after_fault"]["median"], "mm"),
+            _f(s["rms_error_after_fault"]["p95"], "mm"),
+            _f(s["detection_rate"], "%"),
+            _f(s["false_alarm_rate"], "%"),
+            _f(s["isolation_exact"], "%"),
+            _f(s["isolation_contains"], "%"),
+            _f(s["detection_delay"]["median"], "ms"),
+            _f(s["detection_delay"]["p95"], "ms"),
+            str(s["diverged"]),
+            str(s["error"]),
+            str(s["crashed"]),
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def summary_markdown(doc: dict[str, Any], figures: list[Path] | None = None) -> str:
+    """``summary.md``: the table, the success rate by fault type and the figures."""
+    b = ", ".join(f"{k} <= {v:g}" for k, v in doc["success_bounds"].items())
+    out = [
+        f"# Campaign `{doc['campaign']}`",
+        "",
+        f"{doc['episodes']} episodes of {doc['duration_s']:g} s from `{doc['scenario']}` (spec `{doc['source']}`, "
+        f"digest `{doc['digest']}`).  Success: status ok and {b}.",
+        "",
+        summary_table(doc),
+        "",
+        "Criteria quantiles over episodes with status ok; detection over episodes that ran (ok or diverged); "
+        "isolation over detected episodes.",
+    ]
+    bt = doc.get("by_fault_type") or {}
+    types = sorted({t for d in bt.values() for t in d})
+    if types:
+        out += ["", "## Success rate by fault type", ""]
+        out.append("| controller | " + " | ".join(types) + " |")
+        out.append("|---|" + "|".join("---" for _ in types) + "|")
+        for c, d in bt.items():
+            cells = [f"{_f(d[t]['success_rate'], '%')} ({d[t]['episodes']})" if t in d else "-" for t in types]
+            out.append(f"| {c} | " + " | ".join(cells) + " |")
+    if figures:
+        out += ["", "## Figures", ""]
+        out += [f"![{p.stem}](figures/{p.name})" for p in figures]
+    return "\n".join(out) + "\n"

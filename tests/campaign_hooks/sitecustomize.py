@@ -1,0 +1,63 @@
+"""Worker hooks for the campaign tests: make chosen episodes slow, or kill their worker process.
+
+Python runs this module at start-up in every process whose PYTHONPATH holds this folder (a
+campaign started by a test, its forkserver, its worker processes, Dask's worker processes).
+When the environment variable ``DELTAFTC_TEST_WORKER_HOOK`` holds a JSON object, the campaign
+worker's `run_payload` and `run_payload_batch` are wrapped so that, before an episode runs:
+
+    sleep          seconds to wait (keeps interruptions between episodes predictable)
+    crash_always   episode indices whose worker process dies every time
+    crash_once     episode indices whose worker dies the first time only (a marker file
+                   ``crashed-<i>`` in ``marker_dir`` remembers it across processes)
+    how            "exit" (os._exit(3)) or "kill" (SIGKILL to itself)
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import time
+from pathlib import Path
+from typing import Any
+
+ENV = "DELTAFTC_TEST_WORKER_HOOK"
+
+
+def before_episode(hook: dict[str, Any], index: int) -> None:
+    """Sleep, then end this process if episode ``index`` is to crash."""
+    if hook.get("sleep"):
+        time.sleep(float(hook["sleep"]))
+    die = index in hook.get("crash_always", [])
+    if index in hook.get("crash_once", []):
+        try:
+            os.close(os.open(Path(hook["marker_dir"]) / f"crashed-{index}", os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+            die = True
+        except FileExistsError:
+            pass
+    if die:
+        if hook.get("how", "exit") == "kill":
+            os.kill(os.getpid(), signal.SIGKILL)
+        os._exit(3)
+
+
+def install(hook: dict[str, Any]) -> None:
+    """Wrap the campaign worker's entry points with `before_episode`."""
+    from deltaftc.campaign import worker
+
+    run_payload, run_payload_batch = worker.run_payload, worker.run_payload_batch
+
+    def hooked_payload(p: dict[str, Any]) -> dict[str, Any]:
+        before_episode(hook, p["index"])
+        return run_payload(p)
+
+    def hooked_batch(task: dict[str, Any]) -> dict[str, Any]:
+        for p in task["batch"]:
+            before_episode(hook, p["index"])
+        return run_payload_batch(task)
+
+    worker.run_payload, worker.run_payload_batch = hooked_payload, hooked_batch
+
+
+if os.environ.get(ENV):
+    install(json.loads(os.environ[ENV]))
