@@ -28,9 +28,10 @@ from deltaftc.campaign.spec import PARAM_KEYS
 from deltaftc.engine.batch import BatchUnsupportedError, check_supported, default_threads, run_batch
 from deltaftc.engine.episode import run_episode
 from deltaftc.model.robot import DeltaRobot
+from deltaftc.record import EpisodeResult
 from deltaftc.resources import MODEL_DIR
-from deltaftc.scenario.scenario import parse_scenario
-from deltaftc.scenario.trajectory import Trajectory
+from deltaftc.scenario.scenario import ControllerSpec, Scenario, parse_scenario
+from deltaftc.scenario.trajectory import Reference, Trajectory
 from deltaftc.sim import mjcf
 from deltaftc.sim.plant import Plant, load_model
 
@@ -72,7 +73,7 @@ def plant_model(variant: str, params: dict[str, float]) -> Any:
     return model
 
 
-def _reference(sc: Any, robot: DeltaRobot) -> Any:
+def _reference(sc: Scenario, robot: DeltaRobot) -> Reference:
     """The sampled reference of a scenario's trajectory (cached per process: episodes share it)."""
     n = int(round(sc.duration / sc.dt_control))
     key = json.dumps([sc.traj_times.tolist(), sc.traj_points.tolist(), n, sc.dt_control])
@@ -84,7 +85,7 @@ def _reference(sc: Any, robot: DeltaRobot) -> Any:
     return refs[key]
 
 
-def _setup_episode(p: dict[str, Any], robot: Any) -> tuple[Any, Any, Any]:
+def _setup_episode(p: dict[str, Any], robot: DeltaRobot) -> tuple[Scenario, Reference, Any]:
     """A payload's scenario (its controllers and duration), reference and MjModel; may raise."""
     sc = parse_scenario(p["scenario"], p["source"], robot)
     sc = dataclasses.replace(sc.with_controllers(p["controllers"]), duration=float(p["duration"]))
@@ -97,7 +98,7 @@ def _setup_failed(p: dict[str, Any], exc: Exception) -> list[dict[str, Any]]:
     return [fail_row(c, "error", reason) for c in p["controllers"]]
 
 
-def _episode_row(sc: Any, cspec: Any, robot: Any, ref: Any, model: Any) -> dict[str, Any]:
+def _episode_row(sc: Scenario, cspec: ControllerSpec, robot: DeltaRobot, ref: Reference, model: Any) -> dict[str, Any]:
     """Run one controller through one episode and return its results row; never raises."""
     t0 = time.perf_counter()
     try:
@@ -123,7 +124,7 @@ def run_payload(p: dict[str, Any]) -> dict[str, Any]:
     return {"index": p["index"], "worker": worker, "rows": rows}
 
 
-def _result_row(controller: str, r: Any) -> dict[str, Any]:
+def _result_row(controller: str, r: EpisodeResult) -> dict[str, Any]:
     """One results row of an EpisodeResult: its metrics, faulty channels and wall time."""
     return {
         "controller": controller,
