@@ -21,6 +21,7 @@ from deltaftc.fdi.diagnosis import DiagnosisParams
 from deltaftc.model.robot import DeltaRobot
 from deltaftc.observers import REGISTRY as OBSERVERS
 from deltaftc.resources import DEFAULT_SCENARIO, scenario_path
+from deltaftc.scenario.planning import trajectory_from_config
 from deltaftc.sim.expr import compile_expr
 from deltaftc.sim.faults import FAULT_TYPES, ActuatorFault, Disturbance, FaultSet
 from deltaftc.sim.mjcf import VARIANTS
@@ -29,6 +30,8 @@ from deltaftc.sim.sensors import SENSOR_FAULT_TYPES, SENSORS, CameraParams, Sens
 
 @dataclass(frozen=True)
 class ControllerSpec:
+    """One controller of a scenario: its results label, registry type and parameters."""
+
     name: str  # label in results (e.g. "hinf_truevel")
     type: str  # registry key (e.g. "hinf")
     params: Any
@@ -36,6 +39,8 @@ class ControllerSpec:
 
 @dataclass(frozen=True)
 class Scenario:
+    """A validated scenario: the episode's plant, controllers, trajectory, sensors and faults."""
+
     source: str
     name: str
     description: str
@@ -66,6 +71,7 @@ class Scenario:
         return min(onsets, default=None)
 
     def with_controllers(self, names: list[str]) -> Scenario:
+        """The scenario running ``names``: its own or declared controllers, or registry ones with defaults."""
         known = {**self.declared, **{c.name: c for c in self.controllers}}
         out = []
         for n in names:
@@ -78,14 +84,11 @@ class Scenario:
                     f"--controllers: unknown controller {n!r} (scenario has {sorted(known)}; "
                     f"registry has {sorted(CONTROLLERS)})"
                 )
-        return _replace(self, controllers=tuple(out))
+        return dataclasses.replace(self, controllers=tuple(out))
 
     def with_seed(self, seed: int) -> Scenario:
-        return _replace(self, seed=int(seed))
-
-
-def _replace(s: Scenario, **kw: Any) -> Scenario:
-    return dataclasses.replace(s, **kw)
+        """The scenario with another noise seed."""
+        return dataclasses.replace(self, seed=int(seed))
 
 
 def _exprs(t: Table, key: str, what: str) -> tuple[tuple[str, ...], tuple[Any, ...]]:
@@ -113,6 +116,8 @@ def load_scenario(path: str | Path | None = None, robot: DeltaRobot | None = Non
 
 
 def parse_scenario(data: dict[str, Any], src: str, robot: DeltaRobot | None = None) -> Scenario:
+    """Validate and resolve a parsed scenario; ``src`` names it in errors, ``robot`` checks the
+    trajectory's workspace (default: the shipped robot)."""
     robot = robot or DeltaRobot.default()
     top = Table(src, "", data)
     sc = top.sub("scenario", required=True)
@@ -176,8 +181,6 @@ def parse_scenario(data: dict[str, Any], src: str, robot: DeltaRobot | None = No
                 raise ConfigError(f"{tr.where('points')}[{i}]: accuracy point unreachable: {why}")
         tr.finish()
     else:
-        from deltaftc.scenario.planning import trajectory_from_config
-
         t_arr, p_arr, pinfo = trajectory_from_config(tr.data, robot, src)
         info.update(pinfo)
     if t_arr[0] < 0:
