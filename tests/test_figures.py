@@ -1,4 +1,4 @@
-"""Figures and report of `deltaftc run` (deltaftc.viz.figures, deltaftc.viz.report).
+"""Figures and report of `deltaftc run` (deltaftc.viz.figures, deltaftc.viz.report, deltaftc.outputs).
 
 One short closed-loop run (paper scenario cut to 2 s, two controllers; the fault at 1.5 s and
 its detection stay inside) is shared by the module; every figure is checked for existence,
@@ -18,12 +18,14 @@ import numpy as np
 import pytest
 from matplotlib.image import imread
 
-from deltaftc.cli.run import metrics_doc, run_all, write_outputs
+from deltaftc.analysis.metrics import obstacle_clearances
 from deltaftc.model.robot import DeltaRobot
+from deltaftc.outputs import metrics_doc, write_data, write_figures
 from deltaftc.resources import SCENARIO_DIR
 from deltaftc.scenario.scenario import load_scenario, parse_scenario
 from deltaftc.scenario.trajectory import Trajectory
-from deltaftc.viz import figures, report
+from deltaftc.study import run_all
+from deltaftc.viz import figures, report, style
 
 CONTROLLERS = ["ftc_hinf", "hinf"]
 
@@ -41,8 +43,8 @@ def run(robot, tmp_path_factory):
     results = run_all(sc, robot, ref, quiet=True)
     doc = metrics_doc(sc, results)
     out = tmp_path_factory.mktemp("run")
-    write_outputs(out, sc, results, doc)  # metrics.json as `deltaftc run` writes it
-    paths = figures.write_all(results, doc, sc, out, robot)
+    write_data(out, results, doc)  # metrics.json as `deltaftc run` writes it
+    paths = write_figures(out, results, doc, sc, robot)
     return {"sc": sc, "results": results, "doc": doc, "out": out, "paths": paths}
 
 
@@ -117,8 +119,8 @@ def test_report_embeds_every_figure_and_html_references_them(run):
 
 
 def test_controller_colours_fixed_and_distinct():
-    a = figures.controller_colors(["ftc_hinf", "hinf", "smc", "fl"])
-    b = figures.controller_colors(["fl", "mine", "ftc_hinf", "other"])
+    a = style.controller_colors(["ftc_hinf", "hinf", "smc", "fl"])
+    b = style.controller_colors(["fl", "mine", "ftc_hinf", "other"])
     assert a["ftc_hinf"] == b["ftc_hinf"] and a["fl"] == b["fl"]
     assert len(set(a.values())) == 4 and len(set(b.values())) == 4
 
@@ -139,7 +141,7 @@ def test_diverged_episode_is_drawn_as_far_as_it_got(run, robot, tmp_path):
     doc["controllers"]["hinf"].update(status="diverged", reason=bad.reason)
     only = ["fig03_actuator_motion", "fig07_paths", "fig08_forces", "fig09_criteria", "fig11_residuals"]
     only.append("fig13_fault_transient")
-    paths = figures.write_all(results, doc, run["sc"], tmp_path, robot, only=only)
+    paths = write_figures(tmp_path, results, doc, run["sc"], robot, only=only)
     assert [p.stem for p in paths] == only
     for p in paths:
         _check_png(p)
@@ -172,11 +174,11 @@ def test_paths_figure_in_both_trajectory_modes(run, robot, tmp_path, mode):
     if mode == "obstacles":
         assert "obstacle" in labels and any(lab.startswith("safety margin") for lab in labels), labels
         assert all(any(lab.startswith(f"{n}: clearance") for lab in labels) for n in CONTROLLERS), labels
-        assert set(figures.min_clearance(run["results"], sc)) == set(CONTROLLERS)
+        assert set(obstacle_clearances(run["results"], sc)) == set(CONTROLLERS)
     else:
         assert "accuracy points" in labels and "desired path" in labels, labels
         assert all(n in labels for n in CONTROLLERS), labels
-        assert figures.min_clearance(run["results"], sc) == {}
+        assert obstacle_clearances(run["results"], sc) == {}
     fig.savefig(tmp_path / "fig07.png", dpi=figures.DPI)
     _check_png(tmp_path / "fig07.png")
 
@@ -241,7 +243,8 @@ def test_sensor_fault_figure_only_where_there_is_a_sensor_story(robot, tmp_path)
     ref = Trajectory(sc.traj_times, sc.traj_points).reference(robot, t)
     results = run_all(sc, robot, ref, quiet=True)
     doc = metrics_doc(sc, results)
-    paths = figures.write_all(results, doc, sc, tmp_path, robot, report=False)
+    paths = figures.write_all(results, doc, sc, tmp_path, robot)
+    assert not (tmp_path / "report.md").exists()  # the figures alone
     assert [p.name for p in paths][-1] == "fig14_sensor_faults.png"
     _check_png(paths[-1])
     # the encoder-2 bias at 2 s is in the reading, and the reconstruction removes it

@@ -1,4 +1,4 @@
-"""Rerun recordings (issue 5): the .rrd read back with rerun.chunk.RrdReader.
+"""Rerun recordings: the .rrd read back with rerun.chunk.RrdReader.
 
 Two short recordings, built once per module: the paper's episode cut to 2 s (actuator fault
 at 1.5 s) for all four controllers, and the sensor-fault scenario cut to 3.3 s (encoder 2 bias
@@ -18,7 +18,7 @@ import pyarrow as pa
 import pytest
 from rerun.chunk import RrdReader
 
-from deltaftc.analysis import sensor_story
+from deltaftc.analysis.timeline import EventKind, Timeline
 from deltaftc.cli import main as cli_main
 from deltaftc.engine.episode import run_episode
 from deltaftc.record import SERIES, EpisodeResult
@@ -109,7 +109,7 @@ class Recorded:
 
 def _record(sc, robot, path: Path) -> Recorded:
     results = {spec.name: run_episode(sc, spec, robot=robot) for spec in sc.controllers}
-    recording.write_recording(results, sc, path, robot)
+    recording.write_recording(results, sc, path)
     return Recorded(sc, results, path, Rrd(path))
 
 
@@ -390,7 +390,7 @@ def test_recording_is_columnar_not_per_step(robot, tmp_path, monkeypatch):
         sc = dataclasses.replace(load_scenario(None, robot), duration=duration).with_controllers(["ftc_hinf", "hinf"])
         results = {spec.name: run_episode(sc, spec, robot=robot) for spec in sc.controllers}
         calls["n"] = 0
-        recording.write_recording(results, sc, tmp_path / f"r{duration}.rrd", robot)
+        recording.write_recording(results, sc, tmp_path / f"r{duration}.rrd")
         counts.append(calls["n"])
     assert counts[0] == counts[1] and 50 < counts[0] < 1000, counts  # twice the steps, the same calls
 
@@ -460,7 +460,7 @@ def test_blueprint_shows_the_sensor_story(sensor):
     assert any("kinematic residual" in n for n in names)
 
 
-def test_sensor_state_changes_unit():
+def test_sensor_lane_and_events_of_a_camera_fault():
     r = EpisodeResult(
         controller="c",
         scenario="s",
@@ -476,14 +476,15 @@ def test_sensor_state_changes_unit():
         events=[{"t": 1.2, "class": "sensor", "component": "camera", "channel": None, "type": "no samples"}],
         faults=[{"class": "sensor", "component": "camera", "channels": [None], "onset": 1.0, "label": "", "type": "x"}],
     )
-    assert sensor_story.sensor_state_changes(r) == [
+    tl = Timeline.from_result(r, ftc=True)
+    assert tl.sensor_lane() == [
         (0.0, "sensors ok"),
         (1.0, "sensor fault (undetected)"),
         (1.2, "camera dropped"),
     ]
-    kinds = [e.kind for e in recording.episode_events(r, ftc=True)]
-    assert kinds == ["sensor_onset", "sensor"]
-    assert recording.state_changes(r, ftc=True) == [(0.0, "nominal")]
+    kinds = [e.kind for e in tl.events]
+    assert kinds == [EventKind.SENSOR_ONSET, EventKind.SENSOR]
+    assert tl.actuator_lane() == [(0.0, "nominal")]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -501,7 +502,7 @@ def test_view_without_display_prints_how_to_open(paper, monkeypatch, capsys):
 
 def test_view_no_spawn_with_display_only_prints(paper, monkeypatch, capsys):
     monkeypatch.setenv("DISPLAY", ":99")
-    monkeypatch.setattr(recording.subprocess, "call", lambda *a, **k: pytest.fail("spawned a viewer"))
+    monkeypatch.setattr(subprocess, "call", lambda *a, **k: pytest.fail("spawned a viewer"))
     assert cli_main(["view", "--no-spawn", str(paper.path)]) == 0
     assert str(paper.path) in capsys.readouterr().out
 
@@ -509,7 +510,7 @@ def test_view_no_spawn_with_display_only_prints(paper, monkeypatch, capsys):
 def test_view_with_display_spawns_the_viewer(paper, monkeypatch, capsys):
     calls = []
     monkeypatch.setenv("DISPLAY", ":99")
-    monkeypatch.setattr(recording.subprocess, "call", lambda cmd: calls.append(cmd) or 0)
+    monkeypatch.setattr(subprocess, "call", lambda cmd: calls.append(cmd) or 0)
     assert cli_main(["view", str(paper.path)]) == 0
     assert calls and calls[0][-1] == str(paper.path) and "rerun" in calls[0][0]
 

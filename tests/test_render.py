@@ -1,4 +1,4 @@
-"""Offscreen MP4 rendering (deltaftc.viz.render): decoded videos, fault highlight, frames vs state, no-GL errors.
+"""Offscreen MP4 rendering (deltaftc.viz.video): decoded videos, fault highlight, frames vs state, no-GL errors.
 
 GL tests (marker ``gl``) skip with the reason when no OpenGL context can be created
 (MUJOCO_GL=egl needs libEGL + Mesa; osmesa needs libOSMesa).  Episodes are short (2 s,
@@ -23,17 +23,18 @@ from deltaftc.engine.episode import run_episode
 from deltaftc.errors import ConfigError, GLUnavailableError
 from deltaftc.record import EpisodeResult
 from deltaftc.scenario.scenario import load_scenario
-from deltaftc.viz import render
+from deltaftc.viz import video
+from deltaftc.viz.video import gl as gl_context
 
 W, H, FPS, DURATION = 320, 240, 15, 2.0
-SETTINGS = render.RenderSettings(width=W, height=H, fps=FPS)
+SETTINGS = video.RenderSettings(width=W, height=H, fps=FPS)
 ROOT = Path(__file__).resolve().parent.parent
 
 
 @pytest.fixture(scope="module")
 def gl() -> str:
     try:
-        return render.check_gl()
+        return video.check_gl()
     except GLUnavailableError as exc:
         pytest.skip(f"no OpenGL context for offscreen rendering: {exc}")
 
@@ -55,7 +56,7 @@ def episode(gl, scenario) -> EpisodeResult:
 def videos(episode, scenario, tmp_path_factory) -> Path:
     second = dataclasses.replace(episode, controller="copy")
     out = tmp_path_factory.mktemp("render") / "videos"
-    got = render.render_results({episode.controller: episode, "copy": second}, scenario, out, settings=SETTINGS)
+    got = video.render_results({episode.controller: episode, "copy": second}, scenario, out, settings=SETTINGS)
     assert got == out
     return out
 
@@ -79,7 +80,7 @@ def decode(path: Path) -> tuple[list[np.ndarray], object]:
 @pytest.fixture(scope="module")
 def stage(episode):
     """One GL context for the render_frame calls (each new one costs ~0.6 s on llvmpipe)."""
-    st = render.Stage(episode.plant, SETTINGS, episode["p_d"])
+    st = video.Stage(episode.plant, SETTINGS, episode["p_d"])
     yield st
     st.close()
 
@@ -87,13 +88,13 @@ def stage(episode):
 @pytest.fixture(scope="module")
 def seg(episode):
     """A Stage (same camera as the videos) rendering segmentation images."""
-    st = render.Stage(episode.plant, SETTINGS, episode["p_d"])
+    st = video.Stage(episode.plant, SETTINGS, episode["p_d"])
     st.renderer.enable_segmentation_rendering()
     yield st
     st.close()
 
 
-def slider_masks(st: render.Stage, r: EpisodeResult, k: int) -> dict[int, np.ndarray]:
+def slider_masks(st: video.Stage, r: EpisodeResult, k: int) -> dict[int, np.ndarray]:
     """Pixels of each faulty slider's geom at step k (segmentation render), eroded by 2 px so
     that H.264 chroma subsampling at the edges does not matter."""
     st.data.qpos[:] = r.qpos[k]
@@ -125,9 +126,9 @@ def median_rgb(frame: np.ndarray, masks: dict[int, np.ndarray]) -> np.ndarray:
 
 # -- timeline and arguments (no GL) ------------------------------------------------------------
 def test_frame_times_real_time_and_slowmo():
-    t = render.frame_times(2.0, 15)
+    t = video.frame_times(2.0, 15)
     assert len(t) == 30 and t[0] == 0 and np.allclose(np.diff(t), 1 / 15)
-    ts = render.frame_times(2.0, 15, (0.5, 1.0, 4.0))
+    ts = video.frame_times(2.0, 15, (0.5, 1.0, 4.0))
     assert abs(len(ts) - (2.0 + 0.5 * 3) * 15) <= 1
     d = np.diff(ts)
     assert np.all(d > 0)
@@ -138,20 +139,20 @@ def test_frame_times_real_time_and_slowmo():
 
 
 def test_argument_checks():
-    assert render.parse_size("640x480") == (640, 480)
-    assert render.parse_slowmo("1.4:2:4") == (1.4, 2.0, 4.0)
+    assert video.parse_size("640x480") == (640, 480)
+    assert video.parse_slowmo("1.4:2:4") == (1.4, 2.0, 4.0)
     for bad in ("640", "641x480", "0x0", "axb"):
         with pytest.raises(ConfigError, match="--size"):
-            render.parse_size(bad)
+            video.parse_size(bad)
     for bad in ("1:2", "2:1:4", "1:2:0", "a:b:c"):
         with pytest.raises(ConfigError, match="--slowmo"):
-            render.parse_slowmo(bad)
+            video.parse_slowmo(bad)
 
 
 def test_simplified_polyline_within_tolerance():
     s = np.linspace(0, 2 * np.pi, 2000)
     p = np.c_[0.1 * np.cos(s), 0.07 * np.sin(2 * s), np.full_like(s, -0.42)]
-    idx = render.simplify_polyline(p, 2e-4)
+    idx = video.simplify_polyline(p, 2e-4)
     assert idx[0] == 0 and idx[-1] == len(p) - 1 and len(idx) < 200
     for a, b in zip(idx[:-1], idx[1:], strict=True):  # every point near its chord
         q, ab = p[a : b + 1] - p[a], p[b] - p[a]
@@ -161,9 +162,9 @@ def test_simplified_polyline_within_tolerance():
 
 def test_invalid_mujoco_gl_value_is_a_user_error(monkeypatch):
     monkeypatch.setenv("MUJOCO_GL", "bogus")
-    monkeypatch.setattr(render, "_GL_OK", None)
+    monkeypatch.setattr(gl_context, "_GL_OK", None)
     with pytest.raises(GLUnavailableError) as exc:
-        render.check_gl()
+        video.check_gl()
     msg = str(exc.value)
     assert "MUJOCO_GL='bogus'" in msg and all(b in msg for b in ("egl", "osmesa", "glfw"))
 
@@ -195,8 +196,8 @@ def test_frames_show_motion(videos, episode, stage):
     a, b = frames[3].astype(int), frames[25].astype(int)
     changed = np.max(np.abs(a - b), axis=2) > 40
     assert changed.sum() > 150  # the robot moved (and the overlay changed)
-    raw0 = render.render_frame(episode, 200, stage=stage, overlay=False, decorations=False)
-    raw1 = render.render_frame(episode, 1800, stage=stage, overlay=False, decorations=False)
+    raw0 = video.render_frame(episode, 200, stage=stage, overlay=False, decorations=False)
+    raw1 = video.render_frame(episode, 1800, stage=stage, overlay=False, decorations=False)
     assert (np.max(np.abs(raw0.astype(int) - raw1.astype(int)), axis=2) > 40).sum() > 100
 
 
@@ -214,10 +215,10 @@ def test_fault_highlight_only_after_fault(videos, episode, scenario, seg, stage)
             assert t >= td and rgb[0] > 170 and rgb[1] < 90 and rgb[2] < 90, (t, rgb)
     # between onset and detection (not on the 15 fps grid): yellow, from the raw frame
     k = int(round((tf + 0.5 * (td - tf)) / episode.dt))
-    fr = render.render_frame(episode, k, stage=stage)
+    fr = video.render_frame(episode, k, stage=stage)
     rgb = median_rgb(fr, slider_masks(seg, episode, k))
     assert rgb[0] > 200 and rgb[1] > 180 and rgb[2] < 80, rgb  # yellow, not the orange platform
-    before = render.render_frame(episode, int(round((tf - 0.01) / episode.dt)), stage=stage)
+    before = video.render_frame(episode, int(round((tf - 0.01) / episode.dt)), stage=stage)
     rgb = median_rgb(before, slider_masks(seg, episode, int(round((tf - 0.01) / episode.dt))))
     assert rgb[2] > rgb[0] + 40, rgb
 
@@ -225,9 +226,9 @@ def test_fault_highlight_only_after_fault(videos, episode, scenario, seg, stage)
 @pytest.mark.gl
 def test_frame_equals_direct_render_of_recorded_state(videos, episode, scenario, stage):
     k = 1234
-    raw = render.render_frame(episode, k, stage=stage, overlay=False, decorations=False)
+    raw = video.render_frame(episode, k, stage=stage, overlay=False, decorations=False)
     # a plain mujoco.Renderer on a fresh MjData at the recorded qpos, same camera and flags
-    st = render.Stage(episode.plant, SETTINGS, episode["p_d"])  # for the camera only
+    st = video.Stage(episode.plant, SETTINGS, episode["p_d"])  # for the camera only
     cam = st.camera
     st.close()
     from deltaftc.sim.plant import load_model
@@ -237,7 +238,7 @@ def test_frame_equals_direct_render_of_recorded_state(videos, episode, scenario,
     d = mujoco.MjData(m)
     d.qpos[:] = episode.qpos[k]
     mujoco.mj_forward(m, d)
-    r = render.make_renderer(m, W, H)
+    r = video.make_renderer(m, W, H)
     try:
         r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
         r.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
@@ -250,7 +251,7 @@ def test_frame_equals_direct_render_of_recorded_state(videos, episode, scenario,
     # the encoded frame at a known time equals the full raw frame (decorations, overlay) up to H.264 loss
     frames, _ = decode(videos / f"{episode.controller}.mp4")
     j = 19
-    full = render.render_frame(episode, int(round(j / FPS / episode.dt)), sc=scenario, stage=stage)
+    full = video.render_frame(episode, int(round(j / FPS / episode.dt)), sc=scenario, stage=stage)
     mse = np.mean((luma(frames[j]) - luma(full)) ** 2)
     assert 10 * np.log10(255**2 / mse) > 32, mse  # luma PSNR in dB (chroma is subsampled by yuv420p)
     for jj in (j - 1, j + 1):  # the neighbouring frames differ more: the frame is the one at t = j / fps
@@ -269,8 +270,8 @@ def test_obstacles_drawn(episode, stage):
             ],
         }
     )
-    a = render.render_frame(episode, 100, stage=stage, overlay=False)
-    b = render.render_frame(episode, 100, sc=sc, stage=stage, overlay=False)
+    a = video.render_frame(episode, 100, stage=stage, overlay=False)
+    b = video.render_frame(episode, 100, sc=sc, stage=stage, overlay=False)
     assert (np.max(np.abs(a.astype(int) - b.astype(int)), axis=2) > 20).sum() > 100
 
 
@@ -328,8 +329,8 @@ def test_cli_bad_input_exits_2_with_one_line(args, needle, tmp_path, capsys):
 @pytest.mark.gl
 def test_user_geoms_fit_the_allocation(episode, scenario):
     """geoms_needed covers what an EpisodeView lays out (path, obstacles, full trail, head)."""
-    need = render.geoms_needed(episode, scenario)
-    v = render.EpisodeView(episode, scenario, SETTINGS)
+    need = video.geoms_needed(episode, scenario)
+    v = video.EpisodeView(episode, scenario, SETTINGS)
     try:
         assert v.shapes, "the default scenario has obstacles"
         v.render(episode.n - 2)
@@ -353,11 +354,11 @@ def test_top_view_inset_shows_the_growing_trail(episode, scenario, stage):
         return int(((g > r + 60) & (b > r + 80)).sum())
 
     def trail_px(k: int) -> int:
-        return cyan(render.render_frame(episode, k, sc=scenario, stage=stage)[box])
+        return cyan(video.render_frame(episode, k, sc=scenario, stage=stage)[box])
 
     a, b, c = trail_px(50), trail_px(1000), trail_px(1900)
     assert a < b < c and c - a > 20, (a, b, c)
-    no_inset = render.render_frame(episode, 1000, sc=scenario, stage=stage, inset=False)[box]
+    no_inset = video.render_frame(episode, 1000, sc=scenario, stage=stage, inset=False)[box]
     assert cyan(no_inset) < b
 
 
@@ -448,7 +449,7 @@ def sf_episode(gl, sf_scenario) -> EpisodeResult:
 
 @pytest.fixture(scope="module")
 def sf_stage(sf_episode):
-    st = render.Stage(sf_episode.plant, SETTINGS, sf_episode["p_d"], keep_visible=sorted(sensor_channels(sf_episode)))
+    st = video.Stage(sf_episode.plant, SETTINGS, sf_episode["p_d"], keep_visible=sorted(sensor_channels(sf_episode)))
     yield st
     st.close()
 
@@ -474,7 +475,7 @@ def test_sensor_fault_marked_only_after_onset(sf_episode, sf_stage):
     r = sf_episode
     t_det = r.events[0]["t"]
     k = lambda t: int(round(t / r.dt))  # noqa: E731
-    scene = {t: render.render_frame(r, k(t), stage=sf_stage, overlay=False) for t in (1.0, 1.99, 2.008, 2.1, 2.29)}
+    scene = {t: video.render_frame(r, k(t), stage=sf_stage, overlay=False) for t in (1.0, 1.99, 2.008, 2.1, 2.29)}
     for t, fr in scene.items():
         m, g = int(magenta(fr).sum()), int(green(fr).sum())
         if t < 2.0:  # healthy: no sensor marker
@@ -493,7 +494,7 @@ def test_sensor_fault_marked_only_after_onset(sf_episode, sf_stage):
     vv, uu = np.nonzero(magenta(scene[2.008]))
     assert abs(np.median(uu) - u) < 15 and abs(np.median(vv) - v) < 15, (u, v, np.median(uu), np.median(vv))
     # the slider itself keeps the model's blue (the robot is fine; the reading is wrong)
-    seg = render.Stage(r.plant, SETTINGS, r["p_d"], keep_visible=[1, 2])
+    seg = video.Stage(r.plant, SETTINGS, r["p_d"], keep_visible=[1, 2])
     try:
         seg.renderer.enable_segmentation_rendering()
         for t in (2.008, 2.29):
@@ -507,13 +508,13 @@ def test_sensor_fault_marked_only_after_onset(sf_episode, sf_stage):
 @pytest.mark.gl
 def test_sensor_fault_overlay_lines(sf_episode, sf_stage):
     r = sf_episode
-    v = render.EpisodeView(r, None, SETTINGS, stage=sf_stage)
+    v = video.EpisodeView(r, None, SETTINGS, stage=sf_stage)
     t_det = r.events[0]["t"]
 
     def text(t: float) -> list[str]:
         k = int(round(t / r.dt))
-        st, _ = v.status_line(t, v.fault_state(t), compact=True)
-        return [st, *(x[0] for x in v.sensor_lines(k, t))]
+        st, _ = v.overlay.status_line(t, v.fault_state(t), compact=True)
+        return [st, *(x[0] for x in v.overlay.sensor_lines(k, t))]
 
     before, active, after = text(1.9), text(2.008), text(2.2)
     for lines in (before, active, after):  # the actuator line: no fault, never "active" or "detected"
@@ -526,11 +527,11 @@ def test_sensor_fault_overlay_lines(sf_episode, sf_stage):
     assert "  vs true: raw  +5.00 mm, used  +5.00 mm" in active
     raw_used = [x for x in after if x.startswith("  vs true")][0]
     assert "raw  +5.00 mm" in raw_used and float(raw_used.split("used")[1].split("mm")[0]) ** 2 < 0.05**2
-    legend = [x[0] for x in v._legend_lines()]
+    legend = [x[0] for x in v.overlay.legend_lines()]
     assert not any("actuator" in x for x in legend), legend
     assert any("encoder: undiagnosed" in x for x in legend) and any("encoder: reconstructed" in x for x in legend)
     # drawn: magenta text only once the fault is active
-    full = {t: render.render_frame(r, int(round(t / r.dt)), stage=sf_stage) for t in (1.9, 2.008)}
+    full = {t: video.render_frame(r, int(round(t / r.dt)), stage=sf_stage) for t in (1.9, 2.008)}
     top = slice(0, H // 3)
     assert magenta(full[1.9][top]).sum() < 5 and magenta(full[2.008][top]).sum() > 20
 
@@ -539,7 +540,7 @@ def test_sensor_fault_overlay_lines(sf_episode, sf_stage):
 def test_sensor_fault_video(sf_episode, sf_scenario, tmp_path):
     """The encoded video, without the overlay (its text has the marker colours too)."""
     settings = dataclasses.replace(SETTINGS, overlay=False)
-    out = render.render_results(
+    out = video.render_results(
         {sf_episode.controller: sf_episode}, sf_scenario, tmp_path, settings=settings, side_by_side=False
     )
     frames, _ = decode(out / f"{sf_episode.controller}.mp4")

@@ -1,38 +1,292 @@
-"""Performance criteria of an episode (paper eq 62, and the testbed's own), on the true state.
+"""Performance criteria of an episode (paper eq 62, and the testbed's own), on the true state,
+and the catalogue that names, documents and formats every one of them.
 
     ITAE  = int t |e(t)| dt,   ITASE = int t |e(t)|^2 dt,   IASE = int |e(t)|^2 dt     (eq 62)
 
 with |e| the Euclidean norm of the joint error q - q_d (and, suffixed `_task`, of the
 task-space error p - p_d).  Integrals are Riemann sums on the control grid.
+
+The catalogue
+-------------
+`METRICS` lists each metric of `episode_metrics` (and of `run_metrics`, which adds the
+obstacle clearance) once, as a `Metric`: its key in metrics.json, its SI unit, a one-line
+description, whether lower or higher is better, and how a table shows it (a short label, a
+display unit and scale, a format).  Everything that prints or plots a metric reads it from
+here::
+
+    from deltaftc.analysis.metrics import METRICS, metric
+
+    m = metric("rms_error_after_fault")
+    m.unit, m.description, m.better      # "m", "RMS |q - q_d| from T_f", Better.LOWER
+    m.header, m.format(0.0123)           # "RMS post [mm]", "12.300"
+    [m.name for m in METRICS if m.boundable]   # what a campaign's [success] table may bound
+
+`RUN_TABLE` names the columns of the console table of `deltaftc run`; `UNITS` is the unit
+table written into metrics.json.
 """
 
 from __future__ import annotations
 
+import enum
 import math
+from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from deltaftc.analysis.timeline import Decision, DeclaredFault
 from deltaftc.record import EpisodeResult
-
-UNITS = {
-    "ITAE": "m s^2",
-    "ITASE": "m^2 s^2",
-    "IASE": "m^2 s",
-    "rms_error_before_fault": "m",
-    "rms_error_after_fault": "m",
-    "max_error": "m",
-    "control_effort": "N^2 s",
-    "control_tv": "N",
-    "velocity_rmse": "m/s",
-    "fault_estimate_rmse": "N",
-    "detection_time": "s",
-    "detection_delay": "s",
-    "residual_peak_before_fault": "N",
-    "min_obstacle_clearance": "m",
-}
+from deltaftc.scenario.planning import clearance
 
 
+class Better(enum.Enum):
+    """Which way a metric improves."""
+
+    LOWER = "lower"
+    HIGHER = "higher"
+    NEITHER = "neither"  # a count, a time, a diagnostic or a structured value
+
+
+@dataclass(frozen=True)
+class Metric:
+    """One metric of metrics.json.
+
+    name: its key; unit: SI unit of the stored value ("" for none, "1" dimensionless, "count");
+    description: one line, for tables and documentation; better: which way it improves;
+    label / display_unit / scale / fmt: how a compact table prints it (the value times `scale`
+    in `display_unit`, with the format string `fmt`); boundable: a campaign's [success] table
+    may give it an upper bound."""
+
+    name: str
+    unit: str
+    description: str
+    better: Better = Better.NEITHER
+    label: str = ""
+    display_unit: str = ""
+    scale: float = 1.0
+    fmt: str = "{:.5g}"
+    boundable: bool = False
+
+    @property
+    def header(self) -> str:
+        """Column header of a compact table: the label and, where there is one, the display unit."""
+        label = self.label or self.name
+        return f"{label} [{self.display_unit}]" if self.display_unit else label
+
+    def format(self, value: Any) -> str:
+        """The value as a compact table shows it ("-" for None)."""
+        if value is None:
+            return "-"
+        if isinstance(value, (int, float)) and not isinstance(value, bool) and self.scale != 1.0:
+            value = value * self.scale
+        return self.fmt.format(value)
+
+
+LOWER = Better.LOWER
+
+METRICS: tuple[Metric, ...] = (
+    Metric("ITAE", "m s^2", "eq 62, int t |q - q_d| dt", better=LOWER, label="ITAE", fmt="{:.3e}", boundable=True),
+    Metric(
+        "ITASE", "m^2 s^2", "eq 62, int t |q - q_d|^2 dt", better=LOWER, label="ITASE", fmt="{:.3e}", boundable=True
+    ),
+    Metric("IASE", "m^2 s", "eq 62, int |q - q_d|^2 dt", better=LOWER, label="IASE", fmt="{:.3e}", boundable=True),
+    Metric("ITAE_task", "m s^2", "eq 62 on the task error p - p_d", better=LOWER, fmt="{:.3e}", boundable=True),
+    Metric("ITASE_task", "m^2 s^2", "eq 62 on the task error p - p_d", better=LOWER, fmt="{:.3e}", boundable=True),
+    Metric("IASE_task", "m^2 s", "eq 62 on the task error p - p_d", better=LOWER, fmt="{:.3e}", boundable=True),
+    Metric(
+        "rms_error_before_fault",
+        "m",
+        "RMS |q - q_d| before T_f",
+        better=LOWER,
+        label="RMS pre",
+        display_unit="mm",
+        scale=1000,
+        fmt="{:.3f}",
+        boundable=True,
+    ),
+    Metric(
+        "rms_error_after_fault",
+        "m",
+        "RMS |q - q_d| from T_f",
+        better=LOWER,
+        label="RMS post",
+        display_unit="mm",
+        scale=1000,
+        fmt="{:.3f}",
+        boundable=True,
+    ),
+    Metric(
+        "rms_task_error_before_fault",
+        "m",
+        "RMS |p - p_d| before T_f",
+        better=LOWER,
+        label="RMS task pre",
+        display_unit="mm",
+        scale=1000,
+        fmt="{:.3f}",
+        boundable=True,
+    ),
+    Metric(
+        "rms_task_error_after_fault",
+        "m",
+        "RMS |p - p_d| from T_f",
+        better=LOWER,
+        label="RMS task post",
+        display_unit="mm",
+        scale=1000,
+        fmt="{:.3f}",
+        boundable=True,
+    ),
+    Metric(
+        "max_error",
+        "m",
+        "max |q - q_d|",
+        better=LOWER,
+        label="max",
+        display_unit="mm",
+        scale=1000,
+        fmt="{:.3f}",
+        boundable=True,
+    ),
+    Metric(
+        "max_task_error",
+        "m",
+        "max |p - p_d|",
+        better=LOWER,
+        label="max task",
+        display_unit="mm",
+        scale=1000,
+        fmt="{:.3f}",
+        boundable=True,
+    ),
+    Metric(
+        "control_effort",
+        "N^2 s",
+        "int |tau_sat|^2 dt",
+        better=LOWER,
+        label="effort",
+        display_unit="N^2 s",
+        fmt="{:.4g}",
+        boundable=True,
+    ),
+    Metric(
+        "control_tv",
+        "N",
+        "total variation of tau_sat",
+        better=LOWER,
+        label="TV(tau)",
+        display_unit="N",
+        fmt="{:.0f}",
+        boundable=True,
+    ),
+    Metric("saturated_fraction", "1", "fraction of steps with a clipped command", fmt="{:.3f}", boundable=True),
+    Metric(
+        "velocity_rmse",
+        "m/s",
+        "RMS |qd_hat - qd|",
+        better=LOWER,
+        label="vel RMSE",
+        display_unit="mm/s",
+        scale=1000,
+        fmt="{:.3f}",
+        boundable=True,
+    ),
+    Metric(
+        "fault_estimate_rmse",
+        "N",
+        "RMS |M z_hat - (delta_tau + d)| from T_f",
+        better=LOWER,
+        label="est. RMSE",
+        display_unit="N",
+        fmt="{:.3f}",
+        boundable=True,
+    ),
+    Metric(
+        "detection_time",
+        "s",
+        "first actuator decision at or after T_f",
+        label="t_detect",
+        display_unit="s",
+        fmt="{:.3f}",
+    ),
+    Metric(
+        "detection_delay",
+        "s",
+        "detection_time - T_f",
+        better=LOWER,
+        label="det. delay",
+        display_unit="ms",
+        scale=1000,
+        fmt="{:.0f}",
+        boundable=True,
+    ),
+    Metric("isolated_channels", "-", "channels alarmed within 0.1 s of detection", label="isolated", fmt="{}"),
+    Metric("false_alarms", "count", "alarms before T_f", label="false al.", fmt="{}", boundable=True),
+    Metric("false_alarm_times", "s", "times of the false alarms"),
+    Metric("faults", "", "per declared fault: when it was detected and how it was classified"),
+    Metric("events", "", "every diagnosis decision"),
+    Metric("residual_peak_before_fault", "N", "max |r| in [0.1 s, T_f)", label="residual peak", display_unit="N"),
+    Metric("max_constraint_violation", "m", "MuJoCo loop-closure violation", boundable=True),
+    Metric("max_tilt", "rad", "platform tilt (MuJoCo)", boundable=True),
+    Metric(
+        "min_obstacle_clearance",
+        "m",
+        "smallest distance of the platform's xy path to an obstacle (obstacles mode)",
+        better=Better.HIGHER,
+        label="clearance",
+        display_unit="mm",
+        scale=1000,
+        fmt="{:.1f}",
+    ),
+    Metric("margin_violated", "", "the clearance fell below the safety margin (obstacles mode)"),
+)
+METRIC: dict[str, Metric] = {m.name: m for m in METRICS}
+
+# the columns of `deltaftc run`'s console table
+RUN_TABLE: tuple[str, ...] = (
+    "ITAE",
+    "ITASE",
+    "IASE",
+    "rms_error_before_fault",
+    "rms_error_after_fault",
+    "max_error",
+    "control_tv",
+    "velocity_rmse",
+    "detection_delay",
+    "isolated_channels",
+    "false_alarms",
+)
+
+# the unit table of metrics.json (its "units" entry): the eq-62 criteria and the physical
+# metrics of the joint error, effort, estimation and diagnosis
+_UNITS_IN_METRICS_JSON = (
+    "ITAE",
+    "ITASE",
+    "IASE",
+    "rms_error_before_fault",
+    "rms_error_after_fault",
+    "max_error",
+    "control_effort",
+    "control_tv",
+    "velocity_rmse",
+    "fault_estimate_rmse",
+    "detection_time",
+    "detection_delay",
+    "residual_peak_before_fault",
+    "min_obstacle_clearance",
+)
+UNITS: dict[str, str] = {k: METRIC[k].unit for k in _UNITS_IN_METRICS_JSON}
+
+
+def metric(name: str) -> Metric:
+    """The catalogue entry of a metric (KeyError for an unknown name)."""
+    return METRIC[name]
+
+
+# ==========================================================================================
+# computing them
+# ==========================================================================================
 def criteria(t: np.ndarray, err_norm: np.ndarray, dt: float) -> dict[str, float]:
     """ITAE, ITASE, IASE of eq 62 for a sampled error norm."""
     return {
@@ -49,8 +303,6 @@ def obstacle_clearance(r: EpisodeResult, sc: Any) -> tuple[float, int, float] | 
     obstacles = info.get("obstacles") or []
     if info.get("mode") != "obstacles" or not obstacles:
         return None
-    from deltaftc.scenario.planning import clearance
-
     p = np.asarray(r["p"], float)[:, :2]
     good = np.all(np.isfinite(p), axis=1)
     if not good.any():
@@ -60,16 +312,18 @@ def obstacle_clearance(r: EpisodeResult, sc: Any) -> tuple[float, int, float] | 
     return float(c[k, j]), int(j) + 1, float(np.asarray(r.t)[good][k])
 
 
+def obstacle_clearances(results: Mapping[str, EpisodeResult], sc: Any) -> dict[str, tuple[float, int, float]]:
+    """`obstacle_clearance` of each controller that has one (obstacles mode), by name."""
+    out = {}
+    for n, r in results.items():
+        c = obstacle_clearance(r, sc)
+        if c is not None:
+            out[n] = c
+    return out
+
+
 def _rms(x: np.ndarray) -> float | None:
     return float(np.sqrt(np.mean(x**2))) if len(x) else None
-
-
-def event_matches_fault(ev: dict[str, Any], f: dict[str, Any]) -> bool:
-    """A diagnosis decision `ev` names the declared fault `f`: at or after its onset, same class
-    and component, and (but for the camera, which is dropped whole) one of its channels."""
-    if ev["t"] < f["onset"] - 1e-12 or ev["class"] != f["class"] or ev["component"] != f["component"]:
-        return False
-    return f["component"] == "camera" or ev["channel"] in f["channels"]
 
 
 def diagnosis_metrics(r: EpisodeResult) -> dict[str, Any]:
@@ -80,10 +334,14 @@ def diagnosis_metrics(r: EpisodeResult) -> dict[str, Any]:
     several channels) count once.
     """
     faults, events = r.faults, r.events
-    false_times = sorted({round(e["t"], 9) for e in events if not any(event_matches_fault(e, f) for f in faults)})
+    typed_faults = [DeclaredFault.from_record(f) for f in faults]
+    decisions = [Decision.from_record(e) for e in events]
+    false_times = sorted(
+        {round(e["t"], 9) for e, d in zip(events, decisions, strict=True) if not any(map(d.matches, typed_faults))}
+    )
     per_fault = []
-    for f in faults:
-        hits = [e for e in events if event_matches_fault(e, f)]
+    for f, tf in zip(faults, typed_faults, strict=True):
+        hits = [e for e, d in zip(events, decisions, strict=True) if d.matches(tf)]
         t_det = hits[0]["t"] if hits else None
         per_fault.append(
             {
@@ -144,3 +402,30 @@ def episode_metrics(r: EpisodeResult) -> dict[str, Any]:
     out["max_constraint_violation"] = r.max_constraint_violation
     out["max_tilt"] = r.max_tilt
     return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in out.items()}
+
+
+def run_metrics(r: EpisodeResult, sc: Any) -> dict[str, Any]:
+    """`episode_metrics` plus the obstacle clearance against the scenario (what `deltaftc run`
+    writes per controller): min_obstacle_clearance and margin_violated (None without obstacles)."""
+    m = episode_metrics(r)
+    c = obstacle_clearance(r, sc)
+    m["min_obstacle_clearance"] = c[0] if c else None
+    m["margin_violated"] = bool(c[0] < sc.trajectory_info.get("margin", 0.0)) if c else None
+    return m
+
+
+def run_table(controllers: Mapping[str, Mapping[str, Any]], columns: tuple[str, ...] = RUN_TABLE) -> str:
+    """The console table of `deltaftc run`: one row per controller (of metrics.json's
+    "controllers"), one column per metric of `columns`, in each metric's display format."""
+    cols = [METRIC[k] for k in columns]
+    rows = [["controller"] + [m.header for m in cols]]
+    for name, m in controllers.items():
+        row = [name if m["status"] == "ok" else f"{name} (DIVERGED)"]
+        row += [c.format(m.get(c.name)) for c in cols]
+        rows.append(row)
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    lines = [
+        "  ".join(c.rjust(w) if i else c.ljust(w) for i, (c, w) in enumerate(zip(r, widths, strict=True))) for r in rows
+    ]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines)

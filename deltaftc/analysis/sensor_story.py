@@ -1,10 +1,10 @@
-"""The sensor side of an episode, in one place: is there one, which encoder channels it touches,
-its items (each declared sensor fault with the decision that caught it, and each decision that
-matches no fault), their states over time, and the transitions of the sensors' state lane.
+"""The sensor side of an episode: is there one, which encoder channels it touches, and its
+items -- each declared sensor fault with the decision that caught it, and each sensor decision
+that matches no fault -- with their states over time.
 
-Built from what an `EpisodeResult` holds -- `faults` (ground truth), `events` (the diagnosis'
-decisions) and the series q / q_meas / q_used / kin_residual -- and used by the recording
-(series, state lanes), the videos (wire boxes, overlay lines) and the figures (fig14).
+Built from the episode's typed fault timeline (`deltaftc.analysis.timeline`) and the series
+q / q_meas / q_used / kin_residual; used by the recording (series, state lanes), the videos
+(wire boxes, overlay lines) and the figures (the sensor-fault figure).
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import dataclasses
 
 import numpy as np
 
-from deltaftc.analysis.metrics import event_matches_fault
+from deltaftc.analysis.timeline import Timeline
 from deltaftc.record import EpisodeResult
 
 
@@ -24,39 +24,6 @@ def has_sensor_story(r: EpisodeResult) -> bool:
         or any(e.get("class") == "sensor" for e in r.events)
         or ("kin_residual" in r.series and bool(np.isfinite(r["kin_residual"]).any()))
     )
-
-
-def sensor_state_changes(r: EpisodeResult) -> list[tuple[float, str]]:
-    """(time, state) transitions of the sensors: ok -> sensor fault (undetected) at a declared onset
-    -> "enc i reconstructed" / "camera dropped" as the diagnosis isolates them."""
-    t0 = float(r.t[0]) if len(r.t) else 0.0
-    out = [(t0, "sensors ok")]
-    onsets = sorted(float(f["onset"]) for f in r.faults if f.get("class") == "sensor")
-    diag = sorted((float(e["t"]), e) for e in r.events if e.get("class") == "sensor")
-    changes = sorted([(t, 0, None) for t in onsets] + [(t, 1, e) for t, e in diag], key=lambda x: (x[0], x[1]))
-    pending, enc, cam = 0, [], False
-    for t, kind, e in changes:
-        if kind == 0:
-            pending += 1
-        else:
-            pending = max(0, pending - 1)
-            if e.get("component") == "encoder":
-                enc.append(int(e.get("channel")))
-            else:
-                cam = True
-        parts = []
-        if enc:
-            parts.append("enc " + ",".join(str(c) for c in sorted(set(enc))) + " reconstructed")
-        if cam:
-            parts.append("camera dropped")
-        if pending:
-            parts.insert(0, "sensor fault (undetected)")
-        state = "; ".join(parts) or "sensors ok"
-        if out and abs(out[-1][0] - t) < 1e-12:
-            out[-1] = (t, state)
-        else:
-            out.append((t, state))
-    return out
 
 
 def sensor_channels(r: EpisodeResult) -> set[int]:
@@ -81,44 +48,43 @@ class SensorItem:
 
 
 class SensorStory:
-    """The sensor-fault side of an episode, from r.faults (ground truth), r.events (the
-    decisions) and the series q (true), q_meas (raw reading) and q_used (what the loop used).
-    A camera decision (the camera dropped) is the line of the camera fault it caught, or a
-    false alarm of its own; encoders diagnosed after it are dead-reckoned."""
+    """The sensor-fault side of an episode, from its timeline (declared faults, decisions) and
+    the series q (true), q_meas (raw reading) and q_used (what the loop used).  A camera
+    decision (the camera dropped) is the line of the camera fault it caught, or a false alarm
+    of its own; encoders diagnosed after it are dead-reckoned."""
 
-    def __init__(self, r: EpisodeResult):
+    def __init__(self, r: EpisodeResult, timeline: Timeline | None = None):
         self.r = r
-        ev = [e for e in r.events if e.get("class") == "sensor"]
-        cam_ev = [e for e in ev if e.get("component") == "camera"]
-        self.t_camera_drop = min((e["t"] for e in cam_ev), default=None)
+        tl = timeline or Timeline.from_result(r)
+        ev = [d for d in tl.decisions if d.cls == "sensor"]
+        self.t_camera_drop = min((d.t for d in ev if d.component == "camera"), default=None)
         q, qm, qu = (r.series.get(x) for x in ("q", "q_meas", "q_used"))
         self.series = (q, qm, qu) if q is not None and qm is not None and qu is not None else None
 
         def first_on(comp: str, ch: int | None) -> float | None:
-            return min(
-                (e["t"] for e in ev if e["component"] == comp and (comp == "camera" or e["channel"] == ch)),
-                default=None,
-            )
+            return min((d.t for d in ev if d.component == comp and (comp == "camera" or d.channel == ch)), default=None)
 
         items: list[SensorItem] = []
         matched: set[int] = set()
-        for f in r.faults:
-            if f.get("class") != "sensor":
+        for f in tl.faults:
+            if f.cls != "sensor":
                 continue
-            comp, ch, t0 = f["component"], int(f["channels"][0]), float(f["onset"])
-            hits = [i for i, e in enumerate(ev) if event_matches_fault(e, f)]
+            ch = int(f.channels[0])  # type: ignore[arg-type]
+            hits = [i for i, d in enumerate(ev) if d.matches(f)]
             matched |= set(hits)
-            t_det = ev[hits[0]]["t"] if hits else None
-            items.append(SensorItem(comp, ch, str(f.get("type") or "fault"), t0, t_det, first_on(comp, ch), False))
+            t_det = ev[hits[0]].t if hits else None
+            items.append(
+                SensorItem(f.component, ch, f.type or "fault", f.onset, t_det, first_on(f.component, ch), False)
+            )
         seen: set[tuple[str, int | None]] = {
             (x.component, x.channel if x.component == "encoder" else None) for x in items
         }
-        for i, e in enumerate(ev):  # decisions that match no declared fault: false alarms
-            key = (e["component"], e["channel"] if e["component"] == "encoder" else None)
+        for i, d in enumerate(ev):  # decisions that match no declared fault: false alarms
+            key = (d.component, d.channel if d.component == "encoder" else None)
             if i in matched or key in seen:
                 continue
             seen.add(key)
-            items.append(SensorItem(e["component"], key[1], "false alarm", None, e["t"], e["t"], False))
+            items.append(SensorItem(d.component, key[1], "false alarm", None, d.t, d.t, False))
         for it in items:
             it.accommodated = it.component == "encoder" and self._accommodated(it)
         self.items = sorted(items, key=lambda x: (x.component != "encoder", x.channel or 0, x.onset or 0.0))

@@ -1,0 +1,304 @@
+"""The fault timeline of an episode: typed events, built once from an `EpisodeResult`.
+
+The record keeps its ground truth and its decisions as JSON-ready dicts (``r.faults``: the
+declared faults; ``r.events``: the diagnosis' decisions), so metrics.json and the .npz stay
+plain.  This module reads them into `DeclaredFault` and `Decision`, and tells the story in
+time order as `TimelineEvent`\\ s of an `EventKind`:
+
+    onset / sensor_onset    a declared actuator / sensor fault begins (ground truth)
+    detection               the diagnosis confirms an actuator fault (``r.t_detect``), with the
+                            channels it decided on, the residual alarms at that instant and the
+                            channels isolated at once
+    isolation               a channel isolated later, within the isolation window
+    sensor                  a sensor fault diagnosed: an encoder reconstructed, the camera dropped
+    accommodation           an FTC controller switches its compensation on (at the detection)
+    alarm                   a later residual alarm (rising edge)
+    diverged                the episode stopped
+
+`Timeline` also answers the states the viewers show: the actuator fault state at a time
+(`actuator_state`), and the transitions of the actuator and sensor state lanes.  Figures,
+recordings, videos and the metrics read the fault story from here.
+"""
+
+from __future__ import annotations
+
+import enum
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from deltaftc.record import EpisodeResult
+
+EPS = 1e-9  # s, time comparisons (times are multiples of the control period)
+
+
+class EventKind(enum.Enum):
+    """What happened; the order of the members breaks ties between events at the same time."""
+
+    ONSET = "onset"
+    SENSOR_ONSET = "sensor_onset"
+    DETECTION = "detection"
+    ISOLATION = "isolation"
+    SENSOR = "sensor"
+    ACCOMMODATION = "accommodation"
+    ALARM = "alarm"
+    DIVERGED = "diverged"
+
+    @property
+    def rank(self) -> int:
+        return _RANK[self]
+
+
+_RANK = {k: i for i, k in enumerate(EventKind)}
+GROUND_TRUTH = (EventKind.ONSET, EventKind.SENSOR_ONSET)
+
+
+@dataclass(frozen=True)
+class DeclaredFault:
+    """A fault the scenario declares (ground truth): an entry of ``r.faults``."""
+
+    cls: str  # "actuator" or "sensor"
+    component: str  # "actuator", "encoder" or "camera"
+    channels: tuple[int | None, ...]  # 1-based; (None,) for the camera as a whole
+    onset: float
+    label: str = ""
+    type: str | None = None  # sensor faults: "bias", "freeze", ...
+
+    @classmethod
+    def from_record(cls, f: Mapping[str, Any]) -> DeclaredFault:
+        return cls(
+            cls=str(f.get("class", "actuator")),
+            component=str(f.get("component", "actuator")),
+            channels=tuple(f.get("channels") or ()),
+            onset=float(f["onset"]),
+            label=str(f.get("label") or ""),
+            type=f.get("type"),
+        )
+
+
+@dataclass(frozen=True)
+class Decision:
+    """A diagnosis decision: an entry of ``r.events``."""
+
+    t: float
+    cls: str  # "actuator" or "sensor"
+    component: str  # "actuator", "encoder" or "camera"
+    channel: int | None
+    type: str = ""  # what decided it ("observer residual", "kinematic residual", ...)
+
+    @classmethod
+    def from_record(cls, e: Mapping[str, Any]) -> Decision:
+        return cls(
+            t=float(e["t"]),
+            cls=str(e.get("class", "")),
+            component=str(e.get("component", "")),
+            channel=e.get("channel"),
+            type=str(e.get("type") or ""),
+        )
+
+    def matches(self, f: DeclaredFault) -> bool:
+        """This decision names the declared fault `f`: at or after its onset, same class and
+        component, and (but for the camera, which is dropped whole) one of its channels."""
+        if self.t < f.onset - 1e-12 or self.cls != f.cls or self.component != f.component:
+            return False
+        return f.component == "camera" or self.channel in f.channels
+
+
+@dataclass(frozen=True)
+class TimelineEvent:
+    """One event of the fault story.  Fields that a kind does not use keep their defaults.
+
+    channels: the channels concerned (onset: the faulty channels; detection: those decided on;
+    isolation, alarm: the one channel; sensor: the encoder channel, () for the camera);
+    component: "actuator", "encoder" or "camera"; label: the declared fault's label;
+    detail: the fault type (sensor_onset), what decided it (sensor), the reason (diverged);
+    alarms: detection only, the residual channels that alarmed at that instant; isolated:
+    detection only, the channels isolated at once; delay: detection only, the time since the
+    first actuator onset; false_alarm: detection before (or without) an actuator fault."""
+
+    t: float
+    kind: EventKind
+    channels: tuple[int | None, ...] = ()
+    component: str | None = None
+    label: str = ""
+    detail: str = ""
+    alarms: tuple[int, ...] = ()
+    isolated: tuple[int, ...] = ()
+    delay: float | None = None
+    false_alarm: bool = False
+
+
+def is_ftc(name: str, ctrl_type: str | None = None) -> bool:
+    """FTC controllers switch their accommodation on at the detection time."""
+    return name.startswith("ftc") or (ctrl_type or "").startswith("ftc")
+
+
+def _sorted(events: list[TimelineEvent]) -> tuple[TimelineEvent, ...]:
+    return tuple(sorted(events, key=lambda e: (e.t, e.kind.rank)))
+
+
+def declared_onsets(r: EpisodeResult) -> tuple[TimelineEvent, ...]:
+    """The declared faults as onset events, in time order; without declared faults,
+    ``r.fault_time`` is an actuator onset on ``r.faulty_channels``."""
+    out = []
+    for f in map(DeclaredFault.from_record, r.faults):
+        kind = EventKind.SENSOR_ONSET if f.cls == "sensor" else EventKind.ONSET
+        out.append(TimelineEvent(f.onset, kind, f.channels, f.component, f.label, f.type or ""))
+    if not r.faults and r.fault_time is not None:
+        out.append(TimelineEvent(float(r.fault_time), EventKind.ONSET, tuple(r.faulty_channels), "actuator"))
+    return _sorted(out)
+
+
+@dataclass(frozen=True)
+class Timeline:
+    """The fault story of one episode (see the module docstring)."""
+
+    controller: str
+    t0: float  # first recorded step
+    t_end: float  # last recorded step
+    faults: tuple[DeclaredFault, ...]
+    decisions: tuple[Decision, ...]
+    events: tuple[TimelineEvent, ...]  # in time order
+    actuator_onset: float | None  # first declared actuator fault (r.actuator_fault_time)
+    t_detect: float | None  # actuator detection
+    faulty_channels: tuple[int, ...]
+    ftc: bool  # the controller accommodates at the detection
+    diverged: bool
+
+    @classmethod
+    def from_result(cls, r: EpisodeResult, ftc: bool = False, isolation_window: float = 0.1) -> Timeline:
+        """The timeline of `r`; `ftc`: the controller accommodates (see `is_ftc`);
+        `isolation_window` (s): how long after the detection an alarm still isolates a channel."""
+        t0 = float(r.t[0]) if len(r.t) else 0.0
+        t_end = float(r.t[-1]) if len(r.t) else 0.0
+        decisions = tuple(map(Decision.from_record, r.events))
+        events = list(declared_onsets(r))
+        tf = r.actuator_fault_time
+        if r.t_detect is not None:
+            td = float(r.t_detect)
+            decided = tuple(d.channel for d in decisions if d.cls == "actuator" and abs(d.t - td) < EPS)
+            alarms = tuple(int(c) for a, c in r.alarms if abs(a - td) < EPS)
+            iso_now, iso_later = _isolation(r, td, isolation_window)
+            events.append(
+                TimelineEvent(
+                    td,
+                    EventKind.DETECTION,
+                    channels=decided,
+                    component="actuator",
+                    alarms=alarms,
+                    isolated=tuple(c for _, c in iso_now),
+                    delay=None if tf is None else td - tf,
+                    false_alarm=tf is None or td < tf,
+                )
+            )
+            events += [TimelineEvent(ti, EventKind.ISOLATION, (c,), "actuator") for ti, c in iso_later]
+            if ftc:
+                events.append(TimelineEvent(td, EventKind.ACCOMMODATION, component="actuator"))
+            events += [
+                TimelineEvent(float(a), EventKind.ALARM, (int(c),), "actuator") for a, c in r.alarms if a > td + 1e-12
+            ]
+        for d in decisions:
+            if d.cls == "sensor":
+                chans = (d.channel,) if d.channel is not None else ()
+                events.append(TimelineEvent(d.t, EventKind.SENSOR, chans, d.component, detail=d.type))
+        if r.status != "ok":
+            events.append(TimelineEvent(t_end, EventKind.DIVERGED, detail=str(r.reason)))
+        return cls(
+            controller=r.controller,
+            t0=t0,
+            t_end=t_end,
+            faults=tuple(map(DeclaredFault.from_record, r.faults)),
+            decisions=decisions,
+            events=_sorted(events),
+            actuator_onset=tf,
+            t_detect=None if r.t_detect is None else float(r.t_detect),
+            faulty_channels=tuple(int(c) for c in r.faulty_channels),
+            ftc=ftc,
+            diverged=r.status != "ok",
+        )
+
+    def of(self, *kinds: EventKind) -> list[TimelineEvent]:
+        """The events of these kinds, in time order."""
+        return [e for e in self.events if e.kind in kinds]
+
+    @property
+    def onsets(self) -> list[TimelineEvent]:
+        """The declared fault onsets (ground truth, the same for every controller of a scenario)."""
+        return self.of(*GROUND_TRUTH)
+
+    @property
+    def detection(self) -> TimelineEvent | None:
+        found = self.of(EventKind.DETECTION)
+        return found[0] if found else None
+
+    def actuator_state(self, t: float) -> str:
+        """'none' (no actuator fault in the scenario), 'healthy', 'active' or 'detected' at time t."""
+        if self.actuator_onset is None or not self.faulty_channels:
+            return "none"
+        if t < self.actuator_onset - EPS:
+            return "healthy"
+        if self.t_detect is not None and t >= self.t_detect - EPS:
+            return "detected"
+        return "active"
+
+    def actuator_lane(self) -> list[tuple[float, str]]:
+        """(time, state) transitions of the actuator fault state: nominal -> fault (undetected) ->
+        fault detected (accommodating, for an FTC controller) -> diverged."""
+        out = [(self.t0, "nominal")]
+        tf, td = self.actuator_onset, self.t_detect
+        if tf is not None and (td is None or tf <= td):
+            out.append((float(tf), "fault (undetected)"))
+        if td is not None:
+            out.append((td, "accommodating" if self.ftc else "fault detected"))
+        if self.diverged:
+            out.append((self.t_end, "diverged"))
+        out.sort(key=lambda x: x[0])
+        return out
+
+    def sensor_lane(self) -> list[tuple[float, str]]:
+        """(time, state) transitions of the sensors: ok -> sensor fault (undetected) at a declared
+        onset -> "enc i reconstructed" / "camera dropped" as the diagnosis isolates them."""
+        out = [(self.t0, "sensors ok")]
+        onsets = sorted(f.onset for f in self.faults if f.cls == "sensor")
+        diag = sorted(((d.t, i) for i, d in enumerate(self.decisions) if d.cls == "sensor"))
+        changes = sorted([(t, 0, -1) for t in onsets] + [(t, 1, i) for t, i in diag], key=lambda x: (x[0], x[1]))
+        pending, enc, cam = 0, [], False
+        for t, kind, i in changes:
+            if kind == 0:
+                pending += 1
+            else:
+                pending = max(0, pending - 1)
+                d = self.decisions[i]
+                if d.component == "encoder":
+                    enc.append(int(d.channel))  # type: ignore[arg-type]
+                else:
+                    cam = True
+            parts = []
+            if enc:
+                parts.append("enc " + ",".join(str(c) for c in sorted(set(enc))) + " reconstructed")
+            if cam:
+                parts.append("camera dropped")
+            if pending:
+                parts.insert(0, "sensor fault (undetected)")
+            state = "; ".join(parts) or "sensors ok"
+            if out and abs(out[-1][0] - t) < 1e-12:
+                out[-1] = (t, state)
+            else:
+                out.append((t, state))
+        return out
+
+
+def _isolation(r: EpisodeResult, td: float, window: float) -> tuple[list[tuple[float, int]], list[tuple[float, int]]]:
+    """(time, channel) of each isolated channel: its first residual sample over the threshold in
+    [td, td + window], split into those at the detection instant and those after it."""
+    thr = np.asarray(r.threshold, float)
+    res = np.abs(r["residual"])
+    win = (r.t >= td - 1e-12) & (r.t <= td + window + 1e-12)
+    now, later = [], []
+    for c in r.isolated_channels:
+        idx = np.flatnonzero(win & (res[:, c - 1] > thr[c - 1]))
+        ti = float(r.t[idx[0]]) if len(idx) else td
+        (now if ti <= td + 1e-12 else later).append((ti, c))
+    return now, later

@@ -1,0 +1,141 @@
+"""What a run writes, and reads back: the outputs of `deltaftc run` in one directory.
+
+    metrics.json            per controller: every metric of deltaftc.analysis.metrics (units, too)
+    timeseries/<ctrl>.csv   one row per control step
+    episodes/<ctrl>.npz     the full record (series + MuJoCo qpos), readable by EpisodeResult.load
+    figures/, report.md, report.html    (deltaftc.viz.figures, deltaftc.viz.report)
+    recording.rrd           (deltaftc.viz.recording)
+    videos/                 (deltaftc.viz.video)
+
+For the results of `deltaftc.study.run_all`: `metrics_doc` makes metrics.json's content,
+`write_data` writes it with the series, `write_views` the figures, report, recording and
+videos; `load_episodes` reads a directory's episodes (and metrics.json) back.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from deltaftc.analysis.metrics import UNITS, run_metrics
+from deltaftc.errors import ConfigError
+from deltaftc.record import EpisodeResult
+from deltaftc.viz.recording import write_recording
+from deltaftc.viz.video import render_results
+
+
+def metrics_doc(sc: Any, results: Mapping[str, EpisodeResult]) -> dict[str, Any]:
+    """The content of metrics.json: the scenario's identity and, per controller, `run_metrics`."""
+    return {
+        "scenario": sc.name,
+        "source": sc.source,
+        "plant": sc.plant,
+        "seed": sc.seed,
+        "fault_time": sc.fault_time,
+        "faulty_channels": sc.faults.faulty_channels(),
+        "threshold_N": list(sc.detection.threshold),
+        "units": UNITS,
+        "controllers": {name: run_metrics(r, sc) for name, r in results.items()},
+    }
+
+
+def write_data(out: Path, results: Mapping[str, EpisodeResult], doc: Mapping[str, Any]) -> None:
+    """OUT/timeseries/<ctrl>.csv, OUT/episodes/<ctrl>.npz and OUT/metrics.json (`doc`)."""
+    out = Path(out)
+    (out / "timeseries").mkdir(parents=True, exist_ok=True)
+    (out / "episodes").mkdir(parents=True, exist_ok=True)
+    for name, r in results.items():
+        r.write_csv(out / "timeseries" / f"{name}.csv")
+        r.save(out / "episodes" / f"{name}.npz")
+    (out / "metrics.json").write_text(json.dumps(doc, indent=2) + "\n")
+
+
+def write_figures(
+    out: Path,
+    results: Mapping[str, EpisodeResult],
+    doc: Mapping[str, Any],
+    sc: Any,
+    robot: Any,
+    only: Sequence[str] | None = None,
+) -> list[Path]:
+    """OUT/figures/*.png, then OUT/report.md and OUT/report.html around them; the PNG paths.
+    `only`: just these figures (file stems of deltaftc.viz.figures.FIGURES)."""
+    # matplotlib (figures, and the report's captions): imported only when figures are drawn
+    from deltaftc.viz import figures, report
+
+    paths = figures.write_all(results, doc, sc, out, robot, only=only)
+    report.write_report(doc, sc, out, paths, results=results)
+    return paths
+
+
+def write_views(
+    out: Path,
+    sc: Any,
+    results: Mapping[str, EpisodeResult],
+    doc: Mapping[str, Any],
+    robot: Any,
+    *,
+    figures: bool = True,
+    recording: bool = True,
+    video: bool = False,
+) -> list[str]:
+    """The views of a run in OUT: the videos (`video`), the figures and report (`figures`) and
+    the recording (`recording`, with the videos attached); what was written, relative to OUT."""
+    out = Path(out)
+    written = []
+    video_dir = None
+    if video:
+        video_dir = render_results(dict(results), sc, out / "videos")
+        written.append("videos/")
+    if figures:
+        write_figures(out, results, doc, sc, robot)
+        written += ["figures/", "report.md", "report.html"]
+    if recording:
+        write_recording(results, sc, out / "recording.rrd", video_dir=video_dir)
+        written.append("recording.rrd")
+    return written
+
+
+def load_episodes(d: Path, names: Sequence[str] | None = None) -> tuple[dict[str, EpisodeResult], dict[str, Any]]:
+    """The episodes of a run directory (DIR/episodes/*.npz, or DIR/*.npz) and its metrics.json
+    ({} when absent or unreadable), in the metrics' controller order; `names`: only these, in
+    this order.  ConfigError for a directory without episodes, an unreadable file or a missing name."""
+    d = Path(d)
+    ep = d / "episodes" if (d / "episodes").is_dir() else d
+    files = sorted(ep.glob("*.npz"))
+    if not files:
+        raise ConfigError(f"--episodes {d}: no episodes/*.npz found (write them with `deltaftc run --out {d}`)")
+    doc: dict[str, Any] = {}
+    for cand in (d / "metrics.json", ep.parent / "metrics.json"):
+        if cand.is_file():
+            with contextlib.suppress(OSError, ValueError):
+                doc = json.loads(cand.read_text())
+            break
+    loaded = {}
+    for f in files:
+        try:
+            r = EpisodeResult.load(f)
+        except Exception as exc:  # noqa: BLE001 - a corrupt or foreign file: name it
+            raise ConfigError(f"--episodes: cannot read {f} ({type(exc).__name__}: {exc})") from None
+        loaded[r.controller] = r
+    order = list(doc.get("controllers", {})) or list(loaded)
+    order += [n for n in loaded if n not in order]
+    if names:
+        missing = [n for n in names if n not in loaded]
+        if missing:
+            raise ConfigError(f"--controllers: no saved episode for {missing} in {ep} (have {sorted(loaded)})")
+        order = list(names)
+    return {n: loaded[n] for n in order if n in loaded}, doc
+
+
+def same_trajectory(sc: Any, r: EpisodeResult, tol: float = 1e-3) -> bool:
+    """Whether the episode's desired path passes the scenario's accuracy points (the scenario
+    file may have changed since the run)."""
+    k = np.round(np.asarray(sc.traj_times) / r.dt).astype(int)
+    ok = k < r.n
+    return bool(ok.any()) and bool(np.all(np.abs(r["p_d"][k[ok]] - np.asarray(sc.traj_points)[ok]) < tol))

@@ -1,0 +1,133 @@
+"""PNG figures of a run (the paper's Figures 3-11, plus three of the testbed's own).
+
+    write_all(results, doc, sc, out, robot) -> [DIR/figures/fig03_actuator_motion.png, ...]
+
+One file per figure, every controller in its palette colour (deltaftc.viz.style) in every
+figure, the fault onset T_f and the detection instant marked by vertical lines, axes in mm,
+mm/s and N.  The figures are drawn with matplotlib's object API on the Agg canvas (no pyplot,
+no global state), all at the fixed size FIGSIZE_PX.  Episodes that diverged are drawn as far
+as they got, their end marked with a cross and "(diverged)" in the legend; the axis limits
+follow the episodes that did not diverge so a blown-up trace does not flatten the others.
+
+Families: `tracking` (Figs. 3-6), `paths` (Fig. 7), `forces` (Figs. 8, 9), `estimation`
+(Figs. 10, 11 and the fault estimate and transient), `sensors` (the sensor-fault figure);
+`common` holds the context and helpers they share.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from deltaftc.analysis.sensor_story import has_sensor_story
+from deltaftc.model.robot import DeltaRobot
+from deltaftc.viz.figures.common import DPI, FIGSIZE_PX, FigureContext, make_context, save
+from deltaftc.viz.figures.estimation import (
+    fig10_velocity_estimates,
+    fig11_residuals,
+    fig12_fault_estimate,
+    fig13_fault_transient,
+)
+from deltaftc.viz.figures.forces import fig08_forces, fig09_criteria
+from deltaftc.viz.figures.paths import fig07_paths
+from deltaftc.viz.figures.sensors import fig14_sensor_faults
+from deltaftc.viz.figures.tracking import (
+    fig03_actuator_motion,
+    fig04_joint_errors,
+    fig05_workspace_trajectories,
+    fig06_task_errors,
+)
+
+# (file stem, caption) in the order of the paper's figures; the report uses the captions.
+FIGURES: list[tuple[str, str]] = [
+    ("fig03_actuator_motion", "Actuator motion: slider positions q_i against the desired q_d,i (Fig. 3)."),
+    ("fig04_joint_errors", "Joint tracking errors q_i - q_d,i (Fig. 4)."),
+    ("fig05_workspace_trajectories", "End-effector position x, y, z against the desired trajectory (Fig. 5)."),
+    ("fig06_task_errors", "Task-space tracking error components p - p_d (Fig. 6)."),
+    ("fig07_paths", "End-effector paths in the working plane with the accuracy points (Fig. 7)."),
+    ("fig08_forces", "Actuator forces: command sent to the motors and total force on the sliders (Fig. 8)."),
+    ("fig09_criteria", "Error criteria ITAE, ITASE and IASE of eq 62 per controller, log scale (Fig. 9)."),
+    ("fig10_velocity_estimates", "Observer velocity estimates against the true velocities (Fig. 10)."),
+    ("fig11_residuals", "Fault-detection residuals against the threshold (Fig. 11)."),
+    ("fig12_fault_estimate", "True actuator fault + disturbance against the observer's force-domain estimate."),
+    ("fig13_fault_transient", "Zoom on the fault transient: joint errors and fault estimate."),
+    ("fig14_sensor_faults", "Sensor-fault story: measured and reconstructed positions, kinematic residual, decisions."),
+]
+
+_DRAW = {
+    "fig03_actuator_motion": fig03_actuator_motion,
+    "fig04_joint_errors": fig04_joint_errors,
+    "fig05_workspace_trajectories": fig05_workspace_trajectories,
+    "fig06_task_errors": fig06_task_errors,
+    "fig07_paths": fig07_paths,
+    "fig08_forces": fig08_forces,
+    "fig09_criteria": fig09_criteria,
+    "fig10_velocity_estimates": fig10_velocity_estimates,
+    "fig11_residuals": fig11_residuals,
+    "fig12_fault_estimate": fig12_fault_estimate,
+    "fig13_fault_transient": fig13_fault_transient,
+    "fig14_sensor_faults": fig14_sensor_faults,
+}
+
+
+def _any_sensor_story(results: dict[str, Any]) -> bool:
+    """Sensor faults, sensor decisions or a redundant camera's samples: otherwise fig14 has nothing to show."""
+    return any(has_sensor_story(r) for r in results.values())
+
+
+# figures drawn only where the episodes have something for them (unless asked for with ``only``)
+_ONLY_WHEN: dict[str, Callable[[dict[str, Any]], bool]] = {"fig14_sensor_faults": _any_sensor_story}
+
+
+def write_all(
+    results: dict[str, Any],
+    doc: dict[str, Any],
+    sc: Any,
+    out: Path,
+    robot: DeltaRobot | None = None,
+    only: Sequence[str] | None = None,
+) -> list[Path]:
+    """Write every figure to OUT/figures/*.png; returns the PNG paths (deltaftc.viz.report
+    writes the report around them).  ``only``: draw just these figures (file stems of FIGURES);
+    without it, the sensor-fault figure only where an episode has a sensor story."""
+    out = Path(out)
+    fig_dir = out / "figures"
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    robot = robot or DeltaRobot.default()
+    ctx = make_context(results, doc, sc, robot)
+    paths = []
+    stems = [stem for stem, _ in FIGURES]
+    unknown = sorted(set(only or ()) - set(stems))
+    if unknown:
+        raise ValueError(f"unknown figure(s) {unknown}; known: {stems}")
+    for stem in stems:
+        if only is not None and stem not in only:
+            continue
+        if only is None and stem in _ONLY_WHEN and not _ONLY_WHEN[stem](results):
+            continue
+        fig = _DRAW[stem](ctx)
+        paths.append(save(fig, fig_dir / f"{stem}.png"))
+    return paths
+
+
+__all__ = [
+    "DPI",
+    "FIGSIZE_PX",
+    "FIGURES",
+    "FigureContext",
+    "fig03_actuator_motion",
+    "fig04_joint_errors",
+    "fig05_workspace_trajectories",
+    "fig06_task_errors",
+    "fig07_paths",
+    "fig08_forces",
+    "fig09_criteria",
+    "fig10_velocity_estimates",
+    "fig11_residuals",
+    "fig12_fault_estimate",
+    "fig13_fault_transient",
+    "fig14_sensor_faults",
+    "make_context",
+    "write_all",
+]
