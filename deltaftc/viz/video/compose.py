@@ -154,9 +154,8 @@ def measure_fps(
     s = dataclasses.replace(settings or RenderSettings(), width=width, height=height)
     duration = float(getattr(sc, "duration", 0.0) or 0.0) or result.n * result.dt
     times = frame_times(duration, s.fps)
-    r = result
     with tempfile.TemporaryDirectory() as tmp:
-        v = EpisodeView(r, sc, s)
+        v = EpisodeView(result, sc, s)
         try:
             v.render(0)  # warm-up: shaders, plate
             w = VideoWriter(Path(tmp) / "bench.mp4", width, height, s.fps, s.crf, s.preset)
