@@ -28,10 +28,12 @@ _GL_OK: str | None = None  # backend that worked in this process
 
 
 def _gl_help(detail: str) -> str:
+    """The one-line error: the backend's reason (its first sentence, clipped) and how to get a context."""
+    detail = detail.split(". ")[0].rstrip(".")
+    detail = detail if len(detail) <= 90 else detail[:89] + "…"
     return (
-        f"no OpenGL context for offscreen rendering ({detail}). Set MUJOCO_GL to one of: "
-        "egl (headless EGL; Debian/Ubuntu packages libegl1 libegl-mesa0 libgl1-mesa-dri for software Mesa), "
-        "osmesa (software; package libosmesa6), glfw (needs a display)"
+        f"no OpenGL context for offscreen rendering ({detail}). Set MUJOCO_GL to egl (headless; "
+        "Debian packages libegl1 libegl-mesa0 libgl1-mesa-dri), osmesa (software; libosmesa6) or glfw (a display)"
     )
 
 
