@@ -14,20 +14,12 @@ from scipy.sparse.csgraph import dijkstra
 from deltaftc import cli
 from deltaftc.errors import ConfigError, DeltaFTCError, WorkspaceError
 from deltaftc.model.robot import DeltaRobot
-from deltaftc.scenario.planning import (
-    EXAMPLE_SCENARIO,
-    Arc,
-    Circle,
-    PlannedTrajectory,
-    PlanningError,
-    Polygon,
-    check_feasibility,
-    inverse_dynamics,
-    make_trajectory,
-    plan_path,
-    reachable,
-    trajectory_from_config,
-)
+from deltaftc.scenario.feasibility import check_feasibility
+from deltaftc.scenario.kinematics import inverse_dynamics, reachable
+from deltaftc.scenario.obstacles import Circle, PlanningError, Polygon
+from deltaftc.scenario.planning import EXAMPLE_SCENARIO, make_trajectory, trajectory_from_config
+from deltaftc.scenario.shortest_path import Arc, plan_path
+from deltaftc.scenario.trajectory import Trajectory
 
 Z0 = -0.42
 REL = 5e-3  # the brief: within 0.5 % of the exact shortest path
@@ -166,7 +158,7 @@ def sat_reference(start, goal, obstacles, m):
 
 
 def exact_clearance(pts, obstacles):
-    """Distance of points (k,2) to the nearest obstacle, computed independently of planning.py."""
+    """Distance of points (k,2) to the nearest obstacle, computed independently of the planner."""
     out = np.full(len(pts), np.inf)
     for ob in obstacles:
         if isinstance(ob, Circle):
@@ -319,7 +311,7 @@ def test_planned_spline_keeps_margin(name, robot):
         times, points = make_trajectory(path, Z0, total_time=4.0)
     rep = check_feasibility(times, points, robot, obst, margin, Z0, n_samples=10000)
     # independent re-check on 10^4 samples: zero margin violations
-    tr = PlannedTrajectory(times, points)
+    tr = Trajectory(times, points)
     pts = tr.position(np.linspace(times[0], times[-1], 10000))
     cl = exact_clearance(pts[:, :2], obst)
     assert np.count_nonzero(cl < margin) == 0
@@ -332,7 +324,7 @@ def test_spline_is_c2_with_zero_end_velocity():
     start, goal, obst = LAYOUTS["two_circles"]
     path = plan_path(start, goal, obst, 0.0105)
     times, points = make_trajectory(path, Z0, total_time=4.0, n_points=60)
-    tr = PlannedTrajectory(times, points)
+    tr = Trajectory(times, points)
     assert np.allclose(tr.position(times), points, atol=1e-15)  # passes through the accuracy points
     c, x = tr.spline.c, tr.spline.x  # c[k, i, dim]: coefficient of (t - x_i)^(3-k)
     h = np.diff(x)[:-1, None]

@@ -1,5 +1,136 @@
-"""`deltaftc plan`: path planning around obstacles."""
+"""`deltaftc plan`: plan an obstacle-avoiding path (paper §7), check its feasibility and write
+plan.png (the working plane) and plan.json (path, accuracy points, feasibility report)."""
 
-from deltaftc.scenario.planning import add_arguments, run
+from __future__ import annotations
 
-__all__ = ["add_arguments", "run"]
+import argparse
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from deltaftc.errors import ConfigError
+from deltaftc.model.robot import DeltaRobot
+from deltaftc.resources import DEFAULT_SCENARIO, scenario_path
+from deltaftc.scenario.feasibility import FeasibilityReport
+from deltaftc.scenario.plan_plot import plot_plan
+from deltaftc.scenario.planning import (
+    EXAMPLE_SCENARIO,
+    load_trajectory_table,
+    points_from_config,
+    trajectory_from_config,
+)
+from deltaftc.scenario.shortest_path import Arc, PlannedPath
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "scenario",
+        nargs="?",
+        default=None,
+        help='scenario TOML with a [trajectory] table in mode "obstacles" '
+        "(default: scenarios/paper.toml, or scenarios/plan_example.toml while that does not exist)",
+    )
+    parser.add_argument(
+        "--out", default="out/plan", help="output folder for plan.png and plan.json (default: out/plan)"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.scenario is not None:
+        scen = scenario_path(args.scenario)
+        cfg = load_trajectory_table(scen)
+    else:
+        scen = DEFAULT_SCENARIO
+        cfg = load_trajectory_table(scen) if scen.exists() else None
+        if cfg is None or cfg.get("mode") != "obstacles":
+            why = "not found" if cfg is None else 'has no obstacles (mode is not "obstacles")'
+            print(f"note: {DEFAULT_SCENARIO} {why}; using {EXAMPLE_SCENARIO}")
+            scen = EXAMPLE_SCENARIO
+            cfg = load_trajectory_table(scen)
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out}: exists and is not a folder")
+    if not isinstance(cfg, dict):
+        raise ConfigError(f"{scen}: 'trajectory' must be a table")
+    robot = DeltaRobot.default()
+    mode = cfg.get("mode", "points")
+    if mode == "obstacles":
+        times, points, info = trajectory_from_config(cfg, robot, str(scen))
+    elif mode == "points":
+        times, points, info = points_from_config(cfg, robot, str(scen))
+    else:
+        raise ConfigError(f'{scen}: key \'trajectory.mode\' must be "obstacles" or "points", got {mode!r}')
+    path: PlannedPath | None = info["path"]
+    rep: FeasibilityReport = info["report"]
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(14, 6.6), constrained_layout=True)
+    common = dict(path=path, times=times, points=points, cond_max=rep.cond_max)
+    what = f"planned path {path.length * 1e3:.1f} mm" if path else f"spline {rep.spline_length * 1e3:.1f} mm"
+    clr = f"min clearance {rep.min_clearance * 1e3:.2f} mm, " if math.isfinite(rep.min_clearance) else ""
+    plot_plan(
+        axes[0],
+        robot,
+        info["z0"],
+        info["obstacles"],
+        info["margin"],
+        zoom=False,
+        title=f"usable workspace slice, z0 = {info['z0'] * 1e3:g} mm",
+        **common,
+    )
+    plot_plan(
+        axes[1],
+        robot,
+        info["z0"],
+        info["obstacles"],
+        info["margin"],
+        zoom=True,
+        title=f"{what} in {info['duration']:g} s, {clr}max |tau| {rep.max_force:.1f} N",
+        **common,
+    )
+    doc = {
+        "scenario": str(scen),
+        "mode": mode,
+        "z0": info["z0"],
+        "margin": info["margin"],
+        "buffer": info["buffer"],
+        "hold": info["hold"],
+        "duration": info["duration"],
+        "obstacles": [o.to_dict() for o in info["obstacles"]],
+        "path": path.to_dict() if path else None,
+        "accuracy_points": {"times": times.tolist(), "points": points.tolist()},
+        "feasibility": rep.to_dict(),
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out / "plan.png", dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    (out / "plan.json").write_text(json.dumps(doc, indent=1) + "\n")
+
+    print(f"scenario        {scen} (mode {mode})")
+    if path is not None:
+        straight = float(np.linalg.norm(path.goal - path.start))
+        n_arcs = sum(isinstance(p, Arc) for p in path.pieces)
+        print(
+            f"path length     {path.length:.4f} m (straight line {straight:.4f} m; "
+            f"{len(path.pieces) - n_arcs} segments, {n_arcs} arcs; grown by margin {info['margin']} m "
+            f"+ buffer {info['buffer']} m)"
+        )
+    print(f"spline length   {rep.spline_length:.4f} m")
+    print(f"accuracy points {len(times)} over t = {times[0]:g} .. {times[-1]:g} s")
+    if math.isfinite(rep.min_clearance):
+        print(f"min clearance   {rep.min_clearance:.5f} m at t={rep.min_clearance_time:.3f} s (margin {rep.margin} m)")
+    print(
+        f"max |tau|       {rep.max_force:.2f} N at t={rep.max_force_time:.3f} s "
+        f"(allowed {rep.force_allowed:.1f} N of {rep.force_limit:g} N)"
+    )
+    print(f"max cond        {rep.max_cond:.2f} (limit {rep.cond_max:g})")
+    print(f"slider range    {rep.q_range[0]:.4f} .. {rep.q_range[1]:.4f} m")
+    print(f"peak speed      {rep.max_speed:.3f} m/s, peak accel {rep.max_accel:.3f} m/s^2")
+    print(f"wrote           {out / 'plan.png'}, {out / 'plan.json'}")
+    return 0

@@ -15,6 +15,7 @@ from scipy.interpolate import CubicSpline
 
 from deltaftc.errors import WorkspaceError
 from deltaftc.model.robot import DeltaRobot
+from deltaftc.scenario.kinematics import batch_workspace
 
 
 @dataclass(frozen=True)
@@ -31,12 +32,16 @@ class Reference:
 
 
 class Trajectory:
-    """Clamped cubic spline through accuracy points, held at the last point after T_f."""
+    """Clamped cubic splines through the accuracy points (eq 60): x_d(t), y_d(t), z_d(t).
+
+    Zero velocity at both ends; before ``times[0]`` and after ``times[-1]`` the reference holds
+    the first/last point at rest (no spline extrapolation).
+    """
 
     def __init__(self, times: np.ndarray, points: np.ndarray):
         times = np.asarray(times, float)
         points = np.asarray(points, float)
-        if points.ndim != 2 or points.shape[1] != 3 or len(times) != len(points) or len(times) < 2:
+        if times.ndim != 1 or points.ndim != 2 or points.shape[1] != 3 or len(times) != len(points) or len(times) < 2:
             raise ValueError("need n >= 2 accuracy points of shape (n, 3) with n times")
         if np.any(np.diff(times) <= 0):
             raise ValueError("accuracy-point times must increase strictly")
@@ -44,11 +49,39 @@ class Trajectory:
         self.spline = CubicSpline(times, points, bc_type="clamped", axis=0)  # eq 60
         self._d1, self._d2 = self.spline.derivative(1), self.spline.derivative(2)
 
-    def sample(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(p, pd, pdd) at times t (clamped to the spline's interval: rest before and after)."""
+    @property
+    def t0(self) -> float:
+        """Time of the first accuracy point, s."""
+        return float(self.times[0])
+
+    @property
+    def tf(self) -> float:
+        """Time of the last accuracy point, s."""
+        return float(self.times[-1])
+
+    def _clamp(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         t = np.asarray(t, float)
         tc = np.clip(t, self.times[0], self.times[-1])
         inside = ((t >= self.times[0]) & (t <= self.times[-1]))[..., None]
+        return tc, inside
+
+    def position(self, t: np.ndarray) -> np.ndarray:
+        """p_d at times t, shape t.shape + (3,)."""
+        return self.spline(self._clamp(t)[0])
+
+    def velocity(self, t: np.ndarray) -> np.ndarray:
+        """pdot_d at times t (zero outside the spline's interval)."""
+        tc, inside = self._clamp(t)
+        return self._d1(tc) * inside
+
+    def acceleration(self, t: np.ndarray) -> np.ndarray:
+        """pddot_d at times t (zero outside the spline's interval)."""
+        tc, inside = self._clamp(t)
+        return self._d2(tc) * inside
+
+    def sample(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(p, pd, pdd) at times t (clamped to the spline's interval: rest before and after)."""
+        tc, inside = self._clamp(t)
         return self.spline(tc), self._d1(tc) * inside, self._d2(tc) * inside
 
     def reference(self, robot: DeltaRobot, t: np.ndarray, cond_max: float = 20.0) -> Reference:
@@ -75,9 +108,7 @@ def _clearly_inside(robot: DeltaRobot, p: np.ndarray, cond_max: float) -> np.nda
     """Samples the vectorised workspace test passes with a margin (1 % on the condition numbers,
     1 um on the slider range): `robot.workspace_violation` cannot reject them, so the exact
     per-sample check (and its message) is only run on the others."""
-    from deltaftc.scenario.planning import _batch_workspace
-
-    ok, kin = _batch_workspace(robot, np.asarray(p, float), 0.99 * cond_max)
+    ok, kin = batch_workspace(robot, np.asarray(p, float), 0.99 * cond_max)
     P = robot.params
     q = np.where(ok[:, None], kin["q"], 0.0)
     return ok & np.all((q >= P.q_min + 1e-6) & (q <= P.q_max - 1e-6), axis=1)

@@ -1,0 +1,80 @@
+"""The analytical model's inverse kinematics and inverse dynamics, vectorised over N points.
+
+The same formulas as `deltaftc.model.robot.DeltaRobot` (working branch of the IK, M, C, G of the
+reduced Lagrangian model), evaluated on arrays (N, 3) at once for the dense checks of a
+trajectory and the workspace slices of the plots.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from deltaftc.errors import WorkspaceError
+from deltaftc.model.robot import DeltaRobot
+
+
+def batch_kinematics(robot: DeltaRobot, p: np.ndarray) -> dict[str, np.ndarray]:
+    """Vectorised IK of robot.py for points (N,3): q (NaN where unreachable), rod vectors s, s.n."""
+    P = robot.params
+    d0 = P.r * robot.u - robot.A  # (r - R) u_i
+    d = p[:, None, :] + d0[None, :, :]
+    dn = np.einsum("kij,ij->ki", d, robot.n)
+    disc = dn * dn - np.einsum("kij,kij->ki", d, d) + P.l**2
+    ok = np.all(disc >= 0, axis=1) & np.all(np.isfinite(disc), axis=1)
+    q = -dn - np.sqrt(np.where(disc >= 0, disc, np.nan))
+    s = d + q[:, :, None] * robot.n[None, :, :]
+    sn = np.einsum("kij,ij->ki", s, robot.n)
+    return {"q": q, "s": s, "sn": sn, "reach": ok}
+
+
+def batch_workspace(robot: DeltaRobot, p: np.ndarray, cond_max: float) -> tuple[np.ndarray, dict]:
+    """Vectorised `robot.workspace_violation(p) is None` for points (N,3); also returns the kinematics."""
+    kin = batch_kinematics(robot, p)
+    P = robot.params
+    ok = kin["reach"].copy()
+    q = np.where(ok[:, None], kin["q"], 0.0)
+    ok &= np.all((q >= P.q_min) & (q <= P.q_max), axis=1)
+    s = np.where(ok[:, None, None], kin["s"], np.eye(3)[None])
+    cp = np.linalg.cond(s / P.l)
+    adq = np.abs(np.where(ok[:, None], kin["sn"], 1.0)) / P.l
+    cq = np.where(adq.min(axis=1) > 0, adq.max(axis=1) / np.maximum(adq.min(axis=1), 1e-300), np.inf)
+    cond = np.maximum(cp, cq)
+    kin["cond"] = np.where(ok, cond, np.inf)
+    ok &= (cp <= cond_max) & (cq <= cond_max)
+    return ok, kin
+
+
+def reachable(robot: DeltaRobot, points: np.ndarray, cond_max: float = 20.0) -> np.ndarray:
+    """Boolean mask of points (N,3) that are usable poses (same test as robot.workspace_violation)."""
+    return batch_workspace(robot, np.atleast_2d(np.asarray(points, float)), cond_max)[0]
+
+
+def inverse_dynamics(
+    robot: DeltaRobot, p: np.ndarray, pd: np.ndarray, pdd: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Slider forces along Cartesian trajectories, vectorised over N samples (arrays (N,3)).
+
+    q = IK(p), qd = J^{-1} pd, qdd = J^{-1}(pdd - Jdot qd), tau = M(q) qdd + C(q,qd) qd + G(q)
+    with the analytical model of robot.py (M = m_q I + m_p J^T J, C = m_p J^T Jdot,
+    G = -m_q g sin(beta) 1 + m_p g J^T e_z).  Returns (tau, q, qd, qdd).
+    """
+    P = robot.params
+    kin = batch_kinematics(robot, p)
+    if not np.all(kin["reach"]):
+        k = int(np.argmin(kin["reach"]))
+        raise WorkspaceError(robot.workspace_violation(p[k]) or f"point {p[k]} is unreachable")
+    S, sn, q = kin["s"], kin["sn"], kin["q"]
+    eye = np.eye(3)[None]
+    J = -np.linalg.solve(S, sn[:, :, None] * eye)  # J = -J_p^{-1} diag(s.n)
+    qd = np.linalg.solve(J, pd[:, :, None])[:, :, 0]
+    sd = (J @ qd[:, :, None])[:, None, :, 0] + qd[:, :, None] * robot.n[None]
+    Jd = -np.linalg.solve(S, sd @ J + np.einsum("kij,ij->ki", sd, robot.n)[:, :, None] * eye)
+    qdd = np.linalg.solve(J, (pdd - (Jd @ qd[:, :, None])[:, :, 0])[:, :, None])[:, :, 0]
+    JT = np.swapaxes(J, 1, 2)
+    M = P.m_q * eye + P.m_p * JT @ J
+    C = P.m_p * JT @ Jd
+    G = -P.m_q * P.g * math.sin(P.beta) + P.m_p * P.g * J[:, 2, :]
+    tau = (M @ qdd[:, :, None])[:, :, 0] + (C @ qd[:, :, None])[:, :, 0] + G
+    return tau, q, qd, qdd

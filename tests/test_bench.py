@@ -1,0 +1,60 @@
+"""`deltaftc bench`: its pieces on tiny episodes (the numbers are not timed against targets)."""
+
+import json
+import math
+
+from deltaftc import cli
+from deltaftc.bench.closed_loop import STAGES, bare_plant, bench_closed_loop, setup
+from deltaftc.bench.recording import bench_recording
+from deltaftc.bench.suite import assemble, format_table, json_default
+from deltaftc.bench.throughput import bench_batch
+from deltaftc.bench.timing import machine_info
+
+
+def test_bench_pieces_table_and_json(tmp_path):
+    env = setup(0.05)
+    cl = bench_closed_loop(env, 1, lambda s: None)
+    r = cl.pop("_result")
+    assert r.status == "ok" and r.n == 50
+    tm, n = bare_plant(env, r)
+    assert n == 50 and tm.cpu >= 0.0 and tm.wall > 0.0
+    assert math.isfinite(cl["ratio"]) and cl["ratio"] > 0
+    assert set(STAGES) <= set(cl["stage_share"])
+    assert abs(sum(cl["stage_share"].values()) - 1.0) < 1e-2
+    bat = bench_batch(True, lambda s: None, duration=0.05, batch=3, sizes=(2, 4))
+    assert bat["identical_to_one_at_a_time"] is True and bat["batch_size"] == 3
+    assert math.isfinite(bat["value"]) and set(bat["campaign_like_ms_per_episode"]) == {"2", "4"}
+    na = {"value": None, "reason": "skipped in the test"}
+    info = machine_info()
+    info["load_avg_after"] = info["load_avg_before"] = None
+    rec = bench_recording(env, reps=1)
+    assert rec["paper_run"]["controllers"] == ["ftc_hinf", "hinf", "smc", "fl"]
+    assert rec["single_controller"]["controllers"] == ["ftc_hinf"]
+    assert rec["value"] > 1.0 and rec["first_write_value"] >= rec["value"] and rec["paper_run"]["rrd_bytes"] > 0
+    res = assemble(True, cl, dict(rec, value=1.05), na, {"value": 1.9}, bat, info)
+    keys = {
+        "closed_loop_over_bare_step",
+        "recording_overhead",
+        "render_fps",
+        "campaign_speedup_2_workers",
+        "batch_speedup",
+    }
+    assert keys <= set(res)
+    for k in keys - {"render_fps"}:
+        assert math.isfinite(res[k]), k
+    assert res["targets"]["recording_overhead"]["pass"] is True
+    assert res["targets"]["render_fps"]["pass"] == "n/a"
+    assert res["campaign_ms_per_episode"].keys() == {"2", "4"} and res["stage_share"] == cl["stage_share"]
+    table = format_table(res)
+    for k in keys:
+        assert k in table
+    assert "stage shares" in table and "render: n/a (skipped in the test)" in table
+    assert "recording, paper_run (ftc_hinf, hinf, smc, fl)" in table
+    doc = json.loads(json.dumps(res, default=json_default))
+    assert keys <= set(doc) and doc["details"]["batch"]["batch_size"] == 3
+
+
+def test_bench_command_is_registered():
+    parser = cli.build_parser()
+    args = parser.parse_args(["bench", "--quick", "--json", "x.json"])
+    assert args.quick is True and args.json == "x.json" and args._run.__module__ == "deltaftc.cli.bench"
