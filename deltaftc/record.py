@@ -124,3 +124,30 @@ class EpisodeResult:
             cols += [f"{k}{i + 1}" if k not in ("p", "p_d", "pd", "pd_hat") else f"{k}_{'xyz'[i]}" for i in range(3)]
             data.append(arr)
         np.savetxt(path, np.hstack(data), delimiter=",", header=",".join(cols), comments="", fmt="%.9g")
+
+    def to_dataframe(self) -> Any:
+        """The series as a pandas DataFrame: one row per control step, indexed by t (s).
+
+        Columns are named as in the CSV (``q1``..``q3``, ``p_x``..``p_z``, ...); their units are in
+        ``df.attrs["units"]`` (column -> unit, ``"t"`` included) and the episode's description in
+        ``df.attrs["meta"]`` (`meta()`).
+        """
+        import pandas as pd
+
+        columns: dict[str, np.ndarray] = {}
+        units = {"t": "s"}
+        for key, arr in self.series.items():
+            for i, name in enumerate(_column_names(key, arr.shape[1] if arr.ndim == 2 else 1)):
+                columns[name] = arr[:, i] if arr.ndim == 2 else arr
+                units[name] = SERIES[key][1] if key in SERIES else ""
+        df = pd.DataFrame(columns, index=pd.Index(self.t, name="t"))
+        df.attrs["units"] = units
+        df.attrs["meta"] = self.meta()
+        return df
+
+
+def _column_names(key: str, n: int) -> list[str]:
+    """Column names of a series: x, y, z suffixes for workspace vectors, 1..n for the limbs."""
+    if key in ("p", "p_d", "pd", "pd_hat") and n == 3:
+        return [f"{key}_{c}" for c in "xyz"]
+    return [f"{key}{i + 1}" for i in range(n)]

@@ -13,15 +13,9 @@ import numpy as np
 from deltaftc.errors import ConfigError
 from deltaftc.model.robot import DeltaRobot
 from deltaftc.resources import DEFAULT_SCENARIO, scenario_path
-from deltaftc.scenario.feasibility import FeasibilityReport
 from deltaftc.scenario.plan_plot import plot_plan
-from deltaftc.scenario.planning import (
-    EXAMPLE_SCENARIO,
-    load_trajectory_table,
-    points_from_config,
-    trajectory_from_config,
-)
-from deltaftc.scenario.shortest_path import Arc, PlannedPath
+from deltaftc.scenario.planning import EXAMPLE_SCENARIO, load_trajectory_table, plan_table
+from deltaftc.scenario.shortest_path import Arc
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -52,18 +46,9 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out {out}: exists and is not a folder")
-    if not isinstance(cfg, dict):
-        raise ConfigError(f"{scen}: 'trajectory' must be a table")
     robot = DeltaRobot.default()
-    mode = cfg.get("mode", "points")
-    if mode == "obstacles":
-        times, points, info = trajectory_from_config(cfg, robot, str(scen))
-    elif mode == "points":
-        times, points, info = points_from_config(cfg, robot, str(scen))
-    else:
-        raise ConfigError(f'{scen}: key \'trajectory.mode\' must be "obstacles" or "points", got {mode!r}')
-    path: PlannedPath | None = info["path"]
-    rep: FeasibilityReport = info["report"]
+    res = plan_table(cfg, robot, str(scen))
+    path, rep, times, points = res.path, res.report, res.times, res.points
 
     import matplotlib
 
@@ -77,49 +62,37 @@ def run(args: argparse.Namespace) -> int:
     plot_plan(
         axes[0],
         robot,
-        info["z0"],
-        info["obstacles"],
-        info["margin"],
+        res.z0,
+        res.obstacles,
+        res.margin,
         zoom=False,
-        title=f"usable workspace slice, z0 = {info['z0'] * 1e3:g} mm",
+        title=f"usable workspace slice, z0 = {res.z0 * 1e3:g} mm",
         **common,
     )
     plot_plan(
         axes[1],
         robot,
-        info["z0"],
-        info["obstacles"],
-        info["margin"],
+        res.z0,
+        res.obstacles,
+        res.margin,
         zoom=True,
-        title=f"{what} in {info['duration']:g} s, {clr}max |tau| {rep.max_force:.1f} N",
+        title=f"{what} in {res.duration:g} s, {clr}max |tau| {rep.max_force:.1f} N",
         **common,
     )
-    doc = {
-        "scenario": str(scen),
-        "mode": mode,
-        "z0": info["z0"],
-        "margin": info["margin"],
-        "buffer": info["buffer"],
-        "hold": info["hold"],
-        "duration": info["duration"],
-        "obstacles": [o.to_dict() for o in info["obstacles"]],
-        "path": path.to_dict() if path else None,
-        "accuracy_points": {"times": times.tolist(), "points": points.tolist()},
-        "feasibility": rep.to_dict(),
-    }
+    doc = res.to_dict()
     out.mkdir(parents=True, exist_ok=True)
     fig.savefig(out / "plan.png", dpi=110, bbox_inches="tight")
     plt.close(fig)
     (out / "plan.json").write_text(json.dumps(doc, indent=1) + "\n")
 
-    print(f"scenario        {scen} (mode {mode})")
+    print(f"scenario        {scen} (mode {res.mode})")
     if path is not None:
         straight = float(np.linalg.norm(path.goal - path.start))
         n_arcs = sum(isinstance(p, Arc) for p in path.pieces)
         print(
             f"path length     {path.length:.4f} m (straight line {straight:.4f} m; "
-            f"{len(path.pieces) - n_arcs} segments, {n_arcs} arcs; grown by margin {info['margin']} m "
-            f"+ buffer {info['buffer']} m)"
+            f"{len(path.pieces) - n_arcs} segments, {n_arcs} arcs; grown by margin {res.margin} m "
+            f"+ buffer {res.buffer} m)"
         )
     print(f"spline length   {rep.spline_length:.4f} m")
     print(f"accuracy points {len(times)} over t = {times[0]:g} .. {times[-1]:g} s")

@@ -20,6 +20,7 @@ All lengths in m, times in s, forces in N.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -27,8 +28,8 @@ import numpy as np
 from deltaftc.config import read_toml
 from deltaftc.errors import ConfigError, DeltaFTCError
 from deltaftc.model.robot import DeltaRobot
-from deltaftc.resources import SCENARIO_DIR
-from deltaftc.scenario.feasibility import check_feasibility
+from deltaftc.resources import DEFAULT_SCENARIO, SCENARIO_DIR, scenario_path
+from deltaftc.scenario.feasibility import FeasibilityReport, check_feasibility
 from deltaftc.scenario.obstacles import Circle, Obstacle, PlanningError, Polygon, clearance, grow
 from deltaftc.scenario.plan_plot import plot_plan
 from deltaftc.scenario.shortest_path import PlannedPath, plan_path
@@ -38,6 +39,7 @@ from deltaftc.scenario.trajectory import Trajectory
 __all__ = [
     "DEFAULT_BUFFER",
     "EXAMPLE_SCENARIO",
+    "Plan",
     "PlanningError",
     "clearance",
     "grow",
@@ -45,6 +47,8 @@ __all__ = [
     "make_trajectory",
     "motion_time",
     "parse_obstacles",
+    "plan",
+    "plan_table",
     "plot_plan",
     "points_from_config",
     "trajectory_from_config",
@@ -380,3 +384,72 @@ def points_from_config(cfg: dict, robot: DeltaRobot, source: str) -> tuple[np.nd
         "length": report.spline_length,
     }
     return t_arr, p_arr, info
+
+
+# ------------------------------------------------------------------------------------------
+# a plan
+# ------------------------------------------------------------------------------------------
+@dataclass
+class Plan:
+    """A planned (mode "obstacles") or given (mode "points") trajectory and its feasibility.
+
+    ``times`` (n,) and ``points`` (n, 3) are the accuracy points; ``path`` the exact shortest
+    path (None in mode "points"); ``report`` the dense feasibility check of the spline.
+    """
+
+    source: str
+    mode: str
+    times: np.ndarray
+    points: np.ndarray
+    path: PlannedPath | None
+    report: FeasibilityReport
+    obstacles: list[Obstacle]
+    z0: float
+    margin: float
+    buffer: float
+    hold: float
+    duration: float
+
+    @property
+    def trajectory(self) -> Trajectory:
+        """The clamped spline through the accuracy points."""
+        return Trajectory(self.times, self.points)
+
+    def to_dict(self) -> dict:
+        """The JSON document written as plan.json by `deltaftc plan`."""
+        return {
+            "scenario": self.source,
+            "mode": self.mode,
+            "z0": self.z0,
+            "margin": self.margin,
+            "buffer": self.buffer,
+            "hold": self.hold,
+            "duration": self.duration,
+            "obstacles": [o.to_dict() for o in self.obstacles],
+            "path": self.path.to_dict() if self.path else None,
+            "accuracy_points": {"times": self.times.tolist(), "points": self.points.tolist()},
+            "feasibility": self.report.to_dict(),
+        }
+
+
+def plan_table(cfg: object, robot: DeltaRobot, source: str) -> Plan:
+    """Plan a ``[trajectory]`` table: mode "obstacles" (`trajectory_from_config`) or "points"
+    (`points_from_config`, the feasibility check only).  Errors name ``source``."""
+    if not isinstance(cfg, dict):
+        raise ConfigError(f"{source}: 'trajectory' must be a table")
+    mode = cfg.get("mode", "points")
+    if mode == "obstacles":
+        times, points, info = trajectory_from_config(cfg, robot, source)
+    elif mode == "points":
+        times, points, info = points_from_config(cfg, robot, source)
+    else:
+        raise ConfigError(f'{source}: key \'trajectory.mode\' must be "obstacles" or "points", got {mode!r}')
+    keys = ("path", "report", "obstacles", "z0", "margin", "buffer", "hold", "duration")
+    return Plan(source, mode, times, points, **{k: info[k] for k in keys})
+
+
+def plan(scenario: str | Path | None = None, robot: DeltaRobot | None = None) -> Plan:
+    """Plan the ``[trajectory]`` table of a scenario (a built-in name such as ``"paper"`` or a
+    file; default: the paper's scenario) and check its feasibility (nothing is written)."""
+    path = scenario_path(scenario) if scenario is not None else DEFAULT_SCENARIO
+    return plan_table(load_trajectory_table(path), robot or DeltaRobot.default(), str(path))

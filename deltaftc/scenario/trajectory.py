@@ -9,6 +9,7 @@ singularity bound; a violation names the time and the point.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy.interpolate import CubicSpline
@@ -112,3 +113,11 @@ def _clearly_inside(robot: DeltaRobot, p: np.ndarray, cond_max: float) -> np.nda
     P = robot.params
     q = np.where(ok[:, None], kin["q"], 0.0)
     return ok & np.all((q >= P.q_min + 1e-6) & (q <= P.q_max - 1e-6), axis=1)
+
+
+def scenario_reference(scenario: Any, robot: DeltaRobot) -> Reference:
+    """The reference of a scenario on its control grid t_k = k dt_control, k < duration / dt_control
+    (the grid every episode of the scenario runs on)."""
+    n = int(round(scenario.duration / scenario.dt_control))
+    t = np.arange(n) * scenario.dt_control
+    return Trajectory(scenario.traj_times, scenario.traj_points).reference(robot, t)
