@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import assert_same_episode
 
 import deltaftc
 from deltaftc.engine.episode import run_episode
@@ -51,11 +52,9 @@ def test_run_all_equals_run_episode_and_dataframe():
     ref = scenario_reference(sc, robot)
     assert len(ref.t) == 200 and ref.t[1] == sc.dt_control
     for spec in sc.controllers:
-        one = run_episode(sc, spec, robot=robot, reference=ref)
         r = results[spec.name]
         assert r.n == 200 and r.status == "ok"
-        for k in one.series:
-            assert np.array_equal(one.series[k], r.series[k], equal_nan=True), k
+        assert_same_episode(run_episode(sc, spec, robot=robot, reference=ref), r)
     r = results["ftc_hinf"]
     df = r.to_dataframe()
     assert df.shape == (200, 3 * len(r.series)) and df.index.name == "t"

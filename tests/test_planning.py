@@ -22,7 +22,7 @@ from deltaftc.scenario.shortest_path import Arc, plan_path
 from deltaftc.scenario.trajectory import Trajectory
 
 Z0 = -0.42
-REL = 5e-3  # the brief: within 0.5 % of the exact shortest path
+REL = 5e-3  # the planned length is within 0.5 % of the exact shortest path
 
 
 @pytest.fixture(scope="module")

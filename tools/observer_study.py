@@ -1,4 +1,4 @@
-"""Discretisation study of the STW-TOSM observer (issue: "show it with numbers").
+"""Discretisation study of the STW-TOSM observer, in numbers.
 
 Runs `ftc_hinf` on the paper scenario for several f+ and sub-step counts and prints, per
 case: velocity RMSE, the fault-force estimate's RMSE after the fault, the chattering

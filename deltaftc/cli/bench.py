@@ -53,10 +53,3 @@ def run(args: argparse.Namespace) -> int:
         path.write_text(json.dumps(res, indent=2, default=json_default) + "\n")
         print(f"wrote {path}")
     return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Entry point of tools/bench.py (same options as `deltaftc bench`)."""
-    ap = argparse.ArgumentParser(prog="bench", description=__doc__.splitlines()[0])
-    add_arguments(ap)
-    return run(ap.parse_args(argv))
