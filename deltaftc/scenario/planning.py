@@ -35,7 +35,8 @@ from deltaftc.scenario.plan_plot import plot_plan
 from deltaftc.scenario.shortest_path import PlannedPath, plan_path
 from deltaftc.scenario.trajectory import Trajectory
 
-# grow, clearance and plot_plan are imported from here by the metrics and the figures
+# grow, clearance (obstacles.py) and plot_plan (plan_plot.py) are also reached through this module by
+# deltaftc.analysis.metrics, deltaftc.viz.recording and deltaftc.viz.figures
 __all__ = [
     "DEFAULT_BUFFER",
     "EXAMPLE_SCENARIO",
