@@ -31,7 +31,7 @@ EXPORTS: dict[str, str] = {
     "scenario_path": "deltaftc.resources:scenario_path",
     # episodes
     "run_episode": "deltaftc.engine.episode:run_episode",
-    "run_all": "deltaftc.api:run_all",
+    "run_all": "deltaftc.study:run_all",
     "EpisodeResult": "deltaftc.record:EpisodeResult",
     "SERIES": "deltaftc.record:SERIES",
     # metrics
@@ -41,9 +41,9 @@ EXPORTS: dict[str, str] = {
     "validate": "deltaftc.sim.validate:validate",
     "plan": "deltaftc.scenario.planning:plan",
     # outputs from results
-    "write_recording": "deltaftc.viz.recording:write_recording",
+    "write_recording": "deltaftc.viz.recording.write:write_recording",
     "write_figures": "deltaftc.api:write_figures",
-    "write_video": "deltaftc.viz.render:render_results",
+    "write_video": "deltaftc.viz.video.compose:render_results",
 }
 
 __all__ = ["EXPORTS", "__version__", *EXPORTS]

@@ -14,7 +14,6 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-import numpy as np
 from tqdm import tqdm
 
 from deltaftc.engine import kernel
@@ -23,15 +22,9 @@ from deltaftc.errors import ConfigError
 from deltaftc.model.robot import DeltaRobot
 from deltaftc.record import EpisodeResult
 from deltaftc.scenario.scenario import Scenario, load_scenario
-from deltaftc.scenario.trajectory import Reference, Trajectory
+from deltaftc.scenario.trajectory import Reference, scenario_reference
 
 ENGINES = ("auto", "compiled", "python")
-
-
-def reference(sc: Scenario, robot: DeltaRobot) -> Reference:
-    """The desired trajectory of the scenario on its control grid (shared by its controllers)."""
-    t = np.arange(int(round(sc.duration / sc.dt_control))) * sc.dt_control
-    return Trajectory(sc.traj_times, sc.traj_points).reference(robot, t)
 
 
 def prepare(
@@ -61,7 +54,7 @@ def prepare(
             why = kernel.unsupported_reason(sc, spec)
             if why:
                 raise ConfigError(f"--engine compiled: {why} (use --engine auto or python)")
-    return sc, robot, reference(sc, robot)
+    return sc, robot, scenario_reference(sc, robot)
 
 
 def run_all(
@@ -70,12 +63,15 @@ def run_all(
     ref: Reference | None = None,
     quiet: bool = False,
     engine: str = "auto",
+    seed: int | None = None,
 ) -> dict[str, EpisodeResult]:
     """Run every controller of the scenario (`deltaftc.engine.episode.run_episode`) on the same
-    reference; {name: EpisodeResult} in the scenario's order.  A progress bar on stderr unless
-    `quiet`; the compiled loop is compiled first (with a note) where a controller will use it."""
+    robot and reference (built once: default the shipped robot and the scenario's reference);
+    {name: EpisodeResult} in the scenario's order.  ``seed``: noise seed (default the scenario's);
+    ``engine``: as `run_episode`.  A progress bar on stderr unless `quiet`; the compiled loop is
+    compiled first (with a note) where a controller will use it."""
     robot = robot or DeltaRobot.default()
-    ref = ref if ref is not None else reference(sc, robot)
+    ref = ref if ref is not None else scenario_reference(sc, robot)
     n = len(ref.t)
     results: dict[str, EpisodeResult] = {}
     if engine != "python" and any(kernel.unsupported_reason(sc, spec) is None for spec in sc.controllers):
@@ -86,6 +82,7 @@ def run_all(
     ) as bar:
         for spec in sc.controllers:
             bar.set_description(spec.name)
-            results[spec.name] = run_episode(sc, spec, robot=robot, reference=ref, progress=bar.update, engine=engine)
-            bar.update(n - (results[spec.name].n // 100) * 100)
+            r = run_episode(sc, spec, seed=seed, robot=robot, reference=ref, progress=bar.update, engine=engine)
+            results[spec.name] = r
+            bar.update(n - (r.n // 100) * 100)
     return results

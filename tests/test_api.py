@@ -46,9 +46,8 @@ def test_import_is_light_and_every_export_resolves():
 def test_run_all_equals_run_episode_and_dataframe():
     robot = DeltaRobot.default()
     sc = dataclasses.replace(load_scenario("paper", robot), duration=0.2).with_controllers(["ftc_hinf", "smc"])
-    names = []
-    results = deltaftc.run_all(sc, robot, progress=names.append)
-    assert list(results) == names == ["ftc_hinf", "smc"]
+    results = deltaftc.run_all(sc, robot, quiet=True)
+    assert list(results) == ["ftc_hinf", "smc"]
     ref = scenario_reference(sc, robot)
     assert len(ref.t) == 200 and ref.t[1] == sc.dt_control
     for spec in sc.controllers:

@@ -55,6 +55,6 @@ def test_bench_pieces_table_and_json(tmp_path):
 
 
 def test_bench_command_is_registered():
-    parser = cli.build_parser()
-    args = parser.parse_args(["bench", "--quick", "--json", "x.json"])
+    argv = ["bench", "--quick", "--json", "x.json"]
+    args = cli.build_parser(argv).parse_args(argv)
     assert args.quick is True and args.json == "x.json" and args._run.__module__ == "deltaftc.cli.bench"

@@ -14,6 +14,7 @@ from typing import Any
 
 from deltaftc.bench.closed_loop import episode
 from deltaftc.bench.timing import median, timed
+from deltaftc.engine.episode import run_episode
 from deltaftc.scenario.scenario import load_scenario
 
 
@@ -50,7 +51,7 @@ def bench_recording(env: dict[str, Any], reps: int = 3) -> dict[str, Any]:
                 with timed() as te:
                     results = episodes(sc)
                 with timed() as tr:
-                    rec.write_recording(results, sc, Path(tmp) / f"{key}{i}.rrd", env["robot"])
+                    rec.write_recording(results, sc, Path(tmp) / f"{key}{i}.rrd")
                 ratios.append((te.cpu + tr.cpu) / te.cpu)
                 ratios_wall.append((te.wall + tr.wall) / te.wall)
                 ep.append(te.cpu)
@@ -75,7 +76,9 @@ def bench_recording(env: dict[str, Any], reps: int = 3) -> dict[str, Any]:
 
 def bench_render(quick: bool) -> dict[str, Any]:
     """Render + overlay + H.264 encode frames per second at 640x480."""
-    render = importlib.import_module("deltaftc.viz.render")
+    video = importlib.import_module("deltaftc.viz.video")
     n_frames = 30 if quick else 60
-    fps = float(render.measure_fps(640, 480, n_frames=n_frames))
+    sc = dataclasses.replace(load_scenario(), duration=2.0)
+    result = run_episode(sc, sc.controllers[0])
+    fps = float(video.measure_fps(result, sc, 640, 480, n_frames=n_frames))
     return {"value": fps, "width": 640, "height": 480, "frames": n_frames}

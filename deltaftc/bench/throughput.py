@@ -23,7 +23,7 @@ from deltaftc.sim.plant import Plant
 
 def bench_campaign(quick: bool) -> dict[str, Any]:
     """Campaign throughput with 2 local workers over 1 (the paper campaign; shortened when quick)."""
-    campaign = importlib.import_module("deltaftc.campaign.campaign")
+    campaign = importlib.import_module("deltaftc.campaign")
 
     spec = campaign.load_campaign(SCENARIO_DIR / "campaign_paper.toml")
     if quick:

@@ -28,14 +28,12 @@ def write_recording(
     results: Mapping[str, EpisodeResult],
     sc: Any,
     path: str | Path,
-    robot: Any = None,
     video_dir: str | Path | None = None,
 ) -> Path:
     """Write ``path`` (an .rrd) with every controller's episode, the robot in 3D and the blueprint.
 
     Returns the path.  ``video_dir``: a folder with ``<controller>.mp4`` files to attach (optional).
-    ``robot`` is not used (the meshes and poses come from the plant's MJCF); it is accepted for
-    the callers that pass a run's robot (deltaftc bench)."""
+    The meshes and poses come from the plant's MJCF."""
     rr = rerun_sdk()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
