@@ -15,3 +15,7 @@ class WorkspaceError(DeltaFTCError):
 
 class GLUnavailableError(DeltaFTCError):
     """No OpenGL context could be created for offscreen rendering."""
+
+
+class PlanningError(DeltaFTCError):
+    """No feasible path or trajectory: blocked goal, clearance, force or timing violation."""

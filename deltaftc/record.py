@@ -121,7 +121,7 @@ class EpisodeResult:
         cols = ["t"]
         data = [self.t[:, None]]
         for k, arr in self.series.items():
-            cols += [f"{k}{i + 1}" if k not in ("p", "p_d", "pd", "pd_hat") else f"{k}_{'xyz'[i]}" for i in range(3)]
+            cols += _column_names(k, 3)
             data.append(arr)
         np.savetxt(path, np.hstack(data), delimiter=",", header=",".join(cols), comments="", fmt="%.9g")
 

@@ -37,7 +37,7 @@ import numpy as np
 
 from deltaftc.analysis.timeline import Decision, DeclaredFault
 from deltaftc.record import EpisodeResult
-from deltaftc.scenario.planning import clearance
+from deltaftc.scenario.obstacles import clearance
 
 
 class Better(enum.Enum):

@@ -9,10 +9,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from deltaftc.errors import WorkspaceError
+from deltaftc.errors import PlanningError, WorkspaceError
 from deltaftc.model.robot import DeltaRobot
 from deltaftc.scenario.kinematics import batch_workspace, inverse_dynamics
-from deltaftc.scenario.obstacles import Obstacle, PlanningError, clearance
+from deltaftc.scenario.obstacles import Obstacle, clearance
 from deltaftc.scenario.trajectory import Trajectory
 
 FORCE_LIMIT = 100.0  # N, actuator saturation (the MJCF motors' ctrlrange is +-100 N)

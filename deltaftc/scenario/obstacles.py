@@ -13,13 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from deltaftc.errors import DeltaFTCError
+from deltaftc.errors import PlanningError
 
 GEOM_TOL = 1e-9  # m, geometric tolerance of "touching" (tangent segments, arcs on the boundary)
-
-
-class PlanningError(DeltaFTCError):
-    """No feasible path or trajectory: blocked goal, clearance, force or timing violation."""
 
 
 # ------------------------------------------------------------------------------------------

@@ -26,31 +26,25 @@ from pathlib import Path
 import numpy as np
 
 from deltaftc.config import read_toml
-from deltaftc.errors import ConfigError, DeltaFTCError
+from deltaftc.errors import ConfigError, DeltaFTCError, PlanningError
 from deltaftc.model.robot import DeltaRobot
 from deltaftc.resources import DEFAULT_SCENARIO, SCENARIO_DIR, scenario_path
 from deltaftc.scenario.feasibility import FeasibilityReport, check_feasibility
-from deltaftc.scenario.obstacles import Circle, Obstacle, PlanningError, Polygon, clearance, grow
-from deltaftc.scenario.plan_plot import plot_plan
+from deltaftc.scenario.obstacles import Circle, Obstacle, Polygon, clearance
 from deltaftc.scenario.shortest_path import PlannedPath, plan_path
 from deltaftc.scenario.trajectory import Trajectory
 
-# grow, clearance (obstacles.py) and plot_plan (plan_plot.py) are also reached through this module by
-# deltaftc.analysis.metrics, deltaftc.viz.recording and deltaftc.viz.figures
 __all__ = [
     "DEFAULT_BUFFER",
     "EXAMPLE_SCENARIO",
     "Plan",
     "PlanningError",
-    "clearance",
-    "grow",
     "load_trajectory_table",
     "make_trajectory",
     "motion_time",
     "parse_obstacles",
     "plan",
     "plan_table",
-    "plot_plan",
     "points_from_config",
     "trajectory_from_config",
 ]

@@ -10,7 +10,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
 from deltaftc.analysis.metrics import obstacle_clearances
-from deltaftc.scenario.planning import plot_plan
+from deltaftc.scenario.plan_plot import plot_plan
 from deltaftc.viz.figures.common import (
     DESIRED,
     MM,

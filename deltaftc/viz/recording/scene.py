@@ -10,7 +10,7 @@ import numpy as np
 
 from deltaftc.analysis.timeline import Timeline
 from deltaftc.record import EpisodeResult
-from deltaftc.scenario.planning import grow
+from deltaftc.scenario.obstacles import grow
 from deltaftc.viz.recording.columns import ColumnWriter
 from deltaftc.viz.recording.events import STATE_COLORS
 
