@@ -7,10 +7,10 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from deltaftc.model.robot import DeltaRobot
-from deltaftc.outputs import metrics_doc
-from deltaftc.outputs import write_figures as _write_figures_and_report
 from deltaftc.record import EpisodeResult
 from deltaftc.scenario.scenario import Scenario
+from deltaftc.viz.outputs import metrics_doc
+from deltaftc.viz.outputs import write_figures as _write_figures_and_report
 
 
 def write_figures(

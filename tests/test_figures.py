@@ -1,4 +1,4 @@
-"""Figures and report of `deltaftc run` (deltaftc.viz.figures, deltaftc.viz.report, deltaftc.outputs).
+"""Figures and report of `deltaftc run` (deltaftc.viz.figures, deltaftc.viz.report, deltaftc.viz.outputs).
 
 One short closed-loop run (paper scenario cut to 2 s, two controllers; the fault at 1.5 s and
 its detection stay inside) is shared by the module; every figure is checked for existence,
@@ -20,12 +20,12 @@ from matplotlib.image import imread
 
 from deltaftc.analysis.metrics import obstacle_clearances
 from deltaftc.model.robot import DeltaRobot
-from deltaftc.outputs import metrics_doc, write_data, write_figures
 from deltaftc.resources import SCENARIO_DIR
 from deltaftc.scenario.scenario import load_scenario, parse_scenario
 from deltaftc.scenario.trajectory import Trajectory
 from deltaftc.study import run_all
 from deltaftc.viz import figures, report, style
+from deltaftc.viz.outputs import metrics_doc, write_data, write_figures
 
 CONTROLLERS = ["ftc_hinf", "hinf"]
 

@@ -21,9 +21,9 @@ from tqdm import tqdm
 from deltaftc.cli.run import controller_names
 from deltaftc.errors import ConfigError, DeltaFTCError
 from deltaftc.model.robot import DeltaRobot
-from deltaftc.outputs import load_episodes, same_trajectory
 from deltaftc.scenario.scenario import load_scenario
 from deltaftc.study import prepare, run_all
+from deltaftc.viz.outputs import load_episodes, same_trajectory
 from deltaftc.viz.video import (
     DEFAULT_CAMERA,
     DEFAULT_FPS,

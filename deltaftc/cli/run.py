@@ -4,7 +4,7 @@
                  [--no-recording]
 
 Everything that can be wrong with the input (scenario, controllers, trajectory) is checked
-before anything is written.  The outputs in DIR are those of `deltaftc.outputs`
+before anything is written.  The outputs in DIR are those of `deltaftc.viz.outputs`
 (metrics.json, timeseries/, episodes/, figures/, report.md/.html, recording.rrd, videos/).
 
 Exit status: 0; 1 when an episode diverged (its reason is in metrics.json); 2 on bad input.
@@ -17,8 +17,8 @@ from pathlib import Path
 
 from deltaftc.analysis.metrics import run_table
 from deltaftc.errors import ConfigError
-from deltaftc.outputs import metrics_doc, write_data, write_views
 from deltaftc.study import ENGINES, prepare, run_all
+from deltaftc.viz.outputs import metrics_doc, write_data, write_views
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
