@@ -8,7 +8,7 @@ import dataclasses
 import hashlib
 import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -17,23 +17,13 @@ import numpy as np
 from deltaftc.campaign.distributions import DIST_FORMS, Checker, Dist, num_range, parse_dist
 from deltaftc.config import Table, is_number, read_toml
 from deltaftc.errors import ConfigError
-from deltaftc.model.robot import load_params
-from deltaftc.resources import DEFAULT_SCENARIO, PARAMS_FILE, SCENARIO_DIR
+from deltaftc.resources import DEFAULT_SCENARIO, SCENARIO_DIR
 from deltaftc.scenario.scenario import load_scenario
 from deltaftc.sim.faults import FAULT_TYPES
 from deltaftc.sim.mjcf import VARIANTS
+from deltaftc.sim.plant_params import PARAMETERS, SCALE_RANGE
+from deltaftc.sim.sensors import SENSOR_FAULT_TYPES, SENSORS
 
-# Plant parameters a campaign may perturb (models/delta3p2us/params.toml keys) -> (section, lower bound, strict)
-PARAM_KEYS: dict[str, tuple[str, float, bool]] = {
-    "m_a": ("mass", 0.0, True),
-    "m_II": ("mass", 0.0, True),
-    "m_e": ("mass", 0.0, True),
-    "payload": ("realistic", 0.0, False),
-    "slider_damping": ("realistic", 0.0, False),
-    "slider_frictionloss": ("realistic", 0.0, False),
-    "slider_armature": ("realistic", 0.0, False),
-    "hinge_damping": ("realistic", 0.0, False),
-}
 # Numeric metrics of deltaftc.analysis.metrics.episode_metrics that [success] may bound.
 SUCCESS_METRICS = (
     "ITAE",
@@ -65,9 +55,13 @@ DEFAULT_SUCCESS = {"rms_error_after_fault": 0.002}  # m, when the spec has no [s
 class CampaignSpec:
     """A validated campaign: the scenario and what each episode draws.
 
-    ``fault`` is None when every episode keeps the scenario's own faults; ``fault_template`` is
-    the scenario's expression fault (scaled when the fault type "expression" is drawn);
-    ``params`` maps a plant parameter to ("abs" | "scale", its distribution).
+    ``variant`` draws the plant variant; ``plant`` maps a plant parameter ([draw.plant], the names
+    of `deltaftc.sim.plant_params.PARAMETERS`) to ("abs" | "scale", its distribution).
+    ``fault`` ([draw.fault], an actuator fault) and ``sensor_fault`` ([draw.sensor_fault]) are
+    None when the episodes keep the scenario's faults of that family; ``fault_template`` is the
+    scenario's expression fault (scaled when the fault type "expression" is drawn).  ``sequence``
+    ([draw.sequence]) draws several faults per episode, each of a drawn kind ("actuator": from
+    ``fault``, "sensor": from ``sensor_fault``) at drawn, spaced onsets.
     """
 
     source: str
@@ -80,13 +74,14 @@ class CampaignSpec:
     duration: float
     max_attempts: int
     success: dict[str, float]
-    plant: Dist
+    variant: Dist
     noise_seed: Dist
     noise_std: Dist | None
     fault: dict[str, Dist] | None
     fault_template: dict[str, Any] | None
-    params: dict[str, tuple[str, Dist]]
-    nominal_params: dict[str, float] = field(default_factory=dict)
+    plant: dict[str, tuple[str, Dist]]
+    sensor_fault: dict[str, Dist] | None = None
+    sequence: dict[str, Any] | None = None
     # the scenario's trajectory as resolved once (a planned one becomes its sampled points, so an
     # episode does not re-plan: the episode loop only uses the times and points)
     trajectory: dict[str, Any] | None = None
@@ -104,18 +99,27 @@ class CampaignSpec:
         return dataclasses.replace(self, duration=float(duration))
 
     def digest_doc(self) -> dict[str, Any]:
-        """Everything that decides an episode's outcome (not the count, bounds or retries)."""
-        return {
+        """Everything that decides an episode's outcome (not the count, bounds or retries).
+
+        Its keys name the draws as a campaign written with an earlier spec format did ("plant":
+        the variant, "params": the plant parameters), and the sensor-fault and sequence draws
+        appear only when drawn, so that such a campaign keeps its digest and can be resumed."""
+        doc = {
             "scenario": self.scenario_raw,
             "seed": self.seed,
             "controllers": list(self.controllers),
             "duration": self.duration,
-            "plant": self.plant.to_json(),
+            "plant": self.variant.to_json(),
             "noise_seed": self.noise_seed.to_json(),
             "noise_std": None if self.noise_std is None else self.noise_std.to_json(),
             "fault": None if self.fault is None else {k: d.to_json() for k, d in self.fault.items()},
-            "params": {k: [m, d.to_json()] for k, (m, d) in self.params.items()},
+            "params": {k: [m, d.to_json()] for k, (m, d) in self.plant.items()},
         }
+        if self.sensor_fault is not None:
+            doc["sensor_fault"] = {k: d.to_json() for k, d in self.sensor_fault.items()}
+        if self.sequence is not None:
+            doc["sequence"] = {k: d.to_json() if isinstance(d, Dist) else d for k, d in self.sequence.items()}
+        return doc
 
     @property
     def digest(self) -> str:
@@ -206,9 +210,9 @@ def parse_campaign(
 
     success = _success_bounds(top.sub("success"))
     dr = top.sub("draw")
-    plant = parse_dist(
-        dr.where("plant"),
-        dr.get("plant", sc.plant),
+    variant = parse_dist(
+        dr.where("variant"),
+        dr.get("variant", sc.plant),
         Checker(f"one of {list(VARIANTS)}", lambda v: v in VARIANTS, numeric=False),
     )
     noise_seed = parse_dist(
@@ -223,28 +227,36 @@ def parse_campaign(
     noise_std = None
     if "encoder_noise_std" in dr:
         noise_std = parse_dist(dr.where("encoder_noise_std"), dr.get("encoder_noise_std"), num_range(0.0, 0.01, "m"))
-    params = _param_draws(dr.sub("params"))
+    if "params" in dr:
+        raise ConfigError(f"{dr.where('params')} is unknown: the plant parameters are drawn in [draw.plant]")
+    if "plant" in dr and not isinstance(dr.data["plant"], dict):
+        raise ConfigError(
+            f"{dr.where('plant')} must be a table [draw.plant] of plant parameters (the scenario's [plant] keys); "
+            f"the plant variant is drawn by 'draw.variant', got {dr.data['plant']!r}"
+        )
+    plant = _plant_draws(dr.sub("plant"))
 
     template = next(
         (copy.deepcopy(f) for f in sc.raw.get("faults", {}).get("actuator", []) if f.get("type") == "expression"), None
     )
-    ft = dr.sub("fault")
+    in_seq = "sequence" in dr
     fault: dict[str, Dist] | None = None
     if "fault" in dr:
         first = (sc.raw.get("faults", {}).get("actuator") or [None])[0]
-        fault = _fault_draws(ft, float(duration), first, template is not None, spath)
-    elif sc.faults.onset is not None and sc.faults.onset >= duration:
+        fault = _fault_draws(dr.sub("fault"), float(duration), first, template is not None, spath, in_seq)
+    sensor_fault: dict[str, Dist] | None = None
+    if "sensor_fault" in dr:
+        sensor_fault = _sensor_fault_draws(dr.sub("sensor_fault"), float(duration), sc.camera.enabled, spath, in_seq)
+    sequence = _sequence_draws(dr.sub("sequence"), float(duration), fault, sensor_fault) if in_seq else None
+    kept = [f.onset for f in sc.faults.actuator] if fault is None else []
+    kept += [f.onset for f in sc.sensor_faults] if sensor_fault is None else []
+    if sequence is None and kept and min(kept) >= duration:
         raise ConfigError(
-            f"{c.where('duration')}={duration:g} s ends before the scenario's fault onset {sc.faults.onset:g} s"
+            f"{c.where('duration')}={duration:g} s ends before the scenario's fault onset {min(kept):g} s"
         )
     dr.finish()
     top.finish()
 
-    nominal_p = load_params(PARAMS_FILE)
-    nominal = {
-        k: float(getattr(nominal_p if sec == "mass" else nominal_p.realistic, k))
-        for k, (sec, _, _) in PARAM_KEYS.items()
-    }
     return CampaignSpec(
         source=source,
         name=name,
@@ -256,13 +268,14 @@ def parse_campaign(
         duration=float(duration),
         max_attempts=int(max_attempts),
         success=success,
-        plant=plant,
+        variant=variant,
         noise_seed=noise_seed,
         noise_std=noise_std,
         fault=fault,
         fault_template=template,
-        params=params,
-        nominal_params=nominal,
+        plant=plant,
+        sensor_fault=sensor_fault,
+        sequence=sequence,
         trajectory=None
         if sc.raw.get("trajectory", {}).get("mode", "points") == "points"
         else {"mode": "points", "times": sc.traj_times.tolist(), "points": sc.traj_points.tolist()},
@@ -281,32 +294,52 @@ def _success_bounds(st: Table) -> dict[str, float]:
     return success or dict(DEFAULT_SUCCESS)
 
 
-def _param_draws(pt: Table) -> dict[str, tuple[str, Dist]]:
-    """[draw.params]: each plant parameter absolute (``m_e``) or as a factor (``m_e_scale``)."""
+def _plant_draws(pt: Table) -> dict[str, tuple[str, Dist]]:
+    """[draw.plant]: each plant parameter (the scenario's [plant] names) absolute (``m_e``) or as a
+    factor on its nominal value (``m_e_scale``); ranges from `deltaftc.sim.plant_params.PARAMETERS`."""
     params: dict[str, tuple[str, Dist]] = {}
     for k, v in pt.entries().items():
         base_key, mode = (k[: -len("_scale")], "scale") if k.endswith("_scale") else (k, "abs")
-        if base_key not in PARAM_KEYS:
+        info = PARAMETERS.get(base_key)
+        if info is None:
             raise ConfigError(
-                f"{pt.where(k)} is unknown (expected one of {sorted(PARAM_KEYS)}, each as an absolute value or as "
+                f"{pt.where(k)} is unknown (expected one of {sorted(PARAMETERS)}, each as an absolute value or as "
                 f"'<name>_scale', a factor on the nominal value of models/delta3p2us/params.toml)"
             )
         if base_key in params:
             raise ConfigError(f"{pt.where(k)}: '{base_key}' is given both absolute and as '{base_key}_scale'")
-        section, lo, strict = PARAM_KEYS[base_key]
         if mode == "scale":
-            chk = num_range(0.0, 100.0, "(factor)", lo_strict=strict)
+            chk = num_range(SCALE_RANGE[0], SCALE_RANGE[1], "(factor)", lo_strict=True)
         else:
-            chk = num_range(lo, 1e3, "kg" if section == "mass" or base_key == "payload" else "", lo_strict=strict)
+            chk = num_range(info.lo, info.hi, info.unit, lo_strict=info.lo_strict)
         params[base_key] = (mode, parse_dist(pt.where(k), v, chk))
     return params
 
 
+def _onset_checker(duration: float) -> Checker:
+    return Checker(
+        f"an onset in [0, {duration:g}) s (the episode duration)", lambda x: is_number(x) and 0 <= x < duration
+    )
+
+
+def _probability(t: Table, fault: dict[str, Any], in_seq: bool) -> None:
+    """The optional ``probability`` that an episode has the fault of table ``t`` (a number in [0, 1])."""
+    if "probability" not in t:
+        return
+    if in_seq:
+        raise ConfigError(f"{t.where('probability')} is given but [draw.sequence] decides which faults an episode has")
+    v = t.get("probability")
+    if not (is_number(v) and 0 <= v <= 1):
+        raise ConfigError(f"{t.where('probability')} must be a number in [0, 1], got {v!r}")
+    fault["probability"] = Dist("const", (float(v),))
+
+
 def _fault_draws(
-    ft: Table, duration: float, first: dict[str, Any] | None, has_template: bool, spath: Path
+    ft: Table, duration: float, first: dict[str, Any] | None, has_template: bool, spath: Path, in_seq: bool = False
 ) -> dict[str, Dist]:
     """[draw.fault]: type, onset, growth rate, channel and the magnitude of each drawn type;
-    onset and nu default to those of the scenario's ``first`` actuator fault."""
+    onset and nu default to those of the scenario's ``first`` actuator fault.  In a sequence
+    (``in_seq``) the onset is the sequence's and may not be given."""
     fault: dict[str, Dist] = {}
     types_chk = Checker(f"one of {list(FAULT_TYPES)}", lambda v: v in FAULT_TYPES, numeric=False)
     if "type" not in ft:
@@ -318,17 +351,19 @@ def _fault_draws(
             f"{ft.where('type')} can draw 'expression', but the scenario {spath} has no [[faults.actuator]] "
             f"of type 'expression' to scale"
         )
+    if in_seq and "onset" in ft:
+        raise ConfigError(f"{ft.where('onset')} is given but [draw.sequence] draws the onsets")
     for key, default in (
         ("onset", first.get("onset") if first else None),
         ("nu", first.get("nu", "inf") if first else None),
     ):
+        if key == "onset" and in_seq:
+            continue
         v = ft.get(key, default)
         if v is None:
             raise ConfigError(f"{ft.where(key)} is missing and the scenario has no fault to take it from")
         if key == "onset":
-            chk = Checker(
-                f"an onset in [0, {duration:g}) s (the episode duration)", lambda x: is_number(x) and 0 <= x < duration
-            )
+            chk = _onset_checker(duration)
         else:
             chk = Checker(
                 'a growth rate > 0 in 1/s or "inf" (abrupt)', lambda x: x == "inf" or (is_number(x) and x > 0)
@@ -353,5 +388,126 @@ def _fault_draws(
             fault[key] = parse_dist(ft.where(key), v, chk)
         elif key in ft:
             raise ConfigError(f"{ft.where(key)} is given but fault type '{ftype}' is never drawn ({ft.where('type')})")
+    _probability(ft, fault, in_seq)
     ft.finish()
     return fault
+
+
+# [draw.sensor_fault]: the magnitude key of each sensor-fault type ([[faults.sensor]] 'value')
+SENSOR_MAGNITUDE: dict[str, Checker] = {
+    "bias": num_range(-1.0, 1.0, "m"),
+    "drift": num_range(-1.0, 1.0, "m/s"),
+    "gain": num_range(-1.0, 1.0, "(reading x (1 + gain))"),
+    "noise_burst": num_range(0.0, 1.0, "m (std)"),
+}
+
+
+def _sensor_fault_draws(st: Table, duration: float, camera: bool, spath: Path, in_seq: bool = False) -> dict[str, Dist]:
+    """[draw.sensor_fault]: sensor, type, channel, onset, duration and the magnitude of each drawn
+    type (`SENSOR_MAGNITUDE`; freeze and dropout have none).  In a sequence (``in_seq``) the onset
+    is the sequence's and may not be given."""
+    fault: dict[str, Dist] = {}
+    fault["sensor"] = parse_dist(
+        st.where("sensor"),
+        st.get("sensor", "encoder"),
+        Checker(f"one of {list(SENSORS)}", lambda v: v in SENSORS, numeric=False),
+    )
+    if "camera" in fault["sensor"].support() and not camera:
+        raise ConfigError(
+            f"{st.where('sensor')} can draw 'camera', but the scenario {spath} has no [sensors.camera] (enabled)"
+        )
+    if "type" not in st:
+        raise ConfigError(f"{st.where('type')} is missing (expected {DIST_FORMS} of {list(SENSOR_FAULT_TYPES)})")
+    fault["type"] = parse_dist(
+        st.where("type"),
+        st.get("type"),
+        Checker(f"one of {list(SENSOR_FAULT_TYPES)}", lambda v: v in SENSOR_FAULT_TYPES, numeric=False),
+    )
+    types = set(fault["type"].support())
+    fault["channel"] = parse_dist(
+        st.where("channel"),
+        st.get("channel", [1, 2, 3]),
+        Checker(
+            "a channel 1, 2 or 3 (camera: axis x, y, z)",
+            lambda x: x in (1, 2, 3) and not isinstance(x, bool),
+            integer=True,
+        ),
+    )
+    if in_seq:
+        if "onset" in st:
+            raise ConfigError(f"{st.where('onset')} is given but [draw.sequence] draws the onsets")
+    else:
+        if "onset" not in st:
+            raise ConfigError(f"{st.where('onset')} is missing (expected {DIST_FORMS} of onsets in s)")
+        fault["onset"] = parse_dist(st.where("onset"), st.get("onset"), _onset_checker(duration))
+    fault["duration"] = parse_dist(
+        st.where("duration"),
+        st.get("duration", "inf"),
+        Checker('a duration > 0 in s or "inf" (to the end)', lambda x: x == "inf" or (is_number(x) and 0 < x <= 1e4)),
+    )
+    for ftype, chk in SENSOR_MAGNITUDE.items():
+        if ftype in types:
+            if ftype not in st:
+                raise ConfigError(f"{st.where(ftype)} is missing: sensor-fault type '{ftype}' needs it ({chk.expect})")
+            fault[ftype] = parse_dist(st.where(ftype), st.get(ftype), chk)
+        elif ftype in st:
+            raise ConfigError(
+                f"{st.where(ftype)} is given but sensor-fault type '{ftype}' is never drawn ({st.where('type')})"
+            )
+    _probability(st, fault, in_seq)
+    st.finish()
+    return fault
+
+
+def _sequence_draws(
+    qt: Table, duration: float, fault: dict[str, Dist] | None, sensor_fault: dict[str, Dist] | None
+) -> dict[str, Any]:
+    """[draw.sequence]: the number of faults per episode (``count``), each one's kind ("actuator"
+    from [draw.fault], "sensor" from [draw.sensor_fault]), the onset ``window`` [lo, hi] (s) and the
+    minimum ``spacing`` (s) between consecutive onsets."""
+    seq: dict[str, Any] = {}
+    if "count" not in qt:
+        raise ConfigError(f"{qt.where('count')} is missing (expected {DIST_FORMS} of integers in [1, 8])")
+    seq["count"] = parse_dist(
+        qt.where("count"),
+        qt.get("count"),
+        Checker(
+            "a number of faults in [1, 8]",
+            lambda x: isinstance(x, int) and not isinstance(x, bool) and 1 <= x <= 8,
+            integer=True,
+        ),
+    )
+    tables = {"actuator": fault is not None, "sensor": sensor_fault is not None}
+    have = [k for k, ok in tables.items() if ok]
+    if not have:
+        raise ConfigError(f"{qt.where('kind')}: [draw.sequence] needs [draw.fault] and/or [draw.sensor_fault]")
+    seq["kind"] = parse_dist(
+        qt.where("kind"),
+        qt.get("kind", have),
+        Checker(
+            f"one of {have} (a kind needs its table: [draw.fault] or [draw.sensor_fault])",
+            lambda v: v in have,
+            numeric=False,
+        ),
+    )
+    w = qt.get("window")
+    if w is None:
+        raise ConfigError(f"{qt.where('window')} is missing (expected [lo, hi]: the onsets' window in s)")
+    if not (isinstance(w, list) and len(w) == 2 and all(is_number(x) for x in w) and 0 <= w[0] <= w[1] < duration):
+        raise ConfigError(
+            f"{qt.where('window')} must be [lo, hi] in s with 0 <= lo <= hi < {duration:g} (the episode duration), "
+            f"got {w!r}"
+        )
+    seq["window"] = [float(w[0]), float(w[1])]
+    sp = qt.get("spacing", 0.0)
+    if not (is_number(sp) and sp >= 0):
+        raise ConfigError(f"{qt.where('spacing')} must be a time >= 0 in s, got {sp!r}")
+    seq["spacing"] = float(sp)
+    n_max = max(seq["count"].support())
+    if (n_max - 1) * seq["spacing"] > seq["window"][1] - seq["window"][0] + 1e-12:
+        raise ConfigError(
+            f"{qt.where('spacing')}={sp:g} s: {n_max} faults spaced so far apart do not fit in the window "
+            f"{seq['window']} s"
+        )
+    qt.finish()
+    return seq

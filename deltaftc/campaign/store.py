@@ -19,9 +19,20 @@ import pyarrow.parquet as pq
 from deltaftc.campaign.spec import json_default
 from deltaftc.errors import ConfigError
 
-_INT_COLS = {"episode", "attempts", "seed", "fault_channel", "false_alarms"}
+_INT_COLS = {"episode", "attempts", "seed", "fault_channel", "false_alarms", "sensor_fault_channel", "fault_count"}
 _LIST_COLS = {"faulty_channels", "isolated_channels"}
-_STR_COLS = {"campaign", "controller", "status", "reason", "plant", "fault_type", "worker"}
+_STR_COLS = {
+    "campaign",
+    "controller",
+    "status",
+    "reason",
+    "plant",
+    "fault_type",
+    "worker",
+    "sensor_fault_sensor",
+    "sensor_fault_type",
+    "fault_class",
+}
 _BOOL_COLS = {"success"}
 NONDETERMINISTIC = ("wall_time_s", "worker", "attempts")  # columns that vary between identical runs
 

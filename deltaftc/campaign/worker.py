@@ -15,27 +15,23 @@ import json
 import math
 import os
 import socket
-import tempfile
 import time
 import warnings
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from deltaftc.analysis.metrics import episode_metrics
-from deltaftc.campaign.spec import PARAM_KEYS
 from deltaftc.engine.batch import BatchUnsupportedError, check_supported, default_threads, run_batch
 from deltaftc.engine.episode import run_episode
 from deltaftc.model.robot import DeltaRobot
 from deltaftc.record import EpisodeResult
-from deltaftc.resources import MODEL_DIR
 from deltaftc.scenario.scenario import ControllerSpec, Scenario, parse_scenario
 from deltaftc.scenario.trajectory import Reference, Trajectory
 from deltaftc.sim import mjcf
-from deltaftc.sim.plant import Plant, load_model
+from deltaftc.sim.plant import Plant
 
-_CACHE: dict[str, Any] = {}  # per process: the robot, plant models and references
+_CACHE: dict[str, Any] = {}  # per process: the robot and references (mjcf.build_model caches the models)
 
 
 def _robot() -> DeltaRobot:
@@ -43,34 +39,6 @@ def _robot() -> DeltaRobot:
     if "robot" not in _CACHE:
         _CACHE["robot"] = DeltaRobot.default()
     return _CACHE["robot"]
-
-
-def plant_model(variant: str, params: dict[str, float]) -> Any:
-    """The MjModel of plant `variant` with the parameters ``params`` (PARAM_KEYS names, absolute
-    values) changed from the nominal ones; cached per process."""
-    key = json.dumps([variant, sorted(params.items())])
-    models = _CACHE.setdefault("models", {})
-    if key in models:
-        return models[key]
-    if len(models) > 8:
-        models.clear()
-    if not params:
-        model = load_model(variant)
-    else:
-        robot = _robot()
-        P = robot.params
-        mass = {k: v for k, v in params.items() if PARAM_KEYS[k][0] == "mass"}
-        real = {k: v for k, v in params.items() if PARAM_KEYS[k][0] == "realistic"}
-        P = dataclasses.replace(P, **mass, realistic=dataclasses.replace(P.realistic, **real))
-        probot = DeltaRobot(P)
-        xml = mjcf.build_robot_xml(probot, variant, meshdir=str(MODEL_DIR / "assets"))
-        with tempfile.TemporaryDirectory(prefix="deltaftc-campaign-") as tmp:
-            d = Path(tmp)
-            (d / f"delta_{variant}.xml").write_text(xml)
-            (d / f"scene_{variant}.xml").write_text(mjcf.build_scene_xml(probot, variant))
-            model = load_model(variant, d)  # applies mjcf.INVWEIGHT_SCALE like the shipped plant
-    models[key] = model
-    return model
 
 
 def _reference(sc: Scenario, robot: DeltaRobot) -> Reference:
@@ -86,10 +54,11 @@ def _reference(sc: Scenario, robot: DeltaRobot) -> Reference:
 
 
 def _setup_episode(p: dict[str, Any], robot: DeltaRobot) -> tuple[Scenario, Reference, Any]:
-    """A payload's scenario (its controllers and duration), reference and MjModel; may raise."""
+    """A payload's scenario (its controllers and duration), reference and MjModel (its plant
+    variant and [plant] parameters); may raise."""
     sc = parse_scenario(p["scenario"], p["source"], robot)
     sc = dataclasses.replace(sc.with_controllers(p["controllers"]), duration=float(p["duration"]))
-    return sc, _reference(sc, robot), plant_model(sc.plant, p["params"])
+    return sc, _reference(sc, robot), mjcf.build_model(sc.plant, sc.plant_params)
 
 
 def _setup_failed(p: dict[str, Any], exc: Exception) -> list[dict[str, Any]]:

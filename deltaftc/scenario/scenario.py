@@ -25,6 +25,7 @@ from deltaftc.scenario.planning import trajectory_from_config
 from deltaftc.sim.expr import compile_expr
 from deltaftc.sim.faults import FAULT_TYPES, ActuatorFault, Disturbance, FaultSet
 from deltaftc.sim.mjcf import VARIANTS
+from deltaftc.sim.plant_params import PlantParams, parse_plant_table, payload_capacity, static_forces
 from deltaftc.sim.sensors import SENSOR_FAULT_TYPES, SENSORS, CameraParams, SensorFault
 
 
@@ -63,6 +64,7 @@ class Scenario:
     trajectory_info: dict[str, Any] = field(default_factory=dict)
     declared: dict[str, ControllerSpec] = field(default_factory=dict)  # every [controller.X] table
     raw: dict[str, Any] = field(default_factory=dict)
+    plant_params: PlantParams = field(default_factory=PlantParams.nominal)  # the MuJoCo plant's ([plant])
 
     @property
     def fault_time(self) -> float | None:
@@ -203,6 +205,7 @@ def parse_scenario(data: dict[str, Any], src: str, robot: DeltaRobot | None = No
     act = top.sub("actuator")
     sat = act.num("saturation", 100.0, 1e-3, 1e4, "N")
     act.finish()
+    plant_params = _plant_params(top.sub("plant"), plant, sat, robot)
 
     flt = top.sub("faults")
     afaults = []
@@ -276,7 +279,30 @@ def parse_scenario(data: dict[str, Any], src: str, robot: DeltaRobot | None = No
         trajectory_info=info,
         declared=declared,
         raw=data,
+        plant_params=plant_params,
     )
+
+
+def _plant_params(pt: Table, variant: str, saturation: float, robot: DeltaRobot) -> PlantParams:
+    """[plant]: the MuJoCo plant's parameters (`deltaftc.sim.plant_params`), each in its physical
+    range; a payload (or masses) that the sliders cannot hold still at the home pose within the
+    saturation force is rejected (`payload_capacity`)."""
+    params, keys = parse_plant_table(pt.entries(), pt.where, variant)
+    payload = params.payload if variant == "realistic" else 0.0
+    cap = payload_capacity(robot, params, saturation)
+    if payload > cap and "payload" in keys and cap >= 0:
+        raise ConfigError(
+            f"{pt.where(keys['payload'])} must be a payload in [0, {cap:.4g}] kg (the actuators' static capacity: "
+            f"the holding force at the home pose reaches the {saturation:g} N saturation), got {payload:g} kg"
+        )
+    mass_keys = [keys[k] for k in ("m_a", "m_II", "m_e", "payload") if k in keys]
+    if payload > cap and mass_keys:
+        need = float(np.max(np.abs(static_forces(robot, params, payload))))
+        raise ConfigError(
+            f"{pt.where(mass_keys[0])}: the plant's masses need {need:.4g} N per slider to hold the home pose, "
+            f"over the {saturation:g} N saturation ([actuator] saturation)"
+        )
+    return params
 
 
 def _sensor_fault(src: str, i: int, fd: Any) -> SensorFault:

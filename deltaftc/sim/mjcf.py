@@ -13,16 +13,23 @@ Two variants come from the same source:
   ends), no friction, no armature.  Its dynamics equal the lumped model of eqs 20-27.
 * ``realistic`` -- distributed rod inertia (uniform rod, m l^2/12), slider viscous and
   dry friction, actuator armature, hinge damping and a payload on the platform.
+
+`generate` writes the shipped files from the parameter file; `build_model` compiles the model
+of a variant with other plant parameters (`deltaftc.sim.plant_params.PlantParams`, a scenario's
+``[plant]``), cached per process.
 """
 
 from __future__ import annotations
 
+import tempfile
 from pathlib import Path
 
+import mujoco
 import numpy as np
 
-from deltaftc.model.robot import DeltaRobot
+from deltaftc.model.robot import DeltaRobot, load_params
 from deltaftc.resources import MODEL_DIR, PARAMS_FILE
+from deltaftc.sim.plant_params import PlantParams
 
 VARIANTS = ("ideal", "realistic")
 
@@ -264,3 +271,38 @@ def write(files: dict[Path, bytes]) -> None:
 def stale_files(out_dir: Path = MODEL_DIR) -> list[Path]:
     """Generated files that differ from what the parameter file produces now."""
     return [p for p, data in generate(out_dir).items() if not p.exists() or p.read_bytes() != data]
+
+
+_MODELS: dict[tuple[str, tuple[float, ...]], mujoco.MjModel] = {}  # per process, see build_model
+_MODEL_CACHE_SIZE = 8
+
+
+def build_model(variant: str, params: PlantParams | None = None) -> mujoco.MjModel:
+    """The MjModel of plant ``variant`` with the plant parameters ``params`` (default: the nominal
+    ones, i.e. the shipped ``scene_<variant>.xml``), with the invweight scaling of `INVWEIGHT_SCALE`.
+
+    Parameters that differ from the nominal ones give an MJCF generated into a temporary folder
+    (meshes from the shipped model folder).  Models are cached per process (the last few
+    variants/parameters): the same MjModel object is returned again, so do not modify it.
+    """
+    if variant not in VARIANTS:
+        raise ValueError(f"unknown plant variant {variant!r}; expected one of {VARIANTS}")
+    params = params or PlantParams.nominal()
+    key = (variant, tuple(params.as_dict().values()))
+    model = _MODELS.get(key)
+    if model is not None:
+        return model
+    if len(_MODELS) >= _MODEL_CACHE_SIZE:
+        _MODELS.clear()
+    if not params.changed():
+        model = mujoco.MjModel.from_xml_path(str(model_path(variant)))
+    else:
+        robot = DeltaRobot(params.robot_params(load_params(PARAMS_FILE)))
+        with tempfile.TemporaryDirectory(prefix="deltaftc-plant-") as tmp:
+            d = Path(tmp)
+            (d / f"delta_{variant}.xml").write_text(build_robot_xml(robot, variant, meshdir=str(MODEL_DIR / "assets")))
+            (d / f"scene_{variant}.xml").write_text(build_scene_xml(robot, variant))
+            model = mujoco.MjModel.from_xml_path(str(d / f"scene_{variant}.xml"))
+    model.body_invweight0[:] *= INVWEIGHT_SCALE  # stiffer loop closure, see INVWEIGHT_SCALE
+    _MODELS[key] = model
+    return model
