@@ -29,7 +29,9 @@ from deltaftc.campaign import (
     read_results,
     run_campaign,
 )
+from deltaftc.campaign.draws import episode_payloads
 from deltaftc.campaign.store import ResultStore
+from deltaftc.resources import SCENARIO_DIR
 
 REPO = Path(__file__).resolve().parent.parent
 HOOKS = Path(__file__).resolve().parent / "campaign_hooks"  # its sitecustomize.py reads HOOK_ENV
@@ -49,7 +51,7 @@ duration = 0.3
 rms_error_after_fault = 0.005
 
 [draw]
-plant = "realistic"
+variant = "realistic"
 
 [draw.fault]
 type = {choice = ["expression", "bias", "loss_of_effectiveness"], weights = [2, 1, 1]}
@@ -60,10 +62,40 @@ scale = {uniform = [0.5, 1.5]}
 bias = {uniform = [-20.0, 20.0]}
 k = {uniform = [0.2, 0.6]}
 
-[draw.params]
+[draw.plant]
 payload = {uniform = [0.0, 0.3]}
 m_e_scale = {uniform = [0.9, 1.1]}
 slider_frictionloss_scale = {uniform = [0.5, 2.0]}
+"""
+
+# two or three faults per episode, actuator or encoder, on the paper's scenario (no camera)
+SEQUENCE = """
+[campaign]
+name = "tiny-seq"
+scenario = "paper.toml"
+episodes = 3
+seed = 5
+controllers = ["hinf"]
+duration = 0.3
+
+[draw.sequence]
+count = {int = [2, 3]}
+window = [0.05, 0.25]
+spacing = 0.06
+
+[draw.fault]
+type = ["expression", "bias", "stuck"]
+nu = "inf"
+bias = {uniform = [-10.0, 10.0]}
+stuck = {uniform = [-5.0, 5.0]}
+
+[draw.sensor_fault]
+type = ["bias", "drift", "gain", "freeze", "noise_burst", "dropout"]
+duration = {choice = ["inf", 0.05]}
+bias = {uniform = [-0.002, 0.002]}
+drift = {uniform = [-0.01, 0.01]}
+gain = {uniform = [-0.02, 0.02]}
+noise_burst = {uniform = [1e-4, 5e-4]}
 """
 
 
@@ -140,7 +172,7 @@ def test_draws_are_per_index_and_per_quantity(spec_path):
     assert len({c["fault_onset"] for c in a}) == 6
     # every quantity has its own stream: dropping a perturbation moves none of the other draws
     data = tomllib.loads(spec_path.read_text())
-    del data["draw"]["params"]["payload"]
+    del data["draw"]["plant"]["payload"]
     spec2 = parse_campaign(data, "x", base_dir=spec_path.parent)
     b = [draw_episode(spec2, i)["columns"] for i in range(6)]
     for ca, cb in zip(a, b, strict=True):
@@ -151,9 +183,98 @@ def test_draws_are_per_index_and_per_quantity(spec_path):
     f = d["scenario"]["faults"]["actuator"]
     assert len(f) == 1 and f[0]["onset"] == d["columns"]["fault_onset"]
     assert d["scenario"]["scenario"]["seed"] == d["columns"]["seed"]
+    assert d["scenario"]["plant"] == {k: d["columns"][f"param_{k}"] for k in ("payload", "m_e", "slider_frictionloss")}
     assert all(
         0.45 <= c["param_m_e"] <= 0.55 and 0 <= c["param_payload"] <= 0.3 for c in a
     )  # m_e = 0.5 kg x [0.9, 1.1]
+
+
+def test_sensor_fault_draws_are_deterministic_and_move_no_other_draw(spec_path):
+    data = tomllib.loads(TINY)
+    spec = parse_campaign(data, "x", base_dir=spec_path.parent)
+    data["draw"]["sensor_fault"] = {
+        "type": ["bias", "freeze"],
+        "channel": [2, 3],
+        "onset": {"uniform": [0.1, 0.2]},
+        "bias": {"uniform": [-1e-3, 1e-3]},
+    }
+    spec2 = parse_campaign(data, "x", base_dir=spec_path.parent)
+    for i in range(6):
+        a, d = draw_episode(spec, i)["columns"], draw_episode(spec2, i)
+        b = d["columns"]
+        assert d == draw_episode(spec2, i)  # deterministic per (seed, episode)
+        assert {k: b[k] for k in a} == a  # adding the sensor-fault draw moves no other draw
+        assert b["sensor_fault_type"] in ("bias", "freeze") and b["sensor_fault_channel"] in (2, 3)
+        assert 0.1 <= b["sensor_fault_onset"] <= 0.2 and b["sensor_fault_duration"] == float("inf")
+        assert (b["sensor_fault_magnitude"] is None) == (b["sensor_fault_type"] == "freeze")
+        assert b["fault_class"] == "actuator+sensor" and b["fault_count"] == 2
+        (sf,) = d["scenario"]["faults"]["sensor"]
+        assert sf["onset"] == b["sensor_fault_onset"] and sf["sensor"] == "encoder"
+        assert [r["class"] for r in b["drawn_faults"]] == sorted(
+            ["actuator", "sensor"], key=lambda c: b["fault_onset"] if c == "actuator" else b["sensor_fault_onset"]
+        )
+    # probability: about half of the episodes have the actuator fault; the sensor draws do not move
+    data["draw"]["fault"]["probability"] = 0.5
+    spec3 = parse_campaign(data, "x", base_dir=spec_path.parent)
+    cols = [draw_episode(spec3, i)["columns"] for i in range(40)]
+    assert 12 <= sum(c["fault_type"] is not None for c in cols) <= 28
+    assert all(c["fault_class"] == ("actuator+sensor" if c["fault_type"] else "sensor") for c in cols)
+    assert [c["sensor_fault_onset"] for c in cols[:6]] == [
+        draw_episode(spec2, i)["columns"]["sensor_fault_onset"] for i in range(6)
+    ]
+
+
+def test_sequence_episodes_have_the_drawn_number_of_spaced_faults(tmp_path):
+    spec = parse_campaign(tomllib.loads(SEQUENCE), "seq.toml")
+    counts, kinds = set(), set()
+    for i in range(30):
+        d = draw_episode(spec, i)
+        c = d["columns"]
+        recs = c["drawn_faults"]
+        assert d == draw_episode(spec, i)
+        assert c["fault_count"] == len(recs) and len(recs) in (2, 3)
+        fl = d["scenario"]["faults"]
+        assert len(fl["actuator"]) + len(fl["sensor"]) == len(recs)
+        onsets = [r["onset"] for r in recs]
+        assert onsets == sorted(onsets) and 0.05 <= onsets[0] and onsets[-1] <= 0.25
+        assert min(b - a for a, b in zip(onsets[:-1], onsets[1:], strict=True)) >= 0.06 - 1e-12
+        counts.add(len(recs))
+        kinds |= {r["class"] for r in recs}
+    assert counts == {2, 3} and kinds == {"actuator", "sensor"}
+    # each episode is validated, runs, and its rows record the drawn faults
+    spec = spec.with_episodes(2)
+    run_campaign(spec, tmp_path, workers=1, figures=False)
+    rows = read_results(tmp_path)
+    assert len(rows) == 2
+    for r in rows:
+        drawn = draw_episode(spec, r["episode"])["columns"]
+        assert r["status"] == "ok", r["reason"]
+        assert r["drawn_faults"] == drawn["drawn_faults"] and r["fault_count"] == drawn["fault_count"]
+        assert r["fault_class"] == drawn["fault_class"]
+        assert len(r["faults"]) == r["fault_count"]  # the diagnosis is scored against each of them
+    doc = json.loads((tmp_path / "summary.json").read_text())
+    assert set(doc["by_fault_count"]["hinf"]) == {str(r["fault_count"]) for r in rows}
+    assert sum(g["episodes"] for g in doc["by_fault_class"]["hinf"].values()) == 2
+
+
+def test_shipped_sensor_and_sequence_campaigns_validate_every_episode():
+    sensor = load_campaign(SCENARIO_DIR / "campaign_sensor.toml")
+    assert sensor.episodes >= 200 and sensor.sensor_fault is not None
+    cols = [p["columns"] for p in episode_payloads(sensor, range(sensor.episodes))]
+    assert {c["fault_class"] for c in cols} == {"sensor", "actuator+sensor"}
+    assert {c["sensor_fault_sensor"] for c in cols} == {"encoder", "camera"}
+    assert {c["sensor_fault_type"] for c in cols} == {"bias", "drift", "gain", "freeze", "noise_burst", "dropout"}
+    seq = load_campaign(SCENARIO_DIR / "campaign_sequences.toml")
+    assert seq.episodes >= 200 and seq.sequence is not None
+    cols = [p["columns"] for p in episode_payloads(seq, range(seq.episodes))]
+    assert {c["fault_count"] for c in cols} == {2, 3}
+    assert {c["fault_class"] for c in cols} == {"actuator", "sensor", "actuator+sensor"}
+    for c in cols:
+        onsets = [r["onset"] for r in c["drawn_faults"]]
+        assert (
+            min(b - a for a, b in zip(onsets[:-1], onsets[1:], strict=True)) >= 0.4 - 1e-12
+            and 1.0 <= onsets[0] <= onsets[-1] <= 3.4
+        )
 
 
 def test_two_workers_identical(spec_path, reference, tmp_path):
@@ -287,11 +408,78 @@ BAD = [
     ({"draw.fault": {"nu": {"normal": [30, 5]}}}, "key 'draw.fault.nu' normal needs clip = [lo, hi]"),
     ({"draw.fault": {"channel": {"uniform": [1, 3]}}}, "key 'draw.fault.channel' must draw a channel 1, 2 or 3: use"),
     ({"draw.fault": {"stuck": 3.0}}, "key 'draw.fault.stuck' is given but fault type 'stuck' is never drawn"),
-    ({"draw.params": {"m_z": 1.0}}, "key 'draw.params.m_z' is unknown (expected one of ['hinge_damping'"),
-    ({"draw.params": {"m_a": {"uniform": [-1.0, 1.0]}}}, "key 'draw.params.m_a' must draw a number in (0, 1000] kg"),
+    ({"draw.plant": {"m_z": 1.0}}, "key 'draw.plant.m_z' is unknown (expected one of ['hinge_damping'"),
+    ({"draw.plant": {"m_a": {"uniform": [-1.0, 1.0]}}}, "key 'draw.plant.m_a' must draw a number in (0, 1000] kg"),
+    (
+        {"draw.plant": {"slider_damping": {"uniform": [-1.0, 1.0]}}},
+        "key 'draw.plant.slider_damping' must draw a number in [0, 1000] N s/m, but can give -1.0",
+    ),
+    ({"draw.params": {"payload": 0.2}}, "key 'draw.params' is unknown: the plant parameters are drawn in [draw.plant]"),
+    ({"draw": {"plant": "ideal"}}, "key 'draw.plant' must be a table [draw.plant] of plant parameters"),
+    (
+        {"draw.plant": {"payload": {"uniform": [0.0, 100.0]}}},
+        "the drawn parameters are rejected: ",  # each drawn episode is validated as a scenario
+    ),
+    ({"draw.sensor_fault": {"type": "bias", "onset": 0.1}}, "key 'draw.sensor_fault.bias' is missing"),
+    (
+        {"draw.sensor_fault": {"type": "gain", "onset": 0.1, "gain": {"uniform": [-2.0, 0.1]}}},
+        "key 'draw.sensor_fault.gain' must draw a number in [-1, 1]",
+    ),
+    (
+        {"draw.sensor_fault": {"type": "freeze", "onset": 0.1, "sensor": ["encoder", "camera"]}},
+        "key 'draw.sensor_fault.sensor' can draw 'camera', but the scenario",
+    ),
+    ({"draw.sensor_fault": {"type": "lost", "onset": 0.1}}, "key 'draw.sensor_fault.type' must draw one of ['bias'"),
+    ({"draw.sensor_fault": {"type": "freeze"}}, "key 'draw.sensor_fault.onset' is missing"),
+    (
+        {"draw.sensor_fault": {"type": "freeze", "onset": 0.1, "probability": 1.5}},
+        "key 'draw.sensor_fault.probability' must be a number in [0, 1], got 1.5",
+    ),
+    ({"draw.sequence": {"count": 2, "window": [0.1, 0.2]}}, "key 'draw.fault.onset' is given but [draw.sequence]"),
     ({"success": {"rms": 0.1}}, "key 'success.rms' is not a metric"),
-    ({"draw": {"plant": ["ideal", "real"]}}, "key 'draw.plant' must draw one of ['ideal', 'realistic'], but can give"),
+    ({"draw": {"variant": ["ideal", "real"]}}, "key 'draw.variant' must draw one of ['ideal', 'realistic'], but can give"),
 ]
+
+
+BAD_SEQUENCE = [
+    ({"draw.sequence": {"count": [2, 9]}}, "key 'draw.sequence.count' must draw a number of faults in [1, 8]"),
+    (
+        {"draw.sequence": {"kind": ["actuator", "camera"]}},
+        "key 'draw.sequence.kind' must draw one of ['actuator', 'sensor']",
+    ),
+    (
+        {"draw.sequence": {"window": [0.1, 0.5]}},
+        "key 'draw.sequence.window' must be [lo, hi] in s with 0 <= lo <= hi < 0.3",
+    ),
+    ({"draw.sequence": {"spacing": -1}}, "key 'draw.sequence.spacing' must be a time >= 0 in s"),
+    ({"draw.sequence": {"spacing": 0.11}}, "key 'draw.sequence.spacing'=0.11 s: 3 faults spaced so far apart"),
+    ({"draw.sequence": {"colour": 1}}, "key 'draw.sequence.colour' is unknown"),
+    (
+        {"draw.sensor_fault": {"onset": 0.1}},
+        "key 'draw.sensor_fault.onset' is given but [draw.sequence] draws the onsets",
+    ),
+    ({"draw.fault": {"probability": 0.5}}, "key 'draw.fault.probability' is given but [draw.sequence] decides"),
+]
+
+
+def _write_changed(data: dict, change: dict, path: Path) -> None:
+    for sec, kv in change.items():
+        d = data
+        for part in sec.split("."):
+            d = d.setdefault(part, {})
+        d.update(kv)
+    path.write_text(dump_toml(data))
+
+
+@pytest.mark.parametrize(("change", "message"), BAD_SEQUENCE)
+def test_bad_sequence_spec_exits_2_with_a_clear_message(tmp_path, capsys, change, message):
+    path = tmp_path / "bad.toml"
+    _write_changed(tomllib.loads(SEQUENCE), change, path)
+    rc = cli.main(["campaign", str(path), "--out", str(tmp_path / "o"), "--quiet"])
+    err = capsys.readouterr().err
+    assert rc == 2 and len(err.strip().splitlines()) == 1
+    assert str(path) in err and message in err, err
+    assert not (tmp_path / "o").exists()
 
 
 @pytest.mark.parametrize(("change", "message"), BAD)

@@ -143,10 +143,11 @@ def run_campaign(
         raise ConfigError(f"--batch must be >= 1, got {batch}")
     out = Path(out)
     wall0 = time.perf_counter()
-    store = _prepare_dir(out, spec, resume, overwrite)
-    done = {i for i in store.done() if i < spec.episodes}
+    existing = ResultStore(out)
+    done = {i for i in existing.done() if i < spec.episodes} if resume and existing.parts.is_dir() else set()
     todo = [i for i in range(spec.episodes) if i not in done]
-    payloads = episode_payloads(spec, todo)  # every drawn episode is validated before any runs
+    payloads = episode_payloads(spec, todo)  # every drawn episode is validated before anything is written
+    store = _prepare_dir(out, spec, resume, overwrite)
     if batch > 1:
         why = batch_unsupported_reason(payloads)
         if why is not None:

@@ -1,5 +1,6 @@
 """A campaign's figures: box plots of the criteria, the CDF of the detection delay and the
-success rate by fault type (PNG files in ``DIR/figures``)."""
+success rate by fault type, fault class, sensor fault and number of faults, where the campaign
+has them (PNG files in ``DIR/figures``)."""
 
 from __future__ import annotations
 
@@ -7,6 +8,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from deltaftc.campaign.summary import GROUPINGS
 
 
 def write_figures(rows: list[dict[str, Any]], doc: dict[str, Any], out: Path) -> list[Path]:
@@ -81,24 +84,39 @@ def write_figures(rows: list[dict[str, Any]], doc: dict[str, Any], out: Path) ->
     plt.close(fig)
     paths.append(p)
 
-    bt = doc.get("by_fault_type") or {}
-    types = sorted({t for d in bt.values() for t in d})
-    if types:
-        fig, ax = plt.subplots(figsize=(8, 4.2))
-        w = 0.8 / max(1, len(ctrls))
-        x = np.arange(len(types))
-        for j, c in enumerate(ctrls):
-            vals = [100 * (bt[c][t]["success_rate"] or 0.0) if t in bt[c] else 0.0 for t in types]
-            ax.bar(x + (j - (len(ctrls) - 1) / 2) * w, vals, w, label=c)
-        ax.set_xticks(x, [f"{t}\n(n={bt[ctrls[0]][t]['episodes'] if t in bt[ctrls[0]] else 0})" for t in types])
-        ax.set_ylabel("success rate [%]")
-        ax.set_ylim(0, 105)
-        ax.legend(fontsize=9)
-        ax.grid(True, axis="y", alpha=0.3)
-        ax.set_title(f"Campaign {doc['campaign']}: success rate by fault type")
-        fig.tight_layout()
-        p = fig_dir / "success_by_fault_type.png"
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
-        paths.append(p)
+    for key, name in (
+        ("by_fault_type", "success_by_fault_type"),
+        ("by_fault_class", "success_by_fault_class"),
+        ("by_sensor_fault", "success_by_sensor_fault"),
+        ("by_fault_count", "success_by_fault_count"),
+    ):
+        p = _success_bars(plt, doc, key, ctrls, fig_dir / f"{name}.png")
+        if p is not None:
+            paths.append(p)
     return paths
+
+
+def _success_bars(plt: Any, doc: dict[str, Any], key: str, ctrls: list[str], path: Path) -> Path | None:
+    """Bar chart of the success rate per group of ``doc[key]`` (a summary grouping) and controller;
+    None when the campaign has no such groups."""
+    bt = doc.get(key) or {}
+    groups = list(next(iter(bt.values()), {}))
+    if not groups:
+        return None
+    fig, ax = plt.subplots(figsize=(max(8.0, 1.1 * len(groups) + 2), 4.2))
+    w = 0.8 / max(1, len(ctrls))
+    x = np.arange(len(groups))
+    for j, c in enumerate(ctrls):
+        vals = [100 * (bt[c][t]["success_rate"] or 0.0) if t in bt[c] else 0.0 for t in groups]
+        ax.bar(x + (j - (len(ctrls) - 1) / 2) * w, vals, w, label=c)
+    first = bt[ctrls[0]]
+    ax.set_xticks(x, [f"{t.replace(' ', chr(10))}\n(n={first[t]['episodes'] if t in first else 0})" for t in groups])
+    ax.set_ylabel("success rate [%]")
+    ax.set_ylim(0, 105)
+    ax.legend(fontsize=9)
+    ax.grid(True, axis="y", alpha=0.3)
+    ax.set_title(f"Campaign {doc['campaign']}: success rate by {GROUPINGS[key][0]}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -154,7 +154,7 @@ def load_campaign(path: str | Path) -> CampaignSpec:
     """Read and validate a campaign spec; errors name the file, the key and what was expected."""
     path = Path(path)
     data = read_toml(path, "campaign spec")
-    return parse_campaign(data, str(path), base_dir=path.resolve().parent)
+    return parse_campaign(data, str(path), base_dir=path.parent)
 
 
 def parse_campaign(

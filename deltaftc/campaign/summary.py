@@ -3,6 +3,7 @@ quantiles, detection and isolation rates; as a dict (``summary.json``) and as Ma
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -12,6 +13,16 @@ from deltaftc.campaign.spec import CampaignSpec
 
 STATUSES = ("ok", "diverged", "error", "crashed")
 CRITERIA = ("ITAE", "ITASE", "IASE")
+# summary groupings: key -> (what it groups by, in words; the group of a row, None for none)
+GROUPINGS: dict[str, tuple[str, Callable[[dict[str, Any]], Any]]] = {
+    "by_fault_type": ("actuator fault type", lambda r: r.get("fault_type")),
+    "by_fault_class": ("fault class", lambda r: r.get("fault_class")),
+    "by_sensor_fault": (
+        "sensor fault",
+        lambda r: f"{r['sensor_fault_sensor']} {r['sensor_fault_type']}" if r.get("sensor_fault_type") else None,
+    ),
+    "by_fault_count": ("number of faults", lambda r: r.get("fault_count")),
+}
 
 
 def is_success(row: dict[str, Any], bounds: dict[str, float]) -> bool:
@@ -67,15 +78,33 @@ def _group_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
     d["isolation_exact"] = _rate(iso_exact, len(detected))
     d["isolation_contains"] = _rate(iso_cont, len(detected))
     d["detection_delay"] = _stats([float(r["detection_delay"]) for r in detected])
+    d["fault_detection"] = _fault_detection(ran)
     return d
+
+
+def _fault_detection(ran: list[dict[str, Any]]) -> dict[str, Any]:
+    """Per fault class (actuator, sensor): of the declared faults of the episodes that ran, how
+    many the diagnosis named (class, component and channel: `deltaftc.analysis.metrics`), and the delay."""
+    out: dict[str, Any] = {}
+    for cls in ("actuator", "sensor"):
+        fs = [f for r in ran for f in (r.get("faults") or []) if f.get("class") == cls]
+        if not fs:
+            continue
+        det = [f for f in fs if f.get("detected_at") is not None]
+        out[cls] = {
+            "faults": len(fs),
+            "detected": len(det),
+            "rate": _rate(len(det), len(fs)),
+            "delay": _stats([float(f["delay"]) for f in det]),
+        }
+    return out
 
 
 def summarize(rows: list[dict[str, Any]], spec: CampaignSpec) -> dict[str, Any]:
     """The summary document of a campaign's rows (with their ``success`` column)."""
     ctrls = [c for c in spec.controllers if any(r["controller"] == c for r in rows)]
     by_c = {c: [r for r in rows if r["controller"] == c] for c in ctrls}
-    types = sorted({r.get("fault_type") for r in rows if r.get("fault_type") is not None})
-    return {
+    doc: dict[str, Any] = {
         "campaign": spec.name,
         "source": spec.source,
         "scenario": spec.scenario_path,
@@ -91,12 +120,17 @@ def summarize(rows: list[dict[str, Any]], spec: CampaignSpec) -> dict[str, Any]:
             "isolation_exact": "isolated channels == faulty channels, over detected episodes",
             "isolation_contains": "faulty channels within the isolated ones, over detected episodes",
             "detection_delay": "s, over detected episodes",
+            "fault_detection": "per fault class: declared faults the diagnosis named / faults, over episodes that ran",
         },
         "controllers": {c: _group_summary(rs) for c, rs in by_c.items()},
-        "by_fault_type": {
-            c: {t: _group_summary([r for r in rs if r.get("fault_type") == t]) for t in types} for c, rs in by_c.items()
-        },
     }
+    for key, (_, group) in GROUPINGS.items():
+        values = sorted({group(r) for r in rows} - {None}, key=str)
+        if values or key == "by_fault_type":
+            doc[key] = {
+                c: {str(v): _group_summary([r for r in rs if group(r) == v]) for v in values} for c, rs in by_c.items()
+            }
+    return doc
 
 
 def _f(v: Any, fmt: str) -> str:
@@ -178,14 +212,29 @@ def summary_markdown(doc: dict[str, Any], figures: list[Path] | None = None) -> 
         "Criteria quantiles over episodes with status ok; detection over episodes that ran (ok or diverged); "
         "isolation over detected episodes.",
     ]
-    bt = doc.get("by_fault_type") or {}
-    types = sorted({t for d in bt.values() for t in d})
-    if types:
-        out += ["", "## Success rate by fault type", ""]
-        out.append("| controller | " + " | ".join(types) + " |")
-        out.append("|---|" + "|".join("---" for _ in types) + "|")
-        for c, d in bt.items():
-            cells = [f"{_f(d[t]['success_rate'], '%')} ({d[t]['episodes']})" if t in d else "-" for t in types]
+    for key, (what, _) in GROUPINGS.items():
+        bt = doc.get(key) or {}
+        types = list(next(iter(bt.values()), {}))
+        if types:
+            out += ["", f"## Success rate by {what}", ""]
+            out.append("| controller | " + " | ".join(types) + " |")
+            out.append("|---|" + "|".join("---" for _ in types) + "|")
+            for c, d in bt.items():
+                cells = [f"{_f(d[t]['success_rate'], '%')} ({d[t]['episodes']})" if t in d else "-" for t in types]
+                out.append(f"| {c} | " + " | ".join(cells) + " |")
+    classes = [k for k in ("actuator", "sensor") if any(k in s["fault_detection"] for s in doc["controllers"].values())]
+    if classes:
+        out += ["", "## Detection of each declared fault, by class", ""]
+        head = [f"{k} {h}" for k in classes for h in ("faults", "detected", "delay med [ms]")]
+        out.append("| controller | " + " | ".join(head) + " |")
+        out.append("|---|" + "|".join("---" for _ in head) + "|")
+        for c, s in doc["controllers"].items():
+            cells = []
+            for k in classes:
+                fd = s["fault_detection"].get(k)
+                cells += ["-", "-", "-"] if fd is None else [
+                    str(fd["faults"]), _f(fd["rate"], "%"), _f(fd["delay"]["median"], "ms")
+                ]  # fmt: skip
             out.append(f"| {c} | " + " | ".join(cells) + " |")
     if figures:
         out += ["", "## Figures", ""]
