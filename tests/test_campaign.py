@@ -437,7 +437,10 @@ BAD = [
     ),
     ({"draw.sequence": {"count": 2, "window": [0.1, 0.2]}}, "key 'draw.fault.onset' is given but [draw.sequence]"),
     ({"success": {"rms": 0.1}}, "key 'success.rms' is not a metric"),
-    ({"draw": {"variant": ["ideal", "real"]}}, "key 'draw.variant' must draw one of ['ideal', 'realistic'], but can give"),
+    (
+        {"draw": {"variant": ["ideal", "real"]}},
+        "key 'draw.variant' must draw one of ['ideal', 'realistic'], but can give",
+    ),
 ]
 
 
