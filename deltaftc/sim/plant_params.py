@@ -108,9 +108,6 @@ class PlantParams:
         real = {k: getattr(self, k) for k, info in PARAMETERS.items() if info.section == "realistic"}
         return dataclasses.replace(base, **mass, realistic=dataclasses.replace(base.realistic, **real))
 
-    def to_json(self) -> dict[str, float]:
-        return self.as_dict()
-
 
 @functools.cache
 def _nominal() -> PlantParams:
