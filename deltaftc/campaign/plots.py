@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from deltaftc.analysis.metrics import metric
 from deltaftc.campaign.summary import GROUPINGS
 
 
@@ -25,9 +26,8 @@ def write_figures(rows: list[dict[str, Any]], doc: dict[str, Any], out: Path) ->
     paths = []
 
     fig, axes = plt.subplots(1, 4, figsize=(16, 4.2))
-    for ax, (key, unit) in zip(
-        axes, (("ITAE", "m s²"), ("ITASE", "m² s²"), ("IASE", "m² s"), ("rms_error_after_fault", "m")), strict=True
-    ):
+    for ax, key in zip(axes, ("ITAE", "ITASE", "IASE", "rms_error_after_fault"), strict=True):
+        unit = metric(key).unit.replace("^2", "²")
         data = [
             [float(r[key]) for r in rows if r["controller"] == c and r["status"] == "ok" and r.get(key) is not None]
             for c in ctrls

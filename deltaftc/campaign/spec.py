@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from deltaftc.analysis.metrics import METRICS
 from deltaftc.campaign.distributions import DIST_FORMS, Checker, Dist, num_range, parse_dist
 from deltaftc.config import Table, is_number, read_toml
 from deltaftc.errors import ConfigError
@@ -25,29 +26,7 @@ from deltaftc.sim.plant_params import PARAMETERS, SCALE_RANGE
 from deltaftc.sim.sensors import SENSOR_FAULT_TYPES, SENSORS
 
 # Numeric metrics of deltaftc.analysis.metrics.episode_metrics that [success] may bound.
-SUCCESS_METRICS = (
-    "ITAE",
-    "ITASE",
-    "IASE",
-    "ITAE_task",
-    "ITASE_task",
-    "IASE_task",
-    "rms_error_before_fault",
-    "rms_error_after_fault",
-    "rms_task_error_before_fault",
-    "rms_task_error_after_fault",
-    "max_error",
-    "max_task_error",
-    "control_effort",
-    "control_tv",
-    "saturated_fraction",
-    "velocity_rmse",
-    "fault_estimate_rmse",
-    "detection_delay",
-    "false_alarms",
-    "max_constraint_violation",
-    "max_tilt",
-)
+SUCCESS_METRICS = tuple(m.name for m in METRICS if m.boundable)
 DEFAULT_SUCCESS = {"rms_error_after_fault": 0.002}  # m, when the spec has no [success]
 
 
