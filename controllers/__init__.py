@@ -7,6 +7,6 @@ from deltaftc.controllers.smc import SMC
 
 from deltaftc.interface import Controller
 
-REGISTRY: dict[str, type[Controller]] = {c.name: c for c in (FTCHInf, HInf, SMC, FL)}
+REGISTRY: dict[str, type[Controller]] = {c.name: c for c in (HInf, FTCHInf, SMC, FL)}
 
 __all__ = ["REGISTRY", "FL", "FTCHInf", "HInf", "SMC"]

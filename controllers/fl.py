@@ -9,6 +9,7 @@ Gains come from the common tuning protocol (deltaftc.controllers.tuning): K_p = 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from deltaftc.controllers.hinf import torque
@@ -23,27 +24,40 @@ class FLParams:
     omega: float = 0.0  # rad/s, closed-loop natural frequency; 0 = from the tuning protocol
 
 
+class FLLaw(NamedTuple):
+    """Parameter record of `fl_step`."""
+
+    kd: float  # 1/s
+    kp: float  # 1/s^2
+
+
+@jitable
+def fl_step(p, s, t, x, ref, m):
+    """The `Controller.law` of fl (stateless)."""
+    return fl_law(p.kd, p.kp, x.q, x.qd, ref.q, ref.qd, ref.qdd, m.J, m.n, m.L, m.M, m.G)
+
+
 class FL(Controller):
     name = "fl"
     Params = FLParams
+    law = staticmethod(fl_step)
 
     def gains(self) -> tuple[float, float]:
         """(K_d, K_p) = (2 omega, omega^2): critically damped."""
         w = self.params.omega
         return 2.0 * w, w * w
 
+    def law_params(self) -> FLLaw:
+        return FLLaw(*self.gains())
+
     def control(self, t: float, est: Estimate, ref: RefSample, terms: ModelTerms) -> np.ndarray:
+        if isinstance(terms, ModelTerms):
+            return super().control(t, est, ref, terms)
         kd, kp = self.gains()
-        if not isinstance(terms, ModelTerms):
-            e = est.q - ref.q
-            de = est.qd - ref.qd
-            v = ref.qdd - kd * de - kp * e
-            return terms.M @ v + terms.C(est.qd) @ est.qd + terms.G
-        f = terms
-        return np.array(
-            fl_law(kd, kp, est.q.tolist(), est.qd.tolist(), ref.q.tolist(), ref.qd.tolist(), ref.qdd.tolist(),
-                   f.f_J, f.f_n, f.f_L, f.f_M, f.f_G)
-        )  # fmt: skip
+        e = est.q - ref.q
+        de = est.qd - ref.qd
+        v = ref.qdd - kd * de - kp * e
+        return terms.M @ v + terms.C(est.qd) @ est.qd + terms.G
 
 
 @jitable

@@ -17,13 +17,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
-from deltaftc.controllers.hinf import HInf, HInfParams
+from deltaftc.controllers.hinf import HInf, HInfParams, hinf_law_params, hinf_step
 
 from deltaftc._jit import jitable
 from deltaftc.interface import Estimate, RefSample
-from deltaftc.model.robot import ModelTerms, _mv
+from deltaftc.model.robot import ModelTerms
 
 
 @dataclass(frozen=True)
@@ -53,19 +54,44 @@ def switch_in_at(t: float, t_detect: float, ramp: float) -> float:
     return 0.5 * (1.0 - math.cos(math.pi * x))
 
 
+class FTCHInfLaw(NamedTuple):
+    """Parameter record of `ftc_hinf_step`: hinf's (`HInfLaw`) and the switch-in."""
+
+    a: float
+    b: float
+    wu2: float
+    dt: float
+    true_velocity: bool
+    ramp_time: float  # s
+    filtered: bool  # compensate the detector's filtered estimate (else the raw M z_hat)
+
+
+@jitable
+def ftc_hinf_step(p, s, t, x, ref, m):
+    """The `Controller.law` of ftc_hinf: hinf's law minus the switched-in fault estimate."""
+    tau = hinf_step(p, s, t, x, ref, m)
+    if x.detected:
+        sw = switch_in_at(t, x.t_detect, p.ramp_time)
+        if sw > 0.0:
+            f = x.f_hat if p.filtered else x.f_raw
+            tau = (tau[0] - sw * f[0], tau[1] - sw * f[1], tau[2] - sw * f[2])
+    return tau
+
+
 class FTCHInf(HInf):
     name = "ftc_hinf"
     Params = FTCHInfParams
+    law = staticmethod(ftc_hinf_step)
+
+    def law_params(self) -> FTCHInfLaw:
+        return FTCHInfLaw(*hinf_law_params(self.params, self.dt), self.params.ramp_time, bool(self.params.filtered))
 
     def control(self, t: float, est: Estimate, ref: RefSample, terms: ModelTerms) -> np.ndarray:
-        tau = super().control(t, est, ref, terms)
+        if isinstance(terms, ModelTerms):
+            return super().control(t, est, ref, terms)
+        tau = self._control_arrays(est, ref, terms)
         s = switch_in(t, est.t_detect if est.detected else None, self.params.ramp_time)
         if s > 0.0:
-            if self.params.filtered and est.f_hat is not None:
-                f = est.f_hat
-            elif isinstance(terms, ModelTerms):
-                f = np.array(_mv(terms.f_M, *est.z.tolist()))
-            else:
-                f = terms.M @ est.z
+            f = est.f_hat if self.params.filtered and est.f_hat is not None else terms.M @ est.z
             tau = tau - s * f
         return tau

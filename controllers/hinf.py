@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -47,45 +48,59 @@ def hinf_gains(p: HInfParams, Minv: np.ndarray, C: np.ndarray) -> tuple[np.ndarr
     return a * eye + b * B, a * B, b * eye + B
 
 
+class HInfLaw(NamedTuple):
+    """Parameter record of `hinf_step`: the gain constants of eq 47 and the period."""
+
+    a: float  # omega3 / omega1
+    b: float  # sqrt(omega2^2 + 2 omega1 omega3) / omega1
+    wu2: float  # omega_u^2
+    dt: float  # s, integration step of the error integral
+    true_velocity: bool  # oracle: MuJoCo's velocity instead of the observer's
+
+
+def hinf_law_params(p: HInfParams, dt: float) -> HInfLaw:
+    """The `HInfLaw` record of parameters p at control period dt."""
+    a = p.omega3 / p.omega1
+    b = math.sqrt(p.omega2**2 + 2 * p.omega1 * p.omega3) / p.omega1
+    return HInfLaw(a, b, p.omega_u**2, dt, bool(p.true_velocity))
+
+
+@jitable
+def hinf_step(p, s, t, x, ref, m):
+    """The `Controller.law` of hinf: eq 47 on the reading and the observer's (or, for the oracle,
+    the true) velocity; s holds the error integral."""
+    v = x.qd_true if p.true_velocity else x.qd
+    tau, e_int = hinf_law(
+        p.a, p.b, p.wu2, p.dt, x.q, v, ref.q, ref.qd, ref.qdd, (s[0], s[1], s[2]), m.J, m.n, m.L, m.K, m.M, m.Minv,
+        m.G,
+    )  # fmt: skip
+    s[0], s[1], s[2] = e_int
+    return tau
+
+
 class HInf(Controller):
     name = "hinf"
     Params = HInfParams
+    law = staticmethod(hinf_step)
+    state_size = 3  # the error integral
 
-    def reset(self) -> None:
-        self.e_int = np.zeros(3)
-
-    def velocity(self, est: Estimate) -> np.ndarray:
-        if self.params.true_velocity and est.qd_true is not None:
-            return est.qd_true
-        return est.qd
+    def law_params(self) -> HInfLaw:
+        return hinf_law_params(self.params, self.dt)
 
     def control(self, t: float, est: Estimate, ref: RefSample, terms: ModelTerms) -> np.ndarray:
-        qd = self.velocity(est)
-        if not isinstance(terms, ModelTerms):
-            return self._control_arrays(est, ref, terms, qd)
-        a, b, wu2 = self._gain_consts()
-        f = terms
-        tau, e_int = hinf_law(
-            a, b, wu2, self.dt, est.q.tolist(), qd.tolist(), ref.q.tolist(), ref.qd.tolist(), ref.qdd.tolist(),
-            self.e_int.tolist(), f.f_J, f.f_n, f.f_L, f.f_K, f.f_M, f.f_Minv, f.f_G,
-        )  # fmt: skip
-        self.e_int = np.array(e_int)
-        return np.array(tau)
+        if isinstance(terms, ModelTerms):
+            return super().control(t, est, ref, terms)
+        return self._control_arrays(est, ref, terms)
 
-    def _gain_consts(self) -> tuple[float, float, float]:
-        p = self.params
-        a = p.omega3 / p.omega1
-        b = math.sqrt(p.omega2**2 + 2 * p.omega1 * p.omega3) / p.omega1
-        return a, b, p.omega_u**2
-
-    def _control_arrays(self, est: Estimate, ref: RefSample, terms, qd: np.ndarray) -> np.ndarray:
+    def _control_arrays(self, est: Estimate, ref: RefSample, terms) -> np.ndarray:
         """The array form of eq 47 (for model-term objects other than ModelTerms)."""
+        qd = est.qd_true if self.params.true_velocity and est.qd_true is not None else est.qd
         e = est.q - ref.q
         de = qd - ref.qd
-        self.e_int = self.e_int + e * self.dt
+        self.state = self.state + e * self.dt
         C = terms.C(qd)
         KP, KI, KD = hinf_gains(self.params, terms.Minv, C)
-        v = ref.qdd - KD @ de - KP @ e - KI @ self.e_int
+        v = ref.qdd - KD @ de - KP @ e - KI @ self.state
         return terms.M @ v + C @ qd + terms.G
 
 
@@ -120,9 +135,3 @@ def torque(J, n, L, M, G, v0, v1, v2, u0, u1, u2):  # noqa: N803
     x0, x1, x2 = _xw(J, n, v0, v1, v2, v0, v1, v2)
     c0, c1, c2 = _mv(L, x0, x1, x2)
     return (m0 + c0 + G[0], m1 + c1 + G[1], m2 + c2 + G[2])
-
-
-def _torque(terms: ModelTerms, qd: tuple[float, float, float], u0: float, u1: float, u2: float) -> np.ndarray:
-    """`torque` on a ModelTerms, as an array."""
-    f = terms
-    return np.array(torque(f.f_J, f.f_n, f.f_L, f.f_M, f.f_G, qd[0], qd[1], qd[2], u0, u1, u2))

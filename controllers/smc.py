@@ -12,6 +12,7 @@ acts with a boundary layer of width phi (m/s), the conventional anti-chattering 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from deltaftc.controllers.hinf import torque
@@ -32,28 +33,43 @@ class SMCParams:
             raise ValueError(f"need eta >= 0 and phi > 0, got eta={self.eta}, phi={self.phi}")
 
 
+class SMCLaw(NamedTuple):
+    """Parameter record of `smc_step`."""
+
+    lam: float  # 1/s
+    k: float  # 1/s
+    eta: float  # m/s^2
+    phi: float  # m/s
+
+
+@jitable
+def smc_step(p, s, t, x, ref, m):
+    """The `Controller.law` of smc (stateless)."""
+    return smc_law(p.lam, p.k, p.eta, p.phi, x.q, x.qd, ref.q, ref.qd, ref.qdd, m.J, m.n, m.L, m.M, m.G)
+
+
 class SMC(Controller):
     name = "smc"
     Params = SMCParams
+    law = staticmethod(smc_step)
 
     def gains(self) -> tuple[float, float, float, float]:
         """(lambda, k, eta, phi) of the law: lambda = k = omega (the tuning protocol)."""
         p = self.params
         return float(p.omega), float(p.omega), float(p.eta), float(p.phi)
 
+    def law_params(self) -> SMCLaw:
+        return SMCLaw(*self.gains())
+
     def control(self, t: float, est: Estimate, ref: RefSample, terms: ModelTerms) -> np.ndarray:
+        if isinstance(terms, ModelTerms):
+            return super().control(t, est, ref, terms)
         lam, k, eta, phi = self.gains()
-        if not isinstance(terms, ModelTerms):
-            e = est.q - ref.q
-            de = est.qd - ref.qd
-            s = de + lam * e
-            v = ref.qdd - lam * de - k * s - eta * np.clip(s / phi, -1.0, 1.0)
-            return terms.M @ v + terms.C(est.qd) @ est.qd + terms.G
-        f = terms
-        return np.array(
-            smc_law(lam, k, eta, phi, est.q.tolist(), est.qd.tolist(), ref.q.tolist(), ref.qd.tolist(),
-                    ref.qdd.tolist(), f.f_J, f.f_n, f.f_L, f.f_M, f.f_G)
-        )  # fmt: skip
+        e = est.q - ref.q
+        de = est.qd - ref.qd
+        s = de + lam * e
+        v = ref.qdd - lam * de - k * s - eta * np.clip(s / phi, -1.0, 1.0)
+        return terms.M @ v + terms.C(est.qd) @ est.qd + terms.G
 
 
 @jitable

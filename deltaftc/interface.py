@@ -1,28 +1,40 @@
-"""The one small interface that controllers and observers share.
+"""The one small interface that controllers and observers share, in both engines.
 
-Per control period the episode loop does (paper §5-6, issue "fault episodes" §1):
+Per control period the episode loop does (paper §5-6):
 
     y = encoders + noise                      (what a real controller reads)
     terms = robot.model_terms(y)              (the controller's own analytical model)
     observer.update(y, tau_prev, terms, dt)   -> q_hat, qd_hat, z_hat (eq 51)
     detector.update(...)                      -> alarm, isolated channels
-    tau = controller.control(t, y, est, ref, terms)
+    tau = controller.control(t, est, ref, terms)
     tau_sat = clip(tau, +-100 N)              -> actuator fault -> disturbance -> MuJoCo
 
-A new controller or observer is one new file implementing one of the ABCs below and a
-line in its package's registry.
+A new controller or observer is one new file implementing one of the ABCs below and a line in its
+package's registry.  It runs in both engines (`deltaftc.engine`) when it also declares its law as a
+*jitable* function (`deltaftc._jit.jitable`) with the fixed signature below; the compiled engine
+then compiles that same function into its loop (see controllers/README.md):
+
+    Controller.law(p, s, t, x, ref, m) -> tau            (a 3-tuple, N)
+        p   the controller's parameter record (`Controller.law_params()`, a NamedTuple)
+        s   its state (a float64 array of `Controller.state_size`, updated in place)
+        t   time (s);  x  `LawInput`;  ref  `RefSample`;  m  `LawTerms`
+    Observer.start(p, x, y)                              (initialise from the first reading)
+    Observer.step(p, x, y, tau, m, dt)                   (advance one control period)
+        p   the observer's parameter record (`Observer.step_params()`)
+        x   `ObserverState` (arrays, updated in place);  y  reading;  tau  previous command
 """
 
 from __future__ import annotations
 
-from abc import ABC, abstractmethod
+from abc import ABC
+from collections.abc import Callable
 from dataclasses import dataclass, fields
-from typing import Any, ClassVar
+from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 
 from deltaftc.errors import ConfigError
-from deltaftc.model.robot import DeltaRobot, ModelTerms
+from deltaftc.model.robot import DeltaRobot, ModelTerms, _mv
 
 
 @dataclass
@@ -38,13 +50,71 @@ class Estimate:
     qd_true: np.ndarray | None = None  # only for oracle reference controllers (never the default)
 
 
-@dataclass(frozen=True)
-class RefSample:
-    """Desired joint motion at one instant."""
+class RefSample(NamedTuple):
+    """Desired joint motion at one instant (arrays, or 3-tuples of floats)."""
+
+    q: Any
+    qd: Any
+    qdd: Any
+
+
+class LawTerms(NamedTuple):
+    """The analytical model at the reading, flat: 3x3 matrices as row-major 9-tuples (see `ModelTerms`).
+
+    C(q, qd) = L X(qd) and M^-1 C(q, qd) = K X(qd), X(qd) from J and n (`deltaftc.model.robot._xmat`).
+    """
+
+    J: Any
+    n: Any
+    L: Any
+    K: Any
+    M: Any
+    Minv: Any
+    G: Any
+
+    @classmethod
+    def of(cls, terms: ModelTerms) -> LawTerms:
+        """The flat terms of a `ModelTerms`."""
+        return cls(terms.f_J, terms.f_n, terms.f_L, terms.f_K, terms.f_M, terms.f_Minv, terms.f_G)
+
+
+class LawInput(NamedTuple):
+    """What a control law knows at time t besides the reference and the model (3-tuples of floats)."""
+
+    q: Any  # the reading used for control
+    qd: Any  # observer velocity estimate
+    z: Any  # observer lumped estimate (m/s^2)
+    f_hat: Any  # detector's filtered force-domain estimate LPF(M z) (N)
+    f_raw: Any  # M z (N)
+    detected: bool  # an actuator fault has been detected
+    t_detect: float  # its time (NaN before)
+    qd_true: Any  # MuJoCo's true velocity (oracle reference controllers only)
+
+    @classmethod
+    def of(cls, est: Estimate, terms: ModelTerms) -> LawInput:
+        """The law input of an `Estimate` (f_raw = M z from the model terms)."""
+        z = est.z.tolist()
+        f_raw = _mv(terms.f_M, z[0], z[1], z[2])
+        qd = est.qd.tolist()
+        return cls(
+            est.q.tolist(),
+            qd,
+            z,
+            f_raw if est.f_hat is None else est.f_hat.tolist(),
+            f_raw,
+            bool(est.detected),
+            float("nan") if est.t_detect is None else float(est.t_detect),
+            qd if est.qd_true is None else est.qd_true.tolist(),
+        )
+
+
+class ObserverState(NamedTuple):
+    """An observer's estimate (3-arrays q, qd, z) and any further state of its own (`extra`)."""
 
     q: np.ndarray
     qd: np.ndarray
-    qdd: np.ndarray
+    z: np.ndarray
+    extra: np.ndarray
 
 
 def params_from_table(cls: type, table: dict[str, Any], where: str) -> Any:
@@ -72,24 +142,48 @@ def params_from_table(cls: type, table: dict[str, Any], where: str) -> Any:
 
 
 class Observer(ABC):
-    """State and unknown-input observer fed by position readings only."""
+    """State and unknown-input observer fed by position readings only.
+
+    A compiled observer sets `start` and `step` (jitable functions, signatures in the module
+    docstring) and `step_params`; `reset` and `update` then run them.  Others override both.
+    """
 
     name: ClassVar[str]
     Params: ClassVar[type]
+    start: ClassVar[Callable[..., None] | None] = None
+    step: ClassVar[Callable[..., None] | None] = None
+    extra_size: ClassVar[int] = 0  # length of ObserverState.extra
 
     def __init__(self, robot: DeltaRobot, params: Any):
         self.robot, self.params = robot, params
         self.q_hat = np.zeros(3)
         self.qd_hat = np.zeros(3)
         self.z_hat = np.zeros(3)
+        self.extra = np.zeros(self.extra_size)
 
-    @abstractmethod
+    def step_params(self) -> tuple:
+        """The parameter record the jitable `start` / `step` read."""
+        raise NotImplementedError(f"observer {self.name!r} declares no compiled step")
+
+    def state(self) -> ObserverState:
+        """A copy of the observer's state, as `start` / `step` take it."""
+        return ObserverState(self.q_hat.copy(), self.qd_hat.copy(), self.z_hat.copy(), self.extra.copy())
+
+    def _take(self, x: ObserverState) -> None:
+        self.q_hat, self.qd_hat, self.z_hat, self.extra = x
+
     def reset(self, y0: np.ndarray) -> None:
         """Initialise from the first reading (robot assumed at rest)."""
+        x = self.state()
+        type(self).start(self.step_params(), x, np.asarray(y0, float).tolist())  # type: ignore[misc]
+        self._take(x)
 
-    @abstractmethod
     def update(self, y: np.ndarray, tau: np.ndarray, terms: ModelTerms, dt: float) -> None:
         """Advance over one control period in which `tau` was commanded; `y` is the new reading."""
+        x = self.state()
+        y3, tau3 = np.asarray(y, float).tolist(), np.asarray(tau, float).tolist()
+        type(self).step(self.step_params(), x, y3, tau3, LawTerms.of(terms), dt)  # type: ignore[misc]
+        self._take(x)
 
     def reset_channel(self, i: int, q: float, qd: float) -> None:
         """Re-initialise channel i at a change of measurement source (bumpless switch)."""
@@ -99,17 +193,33 @@ class Observer(ABC):
 
 
 class Controller(ABC):
-    """Tracking controller: returns the (unsaturated) actuator force command in N."""
+    """Tracking controller: returns the (unsaturated) actuator force command in N.
+
+    A compiled controller sets `law` (a jitable function, signature in the module docstring),
+    `state_size` and `law_params`; `control` then runs the law.  Others override `control`.
+    """
 
     name: ClassVar[str]
     Params: ClassVar[type]
+    law: ClassVar[Callable[..., tuple[float, float, float]] | None] = None
+    state_size: ClassVar[int] = 0  # length of the law's state array
 
     def __init__(self, robot: DeltaRobot, params: Any, dt: float):
         self.robot, self.params, self.dt = robot, params, dt
+        self.state = np.zeros(self.state_size)
 
-    def reset(self) -> None:  # noqa: B027 - optional hook
+    def reset(self) -> None:
         """Clear internal state (integrators) before an episode."""
+        self.state = np.zeros(self.state_size)
 
-    @abstractmethod
+    def law_params(self) -> tuple:
+        """The parameter record the jitable `law` reads."""
+        raise NotImplementedError(f"controller {self.name!r} declares no compiled law")
+
     def control(self, t: float, est: Estimate, ref: RefSample, terms: ModelTerms) -> np.ndarray:
         """Force command tau (N) from the estimate, the reference and the model terms at est.q."""
+        law = type(self).law
+        if law is None:
+            raise NotImplementedError(f"controller {self.name!r} declares neither a law nor control()")
+        r = RefSample(*(np.asarray(v, float).tolist() for v in ref))
+        return np.array(law(self.law_params(), self.state, t, LawInput.of(est, terms), r, LawTerms.of(terms)))

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -47,31 +48,54 @@ class STWTOSMParams:
         return 1.9 * f ** (1 / 3), 1.5 * f**0.5, 1.1 * f
 
 
+class STWTOSMStep(NamedTuple):
+    """Parameter record of `stw_tosm_start` / `stw_tosm_update`."""
+
+    substeps: int
+    g2: float  # gamma2 of eq 56
+    g1: float  # gamma1
+    g0: float  # gamma0
+
+
+@jitable
+def stw_tosm_start(p, x, y):
+    """`Observer.start`: at the first reading, at rest, no lumped term."""
+    for i in range(3):
+        x.q[i], x.qd[i], x.z[i] = y[i], 0.0, 0.0
+
+
+@jitable
+def stw_tosm_update(p, x, y, tau, m, dt):
+    """`Observer.step`: one control period of eq 51 (`stw_tosm_step`) on the flat model terms."""
+    n = p.substeps
+    x1, x2, z = stw_tosm_step(n, dt / n, p.g2, p.g1, p.g0, tau, m.Minv, m.G, m.K, m.J, m.n, x.q, x.qd, x.z, y)
+    for i in range(3):
+        x.q[i], x.qd[i], x.z[i] = x1[i], x2[i], z[i]
+
+
 class STWTOSM(Observer):
     name = "stw_tosm"
     Params = STWTOSMParams
+    start = staticmethod(stw_tosm_start)
+    step = staticmethod(stw_tosm_update)
 
-    def reset(self, y0: np.ndarray) -> None:
-        self.q_hat = np.array(y0, float)
-        self.qd_hat = np.zeros(3)
-        self.z_hat = np.zeros(3)
+    def step_params(self) -> STWTOSMStep:
+        p = self.params
+        if getattr(self, "_step_of", None) is not p:
+            self._step, self._step_of = STWTOSMStep(int(p.substeps), *p.gains), p
+        return self._step
 
     def update(self, y: np.ndarray, tau: np.ndarray, terms: ModelTerms, dt: float) -> None:
-        p = self.params
-        if getattr(self, "_gains_of", None) is not p:
-            self._gains, self._gains_of = p.gains, p
-        g2, g1, g0 = self._gains
-        n = int(p.substeps)
-        h = dt / n
-        x1, x2, z, y = self.q_hat.tolist(), self.qd_hat.tolist(), self.z_hat.tolist(), np.asarray(y, float).tolist()
-        if isinstance(terms, ModelTerms):  # closed form on floats (what the compiled engine compiles)
-            f = terms
-            tau = np.asarray(tau, float).tolist()
-            x1, x2, z = stw_tosm_step(n, h, g2, g1, g0, tau, f.f_Minv, f.f_G, f.f_K, f.f_J, f.f_n, x1, x2, z, y)
-        else:  # any object with Minv, G and C(qd) (tests use a unit-mass stand-in)
-            a0, a1, a2 = (terms.Minv @ (tau - terms.G)).tolist()
-            B = tuple((terms.Minv @ terms.C(self.qd_hat)).ravel().tolist())
-            x1, x2, z = stw_tosm_substeps(n, h, g2, g1, g0, a0, a1, a2, B, x1, x2, z, y)
+        if isinstance(terms, ModelTerms):
+            super().update(y, tau, terms, dt)
+            return
+        # any object with Minv, G and C(qd) (tests use a unit-mass stand-in)
+        p = self.step_params()
+        x1, x2, z = self.q_hat.tolist(), self.qd_hat.tolist(), self.z_hat.tolist()
+        a0, a1, a2 = (terms.Minv @ (tau - terms.G)).tolist()
+        B = tuple((terms.Minv @ terms.C(self.qd_hat)).ravel().tolist())
+        x1, x2, z = stw_tosm_substeps(p.substeps, dt / p.substeps, p.g2, p.g1, p.g0, a0, a1, a2, B, x1, x2, z,
+                                      np.asarray(y, float).tolist())  # fmt: skip
         self.q_hat, self.qd_hat, self.z_hat = np.array(x1), np.array(x2), np.array(z)
 
 

@@ -1,25 +1,40 @@
-"""The compiled engine (deltaftc.engine.kernel) gives the Python engine's episodes bit for bit (issue 9).
+"""The compiled engine (deltaftc.engine.kernel) gives the Python engine's episodes bit for bit.
 
 Every series, qpos, decision and divergence reason of `run_episode(engine="compiled")` must
 equal `run_episode(engine="python")` on the real MuJoCo plant: the paper episode for every
-controller, every expression function, the ftc_hinf variants, a diverging episode, and the
-hand-over to the Python engine at a sensor event.
+controller, every expression function, the ftc_hinf variants, a diverging episode, the
+hand-over to the Python engine at a sensor event, and a controller and an observer defined in
+this file (the contract of deltaftc.interface).  The compile cache is keyed by content: a copy
+of the sources elsewhere loads it without compiling.
 """
 
 from __future__ import annotations
 
 import copy
 import dataclasses
+import json
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
 import tomllib
+from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import pytest
+from deltaftc.controllers import REGISTRY as CONTROLLERS
+from deltaftc.observers import REGISTRY as OBSERVERS
 from helpers import assert_same_episode
 
+from deltaftc._jit import jitable
 from deltaftc.engine.episode import run_episode
 from deltaftc.engine.kernel import EngineUnavailable, unsupported_reason
+from deltaftc.interface import Controller, Observer
+from deltaftc.model.robot import _mv
 from deltaftc.resources import DEFAULT_SCENARIO, SCENARIO_DIR
-from deltaftc.scenario.scenario import load_scenario, parse_scenario
+from deltaftc.scenario.scenario import ControllerSpec, load_scenario, parse_scenario
 from deltaftc.sim.expr import FUNC1, VARIABLES, compile_expr, to_program
 
 PAPER = tomllib.loads(DEFAULT_SCENARIO.read_text())
@@ -182,3 +197,146 @@ def test_cache_key_covers_every_compiled_module():
     }
     keyed = {m.__name__ for m in kernel.source_modules()}
     assert used and used <= keyed, used - keyed
+
+
+# ---------------------------------------------------------------- the contract: a controller and an observer here
+@dataclasses.dataclass(frozen=True)
+class PDParams:
+    kp: float = 400.0  # 1/s^2
+    kd: float = 40.0  # 1/s
+
+
+class PDLaw(NamedTuple):
+    kp: float
+    kd: float
+
+
+@jitable
+def pd_law(p, s, t, x, ref, m):
+    """Computed-torque PD on the model: tau = M (qdd_d - kd de - kp e) + G; s counts the periods."""
+    u0 = ref.qdd[0] - p.kd * (x.qd[0] - ref.qd[0]) - p.kp * (x.q[0] - ref.q[0])
+    u1 = ref.qdd[1] - p.kd * (x.qd[1] - ref.qd[1]) - p.kp * (x.q[1] - ref.q[1])
+    u2 = ref.qdd[2] - p.kd * (x.qd[2] - ref.qd[2]) - p.kp * (x.q[2] - ref.q[2])
+    f0, f1, f2 = _mv(m.M, u0, u1, u2)
+    s[0] += 1.0
+    return f0 + m.G[0], f1 + m.G[1], f2 + m.G[2]
+
+
+class PD(Controller):
+    name = "pd_test"
+    Params = PDParams
+    law = staticmethod(pd_law)
+    state_size = 1
+
+    def law_params(self) -> PDLaw:
+        return PDLaw(self.params.kp, self.params.kd)
+
+
+@dataclasses.dataclass(frozen=True)
+class HGOParams:
+    eps: float = 0.01  # s, high-gain time constant
+
+
+class HGOStep(NamedTuple):
+    a1: float
+    a2: float
+
+
+@jitable
+def hgo_start(p, x, y):
+    for i in range(3):
+        x.q[i], x.qd[i], x.z[i] = y[i], 0.0, 0.0
+    x.extra[0] = 0.0
+
+
+@jitable
+def hgo_step(p, x, y, tau, m, dt):
+    """A high-gain observer of (q, qd) on the model's M^-1 (tau - G); z stays 0, extra[0] counts steps."""
+    a = _mv(m.Minv, tau[0] - m.G[0], tau[1] - m.G[1], tau[2] - m.G[2])
+    for i in range(3):
+        e = y[i] - x.q[i]
+        x.q[i] += dt * (x.qd[i] + p.a1 * e)
+        x.qd[i] += dt * (a[i] + p.a2 * e)
+    x.extra[0] += 1.0
+
+
+class HGO(Observer):
+    name = "hgo_test"
+    Params = HGOParams
+    start = staticmethod(hgo_start)
+    step = staticmethod(hgo_step)
+    extra_size = 1
+
+    def step_params(self) -> HGOStep:
+        return HGOStep(2.0 / self.params.eps, 1.0 / self.params.eps**2)
+
+
+@pytest.fixture
+def registered(monkeypatch):
+    monkeypatch.setitem(CONTROLLERS, PD.name, PD)
+    monkeypatch.setitem(OBSERVERS, HGO.name, HGO)
+
+
+def test_a_controller_defined_here_runs_compiled_bit_identical(registered):
+    sc = scenario(1.7)  # the paper fault from 1.5 s: detection and alarms happen
+    spec = ControllerSpec("pd", PD.name, PDParams())
+    assert unsupported_reason(sc, spec) is None
+    a = run_episode(sc, spec, engine="python")
+    b = run_episode(sc, spec, engine="compiled")
+    assert_same(a, b)
+    assert a.status == "ok" and a.t_detect is not None and a.alarms
+    err = np.abs(a["q"] - a["q_d"])
+    assert np.max(err[a.t < 1.5]) < 2e-3 < np.max(err)  # it tracks, until the (uncompensated) fault
+
+
+def test_an_observer_defined_here_runs_compiled_bit_identical(registered):
+    sc = dataclasses.replace(scenario(0.5), observer_type=HGO.name, observer_params=HGOParams())
+    spec = sc.with_controllers(["hinf"]).controllers[0]
+    assert unsupported_reason(sc, spec) is None
+    a = run_episode(sc, spec, engine="python")
+    b = run_episode(sc, spec, engine="compiled")
+    assert_same(a, b)
+    assert a.status == "ok" and np.all(a["z_hat"] == 0.0)
+    assert 0.0 < np.max(np.abs(a["qd_hat"])) < 1.0 and np.max(np.abs(a["qd_hat"] - a["qd"])) < 0.05
+
+
+_CACHE_PROBE = """
+import dataclasses, json, sys
+import deltaftc
+from deltaftc.engine import kernel
+from deltaftc.engine.episode import run_episode
+from deltaftc.scenario.scenario import load_scenario
+
+sc = dataclasses.replace(load_scenario(), duration=0.01)
+spec = sc.with_controllers(["smc"]).controllers[0]
+run_episode(sc, spec, engine="compiled")
+st = kernel.kernel("smc").stats
+print(json.dumps({"package": deltaftc.__file__, "hits": sum(st.cache_hits.values()),
+                  "misses": sum(st.cache_misses.values())}))
+"""
+
+
+def test_cache_is_keyed_by_content_not_install_path(tmp_path):
+    # the package's sources copied to a second location, with new modification times
+    src = Path(__import__("deltaftc").__file__).parent
+    top = src.parent
+    site = tmp_path / "clone"
+    shutil.copytree(src, site / "deltaftc", copy_function=shutil.copy, ignore=shutil.ignore_patterns("__pycache__"))
+    for sub in ("controllers", "observers"):
+        shutil.copytree(top / sub, site / "deltaftc" / sub, copy_function=shutil.copy,
+                        ignore=shutil.ignore_patterns("__pycache__"))  # fmt: skip
+    for data in ("models", "scenarios"):
+        (site / "deltaftc" / data).symlink_to(top / data)
+    env = dict(os.environ, DELTAFTC_CACHE_DIR=str(tmp_path / "cache"), MUJOCO_GL="egl")
+
+    def probe(pythonpath: str | None) -> dict:
+        e = dict(env, PYTHONPATH=pythonpath) if pythonpath else env
+        out = subprocess.run([sys.executable, "-c", textwrap.dedent(_CACHE_PROBE)], env=e, cwd=tmp_path, capture_output=True,
+                             text=True, check=True, timeout=600)  # fmt: skip
+        return json.loads(out.stdout.strip().splitlines()[-1])
+
+    first = probe(None)
+    second = probe(str(site))
+    assert Path(first["package"]).parent == src and Path(second["package"]).parent == site / "deltaftc"
+    assert first["misses"] == 1 and first["hits"] == 0  # compiled once, into the empty cache
+    assert second["hits"] == 1 and second["misses"] == 0  # the clone loads it: no compilation

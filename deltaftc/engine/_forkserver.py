@@ -8,7 +8,8 @@ import contextlib
 from deltaftc.errors import DeltaFTCError
 
 with contextlib.suppress(DeltaFTCError, ImportError, OSError):  # only start-up time is at stake
-    from deltaftc.engine.kernel import available, warm
+    from deltaftc.engine.episode import warm
+    from deltaftc.engine.kernel import available
 
     if available() is None:
         warm()

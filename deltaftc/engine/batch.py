@@ -9,13 +9,10 @@ those of one-at-a-time `run_episode` calls with the same arguments, bit for bit,
 engine (tests/test_batch.py holds batch mode equal to the Python engine).
 
 Supported: what the compiled engine supports (`deltaftc.engine.kernel.unsupported_reason`: no camera, no
-sensor faults, the ``stw_tosm`` observer, the controllers ``hinf``, ``ftc_hinf``, ``smc``, ``fl``);
-anything else raises `BatchUnsupportedError` naming the reason.  Episodes may differ in anything
+sensor faults, an observer and a controller with compiled laws, e.g. ``stw_tosm`` and ``hinf``,
+``ftc_hinf``, ``smc``, ``fl``); anything else raises `BatchUnsupportedError` naming the reason.  Episodes may differ in anything
 else: seed, faults, disturbance, noise, saturation, plant (``plants=``, e.g. perturbed MuJoCo
 models), duration, trajectory.
-
-(An earlier batch mode stepped B episodes in lock-step with numpy over a batch axis: 2.5x at
-B = 64, capped by the per-period Python work that the compiled engine now removes.)
 """
 
 from __future__ import annotations
@@ -30,14 +27,13 @@ from typing import Any
 import numpy as np
 
 from deltaftc.engine.episode import run_episode
+from deltaftc.engine.kernel import kernel, unsupported_reason
 from deltaftc.errors import DeltaFTCError
 from deltaftc.model.robot import DeltaRobot
 from deltaftc.record import EpisodeResult
 from deltaftc.scenario.scenario import ControllerSpec, Scenario
 from deltaftc.scenario.trajectory import Reference, Trajectory
 from deltaftc.sim.plant import Plant, load_model
-
-SUPPORTED_CONTROLLERS = ("hinf", "ftc_hinf", "smc", "fl")
 
 
 class BatchUnsupportedError(DeltaFTCError, ValueError):
@@ -46,8 +42,6 @@ class BatchUnsupportedError(DeltaFTCError, ValueError):
 
 def check_supported(sc: Scenario, spec: ControllerSpec) -> None:
     """Raise BatchUnsupportedError when batch mode cannot run this scenario/controller."""
-    from deltaftc.engine.kernel import unsupported_reason
-
     why = unsupported_reason(sc, spec)
     if why:
         raise BatchUnsupportedError(why.replace("the compiled engine", "batch mode (the compiled engine)"))
@@ -115,9 +109,8 @@ def run_batch(
                 models[s.plant] = load_model(s.plant)
             pl.append(Plant(s.plant, substeps=1, model=models[s.plant]))
     jobs = [(s, ref_of(s)) for s in scs]  # references and plants made here, not in the threads
-    from deltaftc.engine.kernel import kernel
-
-    kernel()  # compile (or load) once, before the threads start
+    for obs in {s.observer_type for s in scs}:
+        kernel(spec.type, obs)  # compile (or load) once, before the threads start
     lock = threading.Lock()
 
     def tick(k: int) -> None:

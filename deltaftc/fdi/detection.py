@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -30,6 +31,15 @@ class DetectionParams:
     hold_time: float = 0.003  # s
     isolation_window: float = 0.1  # s
     release_ratio: float = 0.8  # hysteresis: an alarm clears below release_ratio * threshold
+
+
+class DetectorLaw(NamedTuple):
+    """Parameter record of `detect`."""
+
+    gain: float  # per-step gain of the residual filter
+    threshold: tuple[float, float, float]  # N per channel
+    hold_time: float  # s
+    release_ratio: float
 
 
 @dataclass
@@ -46,22 +56,50 @@ class Detector:
         """Per-step gain of the first-order residual filter (1: no filter)."""
         return self.dt / (self.params.filter_time + self.dt) if self.params.filter_time > 0 else 1.0
 
+    def law(self) -> DetectorLaw:
+        """The parameter record `detect` reads."""
+        p = self.params
+        thr = tuple(float(x) for x in p.threshold)
+        return DetectorLaw(self.gain, thr, float(p.hold_time), float(p.release_ratio))  # type: ignore[arg-type]
+
     def update(self, t: float, force_estimate: np.ndarray) -> np.ndarray:
         """Feed M z_hat (N) at time t; returns the filtered residual."""
-        a, p = self.gain, self.params
-        res, above, on = self.residual.tolist(), self.above_since.tolist(), self.alarm_on.tolist()
+        res, above, on = self.residual.copy(), self.above_since.copy(), self.alarm_on.copy()
         fe = np.asarray(force_estimate, float).tolist()
+        rose = detect(t, fe, self.law(), res, above, on)
         for i in range(3):
-            res[i], above[i], on[i], rose = detector_channel(
-                t, res[i], fe[i], a, float(p.threshold[i]), above[i], on[i], p.hold_time, p.release_ratio
-            )
-            if rose:
+            if rose[i]:
                 self.alarms.append((t, i + 1))
-        self.residual, self.above_since, self.alarm_on = np.array(res), np.array(above), np.array(on, bool)
+        self.residual, self.above_since, self.alarm_on = res, above, on
         return self.residual
 
     def over_threshold(self) -> np.ndarray:
-        return np.abs(self.residual) > np.asarray(self.params.threshold)
+        """Which channels' residuals are over their thresholds now."""
+        return np.array(exceeds(self.residual, self.law().threshold))
+
+
+@jitable
+def exceeds(residual, threshold):
+    """|residual| > threshold per channel (3-tuple of bools)."""
+    return abs(residual[0]) > threshold[0], abs(residual[1]) > threshold[1], abs(residual[2]) > threshold[2]
+
+
+@jitable
+def detect(t, fe, p, residual, above_since, alarm_on):
+    """One period of `Detector.update` on its arrays (updated in place): returns which channels' alarms rose."""
+    u0 = _detect_channel(0, t, fe, p, residual, above_since, alarm_on)
+    u1 = _detect_channel(1, t, fe, p, residual, above_since, alarm_on)
+    u2 = _detect_channel(2, t, fe, p, residual, above_since, alarm_on)
+    return u0, u1, u2
+
+
+@jitable
+def _detect_channel(i, t, fe, p, residual, above_since, alarm_on):
+    r, above, on, rose = detector_channel(
+        t, residual[i], fe[i], p.gain, p.threshold[i], above_since[i], alarm_on[i], p.hold_time, p.release_ratio
+    )
+    residual[i], above_since[i], alarm_on[i] = r, above, on
+    return rose
 
 
 @jitable

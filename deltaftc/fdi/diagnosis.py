@@ -42,10 +42,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
+from deltaftc._jit import jitable
 from deltaftc.errors import WorkspaceError
 from deltaftc.fdi.detection import Detector
 from deltaftc.model.robot import DeltaRobot
@@ -74,9 +75,6 @@ class Diagnoser:
     events: list[dict[str, Any]] = field(default_factory=list)
     encoder_faulty: np.ndarray = field(default_factory=lambda: np.zeros(3, bool))
     camera_ok: bool = True
-    actuator_detected: bool = False
-    t_detect: float | None = None
-    isolated: set[int] = field(default_factory=set)
     kin_residual: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
 
     def __post_init__(self) -> None:
@@ -93,22 +91,49 @@ class Diagnoser:
         self._kin_count = np.zeros(3, int)
         self._last_cam: tuple[float, np.ndarray] | None = None
         self._last_delivery = 0.0
-        self._last_sensor_event = -math.inf
-        self._cand: float | None = None
+        self.actuator_state = new_actuator_state()
         self._y_used = None
         self._last_valid = None
-        self._prev_raw = np.full(3, np.nan)
+        self._prev_raw = np.full(3, np.nan)  # the previous raw reading
         self._frozen = np.zeros(3, bool)
         self._frozen_count = np.zeros(3, int)
         self._cam_q: tuple[float, np.ndarray] | None = None  # latest IK(p_cam)
         self.cam_velocity = np.zeros(3)
         self._offset = np.full(3, np.nan)
 
+    # -- the actuator decision, as `decide_actuator` keeps it -----------------------------------
+    @property
+    def actuator_detected(self) -> bool:
+        return bool(self.actuator_state["detected"][0])
+
+    @property
+    def t_detect(self) -> float | None:
+        """Time of the confirmed actuator fault (None before)."""
+        return float(self.actuator_state["t_detect"][0]) if self.actuator_detected else None
+
+    @property
+    def isolated(self) -> set[int]:
+        """1-based channels isolated as faulty actuators."""
+        return {i + 1 for i in range(3) if self.actuator_state["isolated"][0, i]}
+
+    def decision(self) -> ActuatorDecision:
+        """The parameter record `decide_actuator` reads."""
+        return ActuatorDecision(
+            float(self.confirm), float(self.params.settle_time), float(self.detector.params.isolation_window)
+        )
+
+    def record_actuator_events(self) -> None:
+        """Log the confirmed actuator fault's event per channel (after `decide_actuator` confirmed it)."""
+        s = self.actuator_state[0]
+        for i in range(3):
+            if s["channels"][i]:
+                self._event(float(s["t_detect"]), "actuator", "actuator", i + 1, "observer residual")
+
     # -- events ---------------------------------------------------------------------------
     def _event(self, t: float, cls: str, component: str, channel: int | None, kind: str) -> None:
         self.events.append({"t": float(t), "class": cls, "component": component, "channel": channel, "type": kind})
         if cls == "sensor":
-            self._last_sensor_event = t
+            self.actuator_state["last_sensor_event"][0] = t
 
     # -- the reading the controller uses ----------------------------------------------------
     def reading(
@@ -120,9 +145,8 @@ class Diagnoser:
         if self._last_valid is None:
             self._last_valid = np.where(np.isnan(y_raw), 0.0, y_raw)
         missing = np.isnan(y_raw)
-        self._frozen = (y_raw == self._prev_raw) & ~missing
-        self._prev_raw = y_raw
-        self._frozen_count = np.where(self._frozen, self._frozen_count + 1, 0)
+        frozen_counts(y_raw, self._prev_raw, self._frozen_count)
+        self._frozen = self._frozen_count > 0
         stuck = (self._frozen_count >= self.params.freeze_samples) & (self.encoder_noise_std > 0)
         for i in np.nonzero(stuck & ~self.encoder_faulty)[0]:
             self.encoder_faulty[i] = True
@@ -206,24 +230,76 @@ class Diagnoser:
     # -- actuator faults --------------------------------------------------------------------
     def actuator(self, t: float) -> None:
         """Classify observer-residual alarms at t (call after detector.update)."""
-        if self.actuator_detected:
-            if t - self.t_detect <= self.detector.params.isolation_window:  # type: ignore[operator]
-                self.isolated |= {int(i) + 1 for i in np.nonzero(self.detector.over_threshold())[0]}
-            return
-        if not self.detector.alarm_on.any():
-            self._cand = None
-            return
-        if self._cand is None:
-            self._cand = t
-        if t - self._cand < self.confirm - 1e-12:
-            return
-        if self._last_sensor_event >= self._cand - self.confirm - self.params.settle_time:
-            self._cand = t  # the echo of a sensor fault: restart the confirmation
-            return
-        self.actuator_detected, self.t_detect = True, t
-        chans = [int(i) + 1 for i in np.nonzero(self.detector.over_threshold())[0]] or [
-            int(i) + 1 for i in np.nonzero(self.detector.alarm_on)[0]
-        ]
-        self.isolated |= set(chans)
-        for c in chans:
-            self._event(t, "actuator", "actuator", c, "observer residual")
+        d = self.detector
+        if decide_actuator(t, self.decision(), d.alarm_on, d.over_threshold(), self.actuator_state[0]):
+            self.record_actuator_events()
+
+
+class ActuatorDecision(NamedTuple):
+    """Parameter record of `decide_actuator`."""
+
+    confirm: float  # s an alarm must persist
+    settle_time: float  # s after a sensor event during which alarms are its echo
+    isolation_window: float  # s after the detection during which more channels may be isolated
+
+
+ACTUATOR_STATE = np.dtype(
+    [
+        ("detected", np.bool_),
+        ("t_detect", np.float64),  # s (NaN before)
+        ("candidate", np.float64),  # s the current alarm started (NaN: none)
+        ("last_sensor_event", np.float64),  # s (-inf: none)
+        ("isolated", np.int8, 3),  # 1 per isolated channel
+        ("channels", np.int8, 3),  # 1 per channel named at the detection
+    ]
+)
+
+
+def new_actuator_state() -> np.ndarray:
+    """A fresh `ACTUATOR_STATE` record (an array of one)."""
+    s = np.zeros(1, ACTUATOR_STATE)
+    s["t_detect"] = s["candidate"] = math.nan
+    s["last_sensor_event"] = -math.inf
+    return s
+
+
+@jitable
+def decide_actuator(t, p, alarm_on, over, s) -> bool:
+    """The actuator decision at t on record s (`ACTUATOR_STATE`, updated in place), given the
+    detector's alarms and its channels over threshold: an alarm persisting for p.confirm with no
+    sensor event in that window (nor p.settle_time before it) confirms an actuator fault on the
+    channels over threshold (else on the alarmed ones).  Returns True at the confirmation."""
+    if s["detected"]:
+        if t - s["t_detect"] <= p.isolation_window:
+            for i in range(3):
+                if over[i]:
+                    s["isolated"][i] = 1
+        return False
+    if not (alarm_on[0] or alarm_on[1] or alarm_on[2]):
+        s["candidate"] = math.nan
+        return False
+    if s["candidate"] != s["candidate"]:  # NaN: the alarm starts now
+        s["candidate"] = t
+    if t - s["candidate"] < p.confirm - 1e-12:
+        return False
+    if s["last_sensor_event"] >= s["candidate"] - p.confirm - p.settle_time:
+        s["candidate"] = t  # the echo of a sensor fault: restart the confirmation
+        return False
+    s["detected"] = True
+    s["t_detect"] = t
+    anyover = over[0] or over[1] or over[2]
+    for i in range(3):
+        named = over[i] if anyover else alarm_on[i]
+        if named:
+            s["channels"][i] = 1
+            s["isolated"][i] = 1
+    return True
+
+
+@jitable
+def frozen_counts(y, prev, count) -> None:
+    """Count bit-identical consecutive readings per channel (a missing one, NaN, never repeats):
+    count[i] grows while y[i] == prev[i], else restarts at 0; prev becomes y (both updated in place)."""
+    for i in range(3):
+        count[i] = count[i] + 1 if y[i] == prev[i] else 0
+        prev[i] = y[i]

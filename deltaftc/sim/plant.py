@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import mujoco
 import numpy as np
@@ -75,6 +76,21 @@ class PlantHealth:
     warnings: int  # MuJoCo warnings raised so far
 
 
+class PlantLayout(NamedTuple):
+    """Addresses into a plant's MjData arrays (`Plant.layout`), as the compiled engine reads them."""
+
+    slider_qpos: np.ndarray  # qpos address of each slider joint
+    slider_dof: np.ndarray  # dof address of each slider joint
+    encoder_adr: np.ndarray  # sensordata address of each encoder
+    platform_body: int  # body id of the platform (xpos row)
+    platform_dof: int  # first dof of the platform's free joint
+    quat_adr: int  # qpos address of the platform's orientation quaternion
+    substeps: int  # MuJoCo steps per control period
+    loop_site_a: np.ndarray  # first site of each loop-closing connect
+    loop_site_b: np.ndarray  # second site
+    quat0: np.ndarray  # the platform's initial orientation (tilt reference)
+
+
 class Plant:
     """One MuJoCo delta plant (variant ``ideal`` or ``realistic``).
 
@@ -109,12 +125,12 @@ class Plant:
                 a = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"rod{k}{s}_end")
                 b = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"plat{k}{s}")
                 self.loops.append((a, b))
-        self._loop_a = np.array([a for a, _ in self.loops])
-        self._loop_b = np.array([b for _, b in self.loops])
+        self.loop_site_a = np.array([a for a, _ in self.loops], np.int64)  # the two sites of each loop closure
+        self.loop_site_b = np.array([b for _, b in self.loops], np.int64)
         adr = {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_SENSOR, i): m.sensor_adr[i] for i in range(m.nsensor)}
         self.encoder_adr = np.array([adr[f"enc{k}"] for k in (1, 2, 3)])
         self.platform_pos_adr = int(adr["platform_pos"])
-        self._q0_platform = self.data.qpos[self.platform_qpos + 3 : self.platform_qpos + 7].copy()
+        self.platform_quat0 = self.data.qpos[self.platform_qpos + 3 : self.platform_qpos + 7].copy()  # tilt reference
         mujoco.mj_forward(self.model, self.data)
 
     # -- named accessors (truth) --------------------------------------------------------
@@ -156,10 +172,19 @@ class Plant:
 
     def health(self) -> PlantHealth:
         d = self.data
-        viol = loop_violation(d.site_xpos, self._loop_a, self._loop_b)
-        tilt = tilt_angle(self._q0_platform, d.qpos, self.platform_qpos + 3)
+        viol = loop_violation(d.site_xpos, self.loop_site_a, self.loop_site_b)
+        tilt = tilt_angle(self.platform_quat0, d.qpos, self.platform_qpos + 3)
         nwarn = int(d.warning.number.sum())
         return PlantHealth(viol, tilt, nwarn)
+
+    def layout(self) -> PlantLayout:
+        """Where the compiled engine reads and writes this plant's MjData arrays."""
+        i = lambda a: np.ascontiguousarray(a, np.int64)  # noqa: E731
+        return PlantLayout(
+            i(self.slider_qpos), i(self.slider_dof), i(self.encoder_adr), int(self.platform_body),
+            int(self.platform_dof), int(self.platform_qpos + 3), int(self.substeps), i(self.loop_site_a),
+            i(self.loop_site_b), self.platform_quat0.copy(),
+        )  # fmt: skip
 
     # -- stepping --------------------------------------------------------------------------
     def step(self, ctrl: np.ndarray, joint_force: np.ndarray | None = None) -> None:

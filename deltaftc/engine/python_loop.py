@@ -1,0 +1,93 @@
+"""The Python engine: the episode loop object by object (any controller, observer, sensor).
+
+Each control period dt_c:
+    encoder readings (MuJoCo sensors) + noise -> diagnosis -> observer -> detector -> actuator
+    decision -> controller -> saturation |tau| <= 100 N -> actuator fault -> disturbance -> MuJoCo.
+
+Every stage is a function shared with the compiled engine (`deltaftc.engine.stages` and the
+components' jitable functions); this loop is their order.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from deltaftc.engine.setup import Episode, LoopOutcome
+from deltaftc.engine.stages import (
+    LogRow,
+    all_finite,
+    health_due,
+    health_reason,
+    log_row,
+    model_failure_reason,
+    non_finite_reason,
+    plant_health,
+    saturate,
+)
+from deltaftc.interface import Estimate, RefSample
+from deltaftc.model.robot import _mv
+
+_NAN3 = (np.nan, np.nan, np.nan)
+
+
+def run_python(e: Episode) -> LoopOutcome:
+    """Run the episode's loop in Python; fills e.series and e.qpos and leaves the decisions in
+    e.detector and e.diag."""
+    sc, plant, observer, controller, detector, diag = e.scenario, e.plant, e.observer, e.controller, e.detector, e.diag
+    dt, sat, faults, t, n = sc.dt_control, sc.saturation, sc.faults, e.t, e.n
+    ref_q, ref_qd, ref_qdd, ref_p = e.reference.q, e.reference.qd, e.reference.qdd, e.reference.p
+    camera_on = sc.camera.enabled  # a disabled camera delivers nothing and draws no noise
+    mdata, lay = plant.data, plant.layout()
+    warnings = mdata.warning.number  # a view onto MjData's warning counters
+    reconstructed = np.zeros(3, bool)
+    tau_prev = np.zeros(3)
+    status, reason, last = "ok", None, n
+    max_viol = max_tilt = 0.0
+    for k in range(n):
+        tk = t[k]
+        q_true, qd_true = plant.q, plant.qd
+        y_raw = e.encoders.read(tk, plant.encoders())
+        samples = e.camera.step(tk, plant.platform_sensor()) if camera_on else []
+        y = diag.reading(tk, y_raw, observer.qd_hat, samples)
+        try:
+            terms = e.robot.model_terms(y)
+        except Exception as exc:  # reading outside the model's domain: the episode has diverged
+            status, reason, last = "diverged", model_failure_reason(tk, exc), k
+            break
+        if k == 0:
+            observer.reset(y)
+        else:
+            if diag.encoder_faulty.any():
+                for i in np.nonzero(diag.encoder_faulty & ~reconstructed)[0]:
+                    # bumpless change of source: faulty reading -> reconstruction
+                    observer.reset_channel(int(i), float(y[i]), float(diag.cam_velocity[i]))
+            observer.update(y, tau_prev, terms, dt)
+        reconstructed = diag.encoder_faulty.copy()
+        qd_hat, z_hat = observer.qd_hat, observer.z_hat
+        fault_est = _mv(terms.f_M, *z_hat.tolist())
+        residual = detector.update(tk, np.array(fault_est))
+        diag.actuator(tk)
+        est = Estimate(y, qd_hat, z_hat, residual, diag.actuator_detected, diag.t_detect, qd_true)
+        tau_cmd = controller.control(tk, est, RefSample(ref_q[k], ref_qd[k], ref_qdd[k]), terms)
+        tau_sat = np.array(saturate(tau_cmd, sat))
+        delta, dist = faults.evaluate(tk, q_true, qd_true, tau_sat)
+        p_cam = samples[-1][1] if samples else _NAN3
+        row = LogRow(q_true, qd_true, y_raw, y, p_cam, diag.kin_residual, ref_q[k], ref_qd[k], qd_hat, z_hat,
+                     fault_est, residual, tau_cmd, tau_sat, delta, dist, plant.platform_pos, ref_p[k],
+                     plant.platform_vel)  # fmt: skip
+        log_row(e.series, k, row, terms.f_J)
+        e.qpos[k] = mdata.qpos
+        if not all_finite(tau_cmd.tolist(), qd_hat.tolist()):
+            status, reason, last = "diverged", non_finite_reason(tk), k + 1
+            break
+        plant.step(tau_sat, delta + dist)
+        tau_prev = tau_sat
+        if health_due(k, n):
+            code, viol, tilt = plant_health(mdata.qpos, mdata.site_xpos, warnings, lay)
+            max_viol, max_tilt = max(max_viol, viol), max(max_tilt, tilt)
+            if code:
+                status, reason, last = "diverged", health_reason(code, plant, viol, tilt, tk + dt), k + 1
+                break
+        if e.progress is not None and (k + 1) % 100 == 0:
+            e.progress(100)
+    return LoopOutcome(status, reason, last, max_viol, max_tilt)
