@@ -22,7 +22,7 @@ import numpy as np
 
 from deltaftc._jit import jitable
 from deltaftc.interface import Controller, Estimate, RefSample
-from deltaftc.model.robot import ModelTerms, _mv, _xw
+from deltaftc.model.robot import ModelTerms, mv, xw
 
 
 @dataclass(frozen=True)
@@ -119,9 +119,9 @@ def hinf_law(a, b, wu2, dt, q, v, r, rd, rdd, e_int, J, n, L, K, M, Minv, G):  #
     d0, d1, d2 = v0 - rd[0], v1 - rd[1], v2 - rd[2]
     i0, i1, i2 = e_int[0] + e0 * dt, e_int[1] + e1 * dt, e_int[2] + e2 * dt
     w0, w1, w2 = d0 + b * e0 + a * i0, d1 + b * e1 + a * i1, d2 + b * e2 + a * i2
-    x0, x1, x2 = _xw(J, n, v0, v1, v2, w0, w1, w2)
-    c0, c1, c2 = _mv(K, x0, x1, x2)  # M^-1 C(qd) w
-    m0, m1, m2 = _mv(Minv, w0, w1, w2)
+    x0, x1, x2 = xw(J, n, v0, v1, v2, w0, w1, w2)
+    c0, c1, c2 = mv(K, x0, x1, x2)  # M^-1 C(qd) w
+    m0, m1, m2 = mv(Minv, w0, w1, w2)
     u0 = rdd[0] - (b * d0 + a * e0) - (c0 + m0 / wu2)
     u1 = rdd[1] - (b * d1 + a * e1) - (c1 + m1 / wu2)
     u2 = rdd[2] - (b * d2 + a * e2) - (c2 + m2 / wu2)
@@ -131,7 +131,7 @@ def hinf_law(a, b, wu2, dt, q, v, r, rd, rdd, e_int, J, n, L, K, M, Minv, G):  #
 @jitable
 def torque(J, n, L, M, G, v0, v1, v2, u0, u1, u2):  # noqa: N803
     """tau = M(q) u + C(q, qd) qd + G(q) (the computed-torque structure every controller shares)."""
-    m0, m1, m2 = _mv(M, u0, u1, u2)
-    x0, x1, x2 = _xw(J, n, v0, v1, v2, v0, v1, v2)
-    c0, c1, c2 = _mv(L, x0, x1, x2)
+    m0, m1, m2 = mv(M, u0, u1, u2)
+    x0, x1, x2 = xw(J, n, v0, v1, v2, v0, v1, v2)
+    c0, c1, c2 = mv(L, x0, x1, x2)
     return (m0 + c0 + G[0], m1 + c1 + G[1], m2 + c2 + G[2])

@@ -34,7 +34,7 @@ from typing import Any, ClassVar, NamedTuple
 import numpy as np
 
 from deltaftc.errors import ConfigError
-from deltaftc.model.robot import DeltaRobot, ModelTerms, _mv
+from deltaftc.model.robot import DeltaRobot, ModelTerms, mv
 
 
 @dataclass
@@ -61,7 +61,7 @@ class RefSample(NamedTuple):
 class LawTerms(NamedTuple):
     """The analytical model at the reading, flat: 3x3 matrices as row-major 9-tuples (see `ModelTerms`).
 
-    C(q, qd) = L X(qd) and M^-1 C(q, qd) = K X(qd), X(qd) from J and n (`deltaftc.model.robot._xmat`).
+    C(q, qd) = L X(qd) and M^-1 C(q, qd) = K X(qd), X(qd) from J and n (`deltaftc.model.robot.xmat`).
     """
 
     J: Any
@@ -94,7 +94,7 @@ class LawInput(NamedTuple):
     def of(cls, est: Estimate, terms: ModelTerms) -> LawInput:
         """The law input of an `Estimate` (f_raw = M z from the model terms)."""
         z = est.z.tolist()
-        f_raw = _mv(terms.f_M, z[0], z[1], z[2])
+        f_raw = mv(terms.f_M, z[0], z[1], z[2])
         qd = est.qd.tolist()
         return cls(
             est.q.tolist(),
@@ -174,15 +174,21 @@ class Observer(ABC):
 
     def reset(self, y0: np.ndarray) -> None:
         """Initialise from the first reading (robot assumed at rest)."""
+        start = type(self).start
+        if start is None:
+            raise NotImplementedError(f"observer {self.name!r} declares neither start nor reset()")
         x = self.state()
-        type(self).start(self.step_params(), x, np.asarray(y0, float).tolist())  # type: ignore[misc]
+        start(self.step_params(), x, np.asarray(y0, float).tolist())
         self._take(x)
 
     def update(self, y: np.ndarray, tau: np.ndarray, terms: ModelTerms, dt: float) -> None:
         """Advance over one control period in which `tau` was commanded; `y` is the new reading."""
+        step = type(self).step
+        if step is None:
+            raise NotImplementedError(f"observer {self.name!r} declares neither step nor update()")
         x = self.state()
         y3, tau3 = np.asarray(y, float).tolist(), np.asarray(tau, float).tolist()
-        type(self).step(self.step_params(), x, y3, tau3, LawTerms.of(terms), dt)  # type: ignore[misc]
+        step(self.step_params(), x, y3, tau3, LawTerms.of(terms), dt)
         self._take(x)
 
     def reset_channel(self, i: int, q: float, qd: float) -> None:

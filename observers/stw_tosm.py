@@ -27,7 +27,7 @@ import numpy as np
 
 from deltaftc._jit import jitable
 from deltaftc.interface import Observer
-from deltaftc.model.robot import ModelTerms, _mv, _xmat
+from deltaftc.model.robot import ModelTerms, mv, xmat
 
 
 @dataclass(frozen=True)
@@ -103,8 +103,8 @@ class STWTOSM(Observer):
 def stw_tosm_step(n, h, g2, g1, g0, tau, Minv, G, K, J, nflat, x1, x2, z, y):  # noqa: N803
     """One control period of eq 51 on the analytical model's flat terms: N = a - B x2_hat with
     a = M^-1 (tau - G) and B = M^-1 C(x2_hat) = K X(x2_hat) held over the sub-steps."""
-    a0, a1, a2 = _mv(Minv, tau[0] - G[0], tau[1] - G[1], tau[2] - G[2])
-    B = _mm(K, _xmat(J, nflat, x2[0], x2[1], x2[2]))
+    a0, a1, a2 = mv(Minv, tau[0] - G[0], tau[1] - G[1], tau[2] - G[2])
+    B = _mm(K, xmat(J, nflat, x2[0], x2[1], x2[2]))
     return stw_tosm_substeps(n, h, g2, g1, g0, a0, a1, a2, B, x1, x2, z, y)
 
 

@@ -1,5 +1,5 @@
 """Batch mode (deltaftc.engine.batch): B compiled episodes run together on threads give what B one-at-a-time
-`run_episode(..., engine="python")` calls give, bit for bit, and unsupported scenarios say why (issue 9).
+`run_episode(..., engine="python")` calls give, bit for bit, and unsupported scenarios say why.
 
 Episodes are short (0.25 s) to keep the file fast; the mixes exercise per-episode fault types,
 onsets, growth rates, channels, expression constants, noise seeds and perturbed plants.

@@ -1,4 +1,4 @@
-"""Fault episodes on the MuJoCo plant: observer, controllers, faults, metrics, CLI (issue 3)."""
+"""Fault episodes on the MuJoCo plant: observer, controllers, faults, metrics, CLI."""
 
 from __future__ import annotations
 
@@ -205,8 +205,8 @@ def test_paper_episode_on_the_realistic_plant(paper_results):
     assert ftc["rms_error_after_fault"] <= 2.0 * ftc["rms_error_before_fault"]
     # without accommodation the fault shows: hinf's error grows by an order of magnitude
     assert m["hinf"]["rms_error_after_fault"] > 5 * m["hinf"]["rms_error_before_fault"]
-    # accommodation adds no chattering beyond the observer-fed hinf (see the issue note for the
-    # comparison with hinf fed the true velocity)
+    # accommodation adds no chattering beyond the observer-fed hinf (hinf_truevel, fed the true
+    # velocity, measures what the observer itself costs)
     assert ftc["control_tv"] < 2.0 * m["hinf"]["control_tv"]
     # the observer estimates velocity to a few mm/s and the fault force to ~1 N
     assert ftc["velocity_rmse"] < 5e-3

@@ -32,7 +32,7 @@ from deltaftc._jit import jitable
 from deltaftc.engine.episode import run_episode
 from deltaftc.engine.kernel import EngineUnavailable, unsupported_reason
 from deltaftc.interface import Controller, Observer
-from deltaftc.model.robot import _mv
+from deltaftc.model.robot import mv
 from deltaftc.resources import DEFAULT_SCENARIO, SCENARIO_DIR
 from deltaftc.scenario.scenario import ControllerSpec, load_scenario, parse_scenario
 from deltaftc.sim.expr import FUNC1, VARIABLES, compile_expr, to_program
@@ -217,7 +217,7 @@ def pd_law(p, s, t, x, ref, m):
     u0 = ref.qdd[0] - p.kd * (x.qd[0] - ref.qd[0]) - p.kp * (x.q[0] - ref.q[0])
     u1 = ref.qdd[1] - p.kd * (x.qd[1] - ref.qd[1]) - p.kp * (x.q[1] - ref.q[1])
     u2 = ref.qdd[2] - p.kd * (x.qd[2] - ref.qd[2]) - p.kp * (x.q[2] - ref.q[2])
-    f0, f1, f2 = _mv(m.M, u0, u1, u2)
+    f0, f1, f2 = mv(m.M, u0, u1, u2)
     s[0] += 1.0
     return f0 + m.G[0], f1 + m.G[1], f2 + m.G[2]
 
@@ -252,7 +252,7 @@ def hgo_start(p, x, y):
 @jitable
 def hgo_step(p, x, y, tau, m, dt):
     """A high-gain observer of (q, qd) on the model's M^-1 (tau - G); z stays 0, extra[0] counts steps."""
-    a = _mv(m.Minv, tau[0] - m.G[0], tau[1] - m.G[1], tau[2] - m.G[2])
+    a = mv(m.Minv, tau[0] - m.G[0], tau[1] - m.G[1], tau[2] - m.G[2])
     for i in range(3):
         e = y[i] - x.q[i]
         x.q[i] += dt * (x.qd[i] + p.a1 * e)

@@ -1,4 +1,4 @@
-"""Sensor faults: injection, detection, classification, isolation, accommodation (issue 7)."""
+"""Sensor faults: injection, detection, classification, isolation, accommodation."""
 
 from __future__ import annotations
 

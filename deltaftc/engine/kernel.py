@@ -12,7 +12,7 @@ results (tests/test_kernel.py holds them equal):
 
 Nothing here re-implements the science or the glue: every stage is a jitable function the Python
 engine calls too (`deltaftc.engine.stages`, `fdi.detection.detect`, `fdi.diagnosis.decide_actuator`
-and `frozen_counts`, `sim.faults.fault_forces`, `model.robot._terms_core`), and the controller's
+and `frozen_counts`, `sim.faults.fault_forces`, `model.robot.terms_core`), and the controller's
 law and the observer's step are the components' own (`Controller.law`, `Observer.start` /
 `Observer.step`, see `deltaftc.interface`).  The kernel is built per (law, observer) pair, as a
 closure over the two, and reads its inputs as named records: `Mj` (MjData views and the MuJoCo
@@ -63,8 +63,8 @@ from deltaftc.engine.stages import (
 from deltaftc.errors import DeltaFTCError
 from deltaftc.fdi.detection import detect, exceeds
 from deltaftc.fdi.diagnosis import decide_actuator, frozen_counts
-from deltaftc.interface import LawInput, LawTerms, ObserverState, RefSample
-from deltaftc.model.robot import _model_constants, _mv, _terms_core, terms_error
+from deltaftc.interface import Controller, LawInput, LawTerms, Observer, ObserverState, RefSample
+from deltaftc.model.robot import model_constants, mv, terms_core, terms_error
 from deltaftc.observers import REGISTRY as OBSERVERS
 from deltaftc.sim.faults import FAULT_TYPES, FaultTable, fault_forces
 from deltaftc.sim.plant import PlantLayout
@@ -122,7 +122,7 @@ class Inputs(NamedTuple):
     ref_p: np.ndarray
     dt: float  # s, control period
     saturation: float  # N
-    model: Any  # the robot's model constants (`_terms_core`)
+    model: Any  # the robot's model constants (`terms_core`)
     n: Any  # the robot's rail normals, flat
 
 
@@ -267,12 +267,16 @@ def _jit(fn: Callable[..., Any]) -> Any:
 
 
 def kernel(controller_type: str = "ftc_hinf", observer_type: str = "stw_tosm") -> Any:
-    """The compiled chunk function for a controller type and an observer type (compiled, or loaded
-    from the cache, on first use)."""
-    ccls, ocls = CONTROLLERS[controller_type], OBSERVERS[observer_type]
-    key = (ccls.law, ocls.start, ocls.step)
+    """The compiled chunk function for a registered controller type and observer type (compiled,
+    or loaded from the cache, on first use)."""
+    return kernel_for(CONTROLLERS[controller_type], OBSERVERS[observer_type])
+
+
+def kernel_for(controller: type[Controller], observer: type[Observer]) -> Any:
+    """The compiled chunk function for a controller class and an observer class."""
+    key = (controller.law, observer.start, observer.step)
     if None in key:
-        raise EngineUnavailable(f"{controller_type!r} / {observer_type!r}: no compiled law or observer step")
+        raise EngineUnavailable(f"{controller.name!r} / {observer.name!r}: no compiled law or observer step")
     with _BUILD_LOCK:
         if key not in _KERNELS:
             _intrinsic()
@@ -295,7 +299,7 @@ def bare_steps(plant: Any, tau: np.ndarray, force: np.ndarray) -> None:
             _BARE.append(_jit(_bare))
     fn1, fn2 = _mujoco_steps()
     d = plant.data
-    _BARE[0](fn1, fn2, plant.model._address, d._address, d.ctrl, d.qfrc_applied, np.asarray(plant.slider_dof, np.int64),
+    _BARE[0](fn1, fn2, *plant.addresses(), d.ctrl, d.qfrc_applied, np.asarray(plant.slider_dof, np.int64),
              np.ascontiguousarray(tau, float), np.ascontiguousarray(force, float), plant.substeps)  # fmt: skip
 
 
@@ -315,15 +319,15 @@ def run_compiled(e: Episode) -> LoopOutcome | None:
     e.detector and e.diag, as the Python engine does.  None when the Python engine must run the
     episode instead (a sensor event)."""
     sc, plant, n = e.scenario, e.plant, e.n
-    m, d = plant.model, plant.data
+    d = plant.data
     fn1, fn2 = _mujoco_steps()
     std = sc.encoder_noise_std
     noise = np.random.default_rng(e.seed).normal(0.0, std, (n, 3)) if std > 0 else np.zeros((n, 3))  # = Encoders.read
     ref = e.reference
     rows = (np.ascontiguousarray(x, float) for x in (ref.q, ref.qd, ref.qdd, ref.p))
     inputs = Inputs(e.t, noise, std > 0, int(e.diag.params.freeze_samples), *rows, float(sc.dt_control),
-                    float(sc.saturation), _model_constants(e.robot), tuple(e.robot.n.ravel().tolist()))  # fmt: skip
-    mj = Mj(fn1, fn2, m._address, d._address, d.qpos, d.qvel, d.xpos, d.ctrl, d.qfrc_applied, d.sensordata,
+                    float(sc.saturation), model_constants(e.robot), tuple(e.robot.n.ravel().tolist()))  # fmt: skip
+    mj = Mj(fn1, fn2, *plant.addresses(), d.qpos, d.qvel, d.xpos, d.ctrl, d.qfrc_applied, d.sensordata,
             d.site_xpos, d.warning.number)  # fmt: skip
     lay: PlantLayout = plant.layout()
     ctl = ControllerInputs(e.controller.law_params(), e.controller.state)
@@ -335,7 +339,7 @@ def run_compiled(e: Episode) -> LoopOutcome | None:
     log = Log(e.series, e.qpos, np.zeros((3 * n + 3, 2), np.int64), status)
     w = Scratch(np.full(3, np.nan), np.zeros(3, np.int64), np.zeros(3), np.zeros(10), np.zeros(len(ft.ops) + 1),
                 np.zeros(3), np.zeros(3), np.zeros(3))  # fmt: skip
-    run = kernel(e.controller.name, e.observer.name)
+    run = kernel_for(type(e.controller), type(e.observer))
     out, s = LoopOutcome("ok", None, n, 0.0, 0.0), status[0]
     k = 0
     while k < n:
@@ -396,7 +400,7 @@ def _make_chunk(law: Callable[..., Any], observer_start: Callable[..., Any], obs
             frozen_counts(y, w.prev, w.frozen)
             if inp.noisy and max(w.frozen[0], w.frozen[1], w.frozen[2]) >= inp.freeze_samples:
                 return NEEDS_PYTHON, k
-            code, flat = _terms_core(inp.model, y[0], y[1], y[2])
+            code, flat = terms_core(inp.model, y[0], y[1], y[2])
             if code != 0:
                 st["terms_error"] = code
                 for i in range(3):
@@ -409,7 +413,7 @@ def _make_chunk(law: Callable[..., Any], observer_start: Callable[..., Any], obs
             else:
                 observer_step(obs.params, x, y, (w.tau_prev[0], w.tau_prev[1], w.tau_prev[2]), m, inp.dt)
             qd_hat, z_hat = (x.qd[0], x.qd[1], x.qd[2]), (x.z[0], x.z[1], x.z[2])
-            fe = _mv(M, z_hat[0], z_hat[1], z_hat[2])
+            fe = mv(M, z_hat[0], z_hat[1], z_hat[2])
             rose = detect(tk, fe, det.params, det.residual, det.above_since, det.alarm_on)
             for i in range(3):
                 if rose[i]:

@@ -25,7 +25,7 @@ from deltaftc.engine.stages import (
     saturate,
 )
 from deltaftc.interface import Estimate, RefSample
-from deltaftc.model.robot import _mv
+from deltaftc.model.robot import mv
 
 _NAN3 = (np.nan, np.nan, np.nan)
 
@@ -64,7 +64,7 @@ def run_python(e: Episode) -> LoopOutcome:
             observer.update(y, tau_prev, terms, dt)
         reconstructed = diag.encoder_faulty.copy()
         qd_hat, z_hat = observer.qd_hat, observer.z_hat
-        fault_est = _mv(terms.f_M, *z_hat.tolist())
+        fault_est = mv(terms.f_M, *z_hat.tolist())
         residual = detector.update(tk, np.array(fault_est))
         diag.actuator(tk)
         est = Estimate(y, qd_hat, z_hat, residual, diag.actuator_detected, diag.t_detect, qd_true)

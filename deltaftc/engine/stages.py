@@ -16,7 +16,7 @@ from typing import Any, NamedTuple
 import mujoco
 
 from deltaftc._jit import jitable
-from deltaftc.model.robot import _mv
+from deltaftc.model.robot import mv
 from deltaftc.record import SERIES
 from deltaftc.sim.plant import Plant, loop_violation, tilt_angle
 
@@ -143,7 +143,7 @@ def log_row(out, k: int, r, J) -> None:
     _put(out, 17, k, r.p)
     _put(out, 18, k, r.p_d)
     _put(out, 19, k, r.pd)
-    _put(out, 20, k, _mv(J, r.qd_hat[0], r.qd_hat[1], r.qd_hat[2]))
+    _put(out, 20, k, mv(J, r.qd_hat[0], r.qd_hat[1], r.qd_hat[2]))
 
 
 @jitable

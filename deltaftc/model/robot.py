@@ -302,12 +302,12 @@ class DeltaRobot:
 
         Evaluated in closed form on Python floats (3x3 inverses by cofactors, no numpy on 3x3:
         about 10x faster than the array version); the compiled engine (`deltaftc.engine.kernel`) compiles
-        the same `_terms_core`, so both engines give bit-identical results.  Raises like
+        the same `terms_core`, so both engines give bit-identical results.  Raises like
         `forward_kinematics` (WorkspaceError), or LinAlgError for a singular S or M.
         """
         kc = self.__dict__.get("_kconst")
         if kc is None:
-            kc = self._kconst = (_model_constants(self), tuple(self.n.ravel().tolist()), float(self.params.m_p))
+            kc = self._kconst = (model_constants(self), tuple(self.n.ravel().tolist()), float(self.params.m_p))
         q0, q1, q2 = np.asarray(q, float).tolist()
         return ModelTerms._from_flat(_terms_flat(kc[0], q0, q1, q2), (q0, q1, q2), self.n, kc[1], kc[2])
 
@@ -362,7 +362,7 @@ class DeltaRobot:
         return self.workspace_violation(p, cond_max) is None
 
 
-def _model_constants(robot: DeltaRobot) -> tuple[float, ...]:
+def model_constants(robot: DeltaRobot) -> tuple[float, ...]:
     """Per-limb geometry and lumped-mass constants of `_terms_flat`, as Python floats."""
     P = robot.params
     A, rail, n, d0 = robot.A.tolist(), robot.rail.tolist(), robot.n.tolist(), robot._d0.tolist()
@@ -381,7 +381,7 @@ def _singular(what: str) -> np.linalg.LinAlgError:
     return np.linalg.LinAlgError(f"Singular matrix ({what})")
 
 
-# error codes of `_terms_core` (its compiled callers cannot raise formatted exceptions)
+# error codes of `terms_core` (its compiled callers cannot raise formatted exceptions)
 TERMS_OK, TERMS_DEGENERATE, TERMS_NO_FK, TERMS_SINGULAR_S, TERMS_SINGULAR_M = 0, 1, 2, 3, 4
 
 
@@ -392,14 +392,14 @@ def _terms_flat(K: tuple[float, ...], q0: float, q1: float, q2: float) -> tuple:
     The FK is the lower intersection of three spheres (same construction and same errors as
     `DeltaRobot.forward_kinematics`).
     """
-    code, flat = _terms_core(K, q0, q1, q2)
+    code, flat = terms_core(K, q0, q1, q2)
     if code:
         raise terms_error(code, (q0, q1, q2))
     return flat
 
 
 def terms_error(code: int, q: tuple[float, float, float]) -> Exception:
-    """The exception `_terms_flat` raises for a `_terms_core` error code at slider positions q."""
+    """The exception `_terms_flat` raises for a `terms_core` error code at slider positions q."""
     if code == TERMS_DEGENERATE:
         return WorkspaceError(f"slider positions {_fmt(q)} m give a degenerate sphere configuration")
     if code == TERMS_NO_FK:
@@ -412,7 +412,7 @@ _NAN9 = (math.nan, math.nan, math.nan, math.nan, math.nan, math.nan, math.nan, m
 
 
 @jitable
-def _terms_core(K, q0: float, q1: float, q2: float) -> tuple:  # tuple or array of 51
+def terms_core(K, q0: float, q1: float, q2: float) -> tuple:  # tuple or array of 51
     """`_terms_flat` returning ``(error code, flat)`` instead of raising (flat is NaN on error);
     compiled into the compiled engine (deltaftc.engine.kernel) as it is."""
     bad = (_NAN3, _NAN9, _NAN9, _NAN9, _NAN9, _NAN3, _NAN9, _NAN9)
@@ -533,7 +533,7 @@ def _terms_core(K, q0: float, q1: float, q2: float) -> tuple:  # tuple or array 
 
 
 @jitable
-def _mv(A: tuple[float, ...], v0: float, v1: float, v2: float) -> tuple[float, float, float]:
+def mv(A: tuple[float, ...], v0: float, v1: float, v2: float) -> tuple[float, float, float]:
     """A v for a flat row-major 3x3 A."""
     return (
         A[0] * v0 + A[1] * v1 + A[2] * v2,
@@ -543,10 +543,10 @@ def _mv(A: tuple[float, ...], v0: float, v1: float, v2: float) -> tuple[float, f
 
 
 @jitable
-def _xmat(J, n, qd0: float, qd1: float, qd2: float) -> tuple[float, ...]:  # flat 9-tuples
+def xmat(J, n, qd0: float, qd1: float, qd2: float) -> tuple[float, ...]:  # flat 9-tuples
     """X(qd) = Sdot J + diag(Ddot) for flat J and n (see ModelTerms)."""
     j00, j01, j02, j10, j11, j12, j20, j21, j22 = J
-    p0, p1, p2 = _mv(J, qd0, qd1, qd2)
+    p0, p1, p2 = mv(J, qd0, qd1, qd2)
     s00, s01, s02 = p0 + qd0 * n[0], p1 + qd0 * n[1], p2 + qd0 * n[2]
     s10, s11, s12 = p0 + qd1 * n[3], p1 + qd1 * n[4], p2 + qd1 * n[5]
     s20, s21, s22 = p0 + qd2 * n[6], p1 + qd2 * n[7], p2 + qd2 * n[8]
@@ -564,10 +564,10 @@ def _xmat(J, n, qd0: float, qd1: float, qd2: float) -> tuple[float, ...]:  # fla
 
 
 @jitable
-def _xw(J, n, qd0: float, qd1: float, qd2: float, w0: float, w1: float, w2: float) -> tuple[float, float, float]:
+def xw(J, n, qd0: float, qd1: float, qd2: float, w0: float, w1: float, w2: float) -> tuple[float, float, float]:
     """X(qd) w without forming X: Sdot (J w) + Ddot * w."""
-    p0, p1, p2 = _mv(J, qd0, qd1, qd2)
-    u0, u1, u2 = _mv(J, w0, w1, w2)
+    p0, p1, p2 = mv(J, qd0, qd1, qd2)
+    u0, u1, u2 = mv(J, w0, w1, w2)
     s00, s01, s02 = p0 + qd0 * n[0], p1 + qd0 * n[1], p2 + qd0 * n[2]
     s10, s11, s12 = p0 + qd1 * n[3], p1 + qd1 * n[4], p2 + qd1 * n[5]
     s20, s21, s22 = p0 + qd2 * n[6], p1 + qd2 * n[7], p2 + qd2 * n[8]
@@ -652,19 +652,19 @@ class ModelTerms:
     # -- fast scalar products (flat tuples in, tuples out) -----------------------------------
     def xmat(self, qd0: float, qd1: float, qd2: float) -> tuple[float, ...]:
         """X(qd) = Sdot J + diag(Ddot) (flat 3x3): Jdot = -S^-1 X, C = Lm X, M^-1 C = Km X."""
-        return _xmat(self.f_J, self.f_n, qd0, qd1, qd2)
+        return xmat(self.f_J, self.f_n, qd0, qd1, qd2)
 
     def xw(self, qd: tuple[float, float, float], w: tuple[float, float, float]) -> tuple[float, float, float]:
         """X(qd) w without forming X: Sdot (J w) + Ddot * w."""
-        return _xw(self.f_J, self.f_n, qd[0], qd[1], qd[2], w[0], w[1], w[2])
+        return xw(self.f_J, self.f_n, qd[0], qd[1], qd[2], w[0], w[1], w[2])
 
     def cw(self, qd: tuple[float, float, float], w: tuple[float, float, float]) -> tuple[float, float, float]:
         """C(qd) w."""
-        return _mv(self.f_L, *self.xw(qd, w))
+        return mv(self.f_L, *self.xw(qd, w))
 
     def minv_cw(self, qd: tuple[float, float, float], w: tuple[float, float, float]) -> tuple[float, float, float]:
         """M^-1 C(qd) w."""
-        return _mv(self.f_K, *self.xw(qd, w))
+        return mv(self.f_K, *self.xw(qd, w))
 
     # -- array API -----------------------------------------------------------------------------
     def jdot(self, qd: np.ndarray) -> np.ndarray:

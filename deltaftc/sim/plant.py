@@ -177,6 +177,10 @@ class Plant:
         nwarn = int(d.warning.number.sum())
         return PlantHealth(viol, tilt, nwarn)
 
+    def addresses(self) -> tuple[int, int]:
+        """Addresses of the MjModel and MjData structs (for compiled code calling MuJoCo's C functions)."""
+        return self.model._address, self.data._address
+
     def layout(self) -> PlantLayout:
         """Where the compiled engine reads and writes this plant's MjData arrays."""
         i = lambda a: np.ascontiguousarray(a, np.int64)  # noqa: E731
