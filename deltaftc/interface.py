@@ -166,19 +166,24 @@ class Observer(ABC):
         raise NotImplementedError(f"observer {self.name!r} declares no compiled step")
 
     def state(self) -> ObserverState:
-        """A copy of the observer's state, as `start` / `step` take it."""
+        """A copy of the observer's state as arrays, as the compiled engine passes it to `start` / `step`."""
         return ObserverState(self.q_hat.copy(), self.qd_hat.copy(), self.z_hat.copy(), self.extra.copy())
 
+    def _lists(self) -> ObserverState:
+        """A copy of the state as lists of Python floats (how the Python engine runs `start` / `step`:
+        the same arithmetic as on arrays, bit for bit, without numpy scalars)."""
+        return ObserverState(self.q_hat.tolist(), self.qd_hat.tolist(), self.z_hat.tolist(), self.extra.tolist())
+
     def _take(self, x: ObserverState) -> None:
-        self.q_hat, self.qd_hat, self.z_hat, self.extra = x
+        self.q_hat, self.qd_hat, self.z_hat, self.extra = (np.array(v, float) for v in x)
 
     def reset(self, y0: np.ndarray) -> None:
         """Initialise from the first reading (robot assumed at rest)."""
         start = type(self).start
         if start is None:
             raise NotImplementedError(f"observer {self.name!r} declares neither start nor reset()")
-        x = self.state()
-        start(self.step_params(), x, np.asarray(y0, float).tolist())
+        x = self._lists()
+        start(self._step_record(), x, np.asarray(y0, float).tolist())
         self._take(x)
 
     def update(self, y: np.ndarray, tau: np.ndarray, terms: ModelTerms, dt: float) -> None:
@@ -186,10 +191,16 @@ class Observer(ABC):
         step = type(self).step
         if step is None:
             raise NotImplementedError(f"observer {self.name!r} declares neither step nor update()")
-        x = self.state()
+        x = self._lists()
         y3, tau3 = np.asarray(y, float).tolist(), np.asarray(tau, float).tolist()
-        step(self.step_params(), x, y3, tau3, LawTerms.of(terms), dt)
+        step(self._step_record(), x, y3, tau3, LawTerms.of(terms), dt)
         self._take(x)
+
+    def _step_record(self) -> tuple:
+        """`step_params()` of the current parameters (made once per parameter object)."""
+        if self.__dict__.get("_record_of") is not self.params:
+            self._record, self._record_of = self.step_params(), self.params
+        return self._record
 
     def reset_channel(self, i: int, q: float, qd: float) -> None:
         """Re-initialise channel i at a change of measurement source (bumpless switch)."""
@@ -227,5 +238,16 @@ class Controller(ABC):
         law = type(self).law
         if law is None:
             raise NotImplementedError(f"controller {self.name!r} declares neither a law nor control()")
-        r = RefSample(*(np.asarray(v, float).tolist() for v in ref))
-        return np.array(law(self.law_params(), self.state, t, LawInput.of(est, terms), r, LawTerms.of(terms)))
+        if self.__dict__.get("_record_of") is not self.params:  # the record of the current parameters
+            self._record, self._record_of = self.law_params(), self.params
+        r = RefSample(
+            *(
+                np.asarray(ref.q, float).tolist(),
+                np.asarray(ref.qd, float).tolist(),
+                np.asarray(ref.qdd, float).tolist(),
+            )
+        )
+        state = self.state.tolist()  # Python floats: the arithmetic of the arrays, without numpy scalars
+        tau = law(self._record, state, t, LawInput.of(est, terms), r, LawTerms.of(terms))
+        self.state[:] = state
+        return np.array(tau)

@@ -81,16 +81,14 @@ class STWTOSM(Observer):
 
     def step_params(self) -> STWTOSMStep:
         p = self.params
-        if getattr(self, "_step_of", None) is not p:
-            self._step, self._step_of = STWTOSMStep(int(p.substeps), *p.gains), p
-        return self._step
+        return STWTOSMStep(int(p.substeps), *p.gains)
 
     def update(self, y: np.ndarray, tau: np.ndarray, terms: ModelTerms, dt: float) -> None:
         if isinstance(terms, ModelTerms):
             super().update(y, tau, terms, dt)
             return
         # any object with Minv, G and C(qd) (tests use a unit-mass stand-in)
-        p = self.step_params()
+        p = self._step_record()
         x1, x2, z = self.q_hat.tolist(), self.qd_hat.tolist(), self.z_hat.tolist()
         a0, a1, a2 = (terms.Minv @ (tau - terms.G)).tolist()
         B = tuple((terms.Minv @ terms.C(self.qd_hat)).ravel().tolist())

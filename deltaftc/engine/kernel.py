@@ -71,7 +71,7 @@ from deltaftc.sim.plant import PlantLayout
 
 # kernel return codes
 DONE, MODEL_FAILED, NON_FINITE, NEEDS_PYTHON, UNHEALTHY = 0, 1, 2, 3, 4
-CHUNK = 100  # periods per kernel call (progress is reported between calls)
+CHUNK = 250  # periods per kernel call (progress is reported between calls)
 
 # what the kernel reports besides its return code (one record, updated in place)
 STATUS = np.dtype(
@@ -122,8 +122,8 @@ class Inputs(NamedTuple):
     ref_p: np.ndarray
     dt: float  # s, control period
     saturation: float  # N
-    model: Any  # the robot's model constants (`terms_core`)
-    n: Any  # the robot's rail normals, flat
+    model: np.ndarray  # the robot's model constants (`terms_core`)
+    n: np.ndarray  # the robot's rail normals, flat
 
 
 class ControllerInputs(NamedTuple):
@@ -326,7 +326,7 @@ def run_compiled(e: Episode) -> LoopOutcome | None:
     ref = e.reference
     rows = (np.ascontiguousarray(x, float) for x in (ref.q, ref.qd, ref.qdd, ref.p))
     inputs = Inputs(e.t, noise, std > 0, int(e.diag.params.freeze_samples), *rows, float(sc.dt_control),
-                    float(sc.saturation), model_constants(e.robot), tuple(e.robot.n.ravel().tolist()))  # fmt: skip
+                    float(sc.saturation), np.array(model_constants(e.robot)), e.robot.n.ravel().copy())  # fmt: skip
     mj = Mj(fn1, fn2, *plant.addresses(), d.qpos, d.qvel, d.xpos, d.ctrl, d.qfrc_applied, d.sensordata,
             d.site_xpos, d.warning.number)  # fmt: skip
     lay: PlantLayout = plant.layout()
@@ -360,8 +360,9 @@ def run_compiled(e: Episode) -> LoopOutcome | None:
             )
             out = LoopOutcome("diverged", why, kk + 1, 0.0, 0.0)
             break
-        if e.progress is not None and (k1 + 1) % 100 == 0:
-            e.progress(100 * ((k1 + 1) // 100 - k // 100))
+        hundreds = (k1 + 1) // 100 - k // 100  # reported as the Python engine does: per 100 periods done
+        if e.progress is not None and hundreds:
+            e.progress(100 * hundreds)
         k = k1 + 1
     # the decisions, as the Python engine's objects hold them
     e.detector.alarms = [(e.t[int(kk)], int(c)) for kk, c in log.alarms[: int(s["n_alarms"])]]

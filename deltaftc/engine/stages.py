@@ -138,8 +138,8 @@ def log_row(out, k: int, r, J) -> None:
     _put(out, 13, k, r.tau_sat)
     _put(out, 14, k, r.fault)
     _put(out, 15, k, r.dist)
-    for i in range(3):
-        out[16, k, i] = r.tau_sat[i] + r.fault[i] + r.dist[i]
+    ts, f, d = r.tau_sat, r.fault, r.dist
+    _put(out, 16, k, (ts[0] + f[0] + d[0], ts[1] + f[1] + d[1], ts[2] + f[2] + d[2]))
     _put(out, 17, k, r.p)
     _put(out, 18, k, r.p_d)
     _put(out, 19, k, r.pd)

@@ -57,20 +57,23 @@ class Detector:
         return self.dt / (self.params.filter_time + self.dt) if self.params.filter_time > 0 else 1.0
 
     def law(self) -> DetectorLaw:
-        """The parameter record `detect` reads."""
+        """The parameter record `detect` reads (made once per parameter object)."""
         p = self.params
-        thr = tuple(float(x) for x in p.threshold)
-        return DetectorLaw(self.gain, thr, float(p.hold_time), float(p.release_ratio))  # type: ignore[arg-type]
+        if self.__dict__.get("_law_of") is not p:
+            thr = tuple(float(x) for x in p.threshold)
+            self._law = DetectorLaw(self.gain, thr, float(p.hold_time), float(p.release_ratio))  # type: ignore[arg-type]
+            self._law_of = p
+        return self._law
 
     def update(self, t: float, force_estimate: np.ndarray) -> np.ndarray:
         """Feed M z_hat (N) at time t; returns the filtered residual."""
-        res, above, on = self.residual.copy(), self.above_since.copy(), self.alarm_on.copy()
+        res, above, on = self.residual.tolist(), self.above_since.tolist(), self.alarm_on.tolist()
         fe = np.asarray(force_estimate, float).tolist()
         rose = detect(t, fe, self.law(), res, above, on)
         for i in range(3):
             if rose[i]:
                 self.alarms.append((t, i + 1))
-        self.residual, self.above_since, self.alarm_on = res, above, on
+        self.residual, self.above_since, self.alarm_on = np.array(res), np.array(above), np.array(on, bool)
         return self.residual
 
     def over_threshold(self) -> np.ndarray:

@@ -92,6 +92,9 @@ class Diagnoser:
         self._last_cam: tuple[float, np.ndarray] | None = None
         self._last_delivery = 0.0
         self.actuator_state = new_actuator_state()
+        self._decision = ActuatorDecision(
+            float(self.confirm), float(self.params.settle_time), float(self.detector.params.isolation_window)
+        )
         self._y_used = None
         self._last_valid = None
         self._prev_raw = np.full(3, np.nan)  # the previous raw reading
