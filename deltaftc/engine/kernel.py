@@ -44,6 +44,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any, NamedTuple
 
+import mujoco
 import numpy as np
 
 from deltaftc.controllers import REGISTRY as CONTROLLERS
@@ -213,8 +214,6 @@ def unsupported_reason(sc: Any, spec: Any, plant: Any = None) -> str | None:
 @lru_cache(maxsize=1)
 def _mujoco_steps() -> tuple[int, int]:
     """Addresses of mj_step1 / mj_step2 in the MuJoCo library the Python bindings loaded."""
-    import mujoco
-
     lib_dir = Path(mujoco.__file__).parent
     libs = sorted(lib_dir.glob("libmujoco.so*")) + sorted(lib_dir.glob("libmujoco*.dylib"))
     if not libs:  # pragma: no cover - platform without a bundled shared library
@@ -340,7 +339,8 @@ def run_compiled(e: Episode) -> LoopOutcome | None:
     w = Scratch(np.full(3, np.nan), np.zeros(3, np.int64), np.zeros(3), np.zeros(10), np.zeros(len(ft.ops) + 1),
                 np.zeros(3), np.zeros(3), np.zeros(3))  # fmt: skip
     run = kernel_for(type(e.controller), type(e.observer))
-    out, s = LoopOutcome("ok", None, n, 0.0, 0.0), status[0]
+    st = status[0]
+    outcome, reason, last = "ok", None, n
     k = 0
     while k < n:
         k1 = min((k // CHUNK + 1) * CHUNK, n) - 1
@@ -348,33 +348,32 @@ def run_compiled(e: Episode) -> LoopOutcome | None:
         if code == NEEDS_PYTHON:
             return None
         if code == MODEL_FAILED:
-            exc = terms_error(int(s["terms_error"]), tuple(float(x) for x in s["y_fail"]))
-            out = LoopOutcome("diverged", model_failure_reason(e.t[kk], exc), kk, 0.0, 0.0)
+            exc = terms_error(int(st["terms_error"]), tuple(float(x) for x in st["y_fail"]))
+            outcome, reason, last = "diverged", model_failure_reason(e.t[kk], exc), kk
             break
         if code == NON_FINITE:
-            out = LoopOutcome("diverged", non_finite_reason(e.t[kk]), kk + 1, 0.0, 0.0)
+            outcome, reason, last = "diverged", non_finite_reason(e.t[kk]), kk + 1
             break
         if code == UNHEALTHY:
-            why = health_reason(
-                int(s["health"]), plant, float(s["violation"]), float(s["tilt"]), e.t[kk] + sc.dt_control
-            )
-            out = LoopOutcome("diverged", why, kk + 1, 0.0, 0.0)
+            t_end = e.t[kk] + sc.dt_control
+            reason = health_reason(int(st["health"]), plant, float(st["violation"]), float(st["tilt"]), t_end)
+            outcome, last = "diverged", kk + 1
             break
         hundreds = (k1 + 1) // 100 - k // 100  # reported as the Python engine does: per 100 periods done
         if e.progress is not None and hundreds:
             e.progress(100 * hundreds)
         k = k1 + 1
     # the decisions, as the Python engine's objects hold them
-    e.detector.alarms = [(e.t[int(kk)], int(c)) for kk, c in log.alarms[: int(s["n_alarms"])]]
+    e.detector.alarms = [(e.t[int(kk)], int(c)) for kk, c in log.alarms[: int(st["n_alarms"])]]
     e.diag.record_actuator_events()
-    return LoopOutcome(out.status, out.reason, out.last, float(s["max_violation"]), float(s["max_tilt"]))
+    return LoopOutcome(outcome, reason, last, float(st["max_violation"]), float(st["max_tilt"]))
 
 
 def _arrays(ft: FaultTable) -> FaultTable:
     """A fault table as arrays (the kernel's types)."""
     i, f = np.int64, np.float64
     return FaultTable(
-        *(np.array(x, i) for x in (ft.kind,)), *(np.array(x, f) for x in (ft.onset, ft.nu)), np.array(ft.channel, i),
+        np.array(ft.kind, i), np.array(ft.onset, f), np.array(ft.nu, f), np.array(ft.channel, i),
         np.array(ft.value, f), np.array(ft.start, i), np.array(ft.end, i), np.array(ft.ops, i), np.array(ft.args, i),
         np.array(ft.consts, f), bool(ft.disturbance),
     )  # fmt: skip

@@ -254,7 +254,8 @@ ACTUATOR_STATE = np.dtype(
         ("last_sensor_event", np.float64),  # s (-inf: none)
         ("isolated", np.int8, 3),  # 1 per isolated channel
         ("channels", np.int8, 3),  # 1 per channel named at the detection
-    ]
+    ],
+    align=True,
 )
 
 
