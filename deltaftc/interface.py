@@ -240,14 +240,14 @@ class Controller(ABC):
             raise NotImplementedError(f"controller {self.name!r} declares neither a law nor control()")
         if self.__dict__.get("_record_of") is not self.params:  # the record of the current parameters
             self._record, self._record_of = self.law_params(), self.params
-        r = RefSample(
-            *(
-                np.asarray(ref.q, float).tolist(),
-                np.asarray(ref.qd, float).tolist(),
-                np.asarray(ref.qdd, float).tolist(),
-            )
-        )
+        r = RefSample(_floats(ref.q), _floats(ref.qd), _floats(ref.qdd))
         state = self.state.tolist()  # Python floats: the arithmetic of the arrays, without numpy scalars
         tau = law(self._record, state, t, LawInput.of(est, terms), r, LawTerms.of(terms))
-        self.state[:] = state
+        if state:
+            self.state = np.array(state)
         return np.array(tau)
+
+
+def _floats(v: Any) -> list[float]:
+    """A 3-vector as a list of Python floats."""
+    return v.tolist() if isinstance(v, np.ndarray) else [float(x) for x in v]

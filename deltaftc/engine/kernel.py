@@ -59,7 +59,9 @@ from deltaftc.engine.stages import (
     model_failure_reason,
     non_finite_reason,
     plant_health,
+    row3,
     saturate,
+    vec3,
 )
 from deltaftc.errors import DeltaFTCError
 from deltaftc.fdi.detection import detect, exceeds
@@ -412,7 +414,7 @@ def _make_chunk(law: Callable[..., Any], observer_start: Callable[..., Any], obs
                 observer_start(obs.params, x, y)
             else:
                 observer_step(obs.params, x, y, (w.tau_prev[0], w.tau_prev[1], w.tau_prev[2]), m, inp.dt)
-            qd_hat, z_hat = (x.qd[0], x.qd[1], x.qd[2]), (x.z[0], x.z[1], x.z[2])
+            qd_hat, z_hat = vec3(x.qd), vec3(x.z)
             fe = mv(M, z_hat[0], z_hat[1], z_hat[2])
             rose = detect(tk, fe, det.params, det.residual, det.above_since, det.alarm_on)
             for i in range(3):
@@ -421,22 +423,23 @@ def _make_chunk(law: Callable[..., Any], observer_start: Callable[..., Any], obs
                     if na < log.alarms.shape[0]:
                         log.alarms[na, 0], log.alarms[na, 1] = k, i + 1
                     st["n_alarms"] = na + 1
-            res = (det.residual[0], det.residual[1], det.residual[2])
+            res = vec3(det.residual)
             a = act.state[0]
             decide_actuator(tk, act.params, det.alarm_on, exceeds(res, det.params.threshold), a)
             lin = LawInput(y, qd_hat, z_hat, res, fe, a["detected"], a["t_detect"], qd_true)
-            r = RefSample(inp.ref_q[k], inp.ref_qd[k], inp.ref_qdd[k])
+            r = RefSample(row3(inp.ref_q, k), row3(inp.ref_qd, k), row3(inp.ref_qdd, k))
             tau = law(ctl.params, ctl.state, tk, lin, r, m)
             ts = saturate(tau, inp.saturation)
             w.env[0] = tk
             for i in range(3):
                 w.env[1 + i], w.env[4 + i], w.env[7 + i] = q_true[i], qd_true[i], ts[i]
             fault_forces(tk, w.env, ts, ft, w.stack, w.o, w.delta, w.dist)
+            dl, ds = vec3(w.delta), vec3(w.dist)
             nan3 = (math.nan, math.nan, math.nan)
             pp = (mj.xpos[lay.platform_body, 0], mj.xpos[lay.platform_body, 1], mj.xpos[lay.platform_body, 2])
             pv = (qvel[lay.platform_dof], qvel[lay.platform_dof + 1], qvel[lay.platform_dof + 2])
-            row = LogRow(q_true, qd_true, y, y, nan3, nan3, r.q, r.qd, qd_hat, z_hat, fe, res, tau, ts, w.delta,
-                         w.dist, pp, inp.ref_p[k], pv)  # fmt: skip
+            row = LogRow(q_true, qd_true, y, y, nan3, nan3, r.q, r.qd, qd_hat, z_hat, fe, res, tau, ts, dl, ds, pp,
+                         row3(inp.ref_p, k), pv)  # fmt: skip
             log_row(log.series, k, row, J)
             log.qpos[k, :] = qpos
             if not all_finite(tau, qd_hat):
@@ -444,7 +447,7 @@ def _make_chunk(law: Callable[..., Any], observer_start: Callable[..., Any], obs
             # Plant.step: motor commands, extra slider forces, mj_step2 then mj_step1 per sub-step
             for i in range(3):
                 mj.ctrl[i] = ts[i]
-                mj.qfrc_applied[sd[i]] = w.delta[i] + w.dist[i]
+                mj.qfrc_applied[sd[i]] = dl[i] + ds[i]
             for _ in range(lay.substeps):
                 _call_mj(mj.step2, mj.model, mj.data)
                 _call_mj(mj.step1, mj.model, mj.data)

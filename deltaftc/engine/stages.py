@@ -44,6 +44,18 @@ def _clip(x: float, limit: float) -> float:
 
 
 @jitable
+def row3(a, k: int) -> tuple[float, float, float]:
+    """Row k of an (n, 3) array as a 3-tuple (compiled code: no array view)."""
+    return a[k, 0], a[k, 1], a[k, 2]
+
+
+@jitable
+def vec3(a) -> tuple[float, float, float]:
+    """A 3-vector as a 3-tuple."""
+    return a[0], a[1], a[2]
+
+
+@jitable
 def all_finite(a, b) -> bool:
     """Whether every entry of the 3-vectors a and b is finite (the command and the velocity estimate)."""
     return (
