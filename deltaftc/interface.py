@@ -16,12 +16,14 @@ then compiles that same function into its loop (see controllers/README.md):
 
     Controller.law(p, s, t, x, ref, m) -> tau            (a 3-tuple, N)
         p   the controller's parameter record (`Controller.law_params()`, a NamedTuple)
-        s   its state (a float64 array of `Controller.state_size`, updated in place)
+        s   its state (`Controller.state_size` floats, updated in place: an array in the compiled
+            engine, a list in the Python engine -- the same arithmetic, without numpy scalars)
         t   time (s);  x  `LawInput`;  ref  `RefSample`;  m  `LawTerms`
     Observer.start(p, x, y)                              (initialise from the first reading)
     Observer.step(p, x, y, tau, m, dt)                   (advance one control period)
         p   the observer's parameter record (`Observer.step_params()`)
-        x   `ObserverState` (arrays, updated in place);  y  reading;  tau  previous command
+        x   `ObserverState` (arrays or lists, as s above, updated in place);  y  reading;
+            tau  previous command;  m  `LawTerms`;  dt  control period (s)
 """
 
 from __future__ import annotations
@@ -175,7 +177,9 @@ class Observer(ABC):
         return ObserverState(self.q_hat.tolist(), self.qd_hat.tolist(), self.z_hat.tolist(), self.extra.tolist())
 
     def _take(self, x: ObserverState) -> None:
-        self.q_hat, self.qd_hat, self.z_hat, self.extra = (np.array(v, float) for v in x)
+        self.q_hat, self.qd_hat, self.z_hat = np.array(x.q), np.array(x.qd), np.array(x.z)
+        if self.extra_size:
+            self.extra = np.array(x.extra)
 
     def reset(self, y0: np.ndarray) -> None:
         """Initialise from the first reading (robot assumed at rest)."""
