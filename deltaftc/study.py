@@ -74,8 +74,10 @@ def run_all(
     ref = ref if ref is not None else scenario_reference(sc, robot)
     n = len(ref.t)
     results: dict[str, EpisodeResult] = {}
-    if engine != "python" and any(kernel.unsupported_reason(sc, spec) is None for spec in sc.controllers):
-        kernel.kernel()  # says so, before the progress bar, when the loop still has to be compiled
+    if engine != "python":  # compile (or load) first, with a note, the loops the controllers will run
+        for spec in sc.controllers:
+            if kernel.unsupported_reason(sc, spec) is None:
+                kernel.kernel(spec.type, sc.observer_type)
     tty = sys.stderr.isatty()
     with tqdm(
         total=n * len(sc.controllers), unit="step", disable=quiet, file=sys.stderr, mininterval=0.1 if tty else 5.0

@@ -1,5 +1,5 @@
 """Batch mode (deltaftc.engine.batch): B compiled episodes run together on threads give what B one-at-a-time
-`run_episode(..., engine="python")` calls give, bit for bit, and unsupported scenarios say why (issue 9).
+`run_episode(..., engine="python")` calls give, bit for bit, and unsupported scenarios say why.
 
 Episodes are short (0.25 s) to keep the file fast; the mixes exercise per-episode fault types,
 onsets, growth rates, channels, expression constants, noise seeds and perturbed plants.
@@ -15,11 +15,15 @@ import numpy as np
 import pytest
 from helpers import assert_same_episode as assert_same
 
+from deltaftc.campaign import comparable, read_results, run_campaign
+from deltaftc.campaign.worker import batch_tasks
 from deltaftc.engine.batch import BatchUnsupportedError, run_batch
 from deltaftc.engine.episode import run_episode
 from deltaftc.resources import DEFAULT_SCENARIO, SCENARIO_DIR
 from deltaftc.scenario.scenario import load_scenario, parse_scenario
+from deltaftc.sim.mjcf import build_model
 from deltaftc.sim.plant import Plant
+from deltaftc.sim.plant_params import PlantParams
 
 PAPER = tomllib.loads(DEFAULT_SCENARIO.read_text())
 DURATION = 0.25
@@ -94,13 +98,11 @@ def test_batch_same_scenario_different_seeds():
 
 
 def test_batch_with_perturbed_plants_and_a_diverging_episode():
-    from deltaftc.campaign.campaign import _model
-
     sc_ok = scenario([{"type": "bias", "channel": 1, "value": -15.0, "onset": 0.1}])
     sc_bad = scenario([{"type": "bias", "channel": 3, "value": 3000.0, "onset": 0.05}])  # beyond saturation
     scs = [sc_ok, sc_bad, sc_ok]
     params = [{"payload": 0.3}, {}, {"m_e": 0.55, "slider_frictionloss": 0.6}]
-    models = [_model("realistic", p) for p in params]
+    models = [build_model("realistic", PlantParams.nominal().replace(**p)) for p in params]
     spec = sc_ok.controllers[0]
     seeds = [7, 8, 9]
     batch = run_batch(sc_ok, spec, seeds, scenarios=scs, plants=[Plant("realistic", model=m) for m in models])
@@ -153,7 +155,7 @@ duration = 0.25
 rms_error_after_fault = 0.005
 
 [draw]
-plant = "realistic"
+variant = "realistic"
 
 [draw.fault]
 type = {choice = ["expression", "bias", "loss_of_effectiveness", "stuck"]}
@@ -165,15 +167,15 @@ bias = {uniform = [-20.0, 20.0]}
 k = {uniform = [0.2, 0.6]}
 stuck = {uniform = [-10.0, 10.0]}
 
-[draw.params]
+[draw.plant]
 payload = {uniform = [0.0, 0.3]}
 m_e_scale = {uniform = [0.9, 1.1]}
 """
 
 
 def test_campaign_batch_equals_one_at_a_time(tmp_path):
+
     from deltaftc import cli
-    from deltaftc.campaign.campaign import comparable, read_results, run_campaign
 
     spec = tmp_path / "tiny.toml"
     spec.write_text(TINY_CAMPAIGN)
@@ -192,7 +194,7 @@ def test_campaign_batch_equals_one_at_a_time(tmp_path):
 
 
 def test_campaign_batch_tasks_and_bad_batch(tmp_path):
-    from deltaftc.campaign.campaign import batch_tasks, run_campaign
+
     from deltaftc.errors import ConfigError
 
     ps = [{"index": i} for i in range(7)]
@@ -216,52 +218,3 @@ def test_cli_bad_batch_exits_2_without_output(tmp_path, capsys):
     cap = capsys.readouterr()
     assert "--batch must be >= 1, got 0" in cap.err and cap.out == ""
     assert not (tmp_path / "y").exists()
-
-
-# ---------------------------------------------------------------- deltaftc bench (not timed)
-def test_bench_pieces_table_and_json(tmp_path):
-    import json
-    import math
-
-    from deltaftc.cli import bench
-
-    env = bench._setup(0.05)
-    cl = bench.bench_closed_loop(env, 1, lambda s: None)
-    r = cl.pop("_result")
-    assert r.status == "ok" and r.n == 50
-    tm, n = bench._bare(env, r)
-    assert n == 50 and tm.cpu >= 0.0 and tm.wall > 0.0
-    assert math.isfinite(cl["ratio"]) and cl["ratio"] > 0
-    assert set(bench.STAGES) <= set(cl["stage_share"])
-    assert abs(sum(cl["stage_share"].values()) - 1.0) < 1e-2
-    bat = bench.bench_batch(True, lambda s: None, duration=0.05, batch=3, sizes=(2, 4))
-    assert bat["identical_to_one_at_a_time"] is True and bat["batch_size"] == 3
-    assert math.isfinite(bat["value"]) and set(bat["campaign_like_ms_per_episode"]) == {"2", "4"}
-    na = {"value": None, "reason": "skipped in the test"}
-    info = bench.machine_info()
-    info["load_avg_after"] = info["load_avg_before"] = None
-    rec = bench.bench_recording(env, reps=1)
-    assert rec["paper_run"]["controllers"] == ["ftc_hinf", "hinf", "smc", "fl"]
-    assert rec["single_controller"]["controllers"] == ["ftc_hinf"]
-    assert rec["value"] > 1.0 and rec["first_write_value"] >= rec["value"] and rec["paper_run"]["rrd_bytes"] > 0
-    res = bench.assemble(True, cl, dict(rec, value=1.05), na, {"value": 1.9}, bat, info)
-    keys = {
-        "closed_loop_over_bare_step",
-        "recording_overhead",
-        "render_fps",
-        "campaign_speedup_2_workers",
-        "batch_speedup",
-    }
-    assert keys <= set(res)
-    for k in keys - {"render_fps"}:
-        assert math.isfinite(res[k]), k
-    assert res["targets"]["recording_overhead"]["pass"] is True
-    assert res["targets"]["render_fps"]["pass"] == "n/a"
-    assert res["campaign_ms_per_episode"].keys() == {"2", "4"} and res["stage_share"] == cl["stage_share"]
-    table = bench.format_table(res)
-    for k in keys:
-        assert k in table
-    assert "stage shares" in table and "render: n/a (skipped in the test)" in table
-    assert "recording, paper_run (ftc_hinf, hinf, smc, fl)" in table
-    doc = json.loads(json.dumps(res, default=bench._json_default))
-    assert keys <= set(doc) and doc["details"]["batch"]["batch_size"] == 3

@@ -9,13 +9,10 @@ those of one-at-a-time `run_episode` calls with the same arguments, bit for bit,
 engine (tests/test_batch.py holds batch mode equal to the Python engine).
 
 Supported: what the compiled engine supports (`deltaftc.engine.kernel.unsupported_reason`: no camera, no
-sensor faults, the ``stw_tosm`` observer, the controllers ``hinf``, ``ftc_hinf``, ``smc``, ``fl``);
-anything else raises `BatchUnsupportedError` naming the reason.  Episodes may differ in anything
+sensor faults, an observer and a controller with compiled laws, e.g. ``stw_tosm`` and ``hinf``,
+``ftc_hinf``, ``smc``, ``fl``); anything else raises `BatchUnsupportedError` naming the reason.  Episodes may differ in anything
 else: seed, faults, disturbance, noise, saturation, plant (``plants=``, e.g. perturbed MuJoCo
 models), duration, trajectory.
-
-(An earlier batch mode stepped B episodes in lock-step with numpy over a batch axis: 2.5x at
-B = 64, capped by the per-period Python work that the compiled engine now removes.)
 """
 
 from __future__ import annotations
@@ -27,17 +24,15 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
-import numpy as np
-
 from deltaftc.engine.episode import run_episode
+from deltaftc.engine.kernel import kernel, unsupported_reason
 from deltaftc.errors import DeltaFTCError
 from deltaftc.model.robot import DeltaRobot
 from deltaftc.record import EpisodeResult
 from deltaftc.scenario.scenario import ControllerSpec, Scenario
-from deltaftc.scenario.trajectory import Reference, Trajectory
-from deltaftc.sim.plant import Plant, load_model
-
-SUPPORTED_CONTROLLERS = ("hinf", "ftc_hinf", "smc", "fl")
+from deltaftc.scenario.trajectory import Reference, scenario_reference
+from deltaftc.sim.mjcf import build_model
+from deltaftc.sim.plant import Plant
 
 
 class BatchUnsupportedError(DeltaFTCError, ValueError):
@@ -46,8 +41,6 @@ class BatchUnsupportedError(DeltaFTCError, ValueError):
 
 def check_supported(sc: Scenario, spec: ControllerSpec) -> None:
     """Raise BatchUnsupportedError when batch mode cannot run this scenario/controller."""
-    from deltaftc.engine.kernel import unsupported_reason
-
     why = unsupported_reason(sc, spec)
     if why:
         raise BatchUnsupportedError(why.replace("the compiled engine", "batch mode (the compiled engine)"))
@@ -101,23 +94,16 @@ def run_batch(
             return reference
         key = (s.duration, s.dt_control, s.traj_times.tobytes(), s.traj_points.tobytes())
         if key not in refs:
-            t = np.arange(int(round(s.duration / s.dt_control))) * s.dt_control
-            refs[key] = Trajectory(s.traj_times, s.traj_points).reference(robot, t)
+            refs[key] = scenario_reference(s, robot)
         return refs[key]
 
-    models: dict[str, Any] = {}  # one MjModel per variant, shared read-only by the episodes' MjData
-    pl: list[Plant] = []
-    for b, s in enumerate(scs):
-        if plants is not None:
-            pl.append(plants[b])
-        else:
-            if s.plant not in models:
-                models[s.plant] = load_model(s.plant)
-            pl.append(Plant(s.plant, substeps=1, model=models[s.plant]))
+    # one MjModel per plant variant and parameters (build_model's cache), shared read-only by the MjData
+    pl = list(plants) if plants is not None else [
+        Plant(s.plant, substeps=1, model=build_model(s.plant, s.plant_params)) for s in scs
+    ]  # fmt: skip
     jobs = [(s, ref_of(s)) for s in scs]  # references and plants made here, not in the threads
-    from deltaftc.engine.kernel import kernel
-
-    kernel()  # compile (or load) once, before the threads start
+    for obs in {s.observer_type for s in scs}:
+        kernel(spec.type, obs)  # compile (or load) once, before the threads start
     lock = threading.Lock()
 
     def tick(k: int) -> None:
