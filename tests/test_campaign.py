@@ -277,11 +277,13 @@ def test_shipped_sensor_and_sequence_campaigns_validate_every_episode():
         )
 
 
+@pytest.mark.slow
 def test_two_workers_identical(spec_path, reference, tmp_path):
     run_campaign(spec_path, tmp_path, workers=2)
     assert by_episode(read_results(tmp_path)) == reference
 
 
+@pytest.mark.slow
 @pytest.mark.dask
 def test_dask_local_cluster_identical_and_survives_a_dead_worker(spec_path, reference, tmp_path, monkeypatch):
     distributed = pytest.importorskip("distributed")
@@ -299,6 +301,7 @@ def test_dask_local_cluster_identical_and_survives_a_dead_worker(spec_path, refe
     assert by_episode(read_results(tmp_path / "o")) == reference
 
 
+@pytest.mark.slow
 def test_killed_worker_costs_a_retry_not_a_result(spec_path, reference, tmp_path):
     marker = tmp_path / "markers"
     marker.mkdir()
@@ -349,6 +352,7 @@ def _wait_parts(out: Path, n: int, proc: subprocess.Popen, timeout: float = 90.0
         time.sleep(0.05)
 
 
+@pytest.mark.slow
 def test_resume_after_ctrl_c_and_kill(spec_path, reference, tmp_path, capsys):
     out = tmp_path / "o"
     slow = {"sleep": 0.5}  # keeps the interruptions between episodes predictable on a loaded machine

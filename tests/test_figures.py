@@ -125,6 +125,7 @@ def test_controller_colours_fixed_and_distinct():
     assert len(set(a.values())) == 4 and len(set(b.values())) == 4
 
 
+@pytest.mark.slow
 def test_diverged_episode_is_drawn_as_far_as_it_got(run, robot, tmp_path):
     """A truncated record ending in non-finite samples (what a diverged episode leaves)."""
     r = run["results"]["hinf"]
@@ -236,6 +237,7 @@ def test_number_format_round_trips():
     assert report.parse_number("**0.5**") == 0.5
 
 
+@pytest.mark.slow
 def test_sensor_fault_figure_only_where_there_is_a_sensor_story(robot, tmp_path):
     sc = dataclasses.replace(load_scenario(SCENARIO_DIR / "sensor_faults.toml", robot), duration=2.2)
     sc = sc.with_controllers(["ftc_hinf"])
