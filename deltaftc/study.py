@@ -17,14 +17,12 @@ from pathlib import Path
 from tqdm import tqdm
 
 from deltaftc.engine import kernel
-from deltaftc.engine.episode import run_episode
+from deltaftc.engine.episode import ENGINES, run_episode
 from deltaftc.errors import ConfigError
 from deltaftc.model.robot import DeltaRobot
 from deltaftc.record import EpisodeResult
 from deltaftc.scenario.scenario import Scenario, load_scenario
 from deltaftc.scenario.trajectory import Reference, scenario_reference
-
-ENGINES = ("auto", "compiled", "python")
 
 
 def prepare(

@@ -13,9 +13,9 @@ from scipy.sparse.csgraph import dijkstra
 
 from deltaftc import cli
 from deltaftc.errors import ConfigError, DeltaFTCError, PlanningError, WorkspaceError
+from deltaftc.model.kinematics import inverse_dynamics, reachable
 from deltaftc.model.robot import DeltaRobot
 from deltaftc.scenario.feasibility import check_feasibility
-from deltaftc.scenario.kinematics import inverse_dynamics, reachable
 from deltaftc.scenario.obstacles import Circle, Polygon
 from deltaftc.scenario.planning import EXAMPLE_SCENARIO, make_trajectory, trajectory_from_config
 from deltaftc.scenario.shortest_path import Arc, plan_path

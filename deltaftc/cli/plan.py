@@ -13,9 +13,9 @@ import numpy as np
 from deltaftc.errors import ConfigError
 from deltaftc.model.robot import DeltaRobot
 from deltaftc.resources import DEFAULT_SCENARIO, scenario_path
-from deltaftc.scenario.plan_plot import plot_plan
-from deltaftc.scenario.planning import EXAMPLE_SCENARIO, load_trajectory_table, plan_table
+from deltaftc.scenario.planning import load_trajectory_table, plan_table
 from deltaftc.scenario.shortest_path import Arc
+from deltaftc.viz.figures.plan import plot_plan
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -23,8 +23,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "scenario",
         nargs="?",
         default=None,
-        help='scenario TOML with a [trajectory] table in mode "obstacles" '
-        "(default: scenarios/paper.toml, or scenarios/plan_example.toml while that does not exist)",
+        help='a built-in scenario name or a TOML file with a [trajectory] table (mode "obstacles" plans a '
+        "path around the obstacles; default: the paper's scenario)",
     )
     parser.add_argument(
         "--out", default="out/plan", help="output folder for plan.png and plan.json (default: out/plan)"
@@ -32,17 +32,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.scenario is not None:
-        scen = scenario_path(args.scenario)
-        cfg = load_trajectory_table(scen)
-    else:
-        scen = DEFAULT_SCENARIO
-        cfg = load_trajectory_table(scen) if scen.exists() else None
-        if cfg is None or cfg.get("mode") != "obstacles":
-            why = "not found" if cfg is None else 'has no obstacles (mode is not "obstacles")'
-            print(f"note: {DEFAULT_SCENARIO} {why}; using {EXAMPLE_SCENARIO}")
-            scen = EXAMPLE_SCENARIO
-            cfg = load_trajectory_table(scen)
+    scen = scenario_path(args.scenario) if args.scenario is not None else DEFAULT_SCENARIO
+    cfg = load_trajectory_table(scen)
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise ConfigError(f"--out {out}: exists and is not a folder")

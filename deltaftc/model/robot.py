@@ -19,6 +19,7 @@ All units SI; angles in radians.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -187,8 +188,9 @@ class DeltaRobot:
     # -- construction -----------------------------------------------------------------
     @classmethod
     def default(cls) -> DeltaRobot:
-        """The robot of the shipped parameter file (`models/delta3p2us/params.toml`)."""
-        return cls.from_file(PARAMS_FILE)
+        """The robot of the shipped parameter file (`models/delta3p2us/params.toml`), read once per
+        process (an instance holds no state, so every caller can share it)."""
+        return _default_robot()
 
     @classmethod
     def from_file(cls, path: str | Path) -> DeltaRobot:
@@ -680,3 +682,8 @@ class ModelTerms:
 
 def _fmt(v: np.ndarray) -> str:
     return "(" + ", ".join(f"{x:.4f}" for x in np.asarray(v, float).ravel()) + ")"
+
+
+@functools.cache
+def _default_robot() -> DeltaRobot:
+    return DeltaRobot.from_file(PARAMS_FILE)

@@ -10,8 +10,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from deltaftc.errors import PlanningError, WorkspaceError
+from deltaftc.model.kinematics import batch_workspace, inverse_dynamics
 from deltaftc.model.robot import DeltaRobot
-from deltaftc.scenario.kinematics import batch_workspace, inverse_dynamics
 from deltaftc.scenario.obstacles import Obstacle, clearance
 from deltaftc.scenario.trajectory import Trajectory
 

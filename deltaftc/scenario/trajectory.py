@@ -15,8 +15,8 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 from deltaftc.errors import WorkspaceError
+from deltaftc.model.kinematics import batch_workspace
 from deltaftc.model.robot import DeltaRobot
-from deltaftc.scenario.kinematics import batch_workspace
 
 
 @dataclass(frozen=True)

@@ -32,6 +32,7 @@ import mujoco
 import numpy as np
 
 from deltaftc.errors import DeltaFTCError, WorkspaceError
+from deltaftc.model.kinematics import batch_kinematics
 from deltaftc.model.robot import DeltaRobot
 from deltaftc.resources import PARAMS_FILE
 from deltaftc.sim import mjcf
@@ -109,12 +110,9 @@ def workspace_box(robot: DeltaRobot) -> tuple[np.ndarray, np.ndarray]:
 def _reachable(robot: DeltaRobot, p: np.ndarray) -> np.ndarray:
     """Vectorised pre-filter for (K, 3) points: IK exists and every slider is within its range."""
     P = robot.params
-    d = p[:, None, :] + (P.r - P.R) * robot.u[None, :, :]  # s_i = d_i + q_i n_i
-    dn = np.einsum("kij,ij->ki", d, robot.n)
-    disc = dn * dn - np.einsum("kij,kij->ki", d, d) + P.l**2
     with np.errstate(invalid="ignore"):
-        q = -dn - np.sqrt(np.where(disc >= 0, disc, np.nan))
-    return np.all((q >= P.q_min) & (q <= P.q_max), axis=1)
+        q = batch_kinematics(robot, p)["q"]
+        return np.all((q >= P.q_min) & (q <= P.q_max), axis=1)
 
 
 def sample_workspace(robot: DeltaRobot, n: int, rng: np.random.Generator) -> Samples:

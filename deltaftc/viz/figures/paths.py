@@ -10,7 +10,6 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
 from deltaftc.analysis.metrics import obstacle_clearances
-from deltaftc.scenario.plan_plot import plot_plan
 from deltaftc.viz.figures.common import (
     DESIRED,
     MM,
@@ -22,6 +21,7 @@ from deltaftc.viz.figures.common import (
     reference_run,
     series,
 )
+from deltaftc.viz.figures.plan import plot_plan
 
 
 def _plot_paths_xy(ax: Any, ctx: FigureContext, t_window: tuple[float, float] | None = None) -> list[np.ndarray]:

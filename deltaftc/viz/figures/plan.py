@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from deltaftc.model.kinematics import reachable
 from deltaftc.model.robot import DeltaRobot
-from deltaftc.scenario.kinematics import reachable
 from deltaftc.scenario.obstacles import Circle, Obstacle, grow
 from deltaftc.scenario.shortest_path import PlannedPath
 from deltaftc.scenario.trajectory import Trajectory
