@@ -83,13 +83,32 @@ class Table:
         self.used |= set(self.data)
         return self.data
 
-    def num(self, key: str, default: Any = None, lo: float = -math.inf, hi: float = math.inf, unit: str = "") -> float:
-        """A number in [lo, hi] (ints become floats)."""
-        expect = f"a number in [{lo}, {hi}]{' ' + unit if unit else ''}"
+    def num(
+        self,
+        key: str,
+        default: Any = None,
+        lo: float = -math.inf,
+        hi: float = math.inf,
+        unit: str = "",
+        *,
+        above: float | None = None,
+        below: float | None = None,
+    ) -> float:
+        """A finite number in [lo, hi] (ints become floats); ``above`` / ``below``: strict bounds
+        instead (a number > above, < below)."""
+        if above is None and below is None:
+            expect = f"a number in [{lo}, {hi}]"
+        else:
+            expect = " and ".join(
+                [f"a number > {above}"] * (above is not None)
+                + [("" if above is not None else "a number ") + f"< {below}"] * (below is not None)
+            )
+        expect += f" {unit}" if unit else ""
         v = self.get(key, default, expect)
         if v is default and default is not REQUIRED:
             return v
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (lo <= float(v) <= hi):
+        ok = not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v) and lo <= float(v) <= hi
+        if not ok or (above is not None and not v > above) or (below is not None and not v < below):
             raise ConfigError(f"{self.where(key)} must be {expect}, got {v!r}")
         return float(v)
 

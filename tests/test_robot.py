@@ -151,16 +151,16 @@ def _sub(pattern: str, repl: str) -> str:
 @pytest.mark.parametrize(
     ("text", "words"),
     [
-        (_sub(r"^m_e\s*=.*$", ""), ["missing key", "mass.m_e"]),
+        (_sub(r"^m_e\s*=.*$", ""), ["'mass.m_e' is missing", "a number > 0"]),
         (_sub(r"^l\s*=.*$", 'l = "long"'), ["geometry.l", "a number > 0", "'long'"]),
         (_sub(r"^l\s*=.*$", "l = true"), ["geometry.l"]),
         (_sub(r"^alpha_deg\s*=.*$", "alpha_deg = [0, 120]"), ["geometry.alpha_deg", "3 numbers"]),
         (_sub(r"^beta_deg\s*=.*$", "beta_deg = 95.0"), ["geometry.beta_deg"]),
         (_sub(r"^m_a\s*=.*$", "m_a = -1.0"), ["mass.m_a"]),
-        (_sub(r"^w\s*=.*$", "w = 0.06\nwidth = 2"), ["unknown key", "geometry.width"]),
-        (_sub(r"^\[slider\]", "[sliders]"), ["[slider]"]),
+        (_sub(r"^w\s*=.*$", "w = 0.06\nwidth = 2"), ["'geometry.width' is unknown"]),
+        (_sub(r"^\[slider\]", "[sliders]"), ["'slider' is missing", "a table"]),
         (_sub(r"^q_max\s*=.*$", "q_max = -1.0"), ["slider.q_max"]),
-        (PARAMS_FILE.read_text() + "\n[extra]\nx = 1\n", ["unknown section", "[extra]"]),
+        (PARAMS_FILE.read_text() + "\n[extra]\nx = 1\n", ["'extra' is unknown"]),
         (_sub(r"^R\s*=.*$", "R = = 0.3"), ["malformed TOML"]),
     ],
 )

@@ -21,13 +21,13 @@ from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
 
 from deltaftc._jit import jitable
-from deltaftc.config import read_toml
+from deltaftc.config import REQUIRED, Table, read_toml
 from deltaftc.errors import ConfigError, WorkspaceError
 from deltaftc.resources import PARAMS_FILE
 
@@ -73,75 +73,26 @@ class RobotParams:
         return self.m_e + 3.0 * self.m_II / 2.0
 
 
-_SCHEMA: dict[str, dict[str, str]] = {
-    "geometry": {"R": "pos", "r": "pos", "l": "pos", "beta_deg": "angle", "alpha_deg": "vec3", "w": "pos"},
-    "mass": {"m_a": "pos", "m_II": "pos", "m_e": "pos"},
-    "environment": {"g": "nonneg"},
-    "home": {"p0": "vec3"},
-    "slider": {"q_min": "num", "q_max": "num"},
-    "realistic": {
-        "slider_damping": "nonneg",
-        "slider_frictionloss": "nonneg",
-        "slider_armature": "nonneg",
-        "hinge_damping": "nonneg",
-        "payload": "nonneg",
-    },
-}
-_EXPECT = {
-    "pos": "a number > 0",
-    "nonneg": "a number >= 0",
-    "num": "a number",
-    "angle": "an angle in degrees, 0 < beta < 90",
-    "vec3": "a list of 3 numbers",
-}
-
-
-def _check_value(path: Path, key: str, kind: str, v: object) -> object:
-    def bad() -> ConfigError:
-        return ConfigError(f"{path}: key '{key}' must be {_EXPECT[kind]}, got {v!r}")
-
-    if kind == "vec3":
-        if not (isinstance(v, list) and len(v) == 3 and all(_is_num(x) for x in v)):
-            raise bad()
-        return np.array(v, dtype=float)
-    if not _is_num(v):
-        raise bad()
-    x = float(v)  # type: ignore[arg-type]
-    if not math.isfinite(x):
-        raise bad()
-    if kind == "pos" and x <= 0 or kind == "nonneg" and x < 0 or kind == "angle" and not 0 < x < 90:
-        raise bad()
-    return x
-
-
-def _is_num(x: object) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool)
-
-
 def load_params(path: str | Path = PARAMS_FILE) -> RobotParams:
-    """Read and validate a parameter file; errors name the file and key."""
+    """Read and validate a parameter file; errors name the file and key (`deltaftc.config.Table`)."""
     path = Path(path)
-    data = read_toml(path, "parameter file")
-    vals: dict[str, object] = {}
-    for section, keys in _SCHEMA.items():
-        sec = data.get(section)
-        if sec is None:
-            raise ConfigError(f"{path}: missing section [{section}]")
-        if not isinstance(sec, dict):
-            raise ConfigError(f"{path}: '{section}' must be a table")
-        for k in sec:
-            if k not in keys:
-                raise ConfigError(f"{path}: unknown key '{section}.{k}' (expected one of {sorted(keys)})")
-        for k, kind in keys.items():
-            if k not in sec:
-                raise ConfigError(f"{path}: missing key '{section}.{k}' ({_EXPECT[kind]})")
-            vals[f"{section}.{k}"] = _check_value(path, f"{section}.{k}", kind, sec[k])
-    for section in data:
-        if section not in _SCHEMA:
-            raise ConfigError(f"{path}: unknown section [{section}] (expected {sorted(_SCHEMA)})")
+    top = Table(str(path), "", read_toml(path, "parameter file"))
+    geo, mass, env = top.sub("geometry", True), top.sub("mass", True), top.sub("environment", True)
+    home, slider, rl = top.sub("home", True), top.sub("slider", True), top.sub("realistic", True)
+    vals: dict[str, object] = {f"geometry.{k}": geo.num(k, REQUIRED, above=0.0, unit="m") for k in ("R", "r", "l", "w")}
+    vals["geometry.beta_deg"] = geo.num("beta_deg", REQUIRED, above=0.0, below=90.0, unit="degrees")
+    vals["geometry.alpha_deg"] = np.array(geo.numbers("alpha_deg", 3, REQUIRED))
+    vals |= {f"mass.{k}": mass.num(k, REQUIRED, above=0.0, unit="kg") for k in ("m_a", "m_II", "m_e")}
+    vals["environment.g"] = env.num("g", REQUIRED, 0.0, unit="m/s^2")
+    vals["home.p0"] = np.array(home.numbers("p0", 3, REQUIRED))
+    vals |= {f"slider.{k}": slider.num(k, REQUIRED, unit="m") for k in ("q_min", "q_max")}
+    for k in (f.name for f in fields(RealisticParams)):
+        vals[f"realistic.{k}"] = rl.num(k, REQUIRED, 0.0)
+    for t in (geo, mass, env, home, slider, rl, top):
+        t.finish()
     if vals["slider.q_max"] <= vals["slider.q_min"]:  # type: ignore[operator]
         raise ConfigError(f"{path}: key 'slider.q_max' must be > slider.q_min")
-    real = RealisticParams(**{k: vals[f"realistic.{k}"] for k in _SCHEMA["realistic"]})  # type: ignore[arg-type]
+    real = RealisticParams(**{f.name: vals[f"realistic.{f.name}"] for f in fields(RealisticParams)})  # type: ignore[arg-type]
     return RobotParams(
         R=vals["geometry.R"],  # type: ignore[arg-type]
         r=vals["geometry.r"],  # type: ignore[arg-type]
