@@ -97,7 +97,12 @@ class Table:
         """A finite number in [lo, hi] (ints become floats); ``above`` / ``below``: strict bounds
         instead (a number > above, < below)."""
         if above is None and below is None:
-            expect = f"a number in [{lo}, {hi}]"
+            one_sided = {
+                (False, True): f"a number >= {lo:g}",
+                (True, False): f"a number <= {hi:g}",
+                (True, True): "a number",
+            }
+            expect = one_sided.get((math.isinf(lo), math.isinf(hi)), f"a number in [{lo}, {hi}]")
         else:
             expect = " and ".join(
                 [f"a number > {above}"] * (above is not None)

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from deltaftc.config import read_toml
+from deltaftc.config import REQUIRED, Table, is_number, read_toml
 from deltaftc.errors import ConfigError, DeltaFTCError, PlanningError
 from deltaftc.model.robot import DeltaRobot
 from deltaftc.resources import DEFAULT_SCENARIO, SCENARIO_DIR, scenario_path
@@ -150,88 +150,62 @@ def make_trajectory(
 # ------------------------------------------------------------------------------------------
 # the scenario's [trajectory] table
 # ------------------------------------------------------------------------------------------
-_TRAJ_KEYS = {
-    "mode": '"obstacles"',
-    "z0": "a number (m), the working plane",
-    "start": "a list of 2 numbers [x, y] (m)",
-    "goal": "a list of 2 numbers [x, y] (m)",
-    "margin": "a number >= 0 (m)",
-    "duration": "a number > 0 (s)",
-    "v_max": "a number > 0 (m/s)",
-    "a_max": "a number > 0 (m/s^2)",
-    "hold": "a number >= 0 (s)",
-    "n_points": "an integer >= 4",
-    "buffer": "a number >= 0 (m)",
-    "cond_max": "a number > 1",
-    "force_headroom": "a number in [0, 1)",
-    "obstacles": "an array of tables [[trajectory.obstacles]]",
-}
-_OBST_KEYS = {
-    "circle": {"type", "center", "radius"},
-    "polygon": {"type", "vertices"},
-    "cylinder": {"type", "center", "radius", "z_range"},
-    "box": {"type", "center", "size", "yaw_deg", "z_range"},
-}
+_OBSTACLE_TYPES = ("box", "circle", "cylinder", "polygon")
+MAX_POINTS = 10_000  # accuracy points of a planned path
 
 
-def _num(x: object) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(float(x))
-
-
-def _vec(x: object, n: int) -> bool:
-    return isinstance(x, list) and len(x) == n and all(_num(v) for v in x)
+def _z_range(t: Table, z0: float) -> bool:
+    """Whether an obstacle with the optional key ``z_range`` = [z_min, z_max] reaches the plane z0."""
+    if "z_range" not in t:
+        return True
+    zr = t.numbers("z_range", 2)
+    if not zr[0] < zr[1]:
+        raise ConfigError(f"{t.where('z_range')} must be [z_min, z_max] with z_min < z_max, got {zr!r}")
+    return zr[0] <= z0 <= zr[1]
 
 
 def parse_obstacles(items: object, source: str, z0: float) -> list[Obstacle]:
     """Validate ``[[trajectory.obstacles]]`` and cut 3-D shapes with the plane z = z0."""
     if not isinstance(items, list) or not all(isinstance(it, dict) for it in items):
-        raise ConfigError(f"{source}: key 'trajectory.obstacles' must be {_TRAJ_KEYS['obstacles']}")
+        raise ConfigError(f"{source}: key 'trajectory.obstacles' must be an array of tables [[trajectory.obstacles]]")
     out: list[Obstacle] = []
     for i, it in enumerate(items):
-        where = f"{source}: trajectory.obstacles[{i}]"
-        typ = it.get("type")
-        if typ not in _OBST_KEYS:
-            raise ConfigError(f"{where}: key 'type' must be one of {sorted(_OBST_KEYS)}, got {typ!r}")
-        extra = set(it) - _OBST_KEYS[typ]
-        if extra:
-            raise ConfigError(
-                f"{where}: unknown key(s) {sorted(extra)} for a {typ} (expected {sorted(_OBST_KEYS[typ])})"
-            )
-        for k in _OBST_KEYS[typ] - {"type", "yaw_deg", "z_range"}:
-            if k not in it:
-                raise ConfigError(f"{where}: missing key '{k}'")
-        if "z_range" in it:
-            zr = it["z_range"]
-            if not (_vec(zr, 2) and zr[0] < zr[1]):
-                raise ConfigError(f"{where}: key 'z_range' must be [z_min, z_max] with z_min < z_max, got {zr!r}")
-            if not zr[0] <= z0 <= zr[1]:
-                continue  # does not reach the working plane
-        if "center" in it and not _vec(it["center"], 2):
-            raise ConfigError(f"{where}: key 'center' must be a list of 2 numbers [x, y] (m), got {it['center']!r}")
+        t = Table(source, f"trajectory.obstacles[{i}]", it)
+        typ = t.choice("type", _OBSTACLE_TYPES, REQUIRED)
         try:
-            if typ in ("circle", "cylinder"):
-                r = it["radius"]
-                if not (_num(r) and r > 0):
-                    raise ConfigError(f"{where}: key 'radius' must be a number > 0 (m), got {r!r}")
-                out.append(Circle(tuple(it["center"]), float(r)))
-            elif typ == "polygon":
-                v = it["vertices"]
-                if not (isinstance(v, list) and len(v) >= 3 and all(_vec(p, 2) for p in v)):
-                    raise ConfigError(f"{where}: key 'vertices' must be a list of >= 3 points [x, y] (m), got {v!r}")
-                out.append(Polygon(np.array(v, float)))
+            if typ == "polygon":
+                v = t.get("vertices", REQUIRED, "a list of >= 3 points [x, y] (m)")
+                if not (isinstance(v, list) and len(v) >= 3 and all(_vec2(p) for p in v)):
+                    raise ConfigError(f"{t.where('vertices')} must be a list of >= 3 points [x, y] (m), got {v!r}")
+                shape: Obstacle | None = Polygon(np.array(v, float))
             else:
-                sz, yaw = it["size"], it.get("yaw_deg", 0.0)
-                if not (_vec(sz, 2) and sz[0] > 0 and sz[1] > 0):
-                    raise ConfigError(f"{where}: key 'size' must be [sx, sy] > 0 (m), got {sz!r}")
-                if not _num(yaw):
-                    raise ConfigError(f"{where}: key 'yaw_deg' must be a number (deg), got {yaw!r}")
-                c, s = math.cos(math.radians(yaw)), math.sin(math.radians(yaw))
-                half = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * np.array(sz) / 2
-                v = half @ np.array([[c, s], [-s, c]]) + np.array(it["center"], float)
-                out.append(Polygon(v))
+                center = t.numbers("center", 2, REQUIRED)
+                if typ in ("circle", "cylinder"):
+                    radius = t.num("radius", REQUIRED, above=0.0, unit="m")
+                    shape = Circle(tuple(center), radius)
+                else:
+                    sz = t.numbers("size", 2, REQUIRED)
+                    if not (sz[0] > 0 and sz[1] > 0):
+                        raise ConfigError(f"{t.where('size')} must be [sx, sy] > 0 (m), got {sz!r}")
+                    yaw = t.num("yaw_deg", 0.0, unit="deg")
+                    c, s_ = math.cos(math.radians(yaw)), math.sin(math.radians(yaw))
+                    half = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * np.array(sz) / 2
+                    shape = Polygon(half @ np.array([[c, s_], [-s_, c]]) + np.array(center, float))
+            reaches = _z_range(t, z0) if typ in ("cylinder", "box") else True
+            t.finish()
         except PlanningError as exc:
-            raise ConfigError(f"{where}: {exc}") from None
+            raise ConfigError(f"{source}: trajectory.obstacles[{i}]: {exc}") from None
+        if reaches:
+            out.append(shape)
     return out
+
+
+def _vec2(x: object) -> bool:
+    return isinstance(x, list) and len(x) == 2 and all(is_number(v) for v in x)
+
+
+def _vec3(x: object) -> bool:
+    return isinstance(x, list) and len(x) == 3 and all(is_number(v) for v in x)
 
 
 def trajectory_from_config(cfg: dict, robot: DeltaRobot, source: str) -> tuple[np.ndarray, np.ndarray, dict]:
@@ -243,61 +217,33 @@ def trajectory_from_config(cfg: dict, robot: DeltaRobot, source: str) -> tuple[n
     "report" (FeasibilityReport), "trajectory", "obstacles", "z0", "margin", "buffer", "hold",
     "duration", "length".  Errors (DeltaFTCError subclasses) name ``source`` and the key.
     """
-    if not isinstance(cfg, dict):
-        raise ConfigError(f"{source}: [trajectory] must be a table")
-    if cfg.get("mode") != "obstacles":
+    t = Table(source, "trajectory", cfg)
+    if t.get("mode") != "obstacles":
         raise ConfigError(
             f"{source}: key 'trajectory.mode' must be \"obstacles\" for obstacle planning, got {cfg.get('mode')!r}"
         )
-    unknown = set(cfg) - set(_TRAJ_KEYS)
-    if unknown:
-        raise ConfigError(
-            f"{source}: unknown key(s) {sorted('trajectory.' + k for k in unknown)} in [trajectory] "
-            f'(mode "obstacles" takes {sorted(_TRAJ_KEYS)})'
-        )
-
-    def bad(key: str) -> ConfigError:
-        return ConfigError(f"{source}: key 'trajectory.{key}' must be {_TRAJ_KEYS[key]}, got {cfg.get(key)!r}")
-
-    for key in ("z0", "start", "goal", "margin"):
-        if key not in cfg:
-            raise ConfigError(f"{source}: missing key 'trajectory.{key}' ({_TRAJ_KEYS[key]})")
-    if not _num(cfg["z0"]):
-        raise bad("z0")
-    for key in ("start", "goal"):
-        if not _vec(cfg[key], 2):
-            raise bad(key)
-    if not (_num(cfg["margin"]) and cfg["margin"] >= 0):
-        raise bad("margin")
-    opt: dict[str, float | None] = {}
-    for key, lo, strict in (
-        ("duration", 0, True),
-        ("v_max", 0, True),
-        ("a_max", 0, True),
-        ("buffer", 0, False),
-        ("hold", 0, False),
-        ("cond_max", 1, True),
-    ):
-        v = cfg.get(key)
-        if v is not None and not (_num(v) and (v > lo if strict else v >= lo)):
-            raise bad(key)
-        opt[key] = None if v is None else float(v)
+    z0 = t.num("z0", REQUIRED, unit="m, the working plane")
+    start = np.array(t.numbers("start", 2, REQUIRED), float)
+    goal = np.array(t.numbers("goal", 2, REQUIRED), float)
+    margin = t.num("margin", REQUIRED, 0.0, unit="m")
+    opt: dict[str, float | None] = {
+        "duration": t.num("duration", None, above=0.0, unit="s"),
+        "v_max": t.num("v_max", None, above=0.0, unit="m/s"),
+        "a_max": t.num("a_max", None, above=0.0, unit="m/s^2"),
+        "buffer": t.num("buffer", None, 0.0, unit="m"),
+        "hold": t.num("hold", None, 0.0, unit="s"),
+        "cond_max": t.num("cond_max", None, above=1.0),
+    }
+    fh = t.num("force_headroom", 0.1, 0.0, below=1.0)
+    n_points = t.integer("n_points", None, 4, MAX_POINTS)
+    obstacle_items = t.get("obstacles", [])
+    t.finish()
     if all(opt[k] is None for k in ("duration", "v_max", "a_max")):
         raise ConfigError(f"{source}: [trajectory] needs 'duration' (s) or 'v_max' (m/s) and/or 'a_max' (m/s^2)")
-    fh = cfg.get("force_headroom", 0.1)
-    if not (_num(fh) and 0 <= fh < 1):
-        raise bad("force_headroom")
-    n_points = cfg.get("n_points")
-    if n_points is not None and not (isinstance(n_points, int) and not isinstance(n_points, bool) and n_points >= 4):
-        raise bad("n_points")
-    z0 = float(cfg["z0"])
-    margin = float(cfg["margin"])
     buffer = DEFAULT_BUFFER if opt["buffer"] is None else opt["buffer"]
     hold = opt["hold"] or 0.0
     cond_max = opt["cond_max"] or 20.0
-    obstacles = parse_obstacles(cfg.get("obstacles", []), source, z0)
-    start = np.array(cfg["start"], float)
-    goal = np.array(cfg["goal"], float)
+    obstacles = parse_obstacles(obstacle_items, source, z0)
     for key, xy in (("start", start), ("goal", goal)):
         why = robot.workspace_violation(np.array([xy[0], xy[1], z0]), cond_max)
         if why is not None:
@@ -344,15 +290,15 @@ def load_trajectory_table(path: Path) -> dict:
 def points_from_config(cfg: dict, robot: DeltaRobot, source: str) -> tuple[np.ndarray, np.ndarray, dict]:
     """A ``mode = "points"`` table (times, points, z0): no planning, the feasibility check only."""
     times, pts, z0 = cfg.get("times"), cfg.get("points"), cfg.get("z0")
-    if z0 is not None and not _num(z0):
+    if z0 is not None and not is_number(z0):
         raise ConfigError(f"{source}: key 'trajectory.z0' must be a number (m), got {z0!r}")
-    if not (isinstance(times, list) and len(times) >= 2 and all(_num(t) for t in times)):
+    if not (isinstance(times, list) and len(times) >= 2 and all(is_number(t) for t in times)):
         raise ConfigError(f"{source}: key 'trajectory.times' must be a list of >= 2 times (s), got {times!r}")
     if not (isinstance(pts, list) and len(pts) == len(times)):
         raise ConfigError(f"{source}: key 'trajectory.points' must be a list of {len(times)} points (one per time)")
     arr = []
     for i, p in enumerate(pts):
-        if not (_vec(p, 3) or (_vec(p, 2) and z0 is not None)):
+        if not (_vec3(p) or (_vec2(p) and z0 is not None)):
             raise ConfigError(
                 f"{source}: key 'trajectory.points'[{i}] must be [x, y, z] (or [x, y] with z0), got {p!r}"
             )
