@@ -1,4 +1,6 @@
-"""``deltaftc validate``: headless plant-mismatch validation of the MuJoCo plant vs the analytical model.
+"""Plant-mismatch validation of the MuJoCo plant against the analytical model (``deltaftc validate``,
+whose command line, table and files are in `deltaftc.cli.validate`; its figure in
+`deltaftc.viz.figures.validation`).
 
 For each plant variant asked for, on one deterministic sample of the workspace (``--seed``):
 
@@ -12,18 +14,13 @@ For each plant variant asked for, on one deterministic sample of the workspace (
   (``uncertainty_bound`` = max over samples and channels of ``|qdd_mj - qdd_model|``, m/s^2),
   the ``f+`` the fault observer needs.
 
-Writes ``DIR/validation.json`` and ``DIR/validation.png`` (all computed first, then written
-atomically) and prints a table.  Exit 0, or 1 when the ideal plant misses its tolerance
-(:data:`IDEAL_TARGETS`); the realistic plant's dynamic mismatch is by design and never gates.
+`validate` computes the results (nothing is written).  The ideal plant passes when it meets
+:data:`IDEAL_TARGETS`; the realistic plant's dynamic mismatch is by design and never gates.
 """
 
 from __future__ import annotations
 
-import argparse
-import io
-import json
 import math
-import os
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -46,41 +43,6 @@ NOISE = 30.0  # N, random force added to gravity compensation on the stepped tra
 HOLD = 20  # control periods each random force is held
 KD = 15.0  # N s/m, velocity damping on the stepped trajectory
 LIMIT_MARGIN = 0.01  # m: reset to home when a slider comes this close to its range limit
-
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--plant", choices=(*PLANTS, "all"), default="all", help="plant variant(s) to validate")
-    p.add_argument("--out", type=Path, default=Path("out/validate"), help="output directory (default out/validate)")
-    p.add_argument("--samples", type=_count, default=300, help="workspace samples (default 300)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    p.add_argument("--duration", type=_duration, default=3.0, help="length of the stepped trajectory, s (default 3)")
-    p.add_argument(
-        "--params",
-        type=Path,
-        default=None,
-        help="parameter file (default: the shipped models/delta3p2us/params.toml); the MJCF is "
-        "generated from it into a temporary directory",
-    )
-
-
-def _count(s: str) -> int:
-    try:
-        n = int(s)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {s!r}") from None
-    if not 2 <= n <= 100_000:
-        raise argparse.ArgumentTypeError(f"must be between 2 and 100000, got {n}")
-    return n
-
-
-def _duration(s: str) -> float:
-    try:
-        x = float(s)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {s!r}") from None
-    if not 0 < x <= 600:
-        raise argparse.ArgumentTypeError(f"must be in (0, 600] s, got {s}")
-    return x
 
 
 # -- sampling -------------------------------------------------------------------------------
@@ -260,122 +222,6 @@ def _trajectory(robot: DeltaRobot, plant: Plant, seed: int, duration: float) -> 
     }
 
 
-# -- outputs ----------------------------------------------------------------------------------
-def plot(s: Samples, rel: dict[str, np.ndarray], results: dict) -> bytes:
-    """PNG bytes: per plant, the accel relative error over the workspace (top view x-y, side view x-z)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.colors import LogNorm
-
-    names = list(rel)
-    allv = np.concatenate([rel[v] for v in names])
-    lo = max(float(allv.min()), 1e-8)
-    norm = LogNorm(vmin=lo, vmax=max(float(allv.max()), lo * 10))
-    fig, axes = plt.subplots(2, len(names), figsize=(5.6 * len(names), 9.5), squeeze=False, constrained_layout=True)
-    for j, v in enumerate(names):
-        order = np.argsort(rel[v])  # worst on top
-        e = np.maximum(rel[v][order], lo)
-        pp = s.p[order]
-        st = results[v]["accel_rel_error"]
-        for i, (c, lab) in enumerate(((1, "y"), (2, "z"))):
-            ax = axes[i, j]
-            sc = ax.scatter(pp[:, 0], pp[:, c], c=e, norm=norm, cmap="viridis", s=18, edgecolors="none")
-            ax.set_xlabel("platform x [m]")
-            ax.set_ylabel(f"platform {lab} [m]")
-            ax.set_aspect("equal", adjustable="datalim")
-            ax.grid(alpha=0.3)
-            view = "top view" if c == 1 else "side view"
-            ax.set_title(
-                f"{v} plant, {view}: accel rel. error\n"
-                f"median {st['median']:.2e}, p95 {st['p95']:.2e}, max {st['max']:.2e}",
-                fontsize=10,
-            )
-    cb = fig.colorbar(sc, ax=axes.ravel().tolist(), shrink=0.8)
-    cb.set_label(
-        "relative acceleration error  "
-        r"$\|\ddot q_{mj} - \ddot q_{model}\| \,/\, \max(\|\ddot q_{mj}\|, 1\,\mathrm{m/s^2})$"
-    )
-    fig.suptitle(f"MuJoCo plant vs analytical model, {len(s.p)} workspace samples, |τ| ≤ {TAU_MAX:g} N, ||q̇|| ≤ 1 m/s")
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
-    return buf.getvalue()
-
-
-def table(results: dict) -> str:
-    rows = [
-        ("kinematics max error [m]", lambda r: r["kinematics_max_error_m"]),
-        ("accel rel. error median", lambda r: r["accel_rel_error"]["median"]),
-        ("accel rel. error p95", lambda r: r["accel_rel_error"]["p95"]),
-        ("accel rel. error max", lambda r: r["accel_rel_error"]["max"]),
-        ("uncertainty bound [m/s^2]", lambda r: r["uncertainty_bound"]),
-        ("gravity hold max |qdd| [m/s^2]", lambda r: r["gravity_hold_max_qdd"]),
-        ("constraint violation max [m]", lambda r: r["constraint_violation_max_m"]),
-        ("platform tilt max [rad]", lambda r: r["tilt_max_rad"]),
-        ("MuJoCo warnings", lambda r: r["mujoco_warnings"]),
-    ]
-    names = list(results)
-    w = max(len(r[0]) for r in rows)
-    lines = [f"{'':{w}}" + "".join(f"  {v:>12}" for v in names)]
-    for lab, get in rows:
-        cells = []
-        for v in names:
-            x = get(results[v])
-            cells.append(f"  {x:>12d}" if isinstance(x, int) else f"  {x:>12.3e}")
-        lines.append(f"{lab:{w}}" + "".join(cells))
-    if "ideal" in results:
-        t = IDEAL_TARGETS
-        verdict = "PASS" if results["ideal"]["passed"] else "FAIL"
-        lines.append(
-            f"ideal targets: kinematics <= {t['kinematics_max_error_m']:g} m, accel median <= "
-            f"{t['accel_rel_error_median']:g}, p95 <= {t['accel_rel_error_p95']:g}: {verdict}"
-        )
-    return "\n".join(lines)
-
-
-def _check_out_dir(out: Path) -> None:
-    """Fail before any work if `out` cannot become a writable directory (creates nothing)."""
-    p = out.resolve()
-    probe = p
-    while not probe.exists():
-        if probe.parent == probe:
-            break
-        probe = probe.parent
-    if probe.exists() and not probe.is_dir():
-        raise DeltaFTCError(f"cannot write to --out {out}: {probe} is not a directory")
-    if not os.access(probe, os.W_OK | os.X_OK):
-        raise DeltaFTCError(f"cannot write to --out {out}: {probe} is not writable")
-
-
-def _write_atomic(out: Path, files: dict[str, bytes]) -> None:
-    """Write every file to a temporary name in `out` first, then rename them all into place."""
-    tmps: list[tuple[str, Path]] = []
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        for name, data in files.items():
-            fd, tmp = tempfile.mkstemp(dir=out, prefix=f".{name}.", suffix=".tmp")
-            tmps.append((tmp, out / name))
-            with os.fdopen(fd, "wb") as f:
-                f.write(data)
-        for tmp, dst in tmps:
-            os.replace(tmp, dst)
-    except OSError as exc:
-        for tmp, _ in tmps:
-            Path(tmp).unlink(missing_ok=True)
-        raise DeltaFTCError(f"cannot write to --out {out}: {exc.strerror or exc}") from None
-
-
-def _clean(x: object) -> object:
-    """JSON-safe: non-finite floats become null."""
-    if isinstance(x, dict):
-        return {k: _clean(v) for k, v in x.items()}
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
-
-
 # -- entry point ------------------------------------------------------------------------------
 def validate(
     plants: tuple[str, ...] = PLANTS,
@@ -407,17 +253,3 @@ def _run(
     for v in plants:
         results[v], rel[v] = validate_plant(robot, v, s, seed, duration, model_dir)
     return results, rel, s
-
-
-def run(args: argparse.Namespace) -> int:
-    plants = PLANTS if args.plant == "all" else (args.plant,)
-    _check_out_dir(args.out)
-    results, rel, s = validate(plants, args.samples, args.seed, args.duration, args.params)
-    png = plot(s, rel, results)
-    doc = json.dumps(_clean(results), indent=2, allow_nan=False).encode() + b"\n"
-    _write_atomic(args.out, {"validation.json": doc, "validation.png": png})
-    print(table(results))
-    print(f"wrote {args.out / 'validation.json'} and {args.out / 'validation.png'}")
-    if "ideal" in results and not results["ideal"]["passed"]:
-        return 1
-    return 0
