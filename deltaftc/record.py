@@ -36,6 +36,8 @@ SERIES = {
     "p_d": (3, "m", "desired platform position"),
     "pd": (3, "m/s", "true platform velocity (MuJoCo)"),
     "pd_hat": (3, "m/s", "workspace velocity estimate J(q_meas) qd_hat"),
+    "fault_active": (3, "1", "ground truth: 1 while an actuator fault window is open on the channel, else 0"),
+    "lock_force": (3, "N", "force of a slider lock at the period's start (0 on a free slider)"),
 }
 
 
@@ -54,7 +56,7 @@ class EpisodeResult:
     t: np.ndarray
     series: dict[str, np.ndarray]
     qpos: np.ndarray  # full MuJoCo qpos per step (for replay, rendering, recordings)
-    status: str = "ok"  # "ok" or "diverged"
+    status: str = "ok"  # "ok", "diverged" or "unrecoverable" (a slider locked: see `reason`)
     reason: str | None = None
     t_detect: float | None = None
     alarms: list[tuple[float, int]] = field(default_factory=list)

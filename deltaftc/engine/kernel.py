@@ -53,8 +53,10 @@ from deltaftc.engine.setup import Episode, LoopOutcome
 from deltaftc.engine.stages import (
     LogRow,
     all_finite,
+    graded,
     health_due,
     health_reason,
+    lock_forces,
     log_row,
     model_failure_reason,
     non_finite_reason,
@@ -69,8 +71,9 @@ from deltaftc.fdi.diagnosis import decide_actuator, frozen_counts
 from deltaftc.interface import Controller, LawInput, LawTerms, Observer, ObserverState, RefSample
 from deltaftc.model.robot import model_constants, mv, terms_core, terms_error
 from deltaftc.observers import REGISTRY as OBSERVERS
-from deltaftc.sim.faults import FAULT_TYPES, FaultTable, fault_forces
-from deltaftc.sim.plant import PlantLayout
+from deltaftc.sim.expr import VARIABLES
+from deltaftc.sim.faults import FAULT_TYPES, FaultTable, fault_env, fault_forces, lock_targets
+from deltaftc.sim.plant import PlantLayout, apply_locks
 
 # kernel return codes
 DONE, MODEL_FAILED, NON_FINITE, NEEDS_PYTHON, UNHEALTHY = 0, 1, 2, 3, 4
@@ -169,6 +172,9 @@ class Scratch(NamedTuple):
     o: np.ndarray  # one fault's force
     delta: np.ndarray  # actuator-fault force
     dist: np.ndarray  # disturbance force
+    active: np.ndarray  # fault windows open per channel (ground truth)
+    held: np.ndarray  # positions the slider locks hold (NaN: free)
+    base: np.ndarray  # the period's extra slider force (fault + disturbance)
 
 
 def available() -> str | None:
@@ -338,8 +344,9 @@ def run_compiled(e: Episode) -> LoopOutcome | None:
     ft = _arrays(sc.faults.table)
     status = np.zeros(1, STATUS)
     log = Log(e.series, e.qpos, np.zeros((3 * n + 3, 2), np.int64), status)
-    w = Scratch(np.full(3, np.nan), np.zeros(3, np.int64), np.zeros(3), np.zeros(10), np.zeros(len(ft.ops) + 1),
-                np.zeros(3), np.zeros(3), np.zeros(3))  # fmt: skip
+    w = Scratch(np.full(3, np.nan), np.zeros(3, np.int64), np.zeros(3), np.zeros(len(VARIABLES)),
+                np.zeros(len(ft.ops) + 1), np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3), np.full(3, np.nan),
+                np.zeros(3))  # fmt: skip
     run = kernel_for(type(e.controller), type(e.observer))
     st = status[0]
     outcome, reason, last = "ok", None, n
@@ -368,7 +375,8 @@ def run_compiled(e: Episode) -> LoopOutcome | None:
     # the decisions, as the Python engine's objects hold them
     e.detector.alarms = [(e.t[int(kk)], int(c)) for kk, c in log.alarms[: int(st["n_alarms"])]]
     e.diag.record_actuator_events()
-    return LoopOutcome(outcome, reason, last, float(st["max_violation"]), float(st["max_tilt"]))
+    done = LoopOutcome(outcome, reason, last, float(st["max_violation"]), float(st["max_tilt"]))
+    return graded(done, sc.faults, float(e.t[last - 1]) + sc.dt_control if last else 0.0)
 
 
 def _arrays(ft: FaultTable) -> FaultTable:
@@ -377,7 +385,7 @@ def _arrays(ft: FaultTable) -> FaultTable:
     return FaultTable(
         np.array(ft.kind, i), np.array(ft.onset, f), np.array(ft.nu, f), np.array(ft.channel, i),
         np.array(ft.value, f), np.array(ft.start, i), np.array(ft.end, i), np.array(ft.ops, i), np.array(ft.args, i),
-        np.array(ft.consts, f), bool(ft.disturbance),
+        np.array(ft.consts, f), bool(ft.disturbance), np.array(ft.stop, f), np.array(ft.mask, f), bool(ft.model_terms),
     )  # fmt: skip
 
 
@@ -430,16 +438,15 @@ def _make_chunk(law: Callable[..., Any], observer_start: Callable[..., Any], obs
             r = RefSample(row3(inp.ref_q, k), row3(inp.ref_qd, k), row3(inp.ref_qdd, k))
             tau = law(ctl.params, ctl.state, tk, lin, r, m)
             ts = saturate(tau, inp.saturation)
-            w.env[0] = tk
-            for i in range(3):
-                w.env[1 + i], w.env[4 + i], w.env[7 + i] = q_true[i], qd_true[i], ts[i]
-            fault_forces(tk, w.env, ts, ft, w.stack, w.o, w.delta, w.dist)
+            pp = (mj.xpos[lay.platform_body, 0], mj.xpos[lay.platform_body, 1], mj.xpos[lay.platform_body, 2])
+            fault_env(w.env, tk, q_true, qd_true, ts, pp, ft, inp.model)
+            fault_forces(tk, w.env, ts, ft, w.stack, w.o, w.delta, w.dist, w.active)
+            lock_targets(tk, ft, q_true, w.held)
             dl, ds = vec3(w.delta), vec3(w.dist)
             nan3 = (math.nan, math.nan, math.nan)
-            pp = (mj.xpos[lay.platform_body, 0], mj.xpos[lay.platform_body, 1], mj.xpos[lay.platform_body, 2])
             pv = (qvel[lay.platform_dof], qvel[lay.platform_dof + 1], qvel[lay.platform_dof + 2])
             row = LogRow(q_true, qd_true, y, y, nan3, nan3, r.q, r.qd, qd_hat, z_hat, fe, res, tau, ts, dl, ds, pp,
-                         row3(inp.ref_p, k), pv)  # fmt: skip
+                         row3(inp.ref_p, k), pv, vec3(w.active), lock_forces(q_true, qd_true, w.held, lay))  # fmt: skip
             log_row(log.series, k, row, J)
             log.qpos[k, :] = qpos
             if not all_finite(tau, qd_hat):
@@ -447,8 +454,10 @@ def _make_chunk(law: Callable[..., Any], observer_start: Callable[..., Any], obs
             # Plant.step: motor commands, extra slider forces, mj_step2 then mj_step1 per sub-step
             for i in range(3):
                 mj.ctrl[i] = ts[i]
-                mj.qfrc_applied[sd[i]] = dl[i] + ds[i]
+                w.base[i] = dl[i] + ds[i]
+                mj.qfrc_applied[sd[i]] = w.base[i]
             for _ in range(lay.substeps):
+                apply_locks(qpos, qvel, mj.qfrc_applied, sq, sd, w.base, w.held, lay.lock_stiffness, lay.lock_damping)
                 _call_mj(mj.step2, mj.model, mj.data)
                 _call_mj(mj.step1, mj.model, mj.data)
             for i in range(3):

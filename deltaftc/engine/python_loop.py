@@ -16,8 +16,10 @@ from deltaftc.engine.setup import Episode, LoopOutcome
 from deltaftc.engine.stages import (
     LogRow,
     all_finite,
+    graded,
     health_due,
     health_reason,
+    lock_forces,
     log_row,
     model_failure_reason,
     non_finite_reason,
@@ -25,7 +27,9 @@ from deltaftc.engine.stages import (
     saturate,
 )
 from deltaftc.interface import Estimate, RefSample
-from deltaftc.model.robot import mv
+from deltaftc.sim.expr import VARIABLES
+from deltaftc.model.robot import model_constants, mv
+from deltaftc.sim.faults import fault_env, fault_forces, lock_targets
 
 _NAN3 = (np.nan, np.nan, np.nan)
 
@@ -43,6 +47,9 @@ def run_python(e: Episode) -> LoopOutcome:
     tau_prev = np.zeros(3)
     status, reason, last = "ok", None, n
     max_viol = max_tilt = 0.0
+    ft, mc = faults.table, model_constants(e.robot)
+    env, stack = [0.0] * len(VARIABLES), [0.0] * (len(ft.ops) + 1)
+    delta, dist, active, held = np.zeros(3), np.zeros(3), np.zeros(3), np.full(3, np.nan)
     for k in range(n):
         tk = t[k]
         q_true, qd_true = plant.q, plant.qd
@@ -70,17 +77,20 @@ def run_python(e: Episode) -> LoopOutcome:
         est = Estimate(y, qd_hat, z_hat, residual, diag.actuator_detected, diag.t_detect, qd_true)
         tau_cmd = controller.control(tk, est, RefSample(ref_q[k], ref_qd[k], ref_qdd[k]), terms)
         tau_sat = np.array(saturate(tau_cmd, sat))
-        delta, dist = faults.evaluate(tk, q_true, qd_true, tau_sat)
+        p_true = plant.platform_pos
+        fault_env(env, tk, q_true.tolist(), qd_true.tolist(), tau_sat.tolist(), p_true.tolist(), ft, mc)
+        fault_forces(tk, env, tau_sat.tolist(), ft, stack, [0.0, 0.0, 0.0], delta, dist, active)
+        lock_targets(tk, ft, q_true, held)
         p_cam = samples[-1][1] if samples else _NAN3
         row = LogRow(q_true, qd_true, y_raw, y, p_cam, diag.kin_residual, ref_q[k], ref_qd[k], qd_hat, z_hat,
-                     fault_est, residual, tau_cmd, tau_sat, delta, dist, plant.platform_pos, ref_p[k],
-                     plant.platform_vel)  # fmt: skip
+                     fault_est, residual, tau_cmd, tau_sat, delta, dist, p_true, ref_p[k], plant.platform_vel,
+                     active, lock_forces(q_true.tolist(), qd_true.tolist(), held, lay))  # fmt: skip
         log_row(e.series, k, row, terms.f_J)
         e.qpos[k] = mdata.qpos
         if not all_finite(tau_cmd.tolist(), qd_hat.tolist()):
             status, reason, last = "diverged", non_finite_reason(tk), k + 1
             break
-        plant.step(tau_sat, delta + dist)
+        plant.step(tau_sat, delta + dist, held)
         tau_prev = tau_sat
         if health_due(k, n):
             code, viol, tilt = plant_health(mdata.qpos, mdata.site_xpos, warnings, lay)
@@ -90,4 +100,6 @@ def run_python(e: Episode) -> LoopOutcome:
                 break
         if e.progress is not None and (k + 1) % 100 == 0:
             e.progress(100)
-    return LoopOutcome(status, reason, last, max_viol, max_tilt)
+    return graded(
+        LoopOutcome(status, reason, last, max_viol, max_tilt), faults, float(t[last - 1]) + dt if last else 0.0
+    )

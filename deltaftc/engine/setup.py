@@ -45,11 +45,13 @@ class Episode:
 
 @dataclass(frozen=True)
 class LoopOutcome:
-    """How the loop ended: status ("ok" / "diverged"), the reason, the number of periods recorded
-    and the largest loop-closure violation and tilt seen by the health checks."""
+    """How the loop ended: status ("ok" / "diverged" / "unrecoverable"), the reason, the number of
+    periods recorded, the largest loop-closure violation and tilt seen by the health checks and,
+    for an unrecoverable episode, when that was declared (s)."""
 
     status: str
     reason: str | None
     last: int
     max_violation: float
     max_tilt: float
+    declared: float | None = None

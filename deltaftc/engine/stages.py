@@ -10,6 +10,7 @@ Stages that belong to a component live with it: the observer's and controller's 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any, NamedTuple
 
@@ -17,8 +18,10 @@ import mujoco
 
 from deltaftc._jit import jitable
 from deltaftc.model.robot import mv
+from deltaftc.engine.setup import LoopOutcome
 from deltaftc.record import SERIES
-from deltaftc.sim.plant import Plant, loop_violation, tilt_angle
+from deltaftc.sim.faults import FaultSet
+from deltaftc.sim.plant import Plant, lock_force, loop_violation, tilt_angle
 
 # Divergence limits: an episode that crosses one stops, with the reason recorded.
 MAX_CONSTRAINT_VIOLATION = 1e-3  # m
@@ -122,10 +125,12 @@ class LogRow(NamedTuple):
     p: Any
     p_d: Any
     pd: Any
+    fault_active: Any
+    lock_force: Any
 
 
 # the record's series, in the order of the block `log_row` writes (tau_applied and pd_hat are derived)
-LOG_SERIES = (*LogRow._fields[:16], "tau_applied", *LogRow._fields[16:], "pd_hat")
+LOG_SERIES = (*LogRow._fields[:16], "tau_applied", *LogRow._fields[16:19], "pd_hat", *LogRow._fields[19:])
 assert LOG_SERIES == tuple(SERIES), "LogRow must follow deltaftc.record.SERIES"
 
 
@@ -156,6 +161,32 @@ def log_row(out, k: int, r, J) -> None:
     _put(out, 18, k, r.p_d)
     _put(out, 19, k, r.pd)
     _put(out, 20, k, mv(J, r.qd_hat[0], r.qd_hat[1], r.qd_hat[2]))
+    _put(out, 21, k, r.fault_active)
+    _put(out, 22, k, r.lock_force)
+
+
+@jitable
+def lock_forces(q, qd, held, lay) -> tuple[float, float, float]:
+    """The locks' forces at the true state (0 on a free slider: held NaN)."""
+    f0 = 0.0 if math.isnan(held[0]) else lock_force(q[0], qd[0], held[0], lay.lock_stiffness[0], lay.lock_damping[0])
+    f1 = 0.0 if math.isnan(held[1]) else lock_force(q[1], qd[1], held[1], lay.lock_stiffness[1], lay.lock_damping[1])
+    f2 = 0.0 if math.isnan(held[2]) else lock_force(q[2], qd[2], held[2], lay.lock_stiffness[2], lay.lock_damping[2])
+    return f0, f1, f2
+
+
+def graded(outcome: LoopOutcome, faults: FaultSet, t_end: float) -> LoopOutcome:
+    """The outcome graded: an episode with a slider locked before its end is ``unrecoverable`` (no
+    controller tracks a path in 3-D on two remaining actuators of a 3-DoF robot), declared at the
+    lock's onset; the episode still ran to its end (or to where it diverged, said in the reason)."""
+    locks = [f for f in faults.locked() if f.onset < t_end]
+    if not locks:
+        return outcome
+    f = min(locks, key=lambda f: f.onset)
+    why = (f"t={f.onset:.3f} s: slider {f.channel} locked: no controller can track the path on the two remaining "
+           "actuators of a 3-DoF robot")  # fmt: skip
+    if outcome.status == "diverged":
+        why += f"; the episode then diverged ({outcome.reason})"
+    return dataclasses.replace(outcome, status="unrecoverable", reason=why, declared=f.onset)
 
 
 @jitable

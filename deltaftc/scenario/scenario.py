@@ -23,7 +23,7 @@ from deltaftc.observers import REGISTRY as OBSERVERS
 from deltaftc.resources import DEFAULT_SCENARIO, scenario_path
 from deltaftc.scenario.planning import trajectory_from_config
 from deltaftc.sim.expr import compile_expr
-from deltaftc.sim.faults import FAULT_TYPES, ActuatorFault, Disturbance, FaultSet
+from deltaftc.sim.faults import FAULT_TYPES, ActuatorFault, Disturbance, FaultSet, intermittent_windows
 from deltaftc.sim.mjcf import VARIANTS
 from deltaftc.sim.plant_params import PlantParams, parse_plant_table, payload_capacity, static_forces
 from deltaftc.sim.sensors import SENSOR_FAULT_TYPES, SENSORS, CameraParams, SensorFault
@@ -213,7 +213,8 @@ def parse_scenario(data: dict[str, Any], src: str, robot: DeltaRobot | None = No
     if not isinstance(alist, list):
         raise ConfigError(f"{flt.where('actuator')} must be an array of tables [[faults.actuator]]")
     for i, fd in enumerate(alist):
-        afaults.append(_actuator_fault(src, i, fd))
+        afaults.append(_actuator_fault(src, i, fd, duration, int(seed)))
+    _check_windows(src, afaults, duration)
     slist = flt.get("sensor", [])
     if not isinstance(slist, list):
         raise ConfigError(f"{flt.where('sensor')} must be an array of tables [[faults.sensor]]")
@@ -324,10 +325,29 @@ def _sensor_fault(src: str, i: int, fd: Any) -> SensorFault:
     return SensorFault(sensor, ftype, int(ch), onset, duration, val, label)
 
 
-def _actuator_fault(src: str, i: int, fd: Any) -> ActuatorFault:
+def _actuator_fault(src: str, i: int, fd: Any, episode: float, seed: int) -> ActuatorFault:
+    """[[faults.actuator]] entry i (`episode`: the scenario's duration, s; `seed`: its seed, the
+    default of an intermittent pattern's)."""
     t = Table(src, f"faults.actuator[{i}]", fd)
     ftype = t.choice("type", FAULT_TYPES, REQUIRED)
-    onset = t.num("onset", REQUIRED, 0.0, 1e4, "s")
+    windows: tuple[tuple[float, float], ...] = ()
+    if ftype == "intermittent" and "windows" in t:
+        windows = _windows(t, episode)
+        onset = windows[0][0]
+    else:
+        onset = t.num("onset", REQUIRED, 0.0, 1e4, "s")
+    duration = t.num("duration", math.inf, -math.inf, math.inf, "s")
+    if not duration > 0:
+        raise ConfigError(f"{t.where('duration')} must be a duration > 0 s (absent: the fault stays), got {duration!r}")
+    if ftype == "intermittent" and not windows:
+        mean_on = t.num("mean_on", REQUIRED, 1e-3, 1e4, "s")
+        mean_off = t.num("mean_off", REQUIRED, 1e-3, 1e4, "s")
+        pattern_seed = t.integer("seed", seed, 0, 2**32 - 1)
+        windows = intermittent_windows(pattern_seed, onset, min(onset + duration, episode), mean_on, mean_off)
+        if not windows:
+            raise ConfigError(f"{t.where('onset')}: the intermittent pattern has no window inside the episode")
+    elif windows and "duration" in t:
+        raise ConfigError(f"{t.where('duration')}: an intermittent fault takes either windows or onset/duration")
     nu_raw = t.get("nu", "inf")
     if nu_raw == "inf":
         nu = math.inf
@@ -339,13 +359,54 @@ def _actuator_fault(src: str, i: int, fd: Any) -> ActuatorFault:
     if ftype == "expression":
         texts, fns = _exprs(t, "expr", f"actuator fault {i}")
         t.finish()
-        return ActuatorFault(ftype, onset, nu, exprs=fns, texts=texts, label=label)  # type: ignore[arg-type]
+        return ActuatorFault(ftype, onset, nu, exprs=fns, texts=texts, label=label, duration=duration)  # type: ignore[arg-type]
     ch = t.num("channel", REQUIRED, 1, 3)
     if not float(ch).is_integer():
         raise ConfigError(f"{t.where('channel')} must be 1, 2 or 3, got {ch!r}")
     if ftype == "loss_of_effectiveness":
         val = t.num("k", REQUIRED, 0.0, 1.0)
+    elif ftype == "gain_drift":
+        val = t.num("rate", REQUIRED, 1e-6, 1e3, "1/s")
+    elif ftype in ("locked", "dropout"):
+        val = 0.0
     else:
         val = t.num("value", REQUIRED, -1e4, 1e4, "N")
     t.finish()
-    return ActuatorFault(ftype, onset, nu, channel=int(ch), value=val, label=label)
+    return ActuatorFault(ftype, onset, nu, int(ch), val, label=label, duration=duration, windows=windows)
+
+
+def _windows(t: Table, episode: float) -> tuple[tuple[float, float], ...]:
+    """``windows = [[start, end], ...]``: increasing, non-overlapping windows (s) of an intermittent fault."""
+    v = t.get("windows")
+    bad = ConfigError(f"{t.where('windows')} must be a list of [start, end] windows (s, start < end, in time order), "
+                      f"got {v!r}")  # fmt: skip
+    if not isinstance(v, list) or not v:
+        raise bad
+    out: list[tuple[float, float]] = []
+    for w in v:
+        if not (isinstance(w, list) and len(w) == 2 and all(is_number(x) for x in w)):
+            raise bad
+        a, b = float(w[0]), float(w[1])
+        if not (0.0 <= a < b) or (out and a < out[-1][1]):
+            raise bad
+        out.append((a, b))
+    return tuple(out)
+
+
+def _check_windows(src: str, faults: list[ActuatorFault], episode: float) -> None:
+    """Every actuator fault window starts inside the episode [0, episode); two faults of one kind
+    on one channel never overlap; a slider is never locked twice at once."""
+    for i, f in enumerate(faults):
+        where = f"{src}: [[faults.actuator]] entry {i + 1} ({f.label!r})"
+        for a, _b in f.active_windows:
+            if a >= episode:
+                raise ConfigError(f"{where}: its window starting at {a:g} s is outside the episode [0, {episode:g}) s")
+        for j, g in enumerate(faults[:i]):
+            if g.type != f.type or f.type == "expression" or g.channel != f.channel:
+                continue
+            overlap = any(a < d and c < b for a, b in f.active_windows for c, d in g.active_windows)
+            if overlap and f.type == "locked":
+                raise ConfigError(f"{where}: slider {f.channel} is already locked then (entry {j + 1}, {g.label!r})")
+            if overlap:
+                raise ConfigError(f"{where}: its window overlaps entry {j + 1} ({g.label!r}), a {f.type} fault "
+                                  f"on the same channel {f.channel}")  # fmt: skip

@@ -20,7 +20,15 @@ from deltaftc.errors import ConfigError
 Env = Mapping[str, float]
 Fn = Callable[[Env], float]
 
-VARIABLES = ("t", "q1", "q2", "q3", "qd1", "qd2", "qd3", "tau1", "tau2", "tau3")
+# the analytical model at the true state: J (workspace Jacobian, p_dot = J q_dot), M (inertia), G (gravity)
+MODEL_VARIABLES = (
+    *(f"J{i}{j}" for i in (1, 2, 3) for j in (1, 2, 3)),
+    *(f"M{i}{j}" for i in (1, 2, 3) for j in (1, 2, 3)),
+    "G1", "G2", "G3",
+)  # fmt: skip
+# t (s), slider positions q (m) and velocities qd (m/s), saturated command tau (N), the platform
+# position x, y, z (m, MuJoCo), then the model terms
+VARIABLES = ("t", "q1", "q2", "q3", "qd1", "qd2", "qd3", "tau1", "tau2", "tau3", "x", "y", "z", *MODEL_VARIABLES)
 FUNC1 = ("sin", "cos", "tan", "exp", "log", "sqrt", "abs", "tanh", "sign", "step")  # one argument each
 FUNCTIONS = (*FUNC1, "min", "max")  # min/max: several arguments, folded left as Python's min/max do
 CONSTANTS = {"pi": math.pi, "e": math.e}

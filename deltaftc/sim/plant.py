@@ -89,6 +89,32 @@ class PlantLayout(NamedTuple):
     loop_site_a: np.ndarray  # first site of each loop-closing connect
     loop_site_b: np.ndarray  # second site
     quat0: np.ndarray  # the platform's initial orientation (tilt reference)
+    lock_stiffness: np.ndarray  # N/m, per slider: the lock's k (`lock_gains`)
+    lock_damping: np.ndarray  # N s/m, per slider: the lock's b
+
+
+@jitable
+def lock_force(q: float, qd: float, held: float, k: float, b: float) -> float:
+    """The force (N) a slider lock applies: a stiff spring-damper to the held position."""
+    return -k * (q - held) - b * qd
+
+
+@jitable
+def apply_locks(qpos, qvel, qfrc, sq, sd, base, held, k, b) -> None:
+    """Before one MuJoCo step: on each locked slider (held not NaN), the generalized force is the
+    period's extra force `base` plus the lock's force at the current state (free sliders: untouched)."""
+    for i in range(3):
+        if not math.isnan(held[i]):
+            qfrc[sd[i]] = base[i] + lock_force(qpos[sq[i]], qvel[sd[i]], held[i], k[i], b[i])
+
+
+def lock_gains(model: mujoco.MjModel, slider_dof: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The slider lock's stiffness k = m / h^2 and damping b = m / h per slider (h: the MuJoCo
+    timestep, m: the slider joint's own inertia `dof_M0`): a dead-beat discrete spring-damper on
+    the slider's mass, stable at the step and holding 0.1 mm against several hundred N."""
+    h = float(model.opt.timestep)
+    m = np.asarray(model.dof_M0[slider_dof], float)
+    return m / h**2, m / h
 
 
 class Plant:
@@ -187,21 +213,29 @@ class Plant:
         return PlantLayout(
             i(self.slider_qpos), i(self.slider_dof), i(self.encoder_adr), int(self.platform_body),
             int(self.platform_dof), int(self.platform_qpos + 3), int(self.substeps), i(self.loop_site_a),
-            i(self.loop_site_b), self.platform_quat0.copy(),
+            i(self.loop_site_b), self.platform_quat0.copy(), *lock_gains(self.model, self.slider_dof),
         )  # fmt: skip
 
     # -- stepping --------------------------------------------------------------------------
-    def step(self, ctrl: np.ndarray, joint_force: np.ndarray | None = None) -> None:
+    def step(self, ctrl: np.ndarray, joint_force: np.ndarray | None = None, held: np.ndarray | None = None) -> None:
         """Advance one control period with motor commands ``ctrl`` (N, clamped by ctrlrange ±100 N)
-        and extra generalized forces on the sliders (actuator fault + disturbance), held over the period."""
+        and extra generalized forces on the sliders (actuator fault + disturbance), held over the
+        period; `held`: the positions locked sliders hold (NaN: free; `apply_locks` at every step)."""
         d = self.data
         d.ctrl[:] = ctrl
         if joint_force is not None:
             d.qfrc_applied[self.slider_dof] = joint_force
+        locks = held is not None and not np.isnan(held).all()
+        if locks:
+            lay = self.layout()
+            base = np.zeros(3) if joint_force is None else np.asarray(joint_force, float)
         # mj_step2 then mj_step1: the position/velocity stage (and so the sensors) is always
         # evaluated at the state the step ends in, so readings are not one timestep stale.
         m = self.model
         for _ in range(self.substeps):
+            if locks:
+                apply_locks(d.qpos, d.qvel, d.qfrc_applied, lay.slider_qpos, lay.slider_dof, base, held,
+                            lay.lock_stiffness, lay.lock_damping)  # fmt: skip
             mujoco.mj_step2(m, d)
             mujoco.mj_step1(m, d)
 
