@@ -420,7 +420,7 @@ def run_table(controllers: Mapping[str, Mapping[str, Any]], columns: tuple[str, 
     cols = [METRIC[k] for k in columns]
     rows = [["controller"] + [m.header for m in cols]]
     for name, m in controllers.items():
-        row = [name if m["status"] == "ok" else f"{name} (DIVERGED)"]
+        row = [name if m["status"] == "ok" else f"{name} ({m['status'].upper()})"]
         row += [c.format(m.get(c.name)) for c in cols]
         rows.append(row)
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]

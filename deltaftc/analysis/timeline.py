@@ -14,6 +14,9 @@ time order as `TimelineEvent`\\ s of an `EventKind`:
     accommodation           an FTC controller switches its compensation on (at the detection)
     alarm                   a later residual alarm (rising edge)
     diverged                the episode stopped
+    cleared                 an actuator fault window closes on a channel (ground truth, from the
+                            ``fault_active`` series)
+    unrecoverable           the episode is graded unrecoverable (a slider locked), at the lock's onset
 
 `Timeline` also answers the states the viewers show: the actuator fault state at a time
 (`actuator_state`), and the transitions of the actuator and sensor state lanes.  Figures,
@@ -45,6 +48,8 @@ class EventKind(enum.Enum):
     ACCOMMODATION = "accommodation"
     ALARM = "alarm"
     DIVERGED = "diverged"
+    CLEARED = "cleared"
+    UNRECOVERABLE = "unrecoverable"
 
     @property
     def rank(self) -> int:
@@ -203,7 +208,10 @@ class Timeline:
             if d.cls == "sensor":
                 chans = (d.channel,) if d.channel is not None else ()
                 events.append(TimelineEvent(d.t, EventKind.SENSOR, chans, d.component, detail=d.type))
-        if r.status != "ok":
+        events += cleared_events(r)
+        if r.status == "unrecoverable":
+            events.append(TimelineEvent(_declared_at(r.reason, t_end), EventKind.UNRECOVERABLE, detail=str(r.reason)))
+        elif r.status != "ok":
             events.append(TimelineEvent(t_end, EventKind.DIVERGED, detail=str(r.reason)))
         return cls(
             controller=r.controller,
@@ -288,6 +296,27 @@ class Timeline:
             else:
                 out.append((t, state))
         return out
+
+
+def cleared_events(r: EpisodeResult) -> list[TimelineEvent]:
+    """A ``cleared`` event per channel where the ``fault_active`` ground truth falls from 1 to 0."""
+    if "fault_active" not in r.series or r.n < 2:
+        return []
+    on = np.nan_to_num(r["fault_active"]) > 0.5
+    out = []
+    for c in range(on.shape[1]):
+        for k in np.flatnonzero(on[:-1, c] & ~on[1:, c]):
+            out.append(TimelineEvent(float(r.t[k + 1]), EventKind.CLEARED, (c + 1,), "actuator"))
+    return out
+
+
+def _declared_at(reason: str | None, default: float) -> float:
+    """The time an unrecoverable episode was declared, from its reason ("t=2.000 s: ...")."""
+    head = (reason or "").split(" s:", 1)[0]
+    try:
+        return float(head.removeprefix("t="))
+    except ValueError:
+        return default
 
 
 def _isolation(r: EpisodeResult, td: float, window: float) -> tuple[list[tuple[float, int]], list[tuple[float, int]]]:

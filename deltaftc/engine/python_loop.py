@@ -27,8 +27,8 @@ from deltaftc.engine.stages import (
     saturate,
 )
 from deltaftc.interface import Estimate, RefSample
-from deltaftc.sim.expr import VARIABLES
 from deltaftc.model.robot import model_constants, mv
+from deltaftc.sim.expr import VARIABLES
 from deltaftc.sim.faults import fault_env, fault_forces, lock_targets
 
 _NAN3 = (np.nan, np.nan, np.nan)

@@ -17,8 +17,8 @@ from typing import Any, NamedTuple
 import mujoco
 
 from deltaftc._jit import jitable
-from deltaftc.model.robot import mv
 from deltaftc.engine.setup import LoopOutcome
+from deltaftc.model.robot import mv
 from deltaftc.record import SERIES
 from deltaftc.sim.faults import FaultSet
 from deltaftc.sim.plant import Plant, lock_force, loop_violation, tilt_angle

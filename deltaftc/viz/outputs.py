@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -41,7 +42,25 @@ def metrics_doc(sc: Any, results: Mapping[str, EpisodeResult]) -> dict[str, Any]
         "threshold_N": list(sc.detection.threshold),
         "units": UNITS,
         "controllers": {name: run_metrics(r, sc) for name, r in results.items()},
+        "plant_params": sc.plant_params.as_dict(),
+        "plant_params_changed": sc.plant_params.changed(),
+        "actuator_faults": actuator_faults_doc(sc.faults),
     }
+
+
+def actuator_faults_doc(faults: Any) -> list[dict[str, Any]]:
+    """Each declared actuator fault (ground truth) with the windows [start, end) it is active on
+    (s; end null: to the episode's end)."""
+    return [
+        {
+            "type": f.type,
+            "label": f.label,
+            "channels": f.channels(),
+            "onset": f.onset,
+            "windows": [[a, b if math.isfinite(b) else None] for a, b in f.active_windows],
+        }
+        for f in faults.actuator
+    ]
 
 
 def write_data(out: Path, results: Mapping[str, EpisodeResult], doc: Mapping[str, Any]) -> None:

@@ -15,6 +15,8 @@ LEVEL = {
     EventKind.ACCOMMODATION: "INFO",
     EventKind.ALARM: "DEBUG",
     EventKind.DIVERGED: "ERROR",
+    EventKind.CLEARED: "INFO",
+    EventKind.UNRECOVERABLE: "ERROR",
 }
 STATE_COLORS = {
     "nominal": style.NOMINAL,
@@ -64,6 +66,10 @@ def event_text(e: TimelineEvent, controller: str = "") -> str:
             ch = e.channels[0] if e.channels else None
             return f"{who}SENSOR FAULT isolated: encoder {ch} ({e.detail}); reading reconstructed (q_used)"
         return f"{who}SENSOR FAULT isolated: {e.component} ({e.detail}); {e.component} dropped"
+    if e.kind is EventKind.CLEARED:
+        return f"ACTUATOR FAULT CLEARED on channel {_channels(e.channels)} (its window closed)"
+    if e.kind is EventKind.UNRECOVERABLE:
+        return f"{who}UNRECOVERABLE: {e.detail}"
     return f"{who}DIVERGED: {e.detail}"
 
 

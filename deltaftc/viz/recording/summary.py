@@ -27,6 +27,14 @@ def summary_markdown(sc: Any, results: Mapping[str, EpisodeResult], timelines: M
         f"* plant: **{getattr(sc, 'plant', '?')}**, first fault onset: **{tf if tf is not None else 'none'} s**",
         f"* detection threshold: {list(first.threshold) if first else '-'} N",
     ]
+    params = getattr(sc, "plant_params", None)
+    if params is not None:
+        changed = params.changed()
+        what = ", ".join(f"{k} = {v:g}" for k, v in changed.items()) or "none (nominal plant)"
+        lines.append(f"* MuJoCo plant parameters changed from the nominal: {what}")
+    for f in getattr(getattr(sc, "faults", None), "actuator", ()):
+        wins = ", ".join(f"[{a:g}, {b:g})" for a, b in f.active_windows)
+        lines.append(f"* actuator fault {f.label!r} ({f.type}, channels {f.channels()}) active on {wins} s")
     if first is not None:
         lines += [f"* {e.t:g} s: {event_text(e)}" for e in timelines[next(iter(results))].onsets]
     cols = [metric(k) for k in SUMMARY_METRICS]

@@ -52,9 +52,23 @@ def build_markdown(
         f"controllers: {', '.join(f'`{n}`' for n in doc.get('controllers', {}))}.",
         "",
     ]
-    diverged = [(n, m) for n, m in doc.get("controllers", {}).items() if m.get("status") != "ok"]
-    for n, m in diverged:
-        L += [f"**{n} diverged**: {m.get('reason')}", ""]
+    changed = doc.get("plant_params_changed") or {}
+    if doc.get("plant_params"):
+        what = ", ".join(f"{k} = {fmt_param(v)}" for k, v in changed.items()) or "none (nominal plant)"
+        L += [f"MuJoCo plant parameters changed from the nominal (`[plant]`; the controllers keep the nominal "
+              f"model): {what}.", ""]  # fmt: skip
+    for f in doc.get("actuator_faults", []):
+        wins = ", ".join(f"[{fmt_param(a)}, {fmt_param(b) if b is not None else 'end'})" for a, b in f["windows"])
+        L += [f"- actuator fault `{f['label']}` ({f['type']}, channels {f['channels']}): active on {wins} s"]
+    if doc.get("actuator_faults"):
+        L.append("")
+    stopped = [(n, m) for n, m in doc.get("controllers", {}).items() if m.get("status") != "ok"]
+    for n, m in stopped:
+        L += [f"**{n} {m.get('status', 'diverged')}**: {m.get('reason')}", ""]
+    if any(m.get("status") == "unrecoverable" for _, m in stopped):
+        L += ["A locked slider leaves two actuators for three degrees of freedom: no controller can track the "
+              "path, so the episode is graded *unrecoverable* at the lock's onset (not diverged) and recorded to "
+              "its end.", ""]  # fmt: skip
 
     L += ["## Summary", "", "As printed by `deltaftc run` (errors in mm, delays in ms):", ""]
     L += ["```", run_table(doc.get("controllers", {})), "```", ""]
