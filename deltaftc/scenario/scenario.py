@@ -394,12 +394,14 @@ def _windows(t: Table, episode: float) -> tuple[tuple[float, float], ...]:
 
 
 def _check_windows(src: str, faults: list[ActuatorFault], episode: float) -> None:
-    """Every actuator fault window starts inside the episode [0, episode); two faults of one kind
-    on one channel never overlap; a slider is never locked twice at once."""
+    """Every window of a fault that ends (a duration, intermittent windows) starts inside the
+    episode [0, episode) (a permanent fault may start after the end of a shortened episode: it
+    never acts); two faults of one kind on one channel never overlap; a slider is never locked
+    twice at once."""
     for i, f in enumerate(faults):
         where = f"{src}: [[faults.actuator]] entry {i + 1} ({f.label!r})"
-        for a, _b in f.active_windows:
-            if a >= episode:
+        for a, b in f.active_windows:
+            if a >= episode and math.isfinite(b):
                 raise ConfigError(f"{where}: its window starting at {a:g} s is outside the episode [0, {episode:g}) s")
         for j, g in enumerate(faults[:i]):
             if g.type != f.type or f.type == "expression" or g.channel != f.channel:
