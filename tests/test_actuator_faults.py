@@ -19,6 +19,8 @@ from helpers import assert_same_episode
 
 from deltaftc import cli
 from deltaftc.analysis.timeline import EventKind, Timeline
+from deltaftc.campaign.draws import draw_episode, episode_payloads
+from deltaftc.campaign.spec import parse_campaign
 from deltaftc.engine.episode import run_episode
 from deltaftc.errors import ConfigError
 from deltaftc.model.robot import DeltaRobot
@@ -197,3 +199,49 @@ def test_bad_fault_windows_exit_2_with_one_line_and_nothing_written(tmp_path, ca
     err = capsys.readouterr().err
     assert len(err.strip().splitlines()) == 1 and str(path) in err and message in err, err
     assert not out.exists()
+
+
+# ---------------------------------------------------------------- campaign draws
+def _campaign(**fault) -> dict:
+    return {
+        "campaign": {"name": "locks", "scenario": str(DEFAULT_SCENARIO), "episodes": 6, "seed": 5,
+                     "controllers": ["hinf"], "duration": 4.0},
+        "draw": {"fault": {"onset": {"uniform": [1.0, 2.0]}, "nu": "inf", **fault}},
+    }  # fmt: skip
+
+
+def test_campaign_draws_intermittent_faults_and_locked_sliders():
+    spec = parse_campaign(
+        _campaign(
+            type={"choice": ["intermittent", "locked"]},
+            intermittent={"uniform": [-30.0, 30.0]},
+            mean_on={"uniform": [0.05, 0.2]},
+            mean_off={"uniform": [0.05, 0.2]},
+        ),
+        "camp.toml",
+    )
+    draws = [draw_episode(spec, i) for i in range(6)]
+    assert draws == [draw_episode(spec, i) for i in range(6)]  # per index, reproducible
+    types = {d["columns"]["fault_type"] for d in draws}
+    assert types == {"intermittent", "locked"}
+    for d in draws:
+        (fd,) = d["scenario"]["faults"]["actuator"]
+        if fd["type"] == "intermittent":
+            assert -30.0 <= fd["value"] <= 30.0 and 0.05 <= fd["mean_on"] <= 0.2 and isinstance(fd["seed"], int)
+        else:
+            assert set(fd) == {"type", "onset", "nu", "channel", "label"} and d["columns"]["fault_magnitude"] is None
+    payloads = episode_payloads(spec, range(6))  # every drawn scenario validates
+    assert len(payloads) == 6
+
+
+@pytest.mark.parametrize(
+    ("fault", "message"),
+    [
+        ({"type": "intermittent", "intermittent": 3.0}, "key 'draw.fault.mean_on' is missing"),
+        ({"type": "locked", "mean_on": 0.1}, "key 'draw.fault.mean_on' is given but fault type 'intermittent'"),
+        ({"type": "intermittent", "intermittent": 3.0, "mean_on": -1.0, "mean_off": 0.1}, "draw.fault.mean_on"),
+    ],
+)
+def test_bad_campaign_fault_draws_are_rejected(fault, message):
+    with pytest.raises(ConfigError, match=message.replace(".", r"\.").replace("(", r"\(")):
+        parse_campaign(_campaign(**fault), "camp.toml")

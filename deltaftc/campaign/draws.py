@@ -146,12 +146,38 @@ def _draw_actuator(
     else:
         channel = int(_draw(spec, index, f"{prefix}channel", F["channel"]))
         fd["channel"] = channel
-        key = {"bias": "bias", "loss_of_effectiveness": "k", "stuck": "stuck"}[ftype]
-        mag = float(_draw(spec, index, f"{prefix}{key}", F[key]))
-        fd["k" if ftype == "loss_of_effectiveness" else "value"] = mag
+        mag = _draw_magnitude(spec, index, prefix, ftype, fd)
         fd["label"] = ftype
     rec = _record("actuator", None, ftype, channel, onset, mag, math.inf if nu == "inf" else nu, None)
     return fd, rec
+
+
+# [draw.fault] key of each actuator fault type's magnitude, and its [[faults.actuator]] key
+_MAGNITUDE = {
+    "bias": ("bias", "value"),
+    "loss_of_effectiveness": ("k", "k"),
+    "stuck": ("stuck", "value"),
+    "gain_drift": ("rate", "rate"),
+    "dropout": ("dropout_duration", "duration"),
+    "intermittent": ("intermittent", "value"),
+}
+
+
+def _draw_magnitude(spec: CampaignSpec, index: int, prefix: str, ftype: str, fd: dict[str, Any]) -> float | None:
+    """Draw a non-expression fault's magnitude (none for a lock) into ``fd``; an intermittent fault
+    also gets its on/off pattern (mean durations and the pattern's seed)."""
+    F = spec.fault
+    assert F is not None
+    if ftype == "locked":
+        return None
+    key, target = _MAGNITUDE[ftype]
+    mag = float(_draw(spec, index, f"{prefix}{key}", F[key]))
+    fd[target] = mag
+    if ftype == "intermittent":
+        for k in ("mean_on", "mean_off"):
+            fd[k] = float(_draw(spec, index, f"{prefix}{k}", F[k]))
+        fd["seed"] = int(_rng(spec.seed, index, f"{prefix}pattern_seed").integers(0, 2**32 - 1))
+    return mag
 
 
 def _draw_sensor(

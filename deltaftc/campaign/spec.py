@@ -358,7 +358,18 @@ def _fault_draws(
         "bias": ("bias", num_range(-1e4, 1e4, "N"), None),
         "loss_of_effectiveness": ("k", num_range(0.0, 1.0), None),
         "stuck": ("stuck", num_range(-1e4, 1e4, "N"), None),
+        "gain_drift": ("rate", num_range(1e-6, 1e3, "1/s"), None),
+        "dropout": ("dropout_duration", num_range(1e-3, 1e4, "s"), None),
+        "intermittent": ("intermittent", num_range(-1e4, 1e4, "N"), None),
     }
+    pattern = {"mean_on": num_range(1e-3, 1e4, "s"), "mean_off": num_range(1e-3, 1e4, "s")}
+    for key, chk in pattern.items():  # the on/off pattern of an intermittent fault
+        if "intermittent" in types:
+            if key not in ft:
+                raise ConfigError(f"{ft.where(key)} is missing: fault type 'intermittent' needs it ({chk.expect})")
+            fault[key] = parse_dist(ft.where(key), ft.get(key), chk)
+        elif key in ft:
+            raise ConfigError(f"{ft.where(key)} is given but fault type 'intermittent' is never drawn")
     for ftype, (key, chk, default) in magnitude.items():
         if ftype in types:
             v = ft.get(key, default)

@@ -11,7 +11,7 @@ import numpy as np
 
 from deltaftc.campaign.spec import CampaignSpec
 
-STATUSES = ("ok", "diverged", "error", "crashed")
+STATUSES = ("ok", "diverged", "error", "crashed", "unrecoverable")
 CRITERIA = ("ITAE", "ITASE", "IASE")
 # summary groupings: key -> (what it groups by, in words; the group of a row, None for none)
 GROUPINGS: dict[str, tuple[str, Callable[[dict[str, Any]], Any]]] = {
@@ -60,7 +60,7 @@ def _group_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
     n = len(rows)
     status = {s: sum(r["status"] == s for r in rows) for s in STATUSES}
     ok = [r for r in rows if r["status"] == "ok"]
-    ran = [r for r in rows if r["status"] in ("ok", "diverged")]
+    ran = [r for r in rows if r["status"] in ("ok", "diverged", "unrecoverable")]
     faulty = [r for r in ran if r.get("fault_onset") is not None]
     detected = [r for r in faulty if r.get("detection_delay") is not None]
     iso_exact = sum(set(r.get("isolated_channels") or []) == set(r.get("faulty_channels") or []) for r in detected)
@@ -115,7 +115,7 @@ def summarize(rows: list[dict[str, Any]], spec: CampaignSpec) -> dict[str, Any]:
         "definitions": {
             "success": "status ok and every [success] metric <= its bound",
             "criteria": "ITAE/ITASE/IASE/rms quantiles over episodes with status ok",
-            "detection_rate": "detected (first true alarm after onset) / episodes that ran (ok or diverged)",
+            "detection_rate": "detected (first true alarm after onset) / episodes that ran (ok, diverged or unrecoverable)",
             "false_alarm_rate": "episodes with an alarm before the onset / episodes that ran",
             "isolation_exact": "isolated channels == faulty channels, over detected episodes",
             "isolation_contains": "faulty channels within the isolated ones, over detected episodes",
@@ -209,7 +209,7 @@ def summary_markdown(doc: dict[str, Any], figures: list[Path] | None = None) -> 
         "",
         summary_table(doc),
         "",
-        "Criteria quantiles over episodes with status ok; detection over episodes that ran (ok or diverged); "
+        "Criteria quantiles over episodes with status ok; detection over episodes that ran (ok, diverged or unrecoverable); "
         "isolation over detected episodes.",
     ]
     for key, (what, _) in GROUPINGS.items():
