@@ -3,6 +3,7 @@ and the actuators' static capacity, and the MuJoCo model they build (deltaftc.si
 
 from __future__ import annotations
 
+import json
 import math
 import tomllib
 
@@ -157,6 +158,19 @@ def test_payload_changes_the_mujoco_plants_static_forces_through_jt(robot):
         moved = float(np.max(np.abs(heavy.q - q0)))
         assert (moved < 2e-5) if stays else (moved > 1e-3), moved
     assert mujoco.mj_name2id(heavy.model, mujoco.mjtObj.mjOBJ_BODY, "platform") == heavy.platform_body
+
+
+def test_a_payload_scenario_runs_and_its_metrics_say_so(paper, tmp_path):
+    data = with_plant(paper, {"payload": 0.4})
+    data["scenario"] = {**data["scenario"], "duration": 0.3, "controllers": ["hinf"]}
+    path = tmp_path / "payload.toml"
+    path.write_text(_toml(data))
+    out = tmp_path / "o"
+    assert cli.main(["run", str(path), "--out", str(out), "--no-figures", "--no-recording", "--quiet"]) == 0
+    doc = json.loads((out / "metrics.json").read_text())
+    assert doc["plant_params"]["payload"] == 0.4 and doc["plant_params_changed"] == {"payload": 0.4}
+    assert doc["plant_params"]["m_a"] == PlantParams.nominal().m_a
+    assert doc["controllers"]["hinf"]["status"] == "ok"
 
 
 def _toml(data: dict, prefix: str = "") -> str:

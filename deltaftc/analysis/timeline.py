@@ -253,14 +253,18 @@ class Timeline:
 
     def actuator_lane(self) -> list[tuple[float, str]]:
         """(time, state) transitions of the actuator fault state: nominal -> fault (undetected) ->
-        fault detected (accommodating, for an FTC controller) -> diverged."""
+        fault detected (accommodating, for an FTC controller) -> diverged (or unrecoverable, at
+        the declaration)."""
         out = [(self.t0, "nominal")]
         tf, td = self.actuator_onset, self.t_detect
         if tf is not None and (td is None or tf <= td):
             out.append((float(tf), "fault (undetected)"))
         if td is not None:
             out.append((td, "accommodating" if self.ftc else "fault detected"))
-        if self.diverged:
+        unrec = self.of(EventKind.UNRECOVERABLE)
+        if unrec:
+            out.append((unrec[0].t, "unrecoverable"))
+        elif self.diverged:
             out.append((self.t_end, "diverged"))
         out.sort(key=lambda x: x[0])
         return out

@@ -5,14 +5,15 @@ results (tests/test_kernel.py holds them equal):
 
 * ``python`` -- `deltaftc.engine.python_loop`, object by object (any controller, observer, sensor);
 * ``compiled`` -- this module: the whole period (encoders, model terms, observer, detector,
-  actuator decision, controller, saturation, actuator faults, disturbance, logging) and the
+  actuator decision, controller, saturation, actuator faults, disturbance, slider locks, logging) and the
   MuJoCo steps themselves, called through their C entry points, in one jitted function that
   runs a chunk of periods per call.  A period costs about what the bare MuJoCo step costs from
   Python, against ~5x in the Python engine (`deltaftc bench`).
 
 Nothing here re-implements the science or the glue: every stage is a jitable function the Python
 engine calls too (`deltaftc.engine.stages`, `fdi.detection.detect`, `fdi.diagnosis.decide_actuator`
-and `frozen_counts`, `sim.faults.fault_forces`, `model.robot.terms_core`), and the controller's
+and `frozen_counts`, `sim.faults.fault_env` / `fault_forces` / `lock_targets`, `sim.plant.apply_locks`,
+`model.robot.terms_core`), and the controller's
 law and the observer's step are the components' own (`Controller.law`, `Observer.start` /
 `Observer.step`, see `deltaftc.interface`).  The kernel is built per (law, observer) pair, as a
 closure over the two, and reads its inputs as named records: `Mj` (MjData views and the MuJoCo

@@ -5,7 +5,8 @@ loop (`deltaftc.engine.kernel`) compiles them (they are `jitable`).  Beside them
 shared pieces of the loop: the divergence limits and the reasons an episode stops.
 Stages that belong to a component live with it: the observer's and controller's own laws
 (`deltaftc.interface`), `fdi.detection.detect`, `fdi.diagnosis.decide_actuator` and
-`frozen_counts`, `sim.faults.fault_forces`, `sim.plant.loop_violation` / `tilt_angle`.
+`frozen_counts`, `sim.faults.fault_env` / `fault_forces` / `lock_targets`, `sim.plant.apply_locks` /
+`loop_violation` / `tilt_angle`.  `graded` grades an episode with a locked slider unrecoverable.
 """
 
 from __future__ import annotations

@@ -24,6 +24,7 @@ STATE_COLORS = {
     "fault detected": style.rgb255(style.FAULT_DETECTED),
     "accommodating": style.ACCOMMODATING,
     "diverged": style.DIVERGED,
+    "unrecoverable": style.DIVERGED,
 }
 # vertical markers in the plots: kind -> (name, colour, plots)
 _ACTUATOR_PLOTS = ("task", "fault", "residual", "force")
