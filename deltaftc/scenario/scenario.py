@@ -396,7 +396,8 @@ def _windows(t: Table, episode: float) -> tuple[tuple[float, float], ...]:
 def _check_windows(src: str, faults: list[ActuatorFault], episode: float) -> None:
     """Every window of a fault that ends (a duration, intermittent windows) starts inside the
     episode [0, episode) (a permanent fault may start after the end of a shortened episode: it
-    never acts); two faults of one kind on one channel never overlap; a slider is never locked
+    never acts); two faults of one kind on one channel never overlap where one of them ends (two
+    permanent ones stack: a later degradation adds to an earlier one); a slider is never locked
     twice at once."""
     for i, f in enumerate(faults):
         where = f"{src}: [[faults.actuator]] entry {i + 1} ({f.label!r})"
@@ -409,6 +410,6 @@ def _check_windows(src: str, faults: list[ActuatorFault], episode: float) -> Non
             overlap = any(a < d and c < b for a, b in f.active_windows for c, d in g.active_windows)
             if overlap and f.type == "locked":
                 raise ConfigError(f"{where}: slider {f.channel} is already locked then (entry {j + 1}, {g.label!r})")
-            if overlap:
+            if overlap and (f.windows or g.windows or math.isfinite(f.duration) or math.isfinite(g.duration)):
                 raise ConfigError(f"{where}: its window overlaps entry {j + 1} ({g.label!r}), a {f.type} fault "
                                   f"on the same channel {f.channel}")  # fmt: skip
