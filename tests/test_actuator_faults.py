@@ -21,6 +21,7 @@ from deltaftc import cli
 from deltaftc.analysis.timeline import EventKind, Timeline
 from deltaftc.campaign.draws import draw_episode, episode_payloads
 from deltaftc.campaign.spec import parse_campaign
+from deltaftc.engine.batch import run_batch
 from deltaftc.engine.episode import run_episode
 from deltaftc.errors import ConfigError
 from deltaftc.model.robot import DeltaRobot
@@ -139,6 +140,18 @@ def test_a_locked_slider_holds_its_onset_position_and_the_episode_is_unrecoverab
     assert np.all(a["fault_active"][k:, 1] == 1.0) and np.all(a["fault_active"][:k, 1] == 0.0)
     tl = Timeline.from_result(a)
     assert [round(e.t, 6) for e in tl.of(EventKind.UNRECOVERABLE)] == [2.0] and not tl.of(EventKind.DIVERGED)
+
+
+def test_locks_in_batch_mode_share_the_read_only_model_and_give_the_single_episodes():
+    sc = scenario([{"type": "locked", "channel": 1, "onset": 0.3}], duration=0.6)
+    free = scenario([], duration=0.6)
+    spec = sc.with_controllers(["hinf"]).controllers[0]
+    batch = run_batch(sc, spec, [0, 1, 2, 3], scenarios=[sc, free, sc, free], threads=2)
+    for r, s, seed in zip(batch, [sc, free, sc, free], [0, 1, 2, 3], strict=True):
+        one = run_episode(s, spec, seed=seed, engine="python")
+        assert_same_episode(r, one)
+    assert [r.status for r in batch] == ["unrecoverable", "ok", "unrecoverable", "ok"]
+    assert np.all(batch[1]["lock_force"] == 0.0) and np.any(batch[0]["lock_force"][:, 0] != 0.0)
 
 
 def test_model_quantities_and_platform_position_in_expressions():
