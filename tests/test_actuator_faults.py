@@ -140,6 +140,7 @@ def test_a_locked_slider_holds_its_onset_position_and_the_episode_is_unrecoverab
     assert np.all(a["fault_active"][k:, 1] == 1.0) and np.all(a["fault_active"][:k, 1] == 0.0)
     tl = Timeline.from_result(a)
     assert [round(e.t, 6) for e in tl.of(EventKind.UNRECOVERABLE)] == [2.0] and not tl.of(EventKind.DIVERGED)
+    assert metrics_doc(sc, {name: a})["controllers"][name]["t_unrecoverable"] == 2.0
 
 
 def test_locks_in_batch_mode_share_the_read_only_model_and_give_the_single_episodes():

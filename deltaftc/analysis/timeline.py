@@ -210,7 +210,7 @@ class Timeline:
                 events.append(TimelineEvent(d.t, EventKind.SENSOR, chans, d.component, detail=d.type))
         events += cleared_events(r)
         if r.status == "unrecoverable":
-            events.append(TimelineEvent(_declared_at(r.reason, t_end), EventKind.UNRECOVERABLE, detail=str(r.reason)))
+            events.append(TimelineEvent(declared_at(r.reason, t_end), EventKind.UNRECOVERABLE, detail=str(r.reason)))
         elif r.status != "ok":
             events.append(TimelineEvent(t_end, EventKind.DIVERGED, detail=str(r.reason)))
         return cls(
@@ -314,7 +314,7 @@ def cleared_events(r: EpisodeResult) -> list[TimelineEvent]:
     return out
 
 
-def _declared_at(reason: str | None, default: float) -> float:
+def declared_at(reason: str | None, default: float | None = None) -> float | None:
     """The time an unrecoverable episode was declared, from its reason ("t=2.000 s: ...")."""
     head = (reason or "").split(" s:", 1)[0]
     try:

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from deltaftc.analysis.metrics import UNITS, run_metrics
+from deltaftc.analysis.timeline import declared_at
 from deltaftc.errors import ConfigError
 from deltaftc.record import EpisodeResult
 from deltaftc.viz.recording import write_recording
@@ -41,11 +42,18 @@ def metrics_doc(sc: Any, results: Mapping[str, EpisodeResult]) -> dict[str, Any]
         "faulty_channels": sc.faults.faulty_channels(),
         "threshold_N": list(sc.detection.threshold),
         "units": UNITS,
-        "controllers": {name: run_metrics(r, sc) for name, r in results.items()},
+        "controllers": {name: _graded(run_metrics(r, sc)) for name, r in results.items()},
         "plant_params": sc.plant_params.as_dict(),
         "plant_params_changed": sc.plant_params.changed(),
         "actuator_faults": actuator_faults_doc(sc.faults),
     }
+
+
+def _graded(m: dict[str, Any]) -> dict[str, Any]:
+    """A controller's metrics, with ``t_unrecoverable`` (s, when it was declared) for an unrecoverable episode."""
+    if m.get("status") == "unrecoverable":
+        m["t_unrecoverable"] = declared_at(m.get("reason"))
+    return m
 
 
 def actuator_faults_doc(faults: Any) -> list[dict[str, Any]]:
