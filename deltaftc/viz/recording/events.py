@@ -15,6 +15,8 @@ LEVEL = {
     EventKind.ACCOMMODATION: "INFO",
     EventKind.ALARM: "DEBUG",
     EventKind.DIVERGED: "ERROR",
+    EventKind.CLEARED: "INFO",
+    EventKind.UNRECOVERABLE: "ERROR",
 }
 STATE_COLORS = {
     "nominal": style.NOMINAL,
@@ -22,6 +24,7 @@ STATE_COLORS = {
     "fault detected": style.rgb255(style.FAULT_DETECTED),
     "accommodating": style.ACCOMMODATING,
     "diverged": style.DIVERGED,
+    "unrecoverable": style.DIVERGED,
 }
 # vertical markers in the plots: kind -> (name, colour, plots)
 _ACTUATOR_PLOTS = ("task", "fault", "residual", "force")
@@ -64,6 +67,10 @@ def event_text(e: TimelineEvent, controller: str = "") -> str:
             ch = e.channels[0] if e.channels else None
             return f"{who}SENSOR FAULT isolated: encoder {ch} ({e.detail}); reading reconstructed (q_used)"
         return f"{who}SENSOR FAULT isolated: {e.component} ({e.detail}); {e.component} dropped"
+    if e.kind is EventKind.CLEARED:
+        return f"ACTUATOR FAULT CLEARED on channel {_channels(e.channels)} (its window closed)"
+    if e.kind is EventKind.UNRECOVERABLE:
+        return f"{who}UNRECOVERABLE: {e.detail}"
     return f"{who}DIVERGED: {e.detail}"
 
 
