@@ -7,7 +7,8 @@ Everything that can be wrong with the input (scenario, controllers, trajectory) 
 before anything is written.  The outputs in DIR are those of `deltaftc.viz.outputs`
 (metrics.json, timeseries/, episodes/, figures/, report.md/.html, recording.rrd, videos/).
 
-Exit status: 0; 1 when an episode diverged (its reason is in metrics.json); 2 on bad input.
+Exit status: 0; 1 when an episode diverged or is unrecoverable (its reason is in metrics.json); 2 on
+bad input; 3 on an internal error (`deltaftc.cli`).
 """
 
 from __future__ import annotations
@@ -58,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
     print(run_table(doc["controllers"]))
     for name, m in doc["controllers"].items():
         if m["status"] != "ok":
-            print(f"  {name}: diverged: {m['reason']}")
+            print(f"  {name}: {m['status']}: {m['reason']}")
     thr = ", ".join(f"{x:g}" for x in sc.detection.threshold)
     peaks = [m["residual_peak_before_fault"] for m in doc["controllers"].values() if m["residual_peak_before_fault"]]
     if peaks:

@@ -46,7 +46,8 @@ class FigureContext:
 
     @property
     def ok(self) -> list[str]:
-        return [n for n, r in self.results.items() if r.status == "ok"]
+        """The controllers whose episodes ran to their end (ok or unrecoverable)."""
+        return [n for n, r in self.results.items() if r.status != "diverged"]
 
     def z(self, name: str, base: float = 3.0) -> float:
         """z-order of a controller's traces: the first controller (the proposed one) on top."""
@@ -55,7 +56,9 @@ class FigureContext:
 
     def label(self, name: str) -> str:
         r = self.results[name]
-        if r.status == "ok":
+        if r.status == "unrecoverable":
+            return f"{name} (unrecoverable)"
+        if r.status != "diverged":
             return name
         t_end = float(r.t[-1]) if r.n else 0.0
         return f"{name} (diverged, {t_end:.3f} s)"
@@ -153,7 +156,7 @@ def legend(fig: Figure, handles: list[Any], ncol: int | None = None) -> None:
 
 def mark_divergence(ax: Any, ctx: FigureContext, name: str, x: np.ndarray, y: np.ndarray) -> None:
     """A cross at the last finite sample of a diverged episode."""
-    if ctx.results[name].status == "ok" or len(x) == 0:
+    if ctx.results[name].status != "diverged" or len(x) == 0:
         return
     good = np.isfinite(x) & np.isfinite(y)
     if good.any():
@@ -210,7 +213,7 @@ def stacked(
             ax.plot(r.t, y, color=ctx.colors[n], lw=1.1, zorder=ctx.z(n))
             mark_divergence(ax, ctx, n, r.t, y)
             all_data.append(y)
-            if r.status == "ok":
+            if r.status != "diverged":
                 ok_data.append(y)
         if desired is not None:
             ref = reference_run(ctx)

@@ -50,7 +50,7 @@ def fig10_velocity_estimates(ctx: FigureContext) -> Figure:
                 ax.plot(r.t, ye, color=ctx.colors[n], **EST_STYLE, zorder=ctx.z(n))
                 mark_divergence(ax, ctx, n, r.t, ye)
                 all_data += [yt, ye]
-                if r.status == "ok":
+                if r.status != "diverged":
                     ok_data += [yt, ye]
             mark_events(ax, ctx)
             robust_ylim(ax, ctx, ok_data, all_data)
@@ -103,7 +103,7 @@ def fig11_residuals(ctx: FigureContext) -> Figure:
                 k = np.clip(np.searchsorted(r.t, ta), 0, max(r.n - 1, 0))
                 ax.plot(ta, y[k], "v", color=ctx.colors[n], mec="k", mew=0.4, ms=6, zorder=5)
             all_data.append(y)
-            if r.status == "ok":
+            if r.status != "diverged":
                 ok_data.append(y)
         if thr is not None:
             for s in (1, -1):
@@ -134,7 +134,7 @@ def fault_panels(ctx: FigureContext, axes: Sequence[Any], window: tuple[float, f
             ax.plot(r.t[sel], est, color=ctx.colors[n], **EST_STYLE, zorder=ctx.z(n))
             mark_divergence(ax, ctx, n, r.t[sel], est)
             all_data += [truth, est]
-            if r.status == "ok":
+            if r.status != "diverged":
                 ok_data += [truth, est]
         mark_events(ax, ctx, window)
         robust_ylim(ax, ctx, ok_data, all_data)
@@ -173,7 +173,7 @@ def fig13_fault_transient(ctx: FigureContext) -> Figure:
             ax.plot(r.t[sel], e, color=ctx.colors[n], lw=1.1, zorder=ctx.z(n))
             mark_divergence(ax, ctx, n, r.t[sel], e)
             all_data.append(e)
-            if r.status == "ok":
+            if r.status != "diverged":
                 ok_data.append(e)
         ax.axhline(0.0, color="0.6", lw=0.6, zorder=0)
         mark_events(ax, ctx, win)

@@ -45,7 +45,7 @@ def fig08_forces(ctx: FigureContext) -> Figure:
                         yc = np.where(clipped, yc, np.nan)
                         ax.plot(r.t, yc, color=ctx.colors[n], ls="--", lw=0.8, zorder=ctx.z(n, 2))
                 all_data.append(y)
-                if r.status == "ok":
+                if r.status != "diverged":
                     ok_data.append(y)
             if near:
                 for s in (1, -1):
@@ -112,7 +112,7 @@ def fig09_criteria(ctx: FigureContext) -> Figure:
     handles = [
         Patch(
             facecolor=ctx.colors[n],
-            hatch="//" if ctx.results[n].status != "ok" else None,
+            hatch="//" if ctx.results[n].status == "diverged" else None,
             label=ctx.label(n) + ("" if ctx.results[n].status == "ok" else ": integrals up to divergence only"),
         )
         for n in names
