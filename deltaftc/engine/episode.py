@@ -35,7 +35,7 @@ from deltaftc.scenario.scenario import ControllerSpec, Scenario, load_scenario
 from deltaftc.scenario.trajectory import Reference, scenario_reference
 from deltaftc.sim.mjcf import build_model
 from deltaftc.sim.plant import Plant
-from deltaftc.sim.sensors import Camera, Encoders
+from deltaftc.sim.sensors import sensor_streams
 
 ENGINES = ("auto", "compiled", "python")
 
@@ -74,10 +74,6 @@ def run_episode(
         why = kernel.unsupported_reason(scenario, spec, e.plant)
         if why is None:
             outcome = kernel.run_compiled(e)
-            if outcome is None:  # a sensor event: the Python engine runs the episode from the start
-                r = run_episode(scenario, spec, e.seed, e.robot, e.reference, progress, e.plant, engine="python")
-                r.extra["engine"] = "python (compiled engine handed over at a sensor event)"
-                return r
             engine_used = "compiled"
         elif engine == "compiled":
             raise kernel.EngineUnavailable(why)
@@ -146,12 +142,11 @@ def prepare_episode(
         plant=plant,
         t=t,
         reference=reference,
-        encoders=Encoders(scenario.encoder_noise_std, enc_faults, np.random.default_rng(seed)),
-        camera=Camera(scenario.camera, cam_faults, np.random.default_rng([seed, 1])),
+        sensors=sensor_streams(t, scenario.encoder_noise_std, enc_faults, scenario.camera, cam_faults, seed),
         observer=OBSERVERS[scenario.observer_type](robot, scenario.observer_params),
         controller=controller,
         detector=detector,
-        diag=Diagnoser(scenario.diagnosis, detector, scenario.camera, robot, dt, scenario.encoder_noise_std),
+        diag=Diagnoser(scenario.diagnosis, detector, scenario.camera, robot, dt, scenario.encoder_noise_std, n),
         series=np.full((len(SERIES), n, 3), np.nan),
         qpos=np.full((n, plant.model.nq), np.nan),
         progress=progress,

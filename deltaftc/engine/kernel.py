@@ -65,15 +65,16 @@ from deltaftc.engine.stages import (
 )
 from deltaftc.errors import DeltaFTCError
 from deltaftc.fdi.detection import detect, exceeds
-from deltaftc.fdi.diagnosis import decide_actuator, frozen_counts
+from deltaftc.fdi.diagnosis import diagnose_actuator, diagnose_reading, newly_faulty
 from deltaftc.interface import Controller, LawInput, LawTerms, Observer, ObserverState, RefSample
 from deltaftc.model.robot import model_constants, mv, terms_core, terms_error
 from deltaftc.observers import REGISTRY as OBSERVERS
 from deltaftc.sim.faults import FAULT_TYPES, FaultTable, fault_forces
 from deltaftc.sim.plant import PlantLayout
+from deltaftc.sim.sensors import camera_step, read_encoders
 
 # kernel return codes
-DONE, MODEL_FAILED, NON_FINITE, NEEDS_PYTHON, UNHEALTHY = 0, 1, 2, 3, 4
+DONE, MODEL_FAILED, NON_FINITE, UNHEALTHY = 0, 1, 2, 3
 CHUNK = 250  # periods per kernel call (progress is reported between calls)
 
 # what the kernel reports besides its return code (one record, updated in place)
@@ -116,9 +117,7 @@ class Inputs(NamedTuple):
     """The episode's fixed inputs."""
 
     t: np.ndarray  # (n,) s
-    noise: np.ndarray  # (n, 3) encoder noise, drawn as `Encoders.read` draws it
-    noisy: bool  # encoder noise on (a noise-free encoder may repeat: no freeze test then)
-    freeze_samples: int  # bit-identical consecutive readings that make a frozen encoder
+    platform_adr: int  # sensordata address of the platform position (the camera's source)
     ref_q: np.ndarray  # (n, 3) reference
     ref_qd: np.ndarray
     ref_qdd: np.ndarray
@@ -146,9 +145,9 @@ class DetectorInputs(NamedTuple):
     alarm_on: np.ndarray
 
 
-class DecisionInputs(NamedTuple):
-    params: Any  # `Diagnoser.decision()`
-    state: np.ndarray  # `Diagnoser.actuator_state` (fdi.diagnosis.ACTUATOR_STATE)
+class DiagnosisInputs(NamedTuple):
+    params: Any  # `Diagnoser.law` (fdi.diagnosis.DiagnosisLaw)
+    state: Any  # `Diagnoser.state` (fdi.diagnosis.DiagnosisState)
 
 
 class Log(NamedTuple):
@@ -161,8 +160,8 @@ class Log(NamedTuple):
 class Scratch(NamedTuple):
     """Per-period work arrays (no allocation in the loop)."""
 
-    prev: np.ndarray  # previous raw encoder reading
-    frozen: np.ndarray  # bit-identical repeats per channel
+    y_raw: np.ndarray  # the encoder reading
+    y: np.ndarray  # the reading the controller uses
     tau_prev: np.ndarray  # the previous period's saturated command
     env: np.ndarray  # expression variables (expr.VARIABLES)
     stack: np.ndarray  # expression stack
@@ -193,10 +192,6 @@ def unsupported_reason(sc: Any, spec: Any, plant: Any = None) -> str | None:
     if plant is not None and plant.model.nu != 3:
         return f"the compiled engine drives three motors; this plant's model has {plant.model.nu} actuators"
     where = f"scenario {sc.name!r} ({sc.source})"
-    if sc.camera.enabled:
-        return f"{where}: the compiled engine does not model the camera ([sensors.camera] enabled)"
-    if sc.sensor_faults:
-        return f"{where}: the compiled engine does not model sensor faults ([[faults.sensor]])"
     ocls = OBSERVERS.get(sc.observer_type)
     if ocls is None or ocls.start is None or ocls.step is None:
         return f"{where}: the compiled engine needs an observer with a compiled step, not {sc.observer_type!r}"
@@ -315,18 +310,15 @@ def _bare(fn1, fn2, m_ptr, d_ptr, ctrl, qfrc, dof, tau, force, substeps):
 
 
 # -- running an episode ------------------------------------------------------------------------
-def run_compiled(e: Episode) -> LoopOutcome | None:
+def run_compiled(e: Episode) -> LoopOutcome:
     """Run the episode's loop compiled; fills e.series and e.qpos and leaves the decisions in
-    e.detector and e.diag, as the Python engine does.  None when the Python engine must run the
-    episode instead (a sensor event)."""
+    e.detector and e.diag, as the Python engine does."""
     sc, plant, n = e.scenario, e.plant, e.n
     d = plant.data
     fn1, fn2 = _mujoco_steps()
-    std = sc.encoder_noise_std
-    noise = np.random.default_rng(e.seed).normal(0.0, std, (n, 3)) if std > 0 else np.zeros((n, 3))  # = Encoders.read
     ref = e.reference
     rows = (np.ascontiguousarray(x, float) for x in (ref.q, ref.qd, ref.qdd, ref.p))
-    inputs = Inputs(e.t, noise, std > 0, int(e.diag.params.freeze_samples), *rows, float(sc.dt_control),
+    inputs = Inputs(e.t, int(plant.platform_pos_adr), *rows, float(sc.dt_control),
                     float(sc.saturation), np.array(model_constants(e.robot)), e.robot.n.ravel().copy())  # fmt: skip
     mj = Mj(fn1, fn2, *plant.addresses(), d.qpos, d.qvel, d.xpos, d.ctrl, d.qfrc_applied, d.sensordata,
             d.site_xpos, d.warning.number)  # fmt: skip
@@ -334,11 +326,11 @@ def run_compiled(e: Episode) -> LoopOutcome | None:
     ctl = ControllerInputs(e.controller.law_params(), e.controller.state)
     obs = ObserverInputs(e.observer.step_params(), e.observer.state())
     det = DetectorInputs(e.detector.law(), e.detector.residual, e.detector.above_since, e.detector.alarm_on)
-    act = DecisionInputs(e.diag.decision(), e.diag.actuator_state)
+    dg = DiagnosisInputs(e.diag.law, e.diag.state)
     ft = _arrays(sc.faults.table)
     status = np.zeros(1, STATUS)
     log = Log(e.series, e.qpos, np.zeros((3 * n + 3, 2), np.int64), status)
-    w = Scratch(np.full(3, np.nan), np.zeros(3, np.int64), np.zeros(3), np.zeros(10), np.zeros(len(ft.ops) + 1),
+    w = Scratch(np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(10), np.zeros(len(ft.ops) + 1),
                 np.zeros(3), np.zeros(3), np.zeros(3))  # fmt: skip
     run = kernel_for(type(e.controller), type(e.observer))
     st = status[0]
@@ -346,9 +338,7 @@ def run_compiled(e: Episode) -> LoopOutcome | None:
     k = 0
     while k < n:
         k1 = min((k // CHUNK + 1) * CHUNK, n) - 1
-        code, kk = run(k, k1, mj, lay, inputs, ctl, obs, det, act, ft, log, w)
-        if code == NEEDS_PYTHON:
-            return None
+        code, kk = run(k, k1, mj, lay, inputs, e.sensors, ctl, obs, det, dg, ft, log, w)
         if code == MODEL_FAILED:
             exc = terms_error(int(st["terms_error"]), tuple(float(x) for x in st["y_fail"]))
             outcome, reason, last = "diverged", model_failure_reason(e.t[kk], exc), kk
@@ -367,7 +357,6 @@ def run_compiled(e: Episode) -> LoopOutcome | None:
         k = k1 + 1
     # the decisions, as the Python engine's objects hold them
     e.detector.alarms = [(e.t[int(kk)], int(c)) for kk, c in log.alarms[: int(st["n_alarms"])]]
-    e.diag.record_actuator_events()
     return LoopOutcome(outcome, reason, last, float(st["max_violation"]), float(st["max_tilt"]))
 
 
@@ -384,24 +373,23 @@ def _arrays(ft: FaultTable) -> FaultTable:
 def _make_chunk(law: Callable[..., Any], observer_start: Callable[..., Any], observer_step: Callable[..., Any]):
     """The chunk function of the kernel for one controller law and one observer."""
 
-    def chunk(k0, k1, mj, lay, inp, ctl, obs, det, act, ft, log, w):
+    def chunk(k0, k1, mj, lay, inp, sen, ctl, obs, det, dg, ft, log, w):
         """Periods k0..k1 (inclusive) of the episode loop (`python_loop.run_python`); returns (code, k)."""
         n = inp.t.shape[0]
         qpos, qvel, sens, st, x = mj.qpos, mj.qvel, mj.sensordata, log.status[0], obs.state
-        sq, sd, ea = lay.slider_qpos, lay.slider_dof, lay.encoder_adr
+        sq, sd, ea, pa = lay.slider_qpos, lay.slider_dof, lay.encoder_adr, inp.platform_adr
+        nan3 = (math.nan, math.nan, math.nan)
         for k in range(k0, k1 + 1):
             tk = inp.t[k]
             q_true = (qpos[sq[0]], qpos[sq[1]], qpos[sq[2]])
             qd_true = (qvel[sd[0]], qvel[sd[1]], qvel[sd[2]])
-            y = (sens[ea[0]], sens[ea[1]], sens[ea[2]])  # encoders: MuJoCo jointpos sensors + noise
-            if inp.noisy:
-                y = (y[0] + inp.noise[k, 0], y[1] + inp.noise[k, 1], y[2] + inp.noise[k, 2])
-            # a missing or frozen sample is a sensor event: the Python engine runs the episode
-            if math.isnan(y[0]) or math.isnan(y[1]) or math.isnan(y[2]):
-                return NEEDS_PYTHON, k
-            frozen_counts(y, w.prev, w.frozen)
-            if inp.noisy and max(w.frozen[0], w.frozen[1], w.frozen[2]) >= inp.freeze_samples:
-                return NEEDS_PYTHON, k
+            # encoders (MuJoCo jointpos sensors), camera (framepos of the platform), diagnosis
+            read_encoders(sen, k, tk, (sens[ea[0]], sens[ea[1]], sens[ea[2]]), w.y_raw)
+            j0, j1 = 0, 0
+            if sen.camera_on:
+                j0, j1 = camera_step(sen, k, tk, (sens[pa], sens[pa + 1], sens[pa + 2]))
+            diagnose_reading(dg.params, dg.state, k, tk, w.y_raw, x.qd, sen.samples, j0, j1, w.y)
+            y = vec3(w.y)
             code, flat = terms_core(inp.model, y[0], y[1], y[2])
             if code != 0:
                 st["terms_error"] = code
@@ -410,9 +398,13 @@ def _make_chunk(law: Callable[..., Any], observer_start: Callable[..., Any], obs
                 return MODEL_FAILED, k
             _p, _sinv, J, M, Minv, G, L, K = flat
             m = LawTerms(J, inp.n, L, K, M, Minv, G)
+            switched = newly_faulty(dg.state)
             if k == 0:
                 observer_start(obs.params, x, y)
             else:
+                for i in range(3):
+                    if switched[i]:  # bumpless change of source: faulty reading -> reconstruction
+                        x.q[i], x.qd[i] = y[i], dg.state.cam_velocity[i]
                 observer_step(obs.params, x, y, (w.tau_prev[0], w.tau_prev[1], w.tau_prev[2]), m, inp.dt)
             qd_hat, z_hat = vec3(x.qd), vec3(x.z)
             fe = mv(M, z_hat[0], z_hat[1], z_hat[2])
@@ -424,8 +416,8 @@ def _make_chunk(law: Callable[..., Any], observer_start: Callable[..., Any], obs
                         log.alarms[na, 0], log.alarms[na, 1] = k, i + 1
                     st["n_alarms"] = na + 1
             res = vec3(det.residual)
-            a = act.state[0]
-            decide_actuator(tk, act.params, det.alarm_on, exceeds(res, det.params.threshold), a)
+            diagnose_actuator(tk, dg.params.decision, det.alarm_on, exceeds(res, det.params.threshold), dg.state)
+            a = dg.state.act[0]
             lin = LawInput(y, qd_hat, z_hat, res, fe, a["detected"], a["t_detect"], qd_true)
             r = RefSample(row3(inp.ref_q, k), row3(inp.ref_qd, k), row3(inp.ref_qdd, k))
             tau = law(ctl.params, ctl.state, tk, lin, r, m)
@@ -435,11 +427,11 @@ def _make_chunk(law: Callable[..., Any], observer_start: Callable[..., Any], obs
                 w.env[1 + i], w.env[4 + i], w.env[7 + i] = q_true[i], qd_true[i], ts[i]
             fault_forces(tk, w.env, ts, ft, w.stack, w.o, w.delta, w.dist)
             dl, ds = vec3(w.delta), vec3(w.dist)
-            nan3 = (math.nan, math.nan, math.nan)
+            pc = (sen.samples.p[j1 - 1, 0], sen.samples.p[j1 - 1, 1], sen.samples.p[j1 - 1, 2]) if j1 > j0 else nan3
             pp = (mj.xpos[lay.platform_body, 0], mj.xpos[lay.platform_body, 1], mj.xpos[lay.platform_body, 2])
             pv = (qvel[lay.platform_dof], qvel[lay.platform_dof + 1], qvel[lay.platform_dof + 2])
-            row = LogRow(q_true, qd_true, y, y, nan3, nan3, r.q, r.qd, qd_hat, z_hat, fe, res, tau, ts, dl, ds, pp,
-                         row3(inp.ref_p, k), pv)  # fmt: skip
+            row = LogRow(q_true, qd_true, vec3(w.y_raw), y, pc, vec3(dg.state.kin_residual), r.q, r.qd, qd_hat,
+                         z_hat, fe, res, tau, ts, dl, ds, pp, row3(inp.ref_p, k), pv)  # fmt: skip
             log_row(log.series, k, row, J)
             log.qpos[k, :] = qpos
             if not all_finite(tau, qd_hat):

@@ -24,8 +24,10 @@ from deltaftc.engine.stages import (
     plant_health,
     saturate,
 )
+from deltaftc.fdi.diagnosis import newly_faulty
 from deltaftc.interface import Estimate, RefSample
 from deltaftc.model.robot import mv
+from deltaftc.sim.sensors import camera_step, read_encoders
 
 _NAN3 = (np.nan, np.nan, np.nan)
 
@@ -36,33 +38,32 @@ def run_python(e: Episode) -> LoopOutcome:
     sc, plant, observer, controller, detector, diag = e.scenario, e.plant, e.observer, e.controller, e.detector, e.diag
     dt, sat, faults, t, n = sc.dt_control, sc.saturation, sc.faults, e.t, e.n
     ref_q, ref_qd, ref_qdd, ref_p = e.reference.q, e.reference.qd, e.reference.qdd, e.reference.p
-    camera_on = sc.camera.enabled  # a disabled camera delivers nothing and draws no noise
+    sens = e.sensors
     mdata, lay = plant.data, plant.layout()
     warnings = mdata.warning.number  # a view onto MjData's warning counters
-    reconstructed = np.zeros(3, bool)
     tau_prev = np.zeros(3)
     status, reason, last = "ok", None, n
     max_viol = max_tilt = 0.0
     for k in range(n):
         tk = t[k]
         q_true, qd_true = plant.q, plant.qd
-        y_raw = e.encoders.read(tk, plant.encoders())
-        samples = e.camera.step(tk, plant.platform_sensor()) if camera_on else []
-        y = diag.reading(tk, y_raw, observer.qd_hat, samples)
+        y_raw = np.empty(3)
+        read_encoders(sens, k, tk, plant.encoders(), y_raw)
+        j0, j1 = camera_step(sens, k, tk, plant.platform_sensor()) if sens.camera_on else (0, 0)
+        y = diag.reading(k, tk, y_raw, observer.qd_hat, sens.samples, j0, j1)
         try:
             terms = e.robot.model_terms(y)
         except Exception as exc:  # reading outside the model's domain: the episode has diverged
             status, reason, last = "diverged", model_failure_reason(tk, exc), k
             break
+        switched = newly_faulty(diag.state)
         if k == 0:
             observer.reset(y)
         else:
-            if diag.encoder_faulty.any():
-                for i in np.nonzero(diag.encoder_faulty & ~reconstructed)[0]:
-                    # bumpless change of source: faulty reading -> reconstruction
-                    observer.reset_channel(int(i), float(y[i]), float(diag.cam_velocity[i]))
+            for i in range(3):
+                if switched[i]:  # bumpless change of source: faulty reading -> reconstruction
+                    observer.reset_channel(i, float(y[i]), float(diag.cam_velocity[i]))
             observer.update(y, tau_prev, terms, dt)
-        reconstructed = diag.encoder_faulty.copy()
         qd_hat, z_hat = observer.qd_hat, observer.z_hat
         fault_est = mv(terms.f_M, *z_hat.tolist())
         residual = detector.update(tk, np.array(fault_est))
@@ -71,7 +72,7 @@ def run_python(e: Episode) -> LoopOutcome:
         tau_cmd = controller.control(tk, est, RefSample(ref_q[k], ref_qd[k], ref_qdd[k]), terms)
         tau_sat = np.array(saturate(tau_cmd, sat))
         delta, dist = faults.evaluate(tk, q_true, qd_true, tau_sat)
-        p_cam = samples[-1][1] if samples else _NAN3
+        p_cam = sens.samples.p[j1 - 1] if j1 > j0 else _NAN3
         row = LogRow(q_true, qd_true, y_raw, y, p_cam, diag.kin_residual, ref_q[k], ref_qd[k], qd_hat, z_hat,
                      fault_est, residual, tau_cmd, tau_sat, delta, dist, plant.platform_pos, ref_p[k],
                      plant.platform_vel)  # fmt: skip

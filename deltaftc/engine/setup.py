@@ -15,7 +15,7 @@ from deltaftc.model.robot import DeltaRobot
 from deltaftc.scenario.scenario import Scenario
 from deltaftc.scenario.trajectory import Reference
 from deltaftc.sim.plant import Plant
-from deltaftc.sim.sensors import Camera, Encoders
+from deltaftc.sim.sensors import SensorStreams
 
 
 @dataclass
@@ -28,8 +28,7 @@ class Episode:
     plant: Plant
     t: np.ndarray  # (n,) s, period start times
     reference: Reference
-    encoders: Encoders
-    camera: Camera
+    sensors: SensorStreams  # both sensors, every random number drawn up front
     observer: Observer
     controller: Controller
     detector: Detector

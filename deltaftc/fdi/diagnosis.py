@@ -41,16 +41,32 @@ Decisions (every one is an event with time, class, component, channel):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 import numpy as np
 
 from deltaftc._jit import jitable
-from deltaftc.errors import WorkspaceError
 from deltaftc.fdi.detection import Detector
 from deltaftc.model.robot import DeltaRobot
 from deltaftc.sim.sensors import CameraParams
+
+# how an event is written in the event log (`Diagnosis.events`): codes into these names
+EVENT_CLASSES = ("sensor", "actuator")
+COMPONENTS = ("encoder", "camera", "actuator")
+EVENT_TYPES = (
+    "frozen reading",
+    "missing samples",
+    "no samples",
+    "inconsistent position",
+    "kinematic residual on several channels",
+    "kinematic residual",
+    "observer residual",
+)
+SENSOR, ACTUATOR = 0, 1
+ENCODER, CAMERA, ACTUATOR_COMPONENT = 0, 1, 2
+FROZEN, MISSING, NO_SAMPLES, INCONSISTENT, SEVERAL, KINEMATIC, OBSERVER = range(len(EVENT_TYPES))
+MAX_EVENTS = 16  # one per encoder, one for the camera, one per actuator channel: 7 at most
 
 
 @dataclass(frozen=True)
@@ -64,21 +80,80 @@ class DiagnosisParams:
     accommodate_sensors: bool = True
 
 
+class DiagnosisLaw(NamedTuple):
+    """Parameter record of the jitable diagnosis stages (`diagnose_reading`, `diagnose_actuator`)."""
+
+    kin_threshold: float
+    kin_hold: int
+    freeze_samples: int
+    freeze_test: bool  # the encoders are noisy: a bit-identical repeat means a frozen encoder
+    accommodate: bool
+    camera_enabled: bool
+    timeout: float  # s without a camera sample that drops the camera
+    period: float  # s between camera samples
+    dt: float  # s, control period
+    d0: tuple  # (9,) the robot's p-independent rod offsets, row by row (inverse kinematics)
+    nrm: tuple  # (9,) the robot's rail normals n_i, row by row
+    l2: float  # rod length squared
+    decision: ActuatorDecision
+
+
+DIAGNOSIS_STATE = np.dtype(
+    [
+        ("started", np.bool_),  # a reading has been diagnosed
+        ("camera_ok", np.bool_),
+        ("last_delivery", np.float64),  # s, the last camera delivery
+        ("cam_t", np.float64),  # s, exposure time of the latest IK(p_cam) (NaN: none)
+        ("n_events", np.int64),
+    ]
+)
+
+
+class DiagnosisState(NamedTuple):
+    """What the diagnosis carries from one period to the next (arrays, updated in place)."""
+
+    scalars: np.ndarray  # DIAGNOSIS_STATE, one record
+    hist: np.ndarray  # (n, 3) raw readings, one per period (read at each camera sample's exposure time)
+    last_valid: np.ndarray  # the last reading with missing samples held
+    prev_raw: np.ndarray  # the previous raw reading
+    frozen_count: np.ndarray  # int: bit-identical repeats per channel
+    faulty: np.ndarray  # bool: encoder channel diagnosed faulty
+    reconstructed: np.ndarray  # bool: channel the observer already takes from its reconstruction
+    kin_count: np.ndarray  # int: consecutive camera samples over the kinematic threshold
+    kin_residual: np.ndarray  # the latest kinematic residual (NaN before the first)
+    cam_q: np.ndarray  # the latest IK(p_cam)
+    cam_velocity: np.ndarray  # camera-derived slider velocity
+    offset: np.ndarray  # low-passed kinematic residual of a faulty encoder (NaN: none yet)
+    y_used: np.ndarray  # the previous reading handed to the controller
+    events: np.ndarray  # (MAX_EVENTS, 5): t, class, component, channel (0: none), type (codes)
+    act: np.ndarray  # ACTUATOR_STATE, one record
+
+
+def new_diagnosis_state(n: int, camera_enabled: bool) -> DiagnosisState:
+    """A fresh `DiagnosisState` for an episode of n periods."""
+    s = np.zeros(1, DIAGNOSIS_STATE)
+    s["camera_ok"], s["cam_t"] = camera_enabled, math.nan
+    nan3, i3, b3 = (lambda: np.full(3, np.nan)), (lambda: np.zeros(3, np.int64)), (lambda: np.zeros(3, np.bool_))
+    return DiagnosisState(
+        s, np.full((n, 3), np.nan), np.zeros(3), nan3(), i3(), b3(), b3(), i3(), nan3(), np.zeros(3), np.zeros(3),
+        nan3(), np.zeros(3), np.zeros((MAX_EVENTS, 5)), new_actuator_state(),
+    )  # fmt: skip
+
+
 @dataclass
 class Diagnoser:
+    """The diagnosis of one episode: its parameter record (`law`) and state (`state`), which both
+    engines hand to the jitable stages, and the decisions read back from them."""
+
     params: DiagnosisParams
     detector: Detector
     camera: CameraParams
     robot: DeltaRobot
     dt: float
     encoder_noise_std: float = 1.0  # a noise-free encoder repeats exactly: no freeze test then
-    events: list[dict[str, Any]] = field(default_factory=list)
-    encoder_faulty: np.ndarray = field(default_factory=lambda: np.zeros(3, bool))
-    camera_ok: bool = True
-    kin_residual: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    n: int = 0  # periods of the episode (the length of the reading history)
 
     def __post_init__(self) -> None:
-        self.camera_ok = self.camera.enabled
         period = 1.0 / self.camera.rate
         self.confirm = (
             self.params.confirm_time
@@ -86,25 +161,51 @@ class Diagnoser:
             else (self.camera.latency + 3 * period if self.camera.enabled else 0.0)
         )
         self.timeout = self.params.camera_timeout if self.params.camera_timeout >= 0 else 4 * period
-        self._hist_t: list[float] = []
-        self._hist_y: list[np.ndarray] = []
-        self._kin_count = np.zeros(3, int)
-        self._last_cam: tuple[float, np.ndarray] | None = None
-        self._last_delivery = 0.0
-        self.actuator_state = new_actuator_state()
-        self._decision = ActuatorDecision(
-            float(self.confirm), float(self.params.settle_time), float(self.detector.params.isolation_window)
+        self.state = new_diagnosis_state(self.n, self.camera.enabled)
+        self.actuator_state = self.state.act
+        r, p = self.robot, self.params
+        decision = ActuatorDecision(
+            float(self.confirm), float(p.settle_time), float(self.detector.params.isolation_window)
         )
-        self._y_used = None
-        self._last_valid = None
-        self._prev_raw = np.full(3, np.nan)  # the previous raw reading
-        self._frozen = np.zeros(3, bool)
-        self._frozen_count = np.zeros(3, int)
-        self._cam_q: tuple[float, np.ndarray] | None = None  # latest IK(p_cam)
-        self.cam_velocity = np.zeros(3)
-        self._offset = np.full(3, np.nan)
+        self.law = DiagnosisLaw(
+            float(p.kin_threshold), int(p.kin_hold), int(p.freeze_samples), bool(self.encoder_noise_std > 0),
+            bool(p.accommodate_sensors), bool(self.camera.enabled), float(self.timeout), float(period), float(self.dt),
+            tuple(float(x) for x in r._d0.ravel()), tuple(float(x) for x in r.n.ravel()), float(r.params.l**2),
+            decision,
+        )  # fmt: skip
 
-    # -- the actuator decision, as `decide_actuator` keeps it -----------------------------------
+    # -- the decisions, as the state holds them --------------------------------------------
+    @property
+    def encoder_faulty(self) -> np.ndarray:
+        return self.state.faulty
+
+    @property
+    def camera_ok(self) -> bool:
+        return bool(self.state.scalars["camera_ok"][0])
+
+    @property
+    def kin_residual(self) -> np.ndarray:
+        return self.state.kin_residual
+
+    @property
+    def cam_velocity(self) -> np.ndarray:
+        return self.state.cam_velocity
+
+    @property
+    def events(self) -> list[dict[str, Any]]:
+        """The diagnosis events in the order they were decided (time, class, component, channel, type)."""
+        rows = self.state.events[: int(self.state.scalars["n_events"][0])]
+        return [
+            {
+                "t": float(t),
+                "class": EVENT_CLASSES[int(c)],
+                "component": COMPONENTS[int(m)],
+                "channel": int(ch) or None,
+                "type": EVENT_TYPES[int(k)],
+            }
+            for t, c, m, ch, k in rows
+        ]
+
     @property
     def actuator_detected(self) -> bool:
         return bool(self.actuator_state["detected"][0])
@@ -119,123 +220,182 @@ class Diagnoser:
         """1-based channels isolated as faulty actuators."""
         return {i + 1 for i in range(3) if self.actuator_state["isolated"][0, i]}
 
-    def decision(self) -> ActuatorDecision:
-        """The parameter record `decide_actuator` reads."""
-        return ActuatorDecision(
-            float(self.confirm), float(self.params.settle_time), float(self.detector.params.isolation_window)
-        )
-
-    def record_actuator_events(self) -> None:
-        """Log the confirmed actuator fault's event per channel (after `decide_actuator` confirmed it)."""
-        s = self.actuator_state[0]
-        for i in range(3):
-            if s["channels"][i]:
-                self._event(float(s["t_detect"]), "actuator", "actuator", i + 1, "observer residual")
-
-    # -- events ---------------------------------------------------------------------------
-    def _event(self, t: float, cls: str, component: str, channel: int | None, kind: str) -> None:
-        self.events.append({"t": float(t), "class": cls, "component": component, "channel": channel, "type": kind})
-        if cls == "sensor":
-            self.actuator_state["last_sensor_event"][0] = t
-
-    # -- the reading the controller uses ----------------------------------------------------
+    # -- the stages, one period at a time (the Python engine) ------------------------------
     def reading(
-        self, t: float, y_raw: np.ndarray, qd_hat: np.ndarray, samples: list[tuple[float, np.ndarray]]
+        self, k: int, t: float, y_raw: np.ndarray, qd_hat: np.ndarray, samples: Any, j0: int, j1: int
     ) -> np.ndarray:
-        """Diagnose sensors at t and return the position reading to control with."""
-        self._hist_t.append(t)
-        self._hist_y.append(y_raw)
-        if self._last_valid is None:
-            self._last_valid = np.where(np.isnan(y_raw), 0.0, y_raw)
-        missing = np.isnan(y_raw)
-        frozen_counts(y_raw, self._prev_raw, self._frozen_count)
-        self._frozen = self._frozen_count > 0
-        stuck = (self._frozen_count >= self.params.freeze_samples) & (self.encoder_noise_std > 0)
-        for i in np.nonzero(stuck & ~self.encoder_faulty)[0]:
-            self.encoder_faulty[i] = True
-            self._event(t, "sensor", "encoder", int(i) + 1, "frozen reading")
-        for i in np.nonzero(missing & ~self.encoder_faulty)[0]:
-            self.encoder_faulty[i] = True
-            self._event(t, "sensor", "encoder", int(i) + 1, "missing samples")
-        for t_s, p in samples:
-            self._camera_sample(t, t_s, p)
-        if (
-            self.camera_ok
-            and self.camera.enabled
-            and t - self._last_delivery > self.timeout + 1e-12
-            and t > self.timeout
-        ):
-            self.camera_ok = False
-            self._event(t, "sensor", "camera", None, "no samples")
-        y = np.where(missing, self._last_valid, y_raw)
-        self._last_valid = y
-        use_rec = self.encoder_faulty & (self.params.accommodate_sensors | missing)
-        if use_rec.any():
-            y = self._reconstruct(t, y, use_rec, qd_hat)
-        self._y_used = y
+        """Diagnose the sensors at period k (time t) and return the position reading to control
+        with; samples: the camera's `CameraSamples`, of which j0..j1-1 are delivered now."""
+        y = np.empty(3)
+        diagnose_reading(self.law, self.state, k, t, y_raw, qd_hat, samples, j0, j1, y)
         return y
 
-    def _camera_sample(self, t: float, t_s: float, p: np.ndarray) -> None:
-        self._last_delivery = t
-        if not self.camera_ok:
-            return
-        if np.any(np.isnan(p)):
-            return  # a missing camera sample; the timeout decides
-        k = int(round((t_s - self._hist_t[0]) / self.dt))
-        if not 0 <= k < len(self._hist_y):
-            return
-        try:
-            q_cam = self.robot.inverse_kinematics(p)
-        except WorkspaceError:
-            self.camera_ok = False
-            self._event(t, "sensor", "camera", None, "inconsistent position")
-            return
-        r = self._hist_y[k] - q_cam
-        self.kin_residual = r
-        period = 1.0 / self.camera.rate
-        if self._cam_q is not None and t_s > self._cam_q[0]:
-            v = (q_cam - self._cam_q[1]) / (t_s - self._cam_q[0])
-            self.cam_velocity += period / (0.015 + period) * (v - self.cam_velocity)
-        self._cam_q = (t_s, q_cam)
-        a = period / (0.02 + period)
-        for i in np.nonzero(self.encoder_faulty & ~np.isnan(r))[0]:
-            self._offset[i] = r[i] if np.isnan(self._offset[i]) else self._offset[i] + a * (r[i] - self._offset[i])
-        over = np.abs(r) > self.params.kin_threshold
-        over &= ~self.encoder_faulty
-        self._kin_count = np.where(over, self._kin_count + 1, 0)
-        tripped = np.nonzero(self._kin_count >= self.params.kin_hold)[0]
-        if len(tripped) >= 2:
-            self.camera_ok = False
-            self._event(t, "sensor", "camera", None, "kinematic residual on several channels")
-        elif len(tripped) == 1:
-            i = int(tripped[0])
-            self.encoder_faulty[i] = True
-            self._offset[i] = r[i]
-            self._event(t, "sensor", "encoder", i + 1, "kinematic residual")
-        if self.camera_ok:
-            self._last_cam = (t_s, p)
-
-    def _reconstruct(self, t: float, y: np.ndarray, mask: np.ndarray, qd_hat: np.ndarray) -> np.ndarray:
-        y = y.copy()
-        prev = self._y_used if self._y_used is not None else y
-        raw = self._hist_y[-1]
-        for i in np.nonzero(mask)[0]:
-            alive = not np.isnan(raw[i]) and not self._frozen[i]
-            if alive and not np.isnan(self._offset[i]):
-                y[i] = raw[i] - self._offset[i]
-            elif self.camera_ok and self._cam_q is not None:
-                t_s, q_cam = self._cam_q
-                y[i] = q_cam[i] + self.cam_velocity[i] * (t - t_s)
-            else:
-                y[i] = prev[i] + qd_hat[i] * self.dt  # dead reckoning: no camera left
-        return y
-
-    # -- actuator faults --------------------------------------------------------------------
     def actuator(self, t: float) -> None:
         """Classify observer-residual alarms at t (call after detector.update)."""
         d = self.detector
-        if decide_actuator(t, self.decision(), d.alarm_on, d.over_threshold(), self.actuator_state[0]):
-            self.record_actuator_events()
+        diagnose_actuator(t, self.law.decision, d.alarm_on, d.over_threshold(), self.state)
+
+
+# -- the jitable stages ---------------------------------------------------------------------
+@jitable
+def push_event(d, t, cls, component, channel, kind) -> None:
+    """Log an event (codes of EVENT_CLASSES, COMPONENTS, EVENT_TYPES; channel 1-based, 0: none);
+    a sensor event also restarts the actuator decision's settle time."""
+    s = d.scalars[0]
+    n = s["n_events"]
+    if n < d.events.shape[0]:
+        row = d.events[n]
+        row[0], row[1], row[2], row[3], row[4] = t, cls, component, channel, kind
+    s["n_events"] = n + 1
+    if cls == SENSOR:
+        d.act[0]["last_sensor_event"] = t
+
+
+@jitable
+def inverse_kinematics(p, x0, x1, x2, out) -> bool:
+    """IK of the robot (`DeltaRobot.inverse_kinematics`, record p: d0, nrm, l2) at (x0, x1, x2)
+    into out; False when some limb cannot reach it.  Dot products summed as numpy's einsum sums
+    three terms (first + last, then the middle), so both agree bit for bit."""
+    ok = True
+    for i in range(3):
+        a0, a1, a2 = x0 + p.d0[3 * i], x1 + p.d0[3 * i + 1], x2 + p.d0[3 * i + 2]
+        n0, n1, n2 = p.nrm[3 * i], p.nrm[3 * i + 1], p.nrm[3 * i + 2]
+        dn = (a0 * n0 + a2 * n2) + a1 * n1
+        disc = dn * dn - ((a0 * a0 + a2 * a2) + a1 * a1) + p.l2
+        if not disc >= 0 or not math.isfinite(disc):
+            ok = False
+        else:
+            out[i] = -dn - math.sqrt(disc)
+    return ok
+
+
+@jitable
+def diagnose_reading(p, d, k, t, y_raw, qd_hat, cam, j0, j1, y) -> None:
+    """The sensor diagnosis of period k (time t): the raw encoder reading y_raw, the camera samples
+    j0..j1-1 of `cam` (a `CameraSamples`) delivered now; writes the reading to control with into y.
+    Frozen and missing encoder samples, the kinematic residual of each camera sample, the camera
+    timeout, and the reconstruction of a faulty encoder's reading (see the module docstring)."""
+    s = d.scalars[0]
+    for i in range(3):
+        d.hist[k, i] = y_raw[i]
+    if not s["started"]:
+        s["started"] = True
+        for i in range(3):
+            d.last_valid[i] = 0.0 if math.isnan(y_raw[i]) else y_raw[i]
+    frozen_counts(y_raw, d.prev_raw, d.frozen_count)
+    if p.freeze_test:
+        for i in range(3):
+            if d.frozen_count[i] >= p.freeze_samples and not d.faulty[i]:
+                d.faulty[i] = True
+                push_event(d, t, SENSOR, ENCODER, i + 1, FROZEN)
+    for i in range(3):
+        if math.isnan(y_raw[i]) and not d.faulty[i]:
+            d.faulty[i] = True
+            push_event(d, t, SENSOR, ENCODER, i + 1, MISSING)
+    for j in range(j0, j1):
+        _camera_sample(p, d, t, cam.t[j], cam.k[j], cam.p[j])
+    if s["camera_ok"] and p.camera_enabled and t - s["last_delivery"] > p.timeout + 1e-12 and t > p.timeout:
+        s["camera_ok"] = False
+        push_event(d, t, SENSOR, CAMERA, 0, NO_SAMPLES)
+    rec = False
+    for i in range(3):
+        y[i] = d.last_valid[i] if math.isnan(y_raw[i]) else y_raw[i]
+        d.last_valid[i] = y[i]
+        if d.faulty[i] and (p.accommodate or math.isnan(y_raw[i])):
+            rec = True
+    if rec:
+        _reconstruct(p, d, k, t, y_raw, qd_hat, y)
+    for i in range(3):
+        d.y_used[i] = y[i]
+
+
+@jitable
+def _camera_sample(p, d, t, t_s, ks, pc) -> None:
+    """One delivered camera sample (exposure t_s at period ks, position pc) at time t."""
+    s = d.scalars[0]
+    s["last_delivery"] = t
+    if not s["camera_ok"]:
+        return
+    if math.isnan(pc[0]) or math.isnan(pc[1]) or math.isnan(pc[2]):
+        return  # a missing camera sample; the timeout decides
+    q_cam = np.empty(3)
+    if not inverse_kinematics(p, pc[0], pc[1], pc[2], q_cam):
+        s["camera_ok"] = False
+        push_event(d, t, SENSOR, CAMERA, 0, INCONSISTENT)
+        return
+    r = np.empty(3)
+    for i in range(3):
+        r[i] = d.hist[ks, i] - q_cam[i]
+        d.kin_residual[i] = r[i]
+    period = p.period
+    if not math.isnan(s["cam_t"]) and t_s > s["cam_t"]:
+        g = period / (0.015 + period)
+        for i in range(3):
+            v = (q_cam[i] - d.cam_q[i]) / (t_s - s["cam_t"])
+            d.cam_velocity[i] = d.cam_velocity[i] + g * (v - d.cam_velocity[i])
+    s["cam_t"] = t_s
+    a = period / (0.02 + period)
+    for i in range(3):
+        d.cam_q[i] = q_cam[i]
+        if d.faulty[i] and not math.isnan(r[i]):
+            d.offset[i] = r[i] if math.isnan(d.offset[i]) else d.offset[i] + a * (r[i] - d.offset[i])
+    tripped, which = 0, 0
+    for i in range(3):
+        if abs(r[i]) > p.kin_threshold and not d.faulty[i]:
+            d.kin_count[i] += 1
+        else:
+            d.kin_count[i] = 0
+        if d.kin_count[i] >= p.kin_hold:
+            tripped += 1
+            which = i
+    if tripped >= 2:
+        s["camera_ok"] = False
+        push_event(d, t, SENSOR, CAMERA, 0, SEVERAL)
+    elif tripped == 1:
+        d.faulty[which] = True
+        d.offset[which] = r[which]
+        push_event(d, t, SENSOR, ENCODER, which + 1, KINEMATIC)
+
+
+@jitable
+def _reconstruct(p, d, k, t, raw, qd_hat, y) -> None:
+    """A faulty channel's reading from the camera: the live reading less its kinematic offset,
+    else the latest IK(p_cam) carried forward at the camera velocity, else (no camera left)
+    dead-reckoned from the previous reading at the observer's velocity."""
+    s = d.scalars[0]
+    for i in range(3):
+        if not (d.faulty[i] and (p.accommodate or math.isnan(raw[i]))):
+            continue
+        prev = d.y_used[i] if k > 0 else y[i]
+        alive = not math.isnan(raw[i]) and d.frozen_count[i] == 0
+        if alive and not math.isnan(d.offset[i]):
+            y[i] = raw[i] - d.offset[i]
+        elif s["camera_ok"] and not math.isnan(s["cam_t"]):
+            y[i] = d.cam_q[i] + d.cam_velocity[i] * (t - s["cam_t"])
+        else:
+            y[i] = prev + qd_hat[i] * p.dt  # dead reckoning: no camera left
+
+
+@jitable
+def newly_faulty(d) -> tuple[bool, bool, bool]:
+    """The channels whose reading changed source since the last call (faulty, not yet
+    reconstructed): the observer re-initialises them, bumpless."""
+    out0 = d.faulty[0] and not d.reconstructed[0]
+    out1 = d.faulty[1] and not d.reconstructed[1]
+    out2 = d.faulty[2] and not d.reconstructed[2]
+    for i in range(3):
+        d.reconstructed[i] = d.faulty[i]
+    return out0, out1, out2
+
+
+@jitable
+def diagnose_actuator(t, p, alarm_on, over, d) -> None:
+    """The actuator decision at t (`decide_actuator` on d.act), its events logged at the confirmation."""
+    a = d.act[0]
+    if decide_actuator(t, p, alarm_on, over, a):
+        for i in range(3):
+            if a["channels"][i]:
+                push_event(d, a["t_detect"], ACTUATOR, ACTUATOR_COMPONENT, i + 1, OBSERVER)
 
 
 class ActuatorDecision(NamedTuple):
