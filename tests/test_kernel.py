@@ -2,8 +2,8 @@
 
 Every series, qpos, decision and divergence reason of `run_episode(engine="compiled")` must
 equal `run_episode(engine="python")` on the real MuJoCo plant: the paper episode for every
-controller, every expression function, the ftc_hinf variants, a diverging episode, the
-hand-over to the Python engine at a sensor event, and a controller and an observer defined in
+controller, every expression function, the ftc_hinf variants, a diverging episode, a frozen
+encoder (tests/test_sensor_engine.py: the sensor side), and a controller and an observer defined in
 this file (the contract of deltaftc.interface).  The compile cache is keyed by content: a copy
 of the sources elsewhere loads it without compiling.
 """
@@ -147,9 +147,9 @@ def test_diverging_episode_equal(changes, why):
     assert b.status == "diverged" and why in b.reason and b.n < 300
 
 
-def test_sensor_event_hands_over_to_python():
+def test_frozen_encoder_diagnosed_in_both_engines():
     # encoder 1 clamped by its MuJoCo sensor cutoff, noise far below one ulp: its reading repeats bit
-    # for bit, which the diagnoser calls a frozen encoder -- a sensor event only the Python engine handles
+    # for bit, which the diagnoser calls a frozen encoder -- a sensor event, diagnosed in both engines
     from deltaftc.sim.plant import Plant
 
     sc = scenario(0.1, **{"sensors.encoder_noise_std": 1e-30})
@@ -164,19 +164,19 @@ def test_sensor_event_hands_over_to_python():
     a = run_episode(sc, spec, engine="python", plant=plant())
     b = run_episode(sc, spec, engine="compiled", plant=plant())
     assert [e["type"] for e in a.events][:1] == ["frozen reading"]
-    assert b.extra["engine"].startswith("python (compiled engine handed over")
+    assert b.extra["engine"] == "compiled"
     assert a.events == b.events and a.status == b.status and a.reason == b.reason
     for k in a.series:
         assert np.array_equal(a.series[k], b.series[k], equal_nan=True), k
+    assert_same(a, b)
 
 
 def test_unsupported_scenarios_run_in_python_or_refuse():
     sensor = dataclasses.replace(load_scenario(SCENARIO_DIR / "sensor_faults.toml"), duration=0.05)
     spec = sensor.controllers[0]
-    assert "camera" in unsupported_reason(sensor, spec)
-    assert run_episode(sensor, spec).extra["engine"] == "python"  # auto
-    with pytest.raises(EngineUnavailable, match="camera"):
-        run_episode(sensor, spec, engine="compiled")
+    assert unsupported_reason(sensor, spec) is None  # camera and sensor faults run compiled
+    assert run_episode(sensor, spec).extra["engine"] == "compiled"  # auto
+    assert "observer" in unsupported_reason(dataclasses.replace(sensor, observer_type="other"), spec)
     with pytest.raises(ValueError, match="engine must be one of"):
         run_episode(sensor, spec, engine="fast")
     paper = load_scenario()

@@ -4,25 +4,27 @@
 results (tests/test_kernel.py holds them equal):
 
 * ``python`` -- `deltaftc.engine.python_loop`, object by object (any controller, observer, sensor);
-* ``compiled`` -- this module: the whole period (encoders, model terms, observer, detector,
-  actuator decision, controller, saturation, actuator faults, disturbance, logging) and the
+* ``compiled`` -- this module: the whole period (encoders, camera, sensor diagnosis, model terms,
+  observer, detector, actuator decision, controller, saturation, actuator faults, disturbance,
+  logging) and the
   MuJoCo steps themselves, called through their C entry points, in one jitted function that
   runs a chunk of periods per call.  A period costs about what the bare MuJoCo step costs from
   Python, against ~5x in the Python engine (`deltaftc bench`).
 
 Nothing here re-implements the science or the glue: every stage is a jitable function the Python
-engine calls too (`deltaftc.engine.stages`, `fdi.detection.detect`, `fdi.diagnosis.decide_actuator`
-and `frozen_counts`, `sim.faults.fault_forces`, `model.robot.terms_core`), and the controller's
+engine calls too (`deltaftc.engine.stages`, `sim.sensors.read_encoders` and `camera_step`,
+`fdi.diagnosis.diagnose_reading`, `newly_faulty` and `diagnose_actuator`, `fdi.detection.detect`,
+`sim.faults.fault_forces`, `model.robot.terms_core`), and the controller's
 law and the observer's step are the components' own (`Controller.law`, `Observer.start` /
 `Observer.step`, see `deltaftc.interface`).  The kernel is built per (law, observer) pair, as a
 closure over the two, and reads its inputs as named records: `Mj` (MjData views and the MuJoCo
-step functions), `PlantLayout`, `Inputs`, `ControllerInputs`, `ObserverInputs`, `DetectorInputs`,
-`DecisionInputs`, the scenario's `FaultTable`, `Log` and `Scratch`.
+step functions), `PlantLayout`, `Inputs`, the episode's `SensorStreams` (every random number of
+both sensors drawn up front, `sim.sensors.sensor_streams`), `ControllerInputs`, `ObserverInputs`,
+`DetectorInputs`, `DiagnosisInputs`, the scenario's `FaultTable`, `Log` and `Scratch`.
 
-Supported (else `unsupported_reason` names why and the Python engine runs): no camera, no sensor
-faults, an observer and a controller that declare their jitable functions, a plant with three
-motors.  Anything the Python engine would treat as a sensor event (a missing or frozen encoder
-sample) stops the kernel, and the episode is run again by the Python engine from the start.
+Supported (else `unsupported_reason` names why and the Python engine runs): an observer and a
+controller that declare their jitable functions, a plant with three motors, actuator faults of
+the compiled types -- with any camera and sensor faults.
 
 MuJoCo is called from the kernel through its C functions ``mj_step1`` / ``mj_step2`` on the
 addresses of the plant's ``MjModel`` / ``MjData`` (the same library the Python bindings wrap).
