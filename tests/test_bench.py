@@ -4,7 +4,7 @@ import json
 import math
 
 from deltaftc import cli
-from deltaftc.bench.closed_loop import STAGES, bare_plant, bench_closed_loop, setup
+from deltaftc.bench.closed_loop import STAGES, bare_plant, bench_closed_loop, bench_sensor_side, setup
 from deltaftc.bench.recording import bench_recording
 from deltaftc.bench.suite import assemble, format_table, json_default
 from deltaftc.bench.throughput import bench_batch
@@ -31,7 +31,10 @@ def test_bench_pieces_table_and_json(tmp_path):
     assert rec["paper_run"]["controllers"] == ["ftc_hinf", "hinf", "smc", "fl"]
     assert rec["single_controller"]["controllers"] == ["ftc_hinf"]
     assert rec["value"] > 1.0 and rec["first_write_value"] >= rec["value"] and rec["paper_run"]["rrd_bytes"] > 0
-    res = assemble(True, cl, dict(rec, value=1.05), na, {"value": 1.9}, bat, info)
+    sen = bench_sensor_side(env, 1, lambda s: None)
+    assert sen["engine"] == "compiled" and sen["episode"]["periods"] == 50
+    assert sen["ratio"] == sen["sensor_faults_us_per_period"] / sen["actuator_only_us_per_period"] > 0
+    res = assemble(True, cl, dict(rec, value=1.05), na, {"value": 1.9}, bat, info, sen)
     keys = {
         "closed_loop_over_bare_step",
         "recording_overhead",
@@ -50,6 +53,7 @@ def test_bench_pieces_table_and_json(tmp_path):
         assert k in table
     assert "stage shares" in table and "render: n/a (skipped in the test)" in table
     assert "recording, paper_run (ftc_hinf, hinf, smc, fl)" in table
+    assert "sensor faults (sensor_faults, compiled)" in table
     doc = json.loads(json.dumps(res, default=json_default))
     assert keys <= set(doc) and doc["details"]["batch"]["batch_size"] == 3
 

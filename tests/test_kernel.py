@@ -30,7 +30,7 @@ from helpers import assert_same_episode
 
 from deltaftc._jit import jitable
 from deltaftc.engine.episode import run_episode
-from deltaftc.engine.kernel import EngineUnavailable, unsupported_reason
+from deltaftc.engine.kernel import unsupported_reason
 from deltaftc.interface import Controller, Observer
 from deltaftc.model.robot import mv
 from deltaftc.resources import DEFAULT_SCENARIO, SCENARIO_DIR

@@ -14,7 +14,7 @@ from deltaftc.analysis.metrics import episode_metrics
 from deltaftc.engine.episode import run_episode
 from deltaftc.resources import SCENARIO_DIR
 from deltaftc.scenario.scenario import load_scenario, parse_scenario
-from deltaftc.sim.sensors import Camera, CameraParams, Encoders, SensorFault
+from deltaftc.sim.sensors import CameraParams, SensorFault, camera_step, read_encoders, sensor_draws, sensor_streams
 
 SENSOR = SCENARIO_DIR / "sensor_faults.toml"
 MIXED = SCENARIO_DIR / "mixed_faults.toml"
@@ -43,38 +43,64 @@ def _scenario(path, **changes):
     ],
 )
 def test_encoder_fault_models(ftype, value, check):
-    enc = Encoders(
-        0.0, (SensorFault("encoder", ftype, 2, onset=1.0, duration=1.0, value=value),), np.random.default_rng(0)
-    )
+    fault = SensorFault("encoder", ftype, 2, onset=1.0, duration=1.0, value=value)
     q = np.array([0.1, 0.2, 0.3])
-    assert enc.read(0.5, q) == pytest.approx(q)  # before onset: healthy
-    for t in (1.0, 1.5, 1.99):
-        y = enc.read(t, q)
+    times = [0.5, 1.0, 1.5, 1.99, 2.5]
+    ys = _encoder_readings(times, 0.0, (fault,), [q] * len(times))
+    assert ys[0] == pytest.approx(q)  # before onset: healthy
+    for t, y in zip(times[1:4], ys[1:4], strict=True):
         assert check(t, q[1], y[1])
         assert y[0] == q[0] and y[2] == q[2]  # other channels untouched
-    assert enc.read(2.5, q)[1] == pytest.approx(q[1])  # after onset + duration: healthy again
+    assert ys[4][1] == pytest.approx(q[1])  # after onset + duration: healthy again
+
+
+def _encoder_readings(times, std, faults, qs, seed=0):
+    """The encoder readings at `times` of the noise-free positions qs, through the engines' stages."""
+    s = sensor_streams(np.array(times, float), std, faults, CameraParams(), (), seed)
+    out = []
+    for k, (t, q) in enumerate(zip(times, qs, strict=True)):
+        y = np.empty(3)
+        read_encoders(s, k, t, q, y)
+        out.append(y)
+    return out
 
 
 def test_freeze_and_noise_burst():
-    enc = Encoders(1e-6, (SensorFault("encoder", "freeze", 1, onset=1.0),), np.random.default_rng(0))
-    y0 = enc.read(1.0, np.array([0.1, 0.2, 0.3]))
-    y1 = enc.read(1.1, np.array([0.2, 0.2, 0.3]))
+    freeze = (SensorFault("encoder", "freeze", 1, onset=1.0),)
+    y0, y1 = _encoder_readings([1.0, 1.1], 1e-6, freeze, [np.array([0.1, 0.2, 0.3]), np.array([0.2, 0.2, 0.3])])
     assert y1[0] == y0[0]  # stuck at the reading at onset
-    burst = Encoders(0.0, (SensorFault("encoder", "noise_burst", 3, onset=0.0, value=1e-3),), np.random.default_rng(0))
-    samples = np.array([burst.read(0.1 * k, np.zeros(3))[2] for k in range(2000)])
+    assert y1[1] != y0[1]  # the other channels live (noisy)
+    burst = (SensorFault("encoder", "noise_burst", 3, onset=0.0, value=1e-3),)
+    samples = np.array(
+        [y[2] for y in _encoder_readings([0.1 * k for k in range(2000)], 0.0, burst, [np.zeros(3)] * 2000)]
+    )
     assert samples.std() == pytest.approx(1e-3, rel=0.1)
 
 
+def test_draws_follow_one_reading_after_the_other():
+    # noise, then the active bursts, reading by reading: the order a generator stepped per reading gives
+    burst = (SensorFault("encoder", "noise_burst", 2, onset=0.2, duration=0.3, value=1e-3),)
+    times = np.arange(10) * 0.1
+    noise, bursts = sensor_draws(burst, times, 1e-6, False, np.random.default_rng(3))
+    rng = np.random.default_rng(3)
+    for k, t in enumerate(times):
+        assert np.array_equal(noise[k], rng.normal(0.0, 1e-6, 3))
+        assert bursts[k, 0] == (rng.normal(0.0, 1e-3) if 0.2 <= t < 0.5 else 0.0)
+
+
 def test_camera_rate_and_latency():
-    cam = Camera(CameraParams(enabled=True, rate=200.0, noise_std=0.0, latency=0.01), (), np.random.default_rng(0))
+    cam = CameraParams(enabled=True, rate=200.0, noise_std=0.0, latency=0.01)
+    times = np.arange(100) * 1e-3
+    s = sensor_streams(times, 0.0, (), cam, (), 0)
     delivered = []
-    for k in range(100):
-        t = k * 1e-3
-        for t_s, p in cam.step(t, np.array([t, 0.0, 0.0])):
-            delivered.append((t, t_s, p[0]))
+    for k, t in enumerate(times):
+        j0, j1 = camera_step(s, k, t, np.array([t, 0.0, 0.0]))
+        for j in range(j0, j1):
+            delivered.append((t, s.samples.t[j], s.samples.p[j, 0]))
     # a sample every 5 ms, delivered 10 ms after it was taken, showing the position at t_s
     assert [round(ts, 6) for _, ts, _ in delivered[:4]] == [0.0, 0.005, 0.01, 0.015]
     assert all(abs(t - ts - 0.01) < 1e-9 and abs(x - ts) < 1e-12 for t, ts, x in delivered)
+    assert len(delivered) == 18  # samples at 0..85 ms delivered by 99 ms
 
 
 # ------------------------------------------------------------------ the 5 mm encoder bias

@@ -1,5 +1,6 @@
 """Closed loop against the bare MuJoCo step: what a control period of `run_episode` costs next to
-the bare plant replaying the episode's recorded inputs, and each stage's share in the Python engine."""
+the bare plant replaying the episode's recorded inputs, each stage's share in the Python engine,
+and a sensor-fault episode (camera, encoder faults, kinematic diagnosis) beside the actuator-only one."""
 
 from __future__ import annotations
 
@@ -14,17 +15,18 @@ import numpy as np
 
 from deltaftc.bench.timing import Timer, median, timed
 from deltaftc.controllers import REGISTRY
+from deltaftc.engine import python_loop
 from deltaftc.engine.episode import run_episode
 from deltaftc.engine.kernel import bare_steps
 from deltaftc.fdi.detection import Detector
 from deltaftc.fdi.diagnosis import Diagnoser
 from deltaftc.model.robot import DeltaRobot
 from deltaftc.observers.stw_tosm import STWTOSM
+from deltaftc.resources import scenario_path
 from deltaftc.scenario.scenario import load_scenario
-from deltaftc.scenario.trajectory import Trajectory
+from deltaftc.scenario.trajectory import Trajectory, scenario_reference
 from deltaftc.sim.faults import FaultSet
 from deltaftc.sim.plant import Plant, load_model
-from deltaftc.sim.sensors import Camera, Encoders
 
 
 def setup(duration: float) -> dict[str, Any]:
@@ -91,11 +93,12 @@ STAGES = (
 
 @contextlib.contextmanager
 def stage_probes(acc: dict[str, float], controller_cls: type) -> Iterator[None]:
-    """Wrap each stage's entry point with a perf_counter accumulator (restored on exit)."""
+    """Wrap each stage's entry point (a class's method, or a function as the Python engine's loop
+    names it) with a perf_counter accumulator (restored on exit)."""
 
-    probes = [
-        (Encoders, "read", STAGES[0]),
-        (Camera, "step", STAGES[0]),
+    probes: list[tuple[Any, str, str]] = [
+        (python_loop, "read_encoders", STAGES[0]),
+        (python_loop, "camera_step", STAGES[0]),
         (Diagnoser, "reading", STAGES[0]),
         (DeltaRobot, "model_terms", STAGES[1]),
         (STWTOSM, "update", STAGES[2]),
@@ -201,4 +204,38 @@ def bench_closed_loop(env: dict[str, Any], reps: int, log: Callable[[str], None]
         "stage_shares_engine": "python",
         "profiled_total_us_per_period_wall": round(total, 2),
         "_result": r,
+    }
+
+
+def bench_sensor_side(env: dict[str, Any], reps: int, log: Callable[[str], None]) -> dict[str, Any]:
+    """Per control period in the compiled engine: the sensor_faults scenario (camera at 200 Hz,
+    encoder bias and freeze, kinematic diagnosis) beside the bench's actuator-only paper episode,
+    same duration, controller and plant, alternated within each repetition; best of `reps`."""
+    robot, paper = env["robot"], env["sc"]
+    sc = load_scenario(scenario_path("sensor_faults"), robot=robot)
+    sc = dataclasses.replace(sc, duration=paper.duration).with_controllers([env["spec"].type])
+    senv = dict(env, sc=sc, spec=sc.controllers[0], ref=scenario_reference(sc, robot))
+    cols: dict[str, list[float]] = {"actuator": [], "sensor": []}
+    r = episode(senv, engine="compiled")  # warm-up (compiled-code cache)
+    for i in range(reps):
+        with timed() as ta:
+            ra = episode(env, engine="compiled")
+        with timed() as ts:
+            r = episode(senv, engine="compiled")
+        cols["actuator"].append(ta.cpu / ra.n * 1e6)
+        cols["sensor"].append(ts.cpu / r.n * 1e6)
+        log(
+            f"  rep {i + 1}/{reps}: compiled, paper {cols['actuator'][-1]:.1f} us, sensor_faults {cols['sensor'][-1]:.1f} us per period"
+        )
+    best_a, best_s = min(cols["actuator"]), min(cols["sensor"])
+    return {
+        "episode": {"scenario": sc.name, "controller": sc.controllers[0].name, "periods": r.n},
+        "engine": r.extra.get("engine"),
+        "sensor_events": len(r.events),
+        "repetitions": reps,
+        "actuator_only_us_per_period": best_a,
+        "sensor_faults_us_per_period": best_s,
+        "ratio": best_s / best_a,
+        "ratio_per_repetition": [round(s / a, 3) for a, s in zip(cols["actuator"], cols["sensor"], strict=True)],
+        "definition": "CPU per period of run_episode(engine='compiled'), best of the repetitions",
     }

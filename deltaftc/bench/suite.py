@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from deltaftc.bench.closed_loop import bench_closed_loop, setup
+from deltaftc.bench.closed_loop import bench_closed_loop, bench_sensor_side, setup
 from deltaftc.bench.recording import bench_recording, bench_render, optional
 from deltaftc.bench.throughput import bench_batch, bench_campaign
 from deltaftc.bench.timing import loadavg, machine_info
@@ -36,6 +36,8 @@ def run_bench(quick: bool = False, log: Callable[[str], None] = lambda s: None) 
     log("closed loop vs bare MuJoCo step ...")
     cl = bench_closed_loop(env, 3 if quick else 5, log)
     cl.pop("_result")  # the episode itself is not part of the JSON
+    log("sensor-fault episode vs actuator-only, compiled ...")
+    sen = bench_sensor_side(env, 3 if quick else 5, log)
     log("rerun recording ...")
     rec = optional("recording", lambda: bench_recording(env), log)
     log("render + encode ...")
@@ -46,7 +48,7 @@ def run_bench(quick: bool = False, log: Callable[[str], None] = lambda s: None) 
     bat = bench_batch(quick, log, duration=0.25 if quick else 0.5)
     info["load_avg_after"] = loadavg()
     info["bench_wall_s"] = round(time.perf_counter() - t0, 1)
-    return assemble(quick, cl, rec, ren, camp, bat, info)
+    return assemble(quick, cl, rec, ren, camp, bat, info, sen)
 
 
 def assemble(
@@ -57,6 +59,7 @@ def assemble(
     camp: dict[str, Any],
     bat: dict[str, Any],
     info: dict[str, Any],
+    sensor: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """The bench's JSON document from its parts: the five headline ratios, their verdicts, the
     stage shares and the campaign-like time per episode at top level, everything in `details`."""
@@ -74,6 +77,7 @@ def assemble(
         "quick": quick,
         "timer": "process_time (CPU of this process) for per-period costs; wall time beside it",
         "closed_loop": cl,
+        "sensor_side": sensor,
         "recording": rec,
         "render": ren,
         "campaign": camp,
@@ -119,6 +123,13 @@ def format_table(res: dict[str, Any]) -> str:
         f"compiled loop); Python engine {cl['python_engine_us_per_period']:.0f} us = {cl['python_engine_ratio']:.2f}x bare, "
         f"{cl['compiled_over_python_engine']:.1f}x slower than compiled"
     )
+    sen = d.get("sensor_side")
+    if sen:
+        lines.append(
+            f"sensor faults ({sen['episode']['scenario']}, {sen['engine']}) {sen['sensor_faults_us_per_period']:.1f} us vs "
+            f"actuator-only {sen['actuator_only_us_per_period']:.1f} us per period (CPU, best of {sen['repetitions']}) "
+            f"-> {sen['ratio']:.2f}x"
+        )
     lines.append("Python engine stage shares (profiling run, wall, us per period):")
     for s, us in cl["stage_us_per_period"].items():
         lines.append(f"  {s:<46} {us:8.1f}  {100 * cl['stage_share'][s]:5.1f} %")

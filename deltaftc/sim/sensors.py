@@ -17,16 +17,15 @@ Sensor faults (declared as `[[faults.sensor]]`), on a channel from `onset` for `
 For the camera `channel` is the axis (1 = x, 2 = y, 3 = z).
 
 Both episode engines run the same stages: `sensor_draws` draws every random number of an episode
-up front (noise, then the active noise bursts, per reading -- the order `Encoders.read` and
-`Camera.step` draw them in), `camera_schedule` says which period takes and which delivers each
-camera sample (both depend on time only), and the jitable `faulted` applies the active faults
-to a reading.
+up front (noise, then the active noise bursts, reading after reading), `camera_schedule` says
+which period takes and which delivers each camera sample (both depend on time only; together:
+`sensor_streams`), and the jitable stages `read_encoders` and `camera_step` make a period's
+readings, `faulted` applying the active faults to each.
 """
 
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -163,48 +162,6 @@ def camera_schedule(t: np.ndarray, params: CameraParams) -> tuple[np.ndarray, np
             done += 1
         delivered_to[k] = done
     return sample_of, delivered_to
-
-
-class Encoders:
-    """Slider encoders read one at a time: noise, then faults."""
-
-    def __init__(self, noise_std: float, faults: tuple[SensorFault, ...], rng: np.random.Generator):
-        self.noise_std, self.faults, self.rng = noise_std, faults, rng
-        self._table, self._frozen = fault_table(faults), freeze_state(len(faults))
-
-    def read(self, t: float, q_sensor: np.ndarray) -> np.ndarray:
-        noise, burst = _draw(self.faults, t, self.noise_std, False, self.rng)
-        y = q_sensor + noise if self.noise_std > 0 else q_sensor.copy()
-        out = np.empty(3)
-        faulted(self._table, t, y, burst, self._frozen, out)
-        return out
-
-
-class Camera:
-    """Platform position sensor at `rate` with `latency`, stepped one period at a time: samples
-    taken at k/rate, delivered later."""
-
-    def __init__(self, params: CameraParams, faults: tuple[SensorFault, ...], rng: np.random.Generator):
-        self.params, self.faults, self.rng = params, faults, rng
-        self.period = 1.0 / params.rate
-        self._next_sample = 0.0
-        self._queue: deque[tuple[float, np.ndarray]] = deque()
-        self._table, self._frozen = fault_table(faults), freeze_state(len(faults))
-
-    def step(self, t: float, p_sensor: np.ndarray) -> list[tuple[float, np.ndarray]]:
-        """Sample at t if due; return the samples (t_sample, p) delivered at t."""
-        if not self.params.enabled:
-            return []
-        if t >= self._next_sample - 1e-12:
-            noise, burst = _draw(self.faults, t, self.params.noise_std, True, self.rng)
-            p = np.empty(3)
-            faulted(self._table, t, p_sensor + noise, burst, self._frozen, p)
-            self._queue.append((t, p))
-            self._next_sample += self.period
-        out = []
-        while self._queue and self._queue[0][0] + self.params.latency <= t + 1e-12:
-            out.append(self._queue.popleft())
-        return out
 
 
 class CameraSamples(NamedTuple):
