@@ -120,12 +120,6 @@ def test_empty_batch():
 def test_unsupported_features_raise_clear_errors():
     sc = scenario()
     spec = sc.controllers[0]
-    sensor = dataclasses.replace(load_scenario(SCENARIO_DIR / "sensor_faults.toml"), duration=DURATION)
-    with pytest.raises(BatchUnsupportedError, match="camera|sensor faults"):
-        run_batch(sensor, sensor.controllers[0], [0])
-    no_cam = dataclasses.replace(sensor, camera=sc.camera)
-    with pytest.raises(BatchUnsupportedError, match="sensor faults"):
-        run_batch(no_cam, no_cam.controllers[0], [0])
     with pytest.raises(BatchUnsupportedError, match="observer"):
         run_batch(dataclasses.replace(sc, observer_type="other"), spec, [0])
     odd = dataclasses.replace(spec, type="mystery", name="mystery")
@@ -139,6 +133,31 @@ def test_unsupported_features_raise_clear_errors():
     assert issubclass(BatchUnsupportedError, ValueError)
     with pytest.raises(ValueError, match="scenarios has 1 entries for 2 seeds"):
         run_batch(sc, spec, [0, 1], scenarios=[sc])
+
+
+# ---------------------------------------------------------------- the sensor side in batch mode
+def test_batch_sensor_episodes_equal_one_at_a_time():
+    # camera and encoder faults run in batch mode too: mixed_faults cut after its encoder bias, a frozen
+    # encoder, a camera bias, encoder faults without a camera, each with its own seed, on two threads
+    mixed = dataclasses.replace(load_scenario(SCENARIO_DIR / "mixed_faults.toml"), duration=2.7)
+    sensor = dataclasses.replace(load_scenario(SCENARIO_DIR / "sensor_faults.toml"), duration=0.4)
+    sf = sensor.sensor_faults
+    cam = dataclasses.replace(sf[0], sensor="camera", channel=2, onset=0.15, value=0.003)
+    scs = [
+        mixed,
+        dataclasses.replace(sensor, sensor_faults=(dataclasses.replace(sf[1], onset=0.15),)),
+        dataclasses.replace(sensor, sensor_faults=(cam,)),
+        dataclasses.replace(sensor, sensor_faults=(dataclasses.replace(sf[0], onset=0.1),), camera=scenario().camera),
+    ]
+    spec = mixed.controllers[0]
+    seeds = [0, 1, 2, 3]
+    batch = run_batch(scs[0], spec, seeds, scenarios=scs, threads=2)
+    for s, seed, rb in zip(scs, seeds, batch, strict=True):
+        assert rb.extra["engine"] == "compiled"
+        assert_same(run_episode(s, spec, seed=seed, engine="python"), rb)
+    assert [e["component"] for e in batch[0].events] == ["actuator", "encoder"]
+    assert [e["type"] for e in batch[1].events][:1] == ["frozen reading"]
+    assert [e["component"] for e in batch[2].events][:1] == ["camera"]
 
 
 # ---------------------------------------------------------------- campaigns in batch mode

@@ -8,11 +8,12 @@ releases the GIL, so `threads` episodes advance at once on as many cores.  The r
 those of one-at-a-time `run_episode` calls with the same arguments, bit for bit, in either
 engine (tests/test_batch.py holds batch mode equal to the Python engine).
 
-Supported: what the compiled engine supports (`deltaftc.engine.kernel.unsupported_reason`: no camera, no
-sensor faults, an observer and a controller with compiled laws, e.g. ``stw_tosm`` and ``hinf``,
-``ftc_hinf``, ``smc``, ``fl``); anything else raises `BatchUnsupportedError` naming the reason.  Episodes may differ in anything
-else: seed, faults, disturbance, noise, saturation, plant (``plants=``, e.g. perturbed MuJoCo
-models), duration, trajectory.
+Supported: what the compiled engine supports (`deltaftc.engine.kernel.unsupported_reason`: an
+observer and a controller with compiled laws, e.g. ``stw_tosm`` and ``hinf``, ``ftc_hinf``, ``smc``,
+``fl``, with any camera and sensor faults); anything else raises `BatchUnsupportedError` naming the
+reason.  Episodes may differ in anything else: seed, actuator and sensor faults, camera,
+disturbance, noise, saturation, plant (``plants=``, e.g. perturbed MuJoCo models), duration,
+trajectory.
 """
 
 from __future__ import annotations
