@@ -1,8 +1,9 @@
 """The Python engine: the episode loop object by object (any controller, observer, sensor).
 
 Each control period dt_c:
-    encoder readings (MuJoCo sensors) + noise -> diagnosis -> observer -> detector -> actuator
-    decision -> controller -> saturation |tau| <= 100 N -> actuator fault -> disturbance -> MuJoCo.
+    encoder readings (MuJoCo sensors) + noise + faults, camera sample -> sensor diagnosis ->
+    observer -> detector -> actuator decision -> controller -> saturation |tau| <= 100 N ->
+    actuator fault -> disturbance -> MuJoCo.
 
 Every stage is a function shared with the compiled engine (`deltaftc.engine.stages` and the
 components' jitable functions); this loop is their order.

@@ -36,6 +36,12 @@ Decisions (every one is an event with time, class, component, channel):
   latency plus three sample periods, 0 without a camera) with no sensor event in that
   window and none in the settle_time before it -> actuator fault on the channels over
   threshold.  This is what switches ftc_hinf's accommodation on.
+
+Both episode engines run the same jitable stages on the same state: `diagnose_reading` (the
+sensor diagnosis of a period and the reading to control with), `newly_faulty` (the channels the
+observer re-initialises) and `diagnose_actuator` (`decide_actuator` and its events).  Their
+parameters are a `DiagnosisLaw`, their state a `DiagnosisState` (arrays, one `DIAGNOSIS_STATE`
+record, the event log); `Diagnoser` builds both and reads the decisions back.
 """
 
 from __future__ import annotations
@@ -51,7 +57,7 @@ from deltaftc.fdi.detection import Detector
 from deltaftc.model.robot import DeltaRobot
 from deltaftc.sim.sensors import CameraParams
 
-# how an event is written in the event log (`Diagnosis.events`): codes into these names
+# how an event is written in the event log (`DiagnosisState.events`): codes into these names
 EVENT_CLASSES = ("sensor", "actuator")
 COMPONENTS = ("encoder", "camera", "actuator")
 EVENT_TYPES = (
@@ -170,7 +176,7 @@ class Diagnoser:
         self.law = DiagnosisLaw(
             float(p.kin_threshold), int(p.kin_hold), int(p.freeze_samples), bool(self.encoder_noise_std > 0),
             bool(p.accommodate_sensors), bool(self.camera.enabled), float(self.timeout), float(period), float(self.dt),
-            tuple(float(x) for x in r._d0.ravel()), tuple(float(x) for x in r.n.ravel()), float(r.params.l**2),
+            tuple(float(x) for x in ((r.params.r - r.params.R) * r.u).ravel()), tuple(float(x) for x in r.n.ravel()), float(r.params.l**2),
             decision,
         )  # fmt: skip
 
