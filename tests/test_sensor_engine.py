@@ -4,7 +4,7 @@ Python engine's episodes bit for bit.
 Every series, qpos, event, alarm, metric and divergence reason of `run_episode(engine="compiled")`
 equals `run_episode(engine="python")` for the shipped sensor scenarios, each sensor fault type on
 an encoder and on the camera, a camera lost (missing samples, an unreachable position), encoder
-faults without a camera, and a frozen encoder the diagnoser finds by its repeated readings.
+faults without a camera; the diagnosis's inverse kinematics equals the robot's bit for bit.
 """
 
 from __future__ import annotations
@@ -19,6 +19,10 @@ from helpers import assert_same_episode
 
 from deltaftc.engine.episode import run_episode
 from deltaftc.engine.kernel import unsupported_reason
+from deltaftc.errors import WorkspaceError
+from deltaftc.fdi.detection import Detector
+from deltaftc.fdi.diagnosis import Diagnoser, inverse_kinematics
+from deltaftc.model.robot import DeltaRobot
 from deltaftc.resources import SCENARIO_DIR
 from deltaftc.scenario.scenario import load_scenario, parse_scenario
 from deltaftc.sim.sensors import SENSOR_FAULT_TYPES
@@ -112,3 +116,21 @@ def test_mixed_faults_other_controllers_and_seeds_equal():
     sc = dataclasses.replace(load_scenario(SCENARIO_DIR / "mixed_faults.toml"), duration=2.8)
     for name, seed in (("smc", 3), ("fl", 4), ("hinf", 5)):
         both(sc, name, seed=seed)
+
+
+def test_inverse_kinematics_stage_equals_the_robot_bit_for_bit():
+    sc = scenario([])
+    robot = DeltaRobot.default()
+    law = Diagnoser(sc.diagnosis, Detector(sc.detection, sc.dt_control), sc.camera, robot, sc.dt_control, n=1).law
+    points = robot.params.p0 + np.random.default_rng(1).normal(0.0, 0.08, (3000, 3))
+    unreachable = 0
+    for p in points:
+        ok, q = inverse_kinematics(law, tuple(p.tolist()))
+        try:
+            expected = robot.inverse_kinematics(p)
+        except WorkspaceError:
+            unreachable += 1
+            assert not ok
+            continue
+        assert ok and q == tuple(expected.tolist())
+    assert 0 < unreachable < len(points)

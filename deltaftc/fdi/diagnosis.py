@@ -258,21 +258,25 @@ def push_event(d, t, cls, component, channel, kind) -> None:
 
 
 @jitable
-def inverse_kinematics(p, x0, x1, x2, out) -> bool:
-    """IK of the robot (`DeltaRobot.inverse_kinematics`, record p: d0, nrm, l2) at (x0, x1, x2)
-    into out; False when some limb cannot reach it.  Dot products summed as numpy's einsum sums
-    three terms (first + last, then the middle), so both agree bit for bit."""
-    ok = True
-    for i in range(3):
-        a0, a1, a2 = x0 + p.d0[3 * i], x1 + p.d0[3 * i + 1], x2 + p.d0[3 * i + 2]
-        n0, n1, n2 = p.nrm[3 * i], p.nrm[3 * i + 1], p.nrm[3 * i + 2]
-        dn = (a0 * n0 + a2 * n2) + a1 * n1
-        disc = dn * dn - ((a0 * a0 + a2 * a2) + a1 * a1) + p.l2
-        if not disc >= 0 or not math.isfinite(disc):
-            ok = False
-        else:
-            out[i] = -dn - math.sqrt(disc)
-    return ok
+def inverse_kinematics(p, x) -> tuple[bool, tuple[float, float, float]]:
+    """IK of the robot (`DeltaRobot.inverse_kinematics`; record p: d0, nrm, l2) at the platform
+    position x: (every limb reaches it, q).  Dot products summed as numpy's einsum sums three
+    terms (first + last, then the middle), so both agree bit for bit."""
+    ok0, q0 = _limb_ik(p, x, 0)
+    ok1, q1 = _limb_ik(p, x, 1)
+    ok2, q2 = _limb_ik(p, x, 2)
+    return ok0 and ok1 and ok2, (q0, q1, q2)
+
+
+@jitable
+def _limb_ik(p, x, i) -> tuple[bool, float]:
+    a0, a1, a2 = x[0] + p.d0[3 * i], x[1] + p.d0[3 * i + 1], x[2] + p.d0[3 * i + 2]
+    n0, n1, n2 = p.nrm[3 * i], p.nrm[3 * i + 1], p.nrm[3 * i + 2]
+    dn = (a0 * n0 + a2 * n2) + a1 * n1
+    disc = dn * dn - ((a0 * a0 + a2 * a2) + a1 * a1) + p.l2
+    if not disc >= 0 or not math.isfinite(disc):
+        return False, math.nan
+    return True, -dn - math.sqrt(disc)
 
 
 @jitable
@@ -324,14 +328,13 @@ def _camera_sample(p, d, t, t_s, ks, pc) -> None:
         return
     if math.isnan(pc[0]) or math.isnan(pc[1]) or math.isnan(pc[2]):
         return  # a missing camera sample; the timeout decides
-    q_cam = np.empty(3)
-    if not inverse_kinematics(p, pc[0], pc[1], pc[2], q_cam):
+    ok, q_cam = inverse_kinematics(p, (pc[0], pc[1], pc[2]))
+    if not ok:
         s["camera_ok"] = False
         push_event(d, t, SENSOR, CAMERA, 0, INCONSISTENT)
         return
-    r = np.empty(3)
+    r = (d.hist[ks, 0] - q_cam[0], d.hist[ks, 1] - q_cam[1], d.hist[ks, 2] - q_cam[2])
     for i in range(3):
-        r[i] = d.hist[ks, i] - q_cam[i]
         d.kin_residual[i] = r[i]
     period = p.period
     if not math.isnan(s["cam_t"]) and t_s > s["cam_t"]:
