@@ -6,17 +6,16 @@ results (tests/test_kernel.py holds them equal):
 * ``python`` -- `deltaftc.engine.python_loop`, object by object (any controller, observer, sensor);
 * ``compiled`` -- this module: the whole period (encoders, camera, sensor diagnosis, model terms,
   observer, detector, actuator decision, controller, saturation, actuator faults, disturbance,
-  logging) and the
-  MuJoCo steps themselves, called through their C entry points, in one jitted function that
-  runs a chunk of periods per call.  A period costs about what the bare MuJoCo step costs from
+  logging) and the MuJoCo steps themselves, called through their C entry points, in one jitted
+  function that runs a chunk of periods per call.  A period costs about what the bare MuJoCo step costs from
   Python, against ~5x in the Python engine (`deltaftc bench`).
 
 Nothing here re-implements the science or the glue: every stage is a jitable function the Python
 engine calls too (`deltaftc.engine.stages`, `sim.sensors.read_encoders` and `camera_step`,
 `fdi.diagnosis.diagnose_reading`, `newly_faulty` and `diagnose_actuator`, `fdi.detection.detect`,
-`sim.faults.fault_forces`, `model.robot.terms_core`), and the controller's
-law and the observer's step are the components' own (`Controller.law`, `Observer.start` /
-`Observer.step`, see `deltaftc.interface`).  The kernel is built per (law, observer) pair, as a
+`sim.faults.fault_forces`, `model.robot.terms_core`), and the controller's law and the
+observer's step are the components' own (`Controller.law`, `Observer.start` / `Observer.step`,
+see `deltaftc.interface`).  The kernel is built per (law, observer) pair, as a
 closure over the two, and reads its inputs as named records: `Mj` (MjData views and the MuJoCo
 step functions), `PlantLayout`, `Inputs`, the episode's `SensorStreams` (every random number of
 both sensors drawn up front, `sim.sensors.sensor_streams`), `ControllerInputs`, `ObserverInputs`,

@@ -4,8 +4,9 @@ The Python loop (`deltaftc.engine.python_loop`) calls these functions as they ar
 loop (`deltaftc.engine.kernel`) compiles them (they are `jitable`).  Beside them live the other
 shared pieces of the loop: the divergence limits and the reasons an episode stops.
 Stages that belong to a component live with it: the observer's and controller's own laws
-(`deltaftc.interface`), `fdi.detection.detect`, `fdi.diagnosis.decide_actuator` and
-`frozen_counts`, `sim.faults.fault_forces`, `sim.plant.loop_violation` / `tilt_angle`.
+(`deltaftc.interface`), `sim.sensors.read_encoders` / `camera_step`, `fdi.diagnosis.diagnose_reading`
+/ `newly_faulty` / `diagnose_actuator`, `fdi.detection.detect`, `sim.faults.fault_forces`,
+`sim.plant.loop_violation` / `tilt_angle`.
 """
 
 from __future__ import annotations
