@@ -4,26 +4,27 @@
 results (tests/test_kernel.py holds them equal):
 
 * ``python`` -- `deltaftc.engine.python_loop`, object by object (any controller, observer, sensor);
-* ``compiled`` -- this module: the whole period (encoders, model terms, observer, detector,
-  actuator decision, controller, saturation, actuator faults, disturbance, slider locks, logging) and the
-  MuJoCo steps themselves, called through their C entry points, in one jitted function that
-  runs a chunk of periods per call.  A period costs about what the bare MuJoCo step costs from
-  Python, against ~5x in the Python engine (`deltaftc bench`).
+* ``compiled`` -- this module: the whole period (encoders, camera, sensor diagnosis, model terms,
+  observer, detector, actuator decision, controller, saturation, actuator faults, disturbance,
+  slider locks, logging) and the MuJoCo steps themselves, called through their C entry points, in
+  one jitted function that runs a chunk of periods per call.  A period costs about what the bare
+  MuJoCo step costs from Python, against ~5x in the Python engine (`deltaftc bench`).
 
 Nothing here re-implements the science or the glue: every stage is a jitable function the Python
-engine calls too (`deltaftc.engine.stages`, `fdi.detection.detect`, `fdi.diagnosis.decide_actuator`
-and `frozen_counts`, `sim.faults.fault_env` / `fault_forces` / `lock_targets`, `sim.plant.apply_locks`,
-`model.robot.terms_core`), and the controller's
-law and the observer's step are the components' own (`Controller.law`, `Observer.start` /
-`Observer.step`, see `deltaftc.interface`).  The kernel is built per (law, observer) pair, as a
+engine calls too (`deltaftc.engine.stages`, `sim.sensors.read_encoders` and `camera_step`,
+`fdi.diagnosis.diagnose_reading`, `newly_faulty` and `diagnose_actuator`, `fdi.detection.detect`,
+`sim.faults.fault_env` / `fault_forces` / `lock_targets`, `sim.plant.apply_locks`,
+`model.robot.terms_core`), and the controller's law and the observer's step are the components'
+own (`Controller.law`, `Observer.start` / `Observer.step`, see `deltaftc.interface`).  The kernel
+is built per (law, observer) pair, as a
 closure over the two, and reads its inputs as named records: `Mj` (MjData views and the MuJoCo
-step functions), `PlantLayout`, `Inputs`, `ControllerInputs`, `ObserverInputs`, `DetectorInputs`,
-`DecisionInputs`, the scenario's `FaultTable`, `Log` and `Scratch`.
+step functions), `PlantLayout`, `Inputs`, the episode's `SensorStreams` (every random number of
+both sensors drawn up front, `sim.sensors.sensor_streams`), `ControllerInputs`, `ObserverInputs`,
+`DetectorInputs`, `DiagnosisInputs`, the scenario's `FaultTable`, `Log` and `Scratch`.
 
-Supported (else `unsupported_reason` names why and the Python engine runs): no camera, no sensor
-faults, an observer and a controller that declare their jitable functions, a plant with three
-motors.  Anything the Python engine would treat as a sensor event (a missing or frozen encoder
-sample) stops the kernel, and the episode is run again by the Python engine from the start.
+Supported (else `unsupported_reason` names why and the Python engine runs): an observer and a
+controller that declare their jitable functions, a plant with three motors, actuator faults of
+the compiled types -- with any camera and sensor faults.
 
 MuJoCo is called from the kernel through its C functions ``mj_step1`` / ``mj_step2`` on the
 addresses of the plant's ``MjModel`` / ``MjData`` (the same library the Python bindings wrap).
@@ -68,16 +69,17 @@ from deltaftc.engine.stages import (
 )
 from deltaftc.errors import DeltaFTCError
 from deltaftc.fdi.detection import detect, exceeds
-from deltaftc.fdi.diagnosis import decide_actuator, frozen_counts
+from deltaftc.fdi.diagnosis import diagnose_actuator, diagnose_reading, newly_faulty
 from deltaftc.interface import Controller, LawInput, LawTerms, Observer, ObserverState, RefSample
 from deltaftc.model.robot import model_constants, mv, terms_core, terms_error
 from deltaftc.observers import REGISTRY as OBSERVERS
 from deltaftc.sim.expr import VARIABLES
 from deltaftc.sim.faults import FAULT_TYPES, FaultTable, fault_env, fault_forces, lock_targets
 from deltaftc.sim.plant import PlantLayout, apply_locks
+from deltaftc.sim.sensors import camera_step, read_encoders
 
 # kernel return codes
-DONE, MODEL_FAILED, NON_FINITE, NEEDS_PYTHON, UNHEALTHY = 0, 1, 2, 3, 4
+DONE, MODEL_FAILED, NON_FINITE, UNHEALTHY = 0, 1, 2, 3
 CHUNK = 250  # periods per kernel call (progress is reported between calls)
 
 # what the kernel reports besides its return code (one record, updated in place)
@@ -120,9 +122,7 @@ class Inputs(NamedTuple):
     """The episode's fixed inputs."""
 
     t: np.ndarray  # (n,) s
-    noise: np.ndarray  # (n, 3) encoder noise, drawn as `Encoders.read` draws it
-    noisy: bool  # encoder noise on (a noise-free encoder may repeat: no freeze test then)
-    freeze_samples: int  # bit-identical consecutive readings that make a frozen encoder
+    platform_adr: int  # sensordata address of the platform position (the camera's source)
     ref_q: np.ndarray  # (n, 3) reference
     ref_qd: np.ndarray
     ref_qdd: np.ndarray
@@ -150,9 +150,9 @@ class DetectorInputs(NamedTuple):
     alarm_on: np.ndarray
 
 
-class DecisionInputs(NamedTuple):
-    params: Any  # `Diagnoser.decision()`
-    state: np.ndarray  # `Diagnoser.actuator_state` (fdi.diagnosis.ACTUATOR_STATE)
+class DiagnosisInputs(NamedTuple):
+    params: Any  # `Diagnoser.law` (fdi.diagnosis.DiagnosisLaw)
+    state: Any  # `Diagnoser.state` (fdi.diagnosis.DiagnosisState)
 
 
 class Log(NamedTuple):
@@ -165,8 +165,8 @@ class Log(NamedTuple):
 class Scratch(NamedTuple):
     """Per-period work arrays (no allocation in the loop)."""
 
-    prev: np.ndarray  # previous raw encoder reading
-    frozen: np.ndarray  # bit-identical repeats per channel
+    y_raw: np.ndarray  # the encoder reading
+    y: np.ndarray  # the reading the controller uses
     tau_prev: np.ndarray  # the previous period's saturated command
     env: np.ndarray  # expression variables (expr.VARIABLES)
     stack: np.ndarray  # expression stack
@@ -200,10 +200,6 @@ def unsupported_reason(sc: Any, spec: Any, plant: Any = None) -> str | None:
     if plant is not None and plant.model.nu != 3:
         return f"the compiled engine drives three motors; this plant's model has {plant.model.nu} actuators"
     where = f"scenario {sc.name!r} ({sc.source})"
-    if sc.camera.enabled:
-        return f"{where}: the compiled engine does not model the camera ([sensors.camera] enabled)"
-    if sc.sensor_faults:
-        return f"{where}: the compiled engine does not model sensor faults ([[faults.sensor]])"
     ocls = OBSERVERS.get(sc.observer_type)
     if ocls is None or ocls.start is None or ocls.step is None:
         return f"{where}: the compiled engine needs an observer with a compiled step, not {sc.observer_type!r}"
@@ -322,18 +318,15 @@ def _bare(fn1, fn2, m_ptr, d_ptr, ctrl, qfrc, dof, tau, force, substeps):
 
 
 # -- running an episode ------------------------------------------------------------------------
-def run_compiled(e: Episode) -> LoopOutcome | None:
+def run_compiled(e: Episode) -> LoopOutcome:
     """Run the episode's loop compiled; fills e.series and e.qpos and leaves the decisions in
-    e.detector and e.diag, as the Python engine does.  None when the Python engine must run the
-    episode instead (a sensor event)."""
+    e.detector and e.diag, as the Python engine does."""
     sc, plant, n = e.scenario, e.plant, e.n
     d = plant.data
     fn1, fn2 = _mujoco_steps()
-    std = sc.encoder_noise_std
-    noise = np.random.default_rng(e.seed).normal(0.0, std, (n, 3)) if std > 0 else np.zeros((n, 3))  # = Encoders.read
     ref = e.reference
     rows = (np.ascontiguousarray(x, float) for x in (ref.q, ref.qd, ref.qdd, ref.p))
-    inputs = Inputs(e.t, noise, std > 0, int(e.diag.params.freeze_samples), *rows, float(sc.dt_control),
+    inputs = Inputs(e.t, int(plant.platform_pos_adr), *rows, float(sc.dt_control),
                     float(sc.saturation), np.array(model_constants(e.robot)), e.robot.n.ravel().copy())  # fmt: skip
     mj = Mj(fn1, fn2, *plant.addresses(), d.qpos, d.qvel, d.xpos, d.ctrl, d.qfrc_applied, d.sensordata,
             d.site_xpos, d.warning.number)  # fmt: skip
@@ -341,22 +334,19 @@ def run_compiled(e: Episode) -> LoopOutcome | None:
     ctl = ControllerInputs(e.controller.law_params(), e.controller.state)
     obs = ObserverInputs(e.observer.step_params(), e.observer.state())
     det = DetectorInputs(e.detector.law(), e.detector.residual, e.detector.above_since, e.detector.alarm_on)
-    act = DecisionInputs(e.diag.decision(), e.diag.actuator_state)
+    dg = DiagnosisInputs(e.diag.law, e.diag.state)
     ft = _arrays(sc.faults.table)
     status = np.zeros(1, STATUS)
     log = Log(e.series, e.qpos, np.zeros((3 * n + 3, 2), np.int64), status)
-    w = Scratch(np.full(3, np.nan), np.zeros(3, np.int64), np.zeros(3), np.zeros(len(VARIABLES)),
-                np.zeros(len(ft.ops) + 1), np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3), np.full(3, np.nan),
-                np.zeros(3))  # fmt: skip
+    w = Scratch(np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(len(VARIABLES)), np.zeros(len(ft.ops) + 1),
+                np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3), np.full(3, np.nan), np.zeros(3))  # fmt: skip
     run = kernel_for(type(e.controller), type(e.observer))
     st = status[0]
     outcome, reason, last = "ok", None, n
     k = 0
     while k < n:
         k1 = min((k // CHUNK + 1) * CHUNK, n) - 1
-        code, kk = run(k, k1, mj, lay, inputs, ctl, obs, det, act, ft, log, w)
-        if code == NEEDS_PYTHON:
-            return None
+        code, kk = run(k, k1, mj, lay, inputs, e.sensors, ctl, obs, det, dg, ft, log, w)
         if code == MODEL_FAILED:
             exc = terms_error(int(st["terms_error"]), tuple(float(x) for x in st["y_fail"]))
             outcome, reason, last = "diverged", model_failure_reason(e.t[kk], exc), kk
@@ -375,7 +365,6 @@ def run_compiled(e: Episode) -> LoopOutcome | None:
         k = k1 + 1
     # the decisions, as the Python engine's objects hold them
     e.detector.alarms = [(e.t[int(kk)], int(c)) for kk, c in log.alarms[: int(st["n_alarms"])]]
-    e.diag.record_actuator_events()
     done = LoopOutcome(outcome, reason, last, float(st["max_violation"]), float(st["max_tilt"]))
     return graded(done, sc.faults, float(e.t[last - 1]) + sc.dt_control if last else 0.0)
 
@@ -393,24 +382,23 @@ def _arrays(ft: FaultTable) -> FaultTable:
 def _make_chunk(law: Callable[..., Any], observer_start: Callable[..., Any], observer_step: Callable[..., Any]):
     """The chunk function of the kernel for one controller law and one observer."""
 
-    def chunk(k0, k1, mj, lay, inp, ctl, obs, det, act, ft, log, w):
+    def chunk(k0, k1, mj, lay, inp, sen, ctl, obs, det, dg, ft, log, w):
         """Periods k0..k1 (inclusive) of the episode loop (`python_loop.run_python`); returns (code, k)."""
         n = inp.t.shape[0]
         qpos, qvel, sens, st, x = mj.qpos, mj.qvel, mj.sensordata, log.status[0], obs.state
-        sq, sd, ea = lay.slider_qpos, lay.slider_dof, lay.encoder_adr
+        sq, sd, ea, pa = lay.slider_qpos, lay.slider_dof, lay.encoder_adr, inp.platform_adr
+        nan3 = (math.nan, math.nan, math.nan)
         for k in range(k0, k1 + 1):
             tk = inp.t[k]
             q_true = (qpos[sq[0]], qpos[sq[1]], qpos[sq[2]])
             qd_true = (qvel[sd[0]], qvel[sd[1]], qvel[sd[2]])
-            y = (sens[ea[0]], sens[ea[1]], sens[ea[2]])  # encoders: MuJoCo jointpos sensors + noise
-            if inp.noisy:
-                y = (y[0] + inp.noise[k, 0], y[1] + inp.noise[k, 1], y[2] + inp.noise[k, 2])
-            # a missing or frozen sample is a sensor event: the Python engine runs the episode
-            if math.isnan(y[0]) or math.isnan(y[1]) or math.isnan(y[2]):
-                return NEEDS_PYTHON, k
-            frozen_counts(y, w.prev, w.frozen)
-            if inp.noisy and max(w.frozen[0], w.frozen[1], w.frozen[2]) >= inp.freeze_samples:
-                return NEEDS_PYTHON, k
+            # encoders (MuJoCo jointpos sensors), camera (framepos of the platform), diagnosis
+            read_encoders(sen, k, tk, (sens[ea[0]], sens[ea[1]], sens[ea[2]]), w.y_raw)
+            j0, j1 = 0, 0
+            if sen.camera_on:
+                j0, j1 = camera_step(sen, k, tk, (sens[pa], sens[pa + 1], sens[pa + 2]))
+            diagnose_reading(dg.params, dg.state, k, tk, w.y_raw, x.qd, sen.samples, j0, j1, w.y)
+            y = vec3(w.y)
             code, flat = terms_core(inp.model, y[0], y[1], y[2])
             if code != 0:
                 st["terms_error"] = code
@@ -419,9 +407,13 @@ def _make_chunk(law: Callable[..., Any], observer_start: Callable[..., Any], obs
                 return MODEL_FAILED, k
             _p, _sinv, J, M, Minv, G, L, K = flat
             m = LawTerms(J, inp.n, L, K, M, Minv, G)
+            switched = newly_faulty(dg.state)
             if k == 0:
                 observer_start(obs.params, x, y)
             else:
+                for i in range(3):
+                    if switched[i]:  # bumpless change of source: faulty reading -> reconstruction
+                        x.q[i], x.qd[i] = y[i], dg.state.cam_velocity[i]
                 observer_step(obs.params, x, y, (w.tau_prev[0], w.tau_prev[1], w.tau_prev[2]), m, inp.dt)
             qd_hat, z_hat = vec3(x.qd), vec3(x.z)
             fe = mv(M, z_hat[0], z_hat[1], z_hat[2])
@@ -433,8 +425,8 @@ def _make_chunk(law: Callable[..., Any], observer_start: Callable[..., Any], obs
                         log.alarms[na, 0], log.alarms[na, 1] = k, i + 1
                     st["n_alarms"] = na + 1
             res = vec3(det.residual)
-            a = act.state[0]
-            decide_actuator(tk, act.params, det.alarm_on, exceeds(res, det.params.threshold), a)
+            diagnose_actuator(tk, dg.params.decision, det.alarm_on, exceeds(res, det.params.threshold), dg.state)
+            a = dg.state.act[0]
             lin = LawInput(y, qd_hat, z_hat, res, fe, a["detected"], a["t_detect"], qd_true)
             r = RefSample(row3(inp.ref_q, k), row3(inp.ref_qd, k), row3(inp.ref_qdd, k))
             tau = law(ctl.params, ctl.state, tk, lin, r, m)
@@ -444,10 +436,11 @@ def _make_chunk(law: Callable[..., Any], observer_start: Callable[..., Any], obs
             fault_forces(tk, w.env, ts, ft, w.stack, w.o, w.delta, w.dist, w.active)
             lock_targets(tk, ft, q_true, w.held)
             dl, ds = vec3(w.delta), vec3(w.dist)
-            nan3 = (math.nan, math.nan, math.nan)
+            pc = (sen.samples.p[j1 - 1, 0], sen.samples.p[j1 - 1, 1], sen.samples.p[j1 - 1, 2]) if j1 > j0 else nan3
             pv = (qvel[lay.platform_dof], qvel[lay.platform_dof + 1], qvel[lay.platform_dof + 2])
-            row = LogRow(q_true, qd_true, y, y, nan3, nan3, r.q, r.qd, qd_hat, z_hat, fe, res, tau, ts, dl, ds, pp,
-                         row3(inp.ref_p, k), pv, vec3(w.active), lock_forces(q_true, qd_true, w.held, lay))  # fmt: skip
+            row = LogRow(q_true, qd_true, vec3(w.y_raw), y, pc, vec3(dg.state.kin_residual), r.q, r.qd, qd_hat,
+                         z_hat, fe, res, tau, ts, dl, ds, pp, row3(inp.ref_p, k), pv, vec3(w.active),
+                         lock_forces(q_true, qd_true, w.held, lay))  # fmt: skip
             log_row(log.series, k, row, J)
             log.qpos[k, :] = qpos
             if not all_finite(tau, qd_hat):
