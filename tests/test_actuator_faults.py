@@ -128,7 +128,9 @@ def test_each_new_fault_type_is_equal_in_both_engines(kind):
         assert a.status == "unrecoverable" and np.any(a["lock_force"][:, 1] != 0.0)
 
 
-@pytest.mark.parametrize("name", ["ftc_hinf", "hinf", "smc", "fl"])
+@pytest.mark.parametrize(
+    "name", ["ftc_hinf", *(pytest.param(c, marks=pytest.mark.slow) for c in ("hinf", "smc", "fl"))]
+)
 def test_a_locked_slider_holds_its_onset_position_and_the_episode_is_unrecoverable(name):
     sc = load_scenario(SCENARIO_DIR / "locked_slider.toml")
     a, _ = both(sc, name)

@@ -136,6 +136,7 @@ def test_unsupported_features_raise_clear_errors():
 
 
 # ---------------------------------------------------------------- the sensor side in batch mode
+@pytest.mark.slow
 def test_batch_sensor_episodes_equal_one_at_a_time():
     # camera and encoder faults run in batch mode too: mixed_faults cut after its encoder bias, a frozen
     # encoder, a camera bias, encoder faults without a camera, each with its own seed, on two threads
@@ -192,6 +193,7 @@ m_e_scale = {uniform = [0.9, 1.1]}
 """
 
 
+@pytest.mark.slow
 def test_campaign_batch_equals_one_at_a_time(tmp_path):
 
     from deltaftc import cli

@@ -224,6 +224,7 @@ def test_sensor_fault_draws_are_deterministic_and_move_no_other_draw(spec_path):
     ]
 
 
+@pytest.mark.slow
 def test_sequence_episodes_have_the_drawn_number_of_spaced_faults(tmp_path):
     spec = parse_campaign(tomllib.loads(SEQUENCE), "seq.toml")
     counts, kinds = set(), set()

@@ -226,6 +226,7 @@ def test_controllers_see_only_noisy_readings(paper_results):
     assert abs(noise.mean()) < 1e-7
 
 
+@pytest.mark.slow
 def test_detection_over_20_noise_seeds():
     sc = dataclasses.replace(load_scenario(), duration=1.7).with_controllers(["ftc_hinf"])
     delays = []

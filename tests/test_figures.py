@@ -184,6 +184,7 @@ def test_paths_figure_in_both_trajectory_modes(run, robot, tmp_path, mode):
     _check_png(tmp_path / "fig07.png")
 
 
+@pytest.mark.slow
 def test_fault_free_scenario_draws_without_fault_marks(run, robot, tmp_path):
     from deltaftc.sim.faults import FaultSet
 

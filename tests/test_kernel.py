@@ -70,7 +70,9 @@ def paper_sc():
     return load_scenario()
 
 
-@pytest.mark.parametrize("name", ["ftc_hinf", "hinf", "smc", "fl", "hinf_truevel"])
+@pytest.mark.parametrize(
+    "name", ["ftc_hinf", "hinf", *(pytest.param(c, marks=pytest.mark.slow) for c in ("smc", "fl", "hinf_truevel"))]
+)
 def test_paper_episode_equal_in_both_engines(paper_sc, name):
     a, b = both(paper_sc, name)
     assert_same(a, b)
@@ -316,6 +318,7 @@ print(json.dumps({"package": deltaftc.__file__, "hits": sum(st.cache_hits.values
 """
 
 
+@pytest.mark.slow
 def test_cache_is_keyed_by_content_not_install_path(tmp_path):
     # the package's sources copied to a second location, with new modification times
     src = Path(__import__("deltaftc").__file__).parent

@@ -54,7 +54,7 @@ def both(sc, name: str = "ftc_hinf", **kw):
     return a, b
 
 
-@pytest.mark.parametrize("name", ["sensor_faults", "mixed_faults"])
+@pytest.mark.parametrize("name", ["sensor_faults", pytest.param("mixed_faults", marks=pytest.mark.slow)])
 def test_shipped_sensor_scenarios_equal_and_compiled_by_default(name):
     sc = load_scenario(SCENARIO_DIR / f"{name}.toml")
     spec = sc.controllers[0]
@@ -112,6 +112,7 @@ def test_encoder_faults_without_a_camera_equal():
     assert ("actuator", 3, "observer residual") in kinds  # no camera: the bias is taken for an actuator fault
 
 
+@pytest.mark.slow
 def test_mixed_faults_other_controllers_and_seeds_equal():
     sc = dataclasses.replace(load_scenario(SCENARIO_DIR / "mixed_faults.toml"), duration=2.8)
     for name, seed in (("smc", 3), ("fl", 4), ("hinf", 5)):

@@ -187,6 +187,7 @@ def test_encoder_dropout_is_detected_and_bridged():
 
 
 # ------------------------------------------------------------------ mixed faults, 20 seeds
+@pytest.mark.slow
 def test_mixed_faults_over_20_noise_seeds():
     sc = dataclasses.replace(load_scenario(MIXED), duration=2.75).with_controllers(["ftc_hinf"])
     for seed in range(20):
