@@ -25,7 +25,6 @@ from deltaftc.observers.stw_tosm import STWTOSM
 from deltaftc.resources import scenario_path
 from deltaftc.scenario.scenario import load_scenario
 from deltaftc.scenario.trajectory import Trajectory, scenario_reference
-from deltaftc.sim.faults import FaultSet
 from deltaftc.sim.plant import Plant, load_model
 
 
@@ -105,9 +104,11 @@ def stage_probes(acc: dict[str, float], controller_cls: type) -> Iterator[None]:
         (Detector, "update", STAGES[3]),
         (Diagnoser, "actuator", STAGES[3]),
         (controller_cls, "control", STAGES[4]),
-        (FaultSet, "evaluate", STAGES[5]),
+        (python_loop, "fault_env", STAGES[5]),
+        (python_loop, "fault_forces", STAGES[5]),
+        (python_loop, "lock_targets", STAGES[5]),
         (Plant, "step", STAGES[6]),
-        (Plant, "health", STAGES[7]),
+        (python_loop, "plant_health", STAGES[7]),
     ]
     saved = []
     pc = time.perf_counter
