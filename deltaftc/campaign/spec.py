@@ -18,7 +18,7 @@ from deltaftc.analysis.metrics import METRICS
 from deltaftc.campaign.distributions import DIST_FORMS, Checker, Dist, num_range, parse_dist
 from deltaftc.config import Table, is_number, read_toml
 from deltaftc.errors import ConfigError
-from deltaftc.resources import DEFAULT_SCENARIO, SCENARIO_DIR
+from deltaftc.resources import DEFAULT_SCENARIO, SCENARIO_DIR, scenario_path
 from deltaftc.scenario.scenario import load_scenario
 from deltaftc.sim.faults import FAULT_TYPES
 from deltaftc.sim.mjcf import VARIANTS
@@ -130,8 +130,9 @@ def json_default(o: Any) -> Any:
 
 
 def load_campaign(path: str | Path) -> CampaignSpec:
-    """Read and validate a campaign spec; errors name the file, the key and what was expected."""
-    path = Path(path)
+    """Read and validate a campaign spec (a file, or a built-in name such as ``"campaign_paper"``);
+    errors name the file, the key and what was expected."""
+    path = scenario_path(path)
     data = read_toml(path, "campaign spec")
     return parse_campaign(data, str(path), base_dir=path.parent)
 

@@ -23,7 +23,9 @@ from deltaftc.errors import ConfigError
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The options of `deltaftc campaign`."""
-    p.add_argument("spec", help="campaign spec TOML (format: scenarios/README.md, 'Campaign specs')")
+    p.add_argument(
+        "spec", help="campaign spec: a built-in name (deltaftc scenarios) or a TOML file (format: scenarios/README.md)"
+    )
     p.add_argument("--out", default=None, help="output directory (default: out/campaign-<name>)")
     p.add_argument("--workers", type=int, default=None, help="local worker processes (default: CPU count)")
     p.add_argument(
