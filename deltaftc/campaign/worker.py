@@ -19,38 +19,32 @@ import time
 import warnings
 from typing import Any
 
-import numpy as np
-
 from deltaftc.analysis.metrics import episode_metrics
 from deltaftc.engine.batch import BatchUnsupportedError, check_supported, default_threads, run_batch
 from deltaftc.engine.episode import run_episode
 from deltaftc.model.robot import DeltaRobot
 from deltaftc.record import EpisodeResult
 from deltaftc.scenario.scenario import ControllerSpec, Scenario, parse_scenario
-from deltaftc.scenario.trajectory import Reference, Trajectory
+from deltaftc.scenario.trajectory import Reference, scenario_reference
 from deltaftc.sim import mjcf
 from deltaftc.sim.plant import Plant
 
-_CACHE: dict[str, Any] = {}  # per process: the robot and references (mjcf.build_model caches the models)
+_REFS: dict[str, Reference] = {}  # per process: episodes of one trajectory share its reference
 
 
 def _robot() -> DeltaRobot:
-    """The nominal robot model (one per process)."""
-    if "robot" not in _CACHE:
-        _CACHE["robot"] = DeltaRobot.default()
-    return _CACHE["robot"]
+    """The nominal robot model (`DeltaRobot.default`, read once per process)."""
+    return DeltaRobot.default()
 
 
 def _reference(sc: Scenario, robot: DeltaRobot) -> Reference:
-    """The sampled reference of a scenario's trajectory (cached per process: episodes share it)."""
-    n = int(round(sc.duration / sc.dt_control))
-    key = json.dumps([sc.traj_times.tolist(), sc.traj_points.tolist(), n, sc.dt_control])
-    refs = _CACHE.setdefault("refs", {})
-    if key not in refs:
-        if len(refs) > 8:
-            refs.clear()
-        refs[key] = Trajectory(sc.traj_times, sc.traj_points).reference(robot, np.arange(n) * sc.dt_control)
-    return refs[key]
+    """The sampled reference of a scenario's trajectory (`scenario_reference`, cached per process)."""
+    key = json.dumps([sc.traj_times.tolist(), sc.traj_points.tolist(), sc.duration, sc.dt_control])
+    if key not in _REFS:
+        if len(_REFS) > 8:
+            _REFS.clear()
+        _REFS[key] = scenario_reference(sc, robot)
+    return _REFS[key]
 
 
 def _setup_episode(p: dict[str, Any], robot: DeltaRobot) -> tuple[Scenario, Reference, Any]:
