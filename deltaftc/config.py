@@ -20,11 +20,18 @@ REQUIRED: Any = object()
 """Default of a `Table` getter whose key must be present (a missing key is an error)."""
 
 
+MAX_FILE_BYTES = 2**20  # no project file comes near a MiB
+
+
 def read_toml(path: str | Path, what: str) -> dict[str, Any]:
     """The parsed contents of ``path``; ``what`` names the kind of file in errors ("scenario file")."""
     path = Path(path)
     try:
-        text = path.read_text()
+        with open(path, "rb") as f:
+            raw = f.read(MAX_FILE_BYTES + 1)
+        if len(raw) > MAX_FILE_BYTES:
+            raise ConfigError(f"{path}: larger than {MAX_FILE_BYTES // 2**20} MiB: not a {what}")
+        text = raw.decode()
     except FileNotFoundError:
         raise ConfigError(f"{path}: {what} not found") from None
     except IsADirectoryError:
@@ -37,6 +44,8 @@ def read_toml(path: str | Path, what: str) -> dict[str, Any]:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: malformed TOML: {exc}") from None
+    except RecursionError:
+        raise ConfigError(f"{path}: TOML nested too deeply (not a {what})") from None
 
 
 def is_number(x: Any) -> bool:
@@ -186,7 +195,7 @@ class Table:
 
 
 def _real(x: Any) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool)
+    return is_number(x)
 
 
 def params_from_table(cls: type, table: dict[str, Any], where: str) -> Any:

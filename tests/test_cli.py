@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -79,3 +80,55 @@ def test_only_the_chosen_command_is_imported():
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == "[]"
+
+
+def _paper_with(tmp_path: Path, name: str, old: str, new: str) -> Path:
+    text = (SCENARIO_DIR / "paper.toml").read_text()
+    assert old in text
+    path = tmp_path / f"{name}.toml"
+    path.write_text(text.replace(old, new, 1))
+    return path
+
+
+@pytest.mark.parametrize(
+    "name, old, new, words",
+    [
+        ("dt", "dt_control = 0.001 ", "dt_control = 0.0007 ", "multiple of the MuJoCo timestep"),
+        ("notype", "[controller.hinf]", "[controller.foo]\nkp = 1.0\n\n[controller.hinf]", "'controller.foo.type' is missing"),
+        ("nan", "threshold = [3.0, 3.0, 3.0]", "threshold = [nan, 3.0, 3.0]", "'detection.threshold' must be"),
+        ("inf", "threshold = [3.0, 3.0, 3.0]", "threshold = inf", "'detection.threshold' must be finite"),
+        ("nul", 'name = "paper"', 'name = "pa\\u0000per"', "'scenario.name' must be a non-empty printable name"),
+    ],
+)  # fmt: skip
+def test_invalid_scenarios_exit_2_before_anything_is_written(tmp_path, name, old, new, words):
+    path = _paper_with(tmp_path, name, old, new)
+    out = tmp_path / "out"
+    r = _run("run", str(path), "--out", str(out), "--controllers", "hinf", cwd=tmp_path)
+    assert r.returncode == 2, r.stderr
+    err = r.stderr.strip().splitlines()
+    assert len(err) == 1 and words in err[0] and len(err[0]) <= cli.MAX_MESSAGE, err
+    assert not out.exists()
+
+
+def test_oversized_and_deeply_nested_files_are_refused(tmp_path):
+    deep = tmp_path / "deep.toml"
+    deep.write_text("a = " + "[" * 600 + "]" * 600 + "\n")
+    big = tmp_path / "big.toml"
+    big.write_bytes(b"#" * (2**20 + 1))
+    for path, words in ((deep, "nested too deeply"), (big, "larger than 1 MiB")):
+        r = _run("run", str(path), cwd=tmp_path)
+        assert r.returncode == 2 and words in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+def test_a_scenario_name_never_leaves_out(tmp_path):
+    from deltaftc.cli.run import safe_name
+
+    assert safe_name("paper") == "paper"
+    assert safe_name("../x") == "x" and safe_name("/abs/path") == "abs_path" and safe_name("..") == "scenario"
+    path = _paper_with(tmp_path, "escape", 'name = "paper"', 'name = "../escape"')
+    r = subprocess.run(
+        [sys.executable, "-m", "deltaftc", "run", str(path), "--controllers", "hinf", "--no-figures", "--no-recording"],
+        capture_output=True, text=True, cwd=tmp_path, env={**os.environ, "MUJOCO_GL": "egl"},
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "out" / "escape" / "metrics.json").is_file() and not (tmp_path / "escape").exists()

@@ -14,6 +14,7 @@ bad input; 3 on an internal error (`deltaftc.cli`).
 from __future__ import annotations
 
 import argparse
+import re
 from pathlib import Path
 
 from deltaftc.analysis.metrics import run_table
@@ -47,7 +48,7 @@ def controller_names(text: str | None) -> list[str] | None:
 def run(args: argparse.Namespace) -> int:
     # every input error surfaces here, before any output
     sc, robot, ref = prepare(args.scenario, controller_names(args.controllers), args.seed, args.engine)
-    out = Path(args.out) if args.out else Path("out") / sc.name
+    out = Path(args.out) if args.out else Path("out") / safe_name(sc.name)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -71,3 +72,9 @@ def run(args: argparse.Namespace) -> int:
     if not args.no_recording:
         print(f"replay: deltaftc view {out / 'recording.rrd'}")
     return 1 if any(m["status"] != "ok" for m in doc["controllers"].values()) else 0
+
+
+def safe_name(name: str) -> str:
+    """A scenario name as one folder name inside out/ (never a path: separators, dots and other
+    characters become '_')."""
+    return re.sub(r"[^A-Za-z0-9_-]+", "_", name).strip("_") or "scenario"

@@ -24,7 +24,7 @@ from deltaftc.resources import DEFAULT_SCENARIO, scenario_path
 from deltaftc.scenario.planning import trajectory_from_config
 from deltaftc.sim.expr import compile_expr
 from deltaftc.sim.faults import FAULT_TYPES, ActuatorFault, Disturbance, FaultSet, intermittent_windows
-from deltaftc.sim.mjcf import VARIANTS
+from deltaftc.sim.mjcf import TIMESTEP, VARIANTS
 from deltaftc.sim.plant_params import PlantParams, parse_plant_table, payload_capacity, static_forces
 from deltaftc.sim.sensors import SENSOR_FAULT_TYPES, SENSORS, CameraParams, SensorFault
 
@@ -103,7 +103,7 @@ def _exprs(t: Table, key: str, what: str) -> tuple[tuple[str, ...], tuple[Any, .
 
 def _controller_spec(source: str, name: str, table: dict[str, Any]) -> ControllerSpec:
     t = Table(source, f"controller.{name}", table)
-    ctype = t.choice("type", tuple(CONTROLLERS), name)
+    ctype = t.choice("type", tuple(CONTROLLERS), name if name in CONTROLLERS else REQUIRED)
     cls = CONTROLLERS[ctype]
     params_tab = {k: v for k, v in table.items() if k != "type"}
     params = params_from_table(cls.Params, params_tab, f"{source}: [controller.{name}]")
@@ -124,10 +124,17 @@ def parse_scenario(data: dict[str, Any], src: str, robot: DeltaRobot | None = No
     top = Table(src, "", data)
     sc = top.sub("scenario", required=True)
     name = sc.string("name", REQUIRED)
+    if not name.strip() or not name.isprintable():
+        raise ConfigError(f"{sc.where('name')} must be a non-empty printable name, got {name!r}")
     description = sc.string("description", "")
     duration = sc.num("duration", REQUIRED, 0.01, 600.0, "s")
     dt = sc.num("dt_control", 0.001, 1e-4, 0.01, "s")
     plant = sc.choice("plant", VARIANTS, "realistic")
+    substeps = round(dt / TIMESTEP)
+    if substeps < 1 or abs(substeps * TIMESTEP - dt) > 1e-12:
+        raise ConfigError(
+            f"{sc.where('dt_control')} must be a multiple of the MuJoCo timestep {TIMESTEP:g} s, got {dt!r}"
+        )
     seed = sc.num("seed", 0, 0, 2**32 - 1)
     if not float(seed).is_integer():
         raise ConfigError(f"{sc.where('seed')} must be an integer, got {seed!r}")
@@ -245,8 +252,8 @@ def parse_scenario(data: dict[str, Any], src: str, robot: DeltaRobot | None = No
         thr = [float(thr_raw)] * 3  # one threshold for every channel
     else:
         thr = de.numbers("threshold", 3, [4.0, 4.0, 4.0])
-    if any(x <= 0 for x in thr):
-        raise ConfigError(f"{de.where('threshold')} must be > 0 N, got {thr}")
+    if not all(math.isfinite(x) and x > 0 for x in thr):
+        raise ConfigError(f"{de.where('threshold')} must be finite numbers > 0 N, got {thr}")
     det = DetectionParams(
         threshold=tuple(thr),  # type: ignore[arg-type]
         filter_time=de.num("filter_time", 0.005, 0.0, 1.0, "s"),
