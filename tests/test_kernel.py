@@ -13,6 +13,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import json
+import math
 import os
 import shutil
 import subprocess
@@ -31,6 +32,7 @@ from helpers import assert_same_episode
 from deltaftc._jit import jitable
 from deltaftc.engine.episode import run_episode
 from deltaftc.engine.kernel import unsupported_reason
+from deltaftc.errors import ConfigError
 from deltaftc.interface import Controller, Observer
 from deltaftc.model.robot import mv
 from deltaftc.resources import DEFAULT_SCENARIO, SCENARIO_DIR
@@ -93,6 +95,26 @@ def test_every_expression_function_equal():
     a, b = both(sc, "ftc_hinf")
     assert_same(a, b)
     assert np.all(np.abs(b["dist"]).max(axis=0) > 1e-3)  # each channel's disturbance really acts
+
+
+@pytest.mark.parametrize("text", ["1/(t - t)", "log(t - t)", "sqrt(-1 - t)", "exp(1000 + t)", "(-2 - t)**0.5"])
+def test_expression_domain_errors_are_one_outcome_in_both_engines(text):
+    sc = scenario(0.05, **{"disturbance.expr": [text, "0", "0"]})
+    a, b = both(sc, "hinf")
+    assert_same(a, b)
+    assert a.status == "diverged" and "t=0.001 s" in a.reason  # a non-finite force on slider 1 ends the episode
+
+
+def test_evaluator_gives_ieee_results_where_python_would_raise():
+    env = {v: 0.0 for v in VARIABLES}
+    cases = {"1/t": math.inf, "-1/t": -math.inf, "log(t)": -math.inf, "exp(800)": math.inf, "0**-1": math.inf,
+             "10**400": math.inf, "(-10)**401": -math.inf, "(-8)**(1/3)": math.nan, "sqrt(-1)": math.nan,
+             "log(-1)": math.nan, "t/t": math.nan, "2**3": 8.0, "(-2)**3": -8.0}  # fmt: skip
+    for text, want in cases.items():
+        got = compile_expr(text)(env)
+        assert (math.isnan(got) and math.isnan(want)) or got == want, (text, got)
+    with pytest.raises(ConfigError, match="number too large"):
+        compile_expr("1" + "0" * 400 + " * t")
 
 
 def test_program_matches_closure_on_numbers():
@@ -307,6 +329,7 @@ import dataclasses, json, sys
 import deltaftc
 from deltaftc.engine import kernel
 from deltaftc.engine.episode import run_episode
+from deltaftc.errors import ConfigError
 from deltaftc.scenario.scenario import load_scenario
 
 sc = dataclasses.replace(load_scenario(), duration=0.01)

@@ -69,8 +69,14 @@ def compile_expr(text: str, where: str = "expression", variables: tuple[str, ...
     consts: list[float] = []
 
     def const(v: float) -> None:
+        try:
+            x = float(v)
+        except OverflowError:
+            raise ConfigError(f"{where}: number too large in {text!r}") from None
+        if not math.isfinite(x):
+            raise ConfigError(f"{where}: number too large in {text!r}")
         code.append((OP_CONST, len(consts)))
-        consts.append(float(v))
+        consts.append(x)
 
     def emit(node: ast.AST) -> None:
         if isinstance(node, ast.Constant) and isinstance(node.value, (int, float)) and not isinstance(node.value, bool):
@@ -155,9 +161,9 @@ def eval_program(ops, args, consts, start, end, env, stack):
             elif op == OP_MUL:
                 stack[sp - 1] = a * b
             elif op == OP_DIV:
-                stack[sp - 1] = a / b
+                stack[sp - 1] = _div(a, b)
             else:
-                stack[sp - 1] = a**b
+                stack[sp - 1] = _pow(a, b)
         elif op == OP_MIN:  # Python's min keeps the first unless a later one is smaller
             sp -= 1
             if stack[sp] < stack[sp - 1]:
@@ -171,6 +177,35 @@ def eval_program(ops, args, consts, start, end, env, stack):
     return stack[0]
 
 
+_EXP_MAX = 709.782712893384  # exp overflows above this
+
+
+@jitable
+def _div(a, b):
+    """a / b with IEEE 754 results where Python would raise (b = 0: +-inf, or NaN for 0/0)."""
+    if b != 0.0:
+        return a / b
+    if a == 0.0 or a != a:
+        return math.nan
+    return math.copysign(math.inf, a) * math.copysign(1.0, b)
+
+
+@jitable
+def _pow(a, b):
+    """a ** b with IEEE 754 results where Python would raise or give a complex number: a
+    negative base to a non-integer power is NaN, 0 to a negative power inf, an overflow +-inf."""
+    if a != a or b != b:
+        return math.nan
+    if a == 0.0:
+        return math.inf if b < 0.0 else (1.0 if b == 0.0 else 0.0)
+    if a < 0.0 and b != math.floor(b):
+        return math.nan
+    if b * math.log(abs(a)) >= _EXP_MAX:
+        odd = a < 0.0 and b / 2.0 != math.floor(b / 2.0)  # b is an integer here (a < 0)
+        return -math.inf if odd else math.inf
+    return a**b
+
+
 @jitable
 def _func1(f, x):
     """FUNC1[f](x)."""
@@ -181,11 +216,11 @@ def _func1(f, x):
     if f == 2:
         return math.tan(x)
     if f == 3:
-        return math.exp(x)
+        return math.exp(x) if x < _EXP_MAX else math.inf
     if f == 4:
-        return math.log(x)
+        return math.log(x) if x > 0.0 else (-math.inf if x == 0.0 else math.nan)
     if f == 5:
-        return math.sqrt(x)
+        return math.sqrt(x) if x >= 0.0 else math.nan
     if f == 6:
         return abs(x)
     if f == 7:
