@@ -383,6 +383,7 @@ def test_resume_after_ctrl_c_and_kill(spec_path, reference, tmp_path, capsys):
     assert by_episode(read_results(out)) == reference
 
 
+@pytest.mark.slow
 def test_diverging_episode_is_recorded_and_the_campaign_goes_on(tmp_path):
     data = tomllib.loads(TINY)
     data["campaign"].update(episodes=3, seed=1)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -100,35 +99,34 @@ def _paper_with(tmp_path: Path, name: str, old: str, new: str) -> Path:
         ("nul", 'name = "paper"', 'name = "pa\\u0000per"', "'scenario.name' must be a non-empty printable name"),
     ],
 )  # fmt: skip
-def test_invalid_scenarios_exit_2_before_anything_is_written(tmp_path, name, old, new, words):
+def test_invalid_scenarios_exit_2_before_anything_is_written(tmp_path, capsys, name, old, new, words):
     path = _paper_with(tmp_path, name, old, new)
     out = tmp_path / "out"
-    r = _run("run", str(path), "--out", str(out), "--controllers", "hinf", cwd=tmp_path)
-    assert r.returncode == 2, r.stderr
-    err = r.stderr.strip().splitlines()
+    assert cli.main(["run", str(path), "--out", str(out), "--controllers", "hinf"]) == cli.EXIT_BAD_INPUT
+    err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and words in err[0] and len(err[0]) <= cli.MAX_MESSAGE, err
     assert not out.exists()
 
 
-def test_oversized_and_deeply_nested_files_are_refused(tmp_path):
+def test_oversized_and_deeply_nested_files_are_refused(tmp_path, capsys):
     deep = tmp_path / "deep.toml"
     deep.write_text("a = " + "[" * 600 + "]" * 600 + "\n")
     big = tmp_path / "big.toml"
     big.write_bytes(b"#" * (2**20 + 1))
     for path, words in ((deep, "nested too deeply"), (big, "larger than 1 MiB")):
-        r = _run("run", str(path), cwd=tmp_path)
-        assert r.returncode == 2 and words in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+        assert cli.main(["run", str(path)]) == cli.EXIT_BAD_INPUT
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and words in err[0], err
 
 
-def test_a_scenario_name_never_leaves_out(tmp_path):
+def test_a_scenario_name_never_leaves_out(tmp_path, monkeypatch, capsys):
     from deltaftc.cli.run import safe_name
 
     assert safe_name("paper") == "paper"
     assert safe_name("../x") == "x" and safe_name("/abs/path") == "abs_path" and safe_name("..") == "scenario"
-    path = _paper_with(tmp_path, "escape", 'name = "paper"', 'name = "../escape"')
-    r = subprocess.run(
-        [sys.executable, "-m", "deltaftc", "run", str(path), "--controllers", "hinf", "--no-figures", "--no-recording"],
-        capture_output=True, text=True, cwd=tmp_path, env={**os.environ, "MUJOCO_GL": "egl"},
-    )  # fmt: skip
-    assert r.returncode == 0, r.stderr
+    path = _paper_with(tmp_path, "escape", "duration = 4.0", "duration = 0.05")
+    path.write_text(path.read_text().replace('name = "paper"', 'name = "../escape"', 1))
+    monkeypatch.chdir(tmp_path)
+    argv = ["run", str(path), "--controllers", "hinf", "--no-figures", "--no-recording", "--quiet"]
+    assert cli.main(argv) == 0, capsys.readouterr().err
     assert (tmp_path / "out" / "escape" / "metrics.json").is_file() and not (tmp_path / "escape").exists()

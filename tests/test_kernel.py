@@ -73,7 +73,7 @@ def paper_sc():
 
 
 @pytest.mark.parametrize(
-    "name", ["ftc_hinf", "hinf", *(pytest.param(c, marks=pytest.mark.slow) for c in ("smc", "fl", "hinf_truevel"))]
+    "name", ["ftc_hinf", *(pytest.param(c, marks=pytest.mark.slow) for c in ("hinf", "smc", "fl", "hinf_truevel"))]
 )
 def test_paper_episode_equal_in_both_engines(paper_sc, name):
     a, b = both(paper_sc, name)
