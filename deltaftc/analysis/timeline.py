@@ -224,7 +224,7 @@ class Timeline:
             t_detect=None if r.t_detect is None else float(r.t_detect),
             faulty_channels=tuple(int(c) for c in r.faulty_channels),
             ftc=ftc,
-            diverged=r.status != "ok",
+            diverged=r.status == "diverged",
         )
 
     def of(self, *kinds: EventKind) -> list[TimelineEvent]:

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from deltaftc.analysis.metrics import metric
-from deltaftc.campaign.summary import GROUPINGS
+from deltaftc.campaign.summary import GROUPINGS, RAN
 
 
 def write_figures(rows: list[dict[str, Any]], doc: dict[str, Any], out: Path) -> list[Path]:
@@ -53,11 +53,7 @@ def write_figures(rows: list[dict[str, Any]], doc: dict[str, Any], out: Path) ->
     fig, ax = plt.subplots(figsize=(7, 4.5))
     styles = ["-", "--", "-.", ":"]
     for j, c in enumerate(ctrls):
-        rs = [
-            r
-            for r in rows
-            if r["controller"] == c and r["status"] in ("ok", "diverged") and r.get("fault_onset") is not None
-        ]
+        rs = [r for r in rows if r["controller"] == c and r["status"] in RAN and r.get("fault_onset") is not None]
         d = np.sort([1e3 * float(r["detection_delay"]) for r in rs if r.get("detection_delay") is not None])
         if len(rs) and len(d):
             y = np.arange(1, len(d) + 1) / len(rs)

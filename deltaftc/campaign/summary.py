@@ -12,6 +12,7 @@ import numpy as np
 from deltaftc.campaign.spec import CampaignSpec
 
 STATUSES = ("ok", "diverged", "error", "crashed", "unrecoverable")
+RAN = ("ok", "diverged", "unrecoverable")  # the episodes that ran (an error or crash did not)
 CRITERIA = ("ITAE", "ITASE", "IASE")
 # summary groupings: key -> (what it groups by, in words; the group of a row, None for none)
 GROUPINGS: dict[str, tuple[str, Callable[[dict[str, Any]], Any]]] = {
@@ -60,7 +61,7 @@ def _group_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
     n = len(rows)
     status = {s: sum(r["status"] == s for r in rows) for s in STATUSES}
     ok = [r for r in rows if r["status"] == "ok"]
-    ran = [r for r in rows if r["status"] in ("ok", "diverged", "unrecoverable")]
+    ran = [r for r in rows if r["status"] in RAN]
     faulty = [r for r in ran if r.get("fault_onset") is not None]
     detected = [r for r in faulty if r.get("detection_delay") is not None]
     iso_exact = sum(set(r.get("isolated_channels") or []) == set(r.get("faulty_channels") or []) for r in detected)

@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from deltaftc.analysis.sensor_story import SensorStory
+from deltaftc.analysis.timeline import EventKind
 from deltaftc.viz import style
 from deltaftc.viz.video.inset import TopViewInset
 from deltaftc.viz.video.text import TextLayer
@@ -139,7 +140,10 @@ class Overlay:
         """Blend the overlay of step k (frame time t, actuator fault `state`) into frame."""
         r, s = self.v.r, self.v.s
         head = r.controller
-        if r.status != "ok" and k == r.n - 1:
+        unrec = self.v.timeline.of(EventKind.UNRECOVERABLE)
+        if unrec and t >= unrec[0].t:
+            head += f"  UNRECOVERABLE since {unrec[0].t:.3f} s"
+        elif r.status == "diverged" and k == r.n - 1:
             head += f"  DIVERGED at {float(r.t[-1]) + r.dt:.3f} s"
         tline = f"t = {t:6.3f} s"
         sm = s.slowmo
