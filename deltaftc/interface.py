@@ -46,9 +46,10 @@ class Estimate:
     qd: np.ndarray  # observer velocity estimate x_hat_2
     z: np.ndarray  # lumped fault + uncertainty estimate z_hat_eq (m/s^2, eq 58)
     f_hat: np.ndarray | None = None  # detector's filtered force-domain estimate LPF(M z_hat) (N)
-    detected: bool = False
-    t_detect: float | None = None
+    detected: bool = False  # an actuator fault is diagnosed (and accommodated) now
+    t_detect: float | None = None  # the accommodation's latest switch-on
     qd_true: np.ndarray | None = None  # only for oracle reference controllers (never the default)
+    t_release: float | None = None  # the accommodation's latest release (None: never)
 
 
 class RefSample(NamedTuple):
@@ -87,8 +88,9 @@ class LawInput(NamedTuple):
     z: Any  # observer lumped estimate (m/s^2)
     f_hat: Any  # detector's filtered force-domain estimate LPF(M z) (N)
     f_raw: Any  # M z (N)
-    detected: bool  # an actuator fault has been detected
-    t_detect: float  # its time (NaN before)
+    detected: bool  # an actuator fault is diagnosed (and accommodated) now
+    t_detect: float  # the accommodation's latest switch-on (NaN: never)
+    t_release: float  # its latest release (NaN: never)
     qd_true: Any  # MuJoCo's true velocity (oracle reference controllers only)
 
     @classmethod
@@ -105,6 +107,7 @@ class LawInput(NamedTuple):
             f_raw,
             bool(est.detected),
             float("nan") if est.t_detect is None else float(est.t_detect),
+            float("nan") if est.t_release is None else float(est.t_release),
             qd if est.qd_true is None else est.qd_true.tolist(),
         )
 

@@ -26,7 +26,7 @@ SERIES = {
     "qd_hat": (3, "m/s", "observer velocity estimate"),
     "z_hat": (3, "m/s^2", "observer lumped fault/uncertainty estimate (eq 58)"),
     "fault_est": (3, "N", "force-domain fault estimate M z_hat"),
-    "residual": (3, "N", "filtered residual"),
+    "residual": (3, "N", "filtered residual: the lumped force from the observer's equivalent injection (fdi/README.md)"),
     "tau_cmd": (3, "N", "controller force command (before saturation)"),
     "tau_sat": (3, "N", "saturated command sent to the motors"),
     "fault": (3, "N", "true actuator fault delta_tau"),
@@ -38,6 +38,8 @@ SERIES = {
     "pd_hat": (3, "m/s", "workspace velocity estimate J(q_meas) qd_hat"),
     "fault_active": (3, "1", "ground truth: 1 while an actuator fault window is open on the channel, else 0"),
     "lock_force": (3, "N", "force of a slider lock at the period's start (0 on a free slider)"),
+    "alarm_lo": (3, "N", "detector's lower alarm limit: fault-free band minus threshold"),
+    "alarm_hi": (3, "N", "detector's upper alarm limit: fault-free band plus threshold"),
 }
 
 

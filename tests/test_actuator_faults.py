@@ -55,8 +55,8 @@ def both(sc, name: str = "ftc_hinf"):
 
 
 def test_new_series_come_last_so_the_csv_columns_keep_their_order():
-    assert list(SERIES)[-2:] == ["fault_active", "lock_force"]
-    assert list(SERIES)[:3] == ["q", "qd", "q_meas"] and list(SERIES)[-3] == "pd_hat"
+    assert list(SERIES)[-4:] == ["fault_active", "lock_force", "alarm_lo", "alarm_hi"]
+    assert list(SERIES)[:3] == ["q", "qd", "q_meas"] and list(SERIES)[-5] == "pd_hat"
 
 
 # ---------------------------------------------------------------- unit: the new types

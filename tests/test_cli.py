@@ -94,8 +94,14 @@ def _paper_with(tmp_path: Path, name: str, old: str, new: str) -> Path:
     [
         ("dt", "dt_control = 0.001 ", "dt_control = 0.0007 ", "multiple of the MuJoCo timestep"),
         ("notype", "[controller.hinf]", "[controller.foo]\nkp = 1.0\n\n[controller.hinf]", "'controller.foo.type' is missing"),
-        ("nan", "threshold = [3.0, 3.0, 3.0]", "threshold = [nan, 3.0, 3.0]", "'detection.threshold' must be"),
-        ("inf", "threshold = [3.0, 3.0, 3.0]", "threshold = inf", "'detection.threshold' must be finite"),
+        ("nan", "hold_time = 0.003 ", "threshold = [nan, 3.0, 3.0]\nhold_time = 0.003 ", "'detection.threshold' must be"),
+        ("inf", "hold_time = 0.003 ", "threshold = inf\nhold_time = 0.003 ", "'detection.threshold' must be finite"),
+        ("far0", "false_alarm_rate = 1.0 ", "false_alarm_rate = 0.0 ", "'detection.false_alarm_rate' must be a number > 0"),
+        ("zero", "hold_time = 0.003 ", "noise_std = 0.0\nunmodelled = 0.0\nhold_time = 0.003 ",
+         "designed threshold is 0 N"),
+        ("interval", "payload = [0.0, 0.5] ", "payload = [0.5, 0.0] ", "'detection.uncertainty.payload' must be an interval"),
+        ("unc_key", "payload = [0.0, 0.5] ", "payload = [0.0, 0.5]\nmass = [1, 2]\n", "'detection.uncertainty.mass' is unknown"),
+        ("unc_type", "[detection.uncertainty] ", "[detection.uncertainty_x] ", "'detection.uncertainty_x' is unknown"),
         ("nul", 'name = "paper"', 'name = "pa\\u0000per"', "'scenario.name' must be a non-empty printable name"),
     ],
 )  # fmt: skip

@@ -191,7 +191,8 @@ def test_expected_entity_paths_per_controller(paper, ctrl):
         f"/{ctrl}/top/trail",
         f"/{ctrl}/top/platform",
         f"/{ctrl}/force/limit",
-        f"/{ctrl}/residual/threshold",
+        f"/{ctrl}/residual/limit_lo",
+        f"/{ctrl}/residual/limit_hi",
         f"/{ctrl}/events",
         f"/{ctrl}/status",
         f"/{ctrl}/markers/task/onset",
@@ -229,10 +230,13 @@ def test_logged_values_equal_the_episode_arrays(paper):
 
 def test_threshold_and_saturation_lines(paper):
     r = paper.results["ftc_hinf"]
-    thr = paper.rrd.values("/ftc_hinf/residual/threshold")
-    assert thr.shape == (2, 2)
-    np.testing.assert_allclose(thr[0], [r.threshold[0], -r.threshold[0]])
-    np.testing.assert_allclose(paper.rrd.times("/ftc_hinf/residual/threshold"), [r.t[0], r.t[-1]])
+    lo = paper.rrd.values("/ftc_hinf/residual/limit_lo")
+    hi = paper.rrd.values("/ftc_hinf/residual/limit_hi")
+    assert lo.shape == hi.shape == (r.n, 3)  # the adaptive alarm limits, one row per control step
+    np.testing.assert_allclose(lo, r["alarm_lo"])
+    np.testing.assert_allclose(hi, r["alarm_hi"])
+    assert np.all(hi - lo >= 2 * np.asarray(r.threshold) - 1e-9)  # the band widened by the threshold each side
+    np.testing.assert_allclose(paper.rrd.times("/ftc_hinf/residual/limit_hi"), r.t)
     sat = paper.rrd.values("/ftc_hinf/force/limit")
     np.testing.assert_allclose(sat[0], [paper.sc.saturation, -paper.sc.saturation])
 

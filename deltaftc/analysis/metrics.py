@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from deltaftc.analysis.scorecard import scorecard
 from deltaftc.analysis.timeline import Decision, DeclaredFault
 from deltaftc.record import EpisodeResult
 from deltaftc.scenario.obstacles import clearance
@@ -221,12 +222,33 @@ METRICS: tuple[Metric, ...] = (
         fmt="{:.0f}",
         boundable=True,
     ),
-    Metric("isolated_channels", "-", "channels alarmed within 0.1 s of detection", label="isolated", fmt="{}"),
-    Metric("false_alarms", "count", "alarms before T_f", label="false al.", fmt="{}", boundable=True),
-    Metric("false_alarm_times", "s", "times of the false alarms"),
+    Metric("isolated_channels", "-", "channels the diagnosis isolated (named faulty) at some time", label="isolated", fmt="{}"),
+    Metric("false_alarms", "count", "detections matching no declared fault window", label="false al.", fmt="{}", boundable=True),
+    Metric("false_alarm_times", "s", "times of the false alarms (detections matching no declared fault window)"),
+    Metric("fault_free_time", "s", "time outside every actuator fault window (+0.1 s): the false alarms' exposure"),
+    Metric("min_detectable_fault", "N", "per channel: largest fault-free distance of the residual to an alarm limit"),
+    Metric("suspected_mismatch", "-", "channels reported as a suspected model mismatch (no alarm)", fmt="{}"),
+    Metric(
+        "time_to_recover",
+        "s",
+        "from the first actuator onset until the joint error stays below 1 mm (None: never)",
+        better=LOWER,
+        label="recover",
+        display_unit="s",
+        fmt="{:.2f}",
+    ),
     Metric("faults", "", "per declared fault: when it was detected and how it was classified"),
     Metric("events", "", "every diagnosis decision"),
     Metric("residual_peak_before_fault", "N", "max |r| in [0.1 s, T_f)", label="residual peak", display_unit="N"),
+    Metric(
+        "residual_margin_before_fault",
+        "N",
+        "smallest distance of the residual to the alarm limits in [0.1 s, T_f) (negative: outside)",
+        better=Better.HIGHER,
+        label="limit margin",
+        display_unit="N",
+        fmt="{:.2f}",
+    ),
     Metric("max_constraint_violation", "m", "MuJoCo loop-closure violation", boundable=True),
     Metric("max_tilt", "rad", "platform tilt (MuJoCo)", boundable=True),
     Metric(
@@ -274,6 +296,7 @@ _UNITS_IN_METRICS_JSON = (
     "detection_time",
     "detection_delay",
     "residual_peak_before_fault",
+    "residual_margin_before_fault",
     "min_obstacle_clearance",
 )
 UNITS: dict[str, str] = {k: METRIC[k].unit for k in _UNITS_IN_METRICS_JSON}
@@ -327,47 +350,19 @@ def _rms(x: np.ndarray) -> float | None:
 
 
 def diagnosis_metrics(r: EpisodeResult) -> dict[str, Any]:
-    """Detection, classification and isolation against the declared faults (ground truth).
+    """Detection, classification and isolation against the declared faults (ground truth): the
+    scorecard of `deltaftc.analysis.scorecard`."""
+    return scorecard(r)
 
-    An event (a diagnosis decision) that matches no fault active at its time -- same class,
-    component and channel -- is a false alarm; simultaneous actuator events (one decision on
-    several channels) count once.
-    """
-    faults, events = r.faults, r.events
-    typed_faults = [DeclaredFault.from_record(f) for f in faults]
-    decisions = [Decision.from_record(e) for e in events]
-    false_times = sorted(
-        {round(e["t"], 9) for e, d in zip(events, decisions, strict=True) if not any(map(d.matches, typed_faults))}
-    )
-    per_fault = []
-    for f, tf in zip(faults, typed_faults, strict=True):
-        hits = [e for e, d in zip(events, decisions, strict=True) if d.matches(tf)]
-        t_det = hits[0]["t"] if hits else None
-        per_fault.append(
-            {
-                "label": f["label"],
-                "class": f["class"],
-                "component": f["component"],
-                "channels": f["channels"],
-                "onset": f["onset"],
-                "detected_at": t_det,
-                "delay": t_det - f["onset"] if t_det is not None else None,
-                "classified_as": (
-                    [{"class": e["class"], "component": e["component"], "channel": e["channel"]} for e in hits[:3]]
-                ),
-            }
-        )
-    act = [p for p in per_fault if p["class"] == "actuator" and p["detected_at"] is not None]
-    first = min(act, key=lambda p: p["detected_at"]) if act else None
-    return {
-        "detection_time": first["detected_at"] if first else None,
-        "detection_delay": first["delay"] if first else None,
-        "isolated_channels": list(r.isolated_channels) if first else [],
-        "false_alarms": len(false_times),
-        "false_alarm_times": false_times,
-        "faults": per_fault,
-        "events": events,
-    }
+
+def _limit_margin(r: EpisodeResult, mask: np.ndarray) -> float | None:
+    """Smallest distance (N) of the residual to the detector's alarm limits over `mask` (negative: outside)."""
+    if not mask.any() or "alarm_hi" not in r.series:
+        return None
+    res = r["residual"][mask]
+    gap = np.minimum(r["alarm_hi"][mask] - res, res - r["alarm_lo"][mask])
+    good = np.isfinite(gap)
+    return float(gap[good].min()) if good.any() else None
 
 
 def episode_metrics(r: EpisodeResult) -> dict[str, Any]:
@@ -399,6 +394,7 @@ def episode_metrics(r: EpisodeResult) -> dict[str, Any]:
     out.update(diagnosis_metrics(r))
     warm = before & (t >= 0.1)
     out["residual_peak_before_fault"] = float(np.abs(r["residual"][warm]).max()) if warm.any() else None
+    out["residual_margin_before_fault"] = _limit_margin(r, warm)
     out["max_constraint_violation"] = r.max_constraint_violation
     out["max_tilt"] = r.max_tilt
     return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in out.items()}

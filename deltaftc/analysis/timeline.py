@@ -6,10 +6,14 @@ plain.  This module reads them into `DeclaredFault` and `Decision`, and tells th
 time order as `TimelineEvent`\\ s of an `EventKind`:
 
     onset / sensor_onset    a declared actuator / sensor fault begins (ground truth)
-    detection               the diagnosis confirms an actuator fault (``r.t_detect``), with the
-                            channels it decided on, the residual alarms at that instant and the
-                            channels isolated at once
-    isolation               a channel isolated later, within the isolation window
+    detection               the diagnosis confirms an actuator fault (the first: ``r.t_detect``), with
+                            the channels it decided on and the residual alarms at that instant
+    isolation               a channel isolated (named faulty) at the end of the isolation window
+    changed                 an isolated channel's fault changed (a new fault on the same channel)
+    diag_cleared            the diagnosis clears an isolated channel (its residual is back in the band)
+    released                the accommodation is switched off (nothing left isolated)
+    rearmed                 after an isolation, new alarms are new faults
+    mismatch                a residual over +-threshold inside the fault-free band: suspected mismatch
     sensor                  a sensor fault diagnosed: an encoder reconstructed, the camera dropped
     accommodation           an FTC controller switches its compensation on (at the detection)
     alarm                   a later residual alarm (rising edge)
@@ -47,6 +51,11 @@ class EventKind(enum.Enum):
     SENSOR = "sensor"
     ACCOMMODATION = "accommodation"
     ALARM = "alarm"
+    CHANGED = "changed"
+    DIAG_CLEARED = "diag_cleared"
+    RELEASED = "released"
+    REARMED = "rearmed"
+    MISMATCH = "mismatch"
     DIVERGED = "diverged"
     CLEARED = "cleared"
     UNRECOVERABLE = "unrecoverable"
@@ -70,16 +79,20 @@ class DeclaredFault:
     onset: float
     label: str = ""
     type: str | None = None  # sensor faults: "bias", "freeze", ...
+    windows: tuple[tuple[float, float | None], ...] = ()  # [start, end) (None: to the end)
 
     @classmethod
     def from_record(cls, f: Mapping[str, Any]) -> DeclaredFault:
+        onset = float(f["onset"])
+        wins = tuple((float(a), None if b is None else float(b)) for a, b in (f.get("windows") or [[onset, None]]))
         return cls(
             cls=str(f.get("class", "actuator")),
             component=str(f.get("component", "actuator")),
             channels=tuple(f.get("channels") or ()),
-            onset=float(f["onset"]),
+            onset=onset,
             label=str(f.get("label") or ""),
             type=f.get("type"),
+            windows=wins,
         )
 
 
@@ -173,9 +186,8 @@ class Timeline:
     diverged: bool
 
     @classmethod
-    def from_result(cls, r: EpisodeResult, ftc: bool = False, isolation_window: float = 0.1) -> Timeline:
-        """The timeline of `r`; `ftc`: the controller accommodates (see `is_ftc`);
-        `isolation_window` (s): how long after the detection an alarm still isolates a channel."""
+    def from_result(cls, r: EpisodeResult, ftc: bool = False) -> Timeline:
+        """The timeline of `r`; `ftc`: the controller accommodates (see `is_ftc`)."""
         t0 = float(r.t[0]) if len(r.t) else 0.0
         t_end = float(r.t[-1]) if len(r.t) else 0.0
         decisions = tuple(map(Decision.from_record, r.events))
@@ -183,9 +195,8 @@ class Timeline:
         tf = r.actuator_fault_time
         if r.t_detect is not None:
             td = float(r.t_detect)
-            decided = tuple(d.channel for d in decisions if d.cls == "actuator" and abs(d.t - td) < EPS)
+            decided = tuple(d.channel for d in decisions if _is(d, "observer residual") and abs(d.t - td) < EPS)
             alarms = tuple(int(c) for a, c in r.alarms if abs(a - td) < EPS)
-            iso_now, iso_later = _isolation(r, td, isolation_window)
             events.append(
                 TimelineEvent(
                     td,
@@ -193,17 +204,14 @@ class Timeline:
                     channels=decided,
                     component="actuator",
                     alarms=alarms,
-                    isolated=tuple(c for _, c in iso_now),
                     delay=None if tf is None else td - tf,
                     false_alarm=tf is None or td < tf,
                 )
             )
-            events += [TimelineEvent(ti, EventKind.ISOLATION, (c,), "actuator") for ti, c in iso_later]
-            if ftc:
-                events.append(TimelineEvent(td, EventKind.ACCOMMODATION, component="actuator"))
             events += [
                 TimelineEvent(float(a), EventKind.ALARM, (int(c),), "actuator") for a, c in r.alarms if a > td + 1e-12
             ]
+        events += _later_decisions(decisions, r.t_detect, ftc, tuple(map(DeclaredFault.from_record, r.faults)))
         for d in decisions:
             if d.cls == "sensor":
                 chans = (d.channel,) if d.channel is not None else ()
@@ -261,6 +269,13 @@ class Timeline:
             out.append((float(tf), "fault (undetected)"))
         if td is not None:
             out.append((td, "accommodating" if self.ftc else "fault detected"))
+        for e in self.of(EventKind.RELEASED, EventKind.DETECTION):
+            if e.t <= (td if td is not None else -1.0) + EPS:
+                continue
+            if e.kind is EventKind.RELEASED:
+                out.append((e.t, "released (re-armed)"))
+            elif out[-1][1] == "released (re-armed)":
+                out.append((e.t, "accommodating" if self.ftc else "fault detected"))
         unrec = self.of(EventKind.UNRECOVERABLE)
         if unrec:
             out.append((unrec[0].t, "unrecoverable"))
@@ -302,6 +317,50 @@ class Timeline:
         return out
 
 
+_KIND_OF = {
+    "isolated": EventKind.ISOLATION,
+    "changed": EventKind.CHANGED,
+    "cleared": EventKind.DIAG_CLEARED,
+    "released": EventKind.RELEASED,
+    "re-armed": EventKind.REARMED,
+    "suspected mismatch": EventKind.MISMATCH,
+}
+
+
+def _is(d: Decision, kind: str) -> bool:
+    return d.cls == "actuator" and d.type == kind
+
+
+def _later_decisions(
+    decisions: tuple[Decision, ...], t_detect: float | None, ftc: bool, faults: tuple[DeclaredFault, ...]
+) -> list[TimelineEvent]:
+    """The actuator decisions besides the first detection: later detections (each a DETECTION, one
+    per instant), isolation, changes, clearing, release, re-arming, suspected mismatch; and the
+    accommodation's switch-ons (at the first detection, and at each detection after a release)."""
+    out: list[TimelineEvent] = []
+    on = False
+    onsets = sorted(f.onset for f in faults if f.cls == "actuator")
+    for t in sorted({round(d.t, 9) for d in decisions if _is(d, "observer residual")}):
+        chans = tuple(d.channel for d in decisions if _is(d, "observer residual") and abs(d.t - t) < EPS)
+        if t_detect is None or abs(t - t_detect) >= EPS:
+            before = [o for o in onsets if o <= t + EPS]
+            delay = (t - before[-1]) if before else None
+            out.append(TimelineEvent(t, EventKind.DETECTION, chans, "actuator", delay=delay, false_alarm=not before))
+    # the accommodation: on at a detection while off, off at a release
+    for d in sorted((d for d in decisions if _is(d, "observer residual") or _is(d, "released")), key=lambda d: d.t):
+        if _is(d, "observer residual") and not on:
+            on = True
+            if ftc:
+                out.append(TimelineEvent(d.t, EventKind.ACCOMMODATION, component="actuator"))
+        elif _is(d, "released"):
+            on = False
+    for d in decisions:
+        kind = _KIND_OF.get(d.type) if d.cls == "actuator" else None
+        if kind is not None:
+            out.append(TimelineEvent(d.t, kind, (d.channel,) if d.channel else (), "actuator"))
+    return out
+
+
 def cleared_events(r: EpisodeResult) -> list[TimelineEvent]:
     """A ``cleared`` event per channel where the ``fault_active`` ground truth falls from 1 to 0."""
     if "fault_active" not in r.series or r.n < 2:
@@ -321,17 +380,3 @@ def declared_at(reason: str | None, default: float | None = None) -> float | Non
         return float(head.removeprefix("t="))
     except ValueError:
         return default
-
-
-def _isolation(r: EpisodeResult, td: float, window: float) -> tuple[list[tuple[float, int]], list[tuple[float, int]]]:
-    """(time, channel) of each isolated channel: its first residual sample over the threshold in
-    [td, td + window], split into those at the detection instant and those after it."""
-    thr = np.asarray(r.threshold, float)
-    res = np.abs(r["residual"])
-    win = (r.t >= td - 1e-12) & (r.t <= td + window + 1e-12)
-    now, later = [], []
-    for c in r.isolated_channels:
-        idx = np.flatnonzero(win & (res[:, c - 1] > thr[c - 1]))
-        ti = float(r.t[idx[0]]) if len(idx) else td
-        (now if ti <= td + 1e-12 else later).append((ti, c))
-    return now, later

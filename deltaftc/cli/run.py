@@ -61,10 +61,13 @@ def run(args: argparse.Namespace) -> int:
     for name, m in doc["controllers"].items():
         if m["status"] != "ok":
             print(f"  {name}: {m['status']}: {m['reason']}")
-    thr = ", ".join(f"{x:g}" for x in sc.detection.threshold)
-    peaks = [m["residual_peak_before_fault"] for m in doc["controllers"].values() if m["residual_peak_before_fault"]]
-    if peaks:
-        print(f"detection threshold [{thr}] N; fault-free residual peak {max(peaks):.2f} N")
+    thr = ", ".join(f"{x:.2f}" for x in sc.detection.margin)
+    gaps = [m["residual_margin_before_fault"] for m in doc["controllers"].values()]
+    gaps = [g for g in gaps if g is not None]
+    if gaps:
+        band = "fixed +-threshold" if sc.detection.uncertainty.is_none else "the fault-free band"
+        print(f"detection: threshold [{thr}] N beyond {band}; before the fault the residual came within "
+              f"{min(gaps):.2f} N of an alarm limit")
     views = write_views(
         out, sc, results, doc, robot, figures=not args.no_figures, recording=not args.no_recording, video=args.video
     )

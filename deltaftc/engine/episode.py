@@ -26,6 +26,7 @@ from deltaftc.engine import kernel
 from deltaftc.engine.python_loop import run_python
 from deltaftc.engine.setup import Episode
 from deltaftc.fdi.detection import Detector
+from deltaftc.fdi.threshold import fault_free_band
 from deltaftc.fdi.diagnosis import Diagnoser
 from deltaftc.interface import Controller
 from deltaftc.model.robot import DeltaRobot
@@ -88,7 +89,7 @@ def run_episode(
         dt=scenario.dt_control,
         fault_time=scenario.fault_time,
         faulty_channels=scenario.faults.faulty_channels(),
-        threshold=list(scenario.detection.threshold),
+        threshold=list(scenario.detection.margin),
         t=e.t[:last],
         series={name: e.series[i, :last] for i, name in enumerate(SERIES)},
         qpos=e.qpos[:last],
@@ -134,7 +135,10 @@ def prepare_episode(
     plant.set_state(reference.q[0], np.zeros(3), robot)
     controller = make_controller(spec, robot, dt)
     controller.reset()
-    detector = Detector(scenario.detection, dt)
+    det = scenario.detection
+    lo, hi = fault_free_band(robot, reference.p[:n], reference.pdd[:n], reference.qd[:n], reference.qdd[:n],
+                             det.uncertainty, max(1, int(round(det.window / dt))))  # fmt: skip
+    detector = Detector(det, dt, lo, hi, n)
     return Episode(
         scenario=scenario,
         seed=seed,
@@ -166,9 +170,10 @@ def warm() -> None:
 def declared_faults(scenario: Scenario) -> list[dict[str, Any]]:
     """The scenario's faults as ground truth for the metrics (class, component, channels, onset)."""
     out = [
-        {"class": "actuator", "component": "actuator", "channels": f.channels(), "onset": f.onset, "label": f.label}
+        {"class": "actuator", "component": "actuator", "channels": f.channels(), "onset": f.onset, "label": f.label,
+         "windows": [[a, b if math.isfinite(b) else None] for a, b in f.active_windows]}
         for f in scenario.faults.actuator
-    ]
+    ]  # fmt: skip
     out += [
         {
             "class": "sensor",

@@ -54,6 +54,7 @@ from deltaftc.engine import cache
 from deltaftc.engine.setup import Episode, LoopOutcome
 from deltaftc.engine.stages import (
     LogRow,
+    alarm_limits,
     all_finite,
     graded,
     health_due,
@@ -68,8 +69,9 @@ from deltaftc.engine.stages import (
     vec3,
 )
 from deltaftc.errors import DeltaFTCError
-from deltaftc.fdi.detection import detect, exceeds
-from deltaftc.fdi.diagnosis import diagnose_actuator, diagnose_reading, newly_faulty
+from deltaftc.fdi.actuator import diagnose_actuator
+from deltaftc.fdi.detection import detect, injection_force
+from deltaftc.fdi.diagnosis import diagnose_reading, newly_faulty
 from deltaftc.interface import Controller, LawInput, LawTerms, Observer, ObserverState, RefSample
 from deltaftc.model.robot import model_constants, mv, terms_core, terms_error
 from deltaftc.observers import REGISTRY as OBSERVERS
@@ -144,10 +146,8 @@ class ObserverInputs(NamedTuple):
 
 
 class DetectorInputs(NamedTuple):
-    params: Any  # `Detector.law()`
-    residual: np.ndarray
-    above_since: np.ndarray
-    alarm_on: np.ndarray
+    params: Any  # `Detector.law` (fdi.detection.DetectorLaw)
+    state: Any  # `Detector.state` (fdi.detection.DetectorState)
 
 
 class DiagnosisInputs(NamedTuple):
@@ -333,7 +333,7 @@ def run_compiled(e: Episode) -> LoopOutcome:
     lay: PlantLayout = plant.layout()
     ctl = ControllerInputs(e.controller.law_params(), e.controller.state)
     obs = ObserverInputs(e.observer.step_params(), e.observer.state())
-    det = DetectorInputs(e.detector.law(), e.detector.residual, e.detector.above_since, e.detector.alarm_on)
+    det = DetectorInputs(e.detector.law, e.detector.state)
     dg = DiagnosisInputs(e.diag.law, e.diag.state)
     ft = _arrays(sc.faults.table)
     status = np.zeros(1, STATUS)
@@ -417,17 +417,18 @@ def _make_chunk(law: Callable[..., Any], observer_start: Callable[..., Any], obs
                 observer_step(obs.params, x, y, (w.tau_prev[0], w.tau_prev[1], w.tau_prev[2]), m, inp.dt)
             qd_hat, z_hat = vec3(x.qd), vec3(x.z)
             fe = mv(M, z_hat[0], z_hat[1], z_hat[2])
-            rose = detect(tk, fe, det.params, det.residual, det.above_since, det.alarm_on)
+            inj = injection_force(k, inp.dt, M, L, J, inp.n, G, vec3(w.tau_prev), det.state.prev_qd, qd_hat)
+            rose = detect(k, tk, fe, inj, qd_hat, det.params, det.state)
             for i in range(3):
                 if rose[i]:
                     na = st["n_alarms"]
                     if na < log.alarms.shape[0]:
                         log.alarms[na, 0], log.alarms[na, 1] = k, i + 1
                     st["n_alarms"] = na + 1
-            res = vec3(det.residual)
-            diagnose_actuator(tk, dg.params.decision, det.alarm_on, exceeds(res, det.params.threshold), dg.state)
+            res = vec3(det.state.residual)
+            diagnose_actuator(tk, k, dg.params.decision, det.params, det.state, dg.state)
             a = dg.state.act[0]
-            lin = LawInput(y, qd_hat, z_hat, res, fe, a["detected"], a["t_detect"], qd_true)
+            lin = LawInput(y, qd_hat, z_hat, vec3(det.state.estimate), fe, a["detected"], a["t_on"], a["t_off"], qd_true)
             r = RefSample(row3(inp.ref_q, k), row3(inp.ref_qd, k), row3(inp.ref_qdd, k))
             tau = law(ctl.params, ctl.state, tk, lin, r, m)
             ts = saturate(tau, inp.saturation)
@@ -440,7 +441,7 @@ def _make_chunk(law: Callable[..., Any], observer_start: Callable[..., Any], obs
             pv = (qvel[lay.platform_dof], qvel[lay.platform_dof + 1], qvel[lay.platform_dof + 2])
             row = LogRow(q_true, qd_true, vec3(w.y_raw), y, pc, vec3(dg.state.kin_residual), r.q, r.qd, qd_hat,
                          z_hat, fe, res, tau, ts, dl, ds, pp, row3(inp.ref_p, k), pv, vec3(w.active),
-                         lock_forces(q_true, qd_true, w.held, lay))  # fmt: skip
+                         lock_forces(q_true, qd_true, w.held, lay), *alarm_limits(k, det.params, det.state))  # fmt: skip
             log_row(log.series, k, row, J)
             log.qpos[k, :] = qpos
             if not all_finite(tau, qd_hat):

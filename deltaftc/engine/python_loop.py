@@ -16,6 +16,7 @@ import numpy as np
 from deltaftc.engine.setup import Episode, LoopOutcome
 from deltaftc.engine.stages import (
     LogRow,
+    alarm_limits,
     all_finite,
     graded,
     health_due,
@@ -74,9 +75,9 @@ def run_python(e: Episode) -> LoopOutcome:
             observer.update(y, tau_prev, terms, dt)
         qd_hat, z_hat = observer.qd_hat, observer.z_hat
         fault_est = mv(terms.f_M, *z_hat.tolist())
-        residual = detector.update(tk, np.array(fault_est))
-        diag.actuator(tk)
-        est = Estimate(y, qd_hat, z_hat, residual, diag.actuator_detected, diag.t_detect, qd_true)
+        residual = detector.update(k, tk, fault_est, qd_hat, tau_prev, terms)
+        diag.actuator(k, tk)
+        est = Estimate(y, qd_hat, z_hat, detector.estimate, diag.actuator_detected, diag.t_on, qd_true, diag.t_off)
         tau_cmd = controller.control(tk, est, RefSample(ref_q[k], ref_qd[k], ref_qdd[k]), terms)
         tau_sat = np.array(saturate(tau_cmd, sat))
         p_true = plant.platform_pos
@@ -86,7 +87,8 @@ def run_python(e: Episode) -> LoopOutcome:
         p_cam = sens.samples.p[j1 - 1] if j1 > j0 else _NAN3
         row = LogRow(q_true, qd_true, y_raw, y, p_cam, diag.kin_residual, ref_q[k], ref_qd[k], qd_hat, z_hat,
                      fault_est, residual, tau_cmd, tau_sat, delta, dist, p_true, ref_p[k], plant.platform_vel,
-                     active, lock_forces(q_true.tolist(), qd_true.tolist(), held, lay))  # fmt: skip
+                     active, lock_forces(q_true.tolist(), qd_true.tolist(), held, lay),
+                     *alarm_limits(k, detector.law, detector.state))  # fmt: skip
         log_row(e.series, k, row, terms.f_J)
         e.qpos[k] = mdata.qpos
         if not all_finite(tau_cmd.tolist(), qd_hat.tolist()):

@@ -1,16 +1,26 @@
-"""Residual-based actuator-fault detection from the observer's lumped estimate (paper §6).
+"""Residual generation and evaluation for actuator faults (paper §6; the design: fdi/README.md).
 
-Residual (per channel, in N): r = LPF( M(q) z_hat ), the force-domain image of eq 58, so a
-fault on one actuator shows on its own channel (z_hat itself is M^-1 delta_tau and spreads
-over all channels).  The low-pass filter (time constant `filter_time`) removes the
-remaining encoder-noise ripple.
+Residual (per channel, N): the lumped force delta = M q'' + C q' + G - tau that the STW-TOSM
+observer reconstructs, read from its *equivalent output injection* (Edwards, Spurgeon & Patton,
+Automatica 36, 2000): over one control period the observer's velocity moves by
 
-Threshold: fixed per channel, declared in the scenario (N).  The fault-free residual peak
-of each episode is reported beside it (metrics `residual_peak_before_fault`) so the margin
-is visible; `deltaftc run` prints it.  A channel alarms when it stays above its threshold
-for `hold_time`, and clears only below `release_ratio` x threshold (hysteresis, so a
-residual sitting at the threshold does not chatter).  What an alarm means (actuator fault, or the echo of a sensor fault) is
-decided by `deltaftc.fdi.diagnosis`.
+    x2_hat(k) - x2_hat(k-1) = dt (N + g1 |v|^1/2 sign(v) + z_hat)      (eq 51, N = M^-1 (tau - C x2_hat - G))
+
+so  M (x2_hat(k) - x2_hat(k-1)) / dt + C(x2_hat(k-1)) x2_hat(k-1) + G - tau(k-1)  is M times the
+injection plus z_hat: the lumped term in force units, channel by channel.  Unlike M z_hat, whose
+channels each move at the rate bound gamma0 of eq 51 (so M z_hat mixes a one-channel fault over
+all channels while z_hat converges), it follows a fault within a few milliseconds on its own
+channel.  A first-order filter (`filter_time`) removes the encoder-noise ripple.
+
+Evaluation: each channel alarms when its residual leaves the fault-free band widened by the
+threshold, [lo(t) - thr, hi(t) + thr] (`deltaftc.fdi.threshold`: the band of the uncertainty set
+along the reference; thr the noise margin of a designed false-alarm rate), for `hold_time`; the
+alarm clears once the residual is back within [lo - rho thr, hi + rho thr] (rho = `release_ratio`).
+What an alarm means (actuator fault, the echo of a sensor fault, a change, the end of a fault) is
+decided by `deltaftc.fdi.actuator`.
+
+The accommodation estimate that ftc_hinf compensates is the observer's own M z_hat, filtered
+(`estimate_filter_time`): the slow, converged estimate of eq 58.
 """
 
 from __future__ import annotations
@@ -22,103 +32,179 @@ from typing import NamedTuple
 import numpy as np
 
 from deltaftc._jit import jitable
+from deltaftc.fdi.threshold import Uncertainty, noise_margin
+from deltaftc.model.robot import mv, xw
 
 
 @dataclass(frozen=True)
 class DetectionParams:
-    threshold: tuple[float, float, float] = (4.0, 4.0, 4.0)  # N per channel
-    filter_time: float = 0.005  # s
+    threshold: tuple[float, float, float] | None = None  # N per channel beyond the band; None: designed
+    noise_std: float = 0.25  # N, fault-free residual noise (measured: fdi/README.md)
+    unmodelled: float = 0.3  # N, fault-free mismatch the uncertainty set does not explain (measured)
+    false_alarm_rate: float = 1.0  # per hour of fault-free operation: the design target of the threshold
+    filter_time: float = 0.01  # s, residual filter
+    estimate_filter_time: float = 0.005  # s, filter of the accommodation estimate M z_hat
     hold_time: float = 0.003  # s
-    isolation_window: float = 0.1  # s
-    release_ratio: float = 0.8  # hysteresis: an alarm clears below release_ratio * threshold
+    isolation_window: float = 0.08  # s after a detection before the isolation is decided
+    release_ratio: float = 0.5  # an alarm clears within the band + release_ratio * threshold
+    clear_time: float = 0.05  # s an isolated channel must stay inside the band to be cleared
+    mismatch_hold: float = 0.2  # s over +-threshold, inside the band: a suspected mismatch
+    change_time: float = 0.5  # s, time constant of the level an isolated channel's changes are measured from
+    change_hold: float = 0.03  # s a change must persist (longer than the accommodation's transient)
+    window: float = 0.05  # s, band envelope (the residual's lag)
+    uncertainty: Uncertainty = field(default_factory=Uncertainty)
+
+    @property
+    def margin(self) -> tuple[float, float, float]:
+        """The threshold in use (N per channel): declared, or designed (`noise_margin`)."""
+        if self.threshold is not None:
+            return self.threshold
+        m = noise_margin(self.noise_std, self.unmodelled, self.false_alarm_rate, self.filter_time)
+        return (m, m, m)
 
 
 class DetectorLaw(NamedTuple):
     """Parameter record of `detect`."""
 
     gain: float  # per-step gain of the residual filter
-    threshold: tuple[float, float, float]  # N per channel
+    estimate_gain: float  # per-step gain of the accommodation estimate's filter
+    threshold: tuple[float, float, float]  # N per channel beyond the band
     hold_time: float  # s
     release_ratio: float
+    mismatch_hold: float  # s
+    dt: float  # s, control period
+
+
+class DetectorState(NamedTuple):
+    """What the detector carries from one period to the next (arrays, updated in place)."""
+
+    residual: np.ndarray  # (3,) N, the filtered injection residual
+    estimate: np.ndarray  # (3,) N, LPF(M z_hat), what ftc_hinf compensates
+    above_since: np.ndarray  # (3,) s the residual left the alarm limits (NaN: inside)
+    alarm_on: np.ndarray  # (3,) bool
+    outside_nominal: np.ndarray  # (3,) s the residual is over +-threshold while inside the band (NaN: not)
+    suspect: np.ndarray  # (3,) bool: over +-threshold inside the band for mismatch_hold (rising once per stretch)
+    prev_qd: np.ndarray  # (3,) the observer velocity of the previous period
+    lo: np.ndarray  # (n, 3) N, fault-free band, lower edge
+    hi: np.ndarray  # (n, 3) N, upper edge
+
+
+def _gain(dt: float, tau: float) -> float:
+    return dt / (tau + dt) if tau > 0 else 1.0
 
 
 @dataclass
 class Detector:
+    """The detector of one episode: its parameter record (`law`) and state (`state`), which both
+    engines hand to `detect`; `alarms` lists the rising edges (time, 1-based channel)."""
+
     params: DetectionParams
     dt: float
-    residual: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    above_since: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
-    alarm_on: np.ndarray = field(default_factory=lambda: np.zeros(3, bool))
-    alarms: list[tuple[float, int]] = field(default_factory=list)  # (time, 1-based channel) rising edges
+    lo: np.ndarray | None = None  # (n, 3) band; None: [0, 0] (one row per period)
+    hi: np.ndarray | None = None
+    n: int = 1
+    alarms: list[tuple[float, int]] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        z = np.zeros((self.n, 3))
+        lo = z if self.lo is None else np.ascontiguousarray(self.lo, float)
+        hi = z.copy() if self.hi is None else np.ascontiguousarray(self.hi, float)
+        nan3 = np.full(3, np.nan)
+        self.state = DetectorState(
+            np.zeros(3), np.zeros(3), nan3.copy(), np.zeros(3, np.bool_), nan3.copy(), np.zeros(3, np.bool_),
+            np.zeros(3), lo, hi,
+        )  # fmt: skip
+        p = self.params
+        self.law = DetectorLaw(
+            _gain(self.dt, p.filter_time), _gain(self.dt, p.estimate_filter_time),
+            tuple(float(x) for x in p.margin), float(p.hold_time), float(p.release_ratio), float(p.mismatch_hold),
+            float(self.dt),
+        )  # type: ignore[arg-type]  # fmt: skip
 
     @property
-    def gain(self) -> float:
-        """Per-step gain of the first-order residual filter (1: no filter)."""
-        return self.dt / (self.params.filter_time + self.dt) if self.params.filter_time > 0 else 1.0
+    def residual(self) -> np.ndarray:
+        return self.state.residual
 
-    def law(self) -> DetectorLaw:
-        """The parameter record `detect` reads (made once per parameter object)."""
-        p = self.params
-        if self.__dict__.get("_law_of") is not p:
-            thr = tuple(float(x) for x in p.threshold)
-            self._law = DetectorLaw(self.gain, thr, float(p.hold_time), float(p.release_ratio))  # type: ignore[arg-type]
-            self._law_of = p
-        return self._law
+    @property
+    def estimate(self) -> np.ndarray:
+        return self.state.estimate
 
-    def update(self, t: float, force_estimate: np.ndarray) -> np.ndarray:
-        """Feed M z_hat (N) at time t; returns the filtered residual."""
-        res, above, on = self.residual.tolist(), self.above_since.tolist(), self.alarm_on.tolist()
-        fe = np.asarray(force_estimate, float).tolist()
-        rose = detect(t, fe, self.law(), res, above, on)
+    @property
+    def alarm_on(self) -> np.ndarray:
+        return self.state.alarm_on
+
+    def limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """The alarm limits per period, (lo - thr, hi + thr), each (n, 3)."""
+        thr = np.asarray(self.law.threshold)
+        return self.state.lo - thr, self.state.hi + thr
+
+    def update(self, k: int, t: float, fe: np.ndarray, qd: np.ndarray, tau_prev: np.ndarray, terms: object) -> np.ndarray:
+        """Feed period k: M z_hat (fe, N), the observer velocity after its step, the previous
+        command and the model terms at the reading (`ModelTerms`); returns the residual."""
+        inj = injection_force(k, self.law.dt, terms.f_M, terms.f_L, terms.f_J, terms.f_n, terms.f_G,  # type: ignore[attr-defined]
+                              tau_prev.tolist(), self.state.prev_qd, qd.tolist())  # fmt: skip
+        rose = detect(k, t, fe, inj, qd.tolist(), self.law, self.state)
         for i in range(3):
             if rose[i]:
                 self.alarms.append((t, i + 1))
-        self.residual, self.above_since, self.alarm_on = np.array(res), np.array(above), np.array(on, bool)
-        return self.residual
-
-    def over_threshold(self) -> np.ndarray:
-        """Which channels' residuals are over their thresholds now."""
-        return np.array(exceeds(self.residual, self.law().threshold))
+        return self.state.residual
 
 
 @jitable
-def exceeds(residual, threshold):
-    """|residual| > threshold per channel (3-tuple of bools)."""
-    return abs(residual[0]) > threshold[0], abs(residual[1]) > threshold[1], abs(residual[2]) > threshold[2]
+def injection_force(k, dt, M, L, J, n, G, tau, qd_prev, qd):
+    """The lumped force reconstructed from the observer's velocity step (module docstring):
+    M (qd - qd_prev)/dt + C(qd_prev) qd_prev + G - tau; zero at the first period (no step yet)."""
+    if k == 0:
+        return 0.0, 0.0, 0.0
+    a0, a1, a2 = (qd[0] - qd_prev[0]) / dt, (qd[1] - qd_prev[1]) / dt, (qd[2] - qd_prev[2]) / dt
+    m0, m1, m2 = mv(M, a0, a1, a2)
+    w0, w1, w2 = xw(J, n, qd_prev[0], qd_prev[1], qd_prev[2], qd_prev[0], qd_prev[1], qd_prev[2])
+    c0, c1, c2 = mv(L, w0, w1, w2)
+    return m0 + c0 + G[0] - tau[0], m1 + c1 + G[1] - tau[1], m2 + c2 + G[2] - tau[2]
 
 
 @jitable
-def detect(t, fe, p, residual, above_since, alarm_on):
-    """One period of `Detector.update` on its arrays (updated in place): returns which channels' alarms rose."""
-    u0 = _detect_channel(0, t, fe, p, residual, above_since, alarm_on)
-    u1 = _detect_channel(1, t, fe, p, residual, above_since, alarm_on)
-    u2 = _detect_channel(2, t, fe, p, residual, above_since, alarm_on)
+def detect(k, t, fe, inj, qd, p, s):
+    """One period of the detector on its state s (`DetectorState`, updated in place): fe = M z_hat,
+    inj = `injection_force`, qd the observer velocity; returns which channels' alarms rose."""
+    u0 = _channel(0, k, t, fe, inj, p, s)
+    u1 = _channel(1, k, t, fe, inj, p, s)
+    u2 = _channel(2, k, t, fe, inj, p, s)
+    for i in range(3):
+        s.prev_qd[i] = qd[i]
     return u0, u1, u2
 
 
 @jitable
-def _detect_channel(i, t, fe, p, residual, above_since, alarm_on):
-    r, above, on, rose = detector_channel(
-        t, residual[i], fe[i], p.gain, p.threshold[i], above_since[i], alarm_on[i], p.hold_time, p.release_ratio
-    )
-    residual[i], above_since[i], alarm_on[i] = r, above, on
+def _channel(i, k, t, fe, inj, p, s):
+    """Channel i: filter, then the band test with hold and hysteresis, and the mismatch watch."""
+    r = s.residual[i] + p.gain * (inj[i] - s.residual[i])
+    s.residual[i] = r
+    s.estimate[i] = s.estimate[i] + p.estimate_gain * (fe[i] - s.estimate[i])
+    thr, lo, hi = p.threshold[i], s.lo[k, i], s.hi[k, i]
+    rose = False
+    if r > hi + thr or r < lo - thr:
+        if s.above_since[i] != s.above_since[i]:  # NaN: outside the limits from now on
+            s.above_since[i] = t
+        if not s.alarm_on[i] and t - s.above_since[i] >= p.hold_time - 1e-12:
+            s.alarm_on[i] = rose = True
+    else:
+        s.above_since[i] = math.nan
+        rr = p.release_ratio * thr
+        if lo - rr <= r <= hi + rr:
+            s.alarm_on[i] = False
+    # a residual the fixed +-threshold detector would alarm on but the band explains: mismatch
+    if abs(r) > thr and not s.alarm_on[i]:
+        if s.outside_nominal[i] != s.outside_nominal[i]:
+            s.outside_nominal[i] = t
+        s.suspect[i] = t - s.outside_nominal[i] >= p.mismatch_hold - 1e-12
+    else:
+        s.outside_nominal[i] = math.nan
+        s.suspect[i] = False
     return rose
 
 
-@jitable
-def detector_channel(t, r, fe, a, thr, above, alarm, hold, release):
-    """One channel of `Detector.update`: filter the force estimate fe into the residual r, then
-    the threshold, hold and hysteresis logic.  Returns (r, above_since, alarm_on, alarm rose)."""
-    r = r + a * (fe - r)
-    mag = abs(r)
-    rose = False
-    if mag > thr:
-        if above != above:  # NaN: not above the threshold until now
-            above = t
-        if not alarm and t - above >= hold - 1e-12:
-            alarm = rose = True
-    else:
-        above = math.nan
-        if mag < release * thr:
-            alarm = False
-    return r, above, alarm, rose
+def exceeds(residual: np.ndarray, lo: np.ndarray, hi: np.ndarray, threshold: tuple[float, ...]) -> np.ndarray:
+    """Where a residual series (n, 3) is outside the alarm limits (for the viewers)."""
+    thr = np.asarray(threshold, float)
+    return (residual > hi + thr) | (residual < lo - thr)

@@ -34,12 +34,13 @@ Decisions (every one is an event with time, class, component, channel):
   encoder is then dead-reckoned from the observer velocity).
 * actuator: an observer-residual alarm that persists for confirm_time (the camera's
   latency plus three sample periods, 0 without a camera) with no sensor event in that
-  window and none in the settle_time before it -> actuator fault on the channels over
-  threshold.  This is what switches ftc_hinf's accommodation on.
+  window and none in the settle_time before it -> actuator fault; its isolation, changes,
+  clearing and re-arming: `deltaftc.fdi.actuator`.  This is what switches ftc_hinf's
+  accommodation on (and off).
 
 Both episode engines run the same jitable stages on the same state: `diagnose_reading` (the
 sensor diagnosis of a period and the reading to control with), `newly_faulty` (the channels the
-observer re-initialises) and `diagnose_actuator` (`decide_actuator` and its events).  Their
+observer re-initialises) and `deltaftc.fdi.actuator.diagnose_actuator`.  Their
 parameters are a `DiagnosisLaw`, their state a `DiagnosisState` (arrays, one `DIAGNOSIS_STATE`
 record, the event log); `Diagnoser` builds both and reads the decisions back.
 """
@@ -53,27 +54,26 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from deltaftc._jit import jitable
+from deltaftc.fdi.actuator import ActuatorDecision, diagnose_actuator, new_actuator_state
 from deltaftc.fdi.detection import Detector
+from deltaftc.fdi.events import (
+    CAMERA,
+    COMPONENTS,
+    ENCODER,
+    EVENT_CLASSES,
+    EVENT_TYPES,
+    FROZEN,
+    INCONSISTENT,
+    KINEMATIC,
+    MAX_EVENTS,
+    MISSING,
+    NO_SAMPLES,
+    SENSOR,
+    SEVERAL,
+    push_event,
+)
 from deltaftc.model.robot import DeltaRobot
 from deltaftc.sim.sensors import CameraParams
-
-# how an event is written in the event log (`DiagnosisState.events`): codes into these names
-EVENT_CLASSES = ("sensor", "actuator")
-COMPONENTS = ("encoder", "camera", "actuator")
-EVENT_TYPES = (
-    "frozen reading",
-    "missing samples",
-    "no samples",
-    "inconsistent position",
-    "kinematic residual on several channels",
-    "kinematic residual",
-    "observer residual",
-)
-SENSOR, ACTUATOR = 0, 1
-ENCODER, CAMERA, ACTUATOR_COMPONENT = 0, 1, 2
-FROZEN, MISSING, NO_SAMPLES, INCONSISTENT, SEVERAL, KINEMATIC, OBSERVER = range(len(EVENT_TYPES))
-MAX_EVENTS = 16  # one per encoder, one for the camera, one per actuator channel: 7 at most
-
 
 @dataclass(frozen=True)
 class DiagnosisParams:
@@ -170,9 +170,11 @@ class Diagnoser:
         self.state = new_diagnosis_state(self.n, self.camera.enabled)
         self.actuator_state = self.state.act
         r, p = self.robot, self.params
+        dp = self.detector.params
         decision = ActuatorDecision(
-            float(self.confirm), float(p.settle_time), float(self.detector.params.isolation_window)
-        )
+            float(self.confirm), float(p.settle_time), float(dp.isolation_window), float(dp.clear_time),
+            self.dt / (dp.change_time + self.dt), float(dp.change_hold),
+        )  # fmt: skip
         self.law = DiagnosisLaw(
             float(p.kin_threshold), int(p.kin_hold), int(p.freeze_samples), bool(self.encoder_noise_std > 0),
             bool(p.accommodate_sensors), bool(self.camera.enabled), float(self.timeout), float(period), float(self.dt),
@@ -214,17 +216,31 @@ class Diagnoser:
 
     @property
     def actuator_detected(self) -> bool:
+        """Whether an actuator fault is diagnosed (and accommodated) now."""
         return bool(self.actuator_state["detected"][0])
 
     @property
     def t_detect(self) -> float | None:
-        """Time of the confirmed actuator fault (None before)."""
-        return float(self.actuator_state["t_detect"][0]) if self.actuator_detected else None
+        """Time of the episode's first actuator-fault detection (None: none)."""
+        t = float(self.actuator_state["t_detect"][0])
+        return None if math.isnan(t) else t
+
+    @property
+    def t_on(self) -> float | None:
+        """Time the accommodation last switched on (None: never)."""
+        t = float(self.actuator_state["t_on"][0])
+        return None if math.isnan(t) else t
+
+    @property
+    def t_off(self) -> float | None:
+        """Time the accommodation was last released (None: never)."""
+        t = float(self.actuator_state["t_off"][0])
+        return None if math.isnan(t) else t
 
     @property
     def isolated(self) -> set[int]:
-        """1-based channels isolated as faulty actuators."""
-        return {i + 1 for i in range(3) if self.actuator_state["isolated"][0, i]}
+        """1-based channels isolated as faulty actuators at some time of the episode."""
+        return {i + 1 for i in range(3) if self.actuator_state["channels"][0, i]}
 
     # -- the stages, one period at a time (the Python engine) ------------------------------
     def reading(
@@ -236,27 +252,13 @@ class Diagnoser:
         diagnose_reading(self.law, self.state, k, t, y_raw, qd_hat, samples, j0, j1, y)
         return y
 
-    def actuator(self, t: float) -> None:
-        """Classify observer-residual alarms at t (call after detector.update)."""
+    def actuator(self, k: int, t: float) -> None:
+        """The actuator decisions at period k, time t (call after detector.update)."""
         d = self.detector
-        diagnose_actuator(t, self.law.decision, d.alarm_on, d.over_threshold(), self.state)
+        diagnose_actuator(t, k, self.law.decision, d.law, d.state, self.state)
 
 
 # -- the jitable stages ---------------------------------------------------------------------
-@jitable
-def push_event(d, t, cls, component, channel, kind) -> None:
-    """Log an event (codes of EVENT_CLASSES, COMPONENTS, EVENT_TYPES; channel 1-based, 0: none);
-    a sensor event also restarts the actuator decision's settle time."""
-    s = d.scalars[0]
-    n = s["n_events"]
-    if n < d.events.shape[0]:
-        row = d.events[n]
-        row[0], row[1], row[2], row[3], row[4] = t, cls, component, channel, kind
-    s["n_events"] = n + 1
-    if cls == SENSOR:
-        d.act[0]["last_sensor_event"] = t
-
-
 @jitable
 def inverse_kinematics(p, x) -> tuple[bool, tuple[float, float, float]]:
     """IK of the robot (`DeltaRobot.inverse_kinematics`; record p: d0, nrm, l2) at the platform
@@ -395,78 +397,6 @@ def newly_faulty(d) -> tuple[bool, bool, bool]:
     for i in range(3):
         d.reconstructed[i] = d.faulty[i]
     return out0, out1, out2
-
-
-@jitable
-def diagnose_actuator(t, p, alarm_on, over, d) -> None:
-    """The actuator decision at t (`decide_actuator` on d.act), its events logged at the confirmation."""
-    a = d.act[0]
-    if decide_actuator(t, p, alarm_on, over, a):
-        for i in range(3):
-            if a["channels"][i]:
-                push_event(d, a["t_detect"], ACTUATOR, ACTUATOR_COMPONENT, i + 1, OBSERVER)
-
-
-class ActuatorDecision(NamedTuple):
-    """Parameter record of `decide_actuator`."""
-
-    confirm: float  # s an alarm must persist
-    settle_time: float  # s after a sensor event during which alarms are its echo
-    isolation_window: float  # s after the detection during which more channels may be isolated
-
-
-ACTUATOR_STATE = np.dtype(
-    [
-        ("detected", np.bool_),
-        ("t_detect", np.float64),  # s (NaN before)
-        ("candidate", np.float64),  # s the current alarm started (NaN: none)
-        ("last_sensor_event", np.float64),  # s (-inf: none)
-        ("isolated", np.int8, 3),  # 1 per isolated channel
-        ("channels", np.int8, 3),  # 1 per channel named at the detection
-    ],
-    align=True,
-)
-
-
-def new_actuator_state() -> np.ndarray:
-    """A fresh `ACTUATOR_STATE` record (an array of one)."""
-    s = np.zeros(1, ACTUATOR_STATE)
-    s["t_detect"] = s["candidate"] = math.nan
-    s["last_sensor_event"] = -math.inf
-    return s
-
-
-@jitable
-def decide_actuator(t, p, alarm_on, over, s) -> bool:
-    """The actuator decision at t on record s (`ACTUATOR_STATE`, updated in place), given the
-    detector's alarms and its channels over threshold: an alarm persisting for p.confirm with no
-    sensor event in that window (nor p.settle_time before it) confirms an actuator fault on the
-    channels over threshold (else on the alarmed ones).  Returns True at the confirmation."""
-    if s["detected"]:
-        if t - s["t_detect"] <= p.isolation_window:
-            for i in range(3):
-                if over[i]:
-                    s["isolated"][i] = 1
-        return False
-    if not (alarm_on[0] or alarm_on[1] or alarm_on[2]):
-        s["candidate"] = math.nan
-        return False
-    if s["candidate"] != s["candidate"]:  # NaN: the alarm starts now
-        s["candidate"] = t
-    if t - s["candidate"] < p.confirm - 1e-12:
-        return False
-    if s["last_sensor_event"] >= s["candidate"] - p.confirm - p.settle_time:
-        s["candidate"] = t  # the echo of a sensor fault: restart the confirmation
-        return False
-    s["detected"] = True
-    s["t_detect"] = t
-    anyover = over[0] or over[1] or over[2]
-    for i in range(3):
-        named = over[i] if anyover else alarm_on[i]
-        if named:
-            s["channels"][i] = 1
-            s["isolated"][i] = 1
-    return True
 
 
 @jitable

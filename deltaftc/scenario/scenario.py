@@ -17,6 +17,7 @@ from deltaftc.config import REQUIRED, Table, is_number, params_from_table, read_
 from deltaftc.controllers import REGISTRY as CONTROLLERS
 from deltaftc.errors import ConfigError
 from deltaftc.fdi.detection import DetectionParams
+from deltaftc.fdi.threshold import Uncertainty
 from deltaftc.fdi.diagnosis import DiagnosisParams
 from deltaftc.model.robot import DeltaRobot
 from deltaftc.observers import REGISTRY as OBSERVERS
@@ -246,22 +247,7 @@ def parse_scenario(data: dict[str, Any], src: str, robot: DeltaRobot | None = No
     otab = {k: v for k, v in ob.data.items() if k != "type"}
     oparams = params_from_table(OBSERVERS[otype].Params, otab, f"{src}: [observer]")
 
-    de = top.sub("detection")
-    thr_raw = de.get("threshold")
-    if isinstance(thr_raw, (int, float)) and not isinstance(thr_raw, bool):
-        thr = [float(thr_raw)] * 3  # one threshold for every channel
-    else:
-        thr = de.numbers("threshold", 3, [4.0, 4.0, 4.0])
-    if not all(math.isfinite(x) and x > 0 for x in thr):
-        raise ConfigError(f"{de.where('threshold')} must be finite numbers > 0 N, got {thr}")
-    det = DetectionParams(
-        threshold=tuple(thr),  # type: ignore[arg-type]
-        filter_time=de.num("filter_time", 0.005, 0.0, 1.0, "s"),
-        hold_time=de.num("hold_time", 0.003, 0.0, 1.0, "s"),
-        isolation_window=de.num("isolation_window", 0.1, 0.0, 10.0, "s"),
-        release_ratio=de.num("release_ratio", 0.8, 0.0, 1.0),
-    )
-    de.finish()
+    det = _detection(top.sub("detection"))
     top.finish()
 
     return Scenario(
@@ -289,6 +275,60 @@ def parse_scenario(data: dict[str, Any], src: str, robot: DeltaRobot | None = No
         raw=data,
         plant_params=plant_params,
     )
+
+
+def _detection(de: Table) -> DetectionParams:
+    """[detection] and [detection.uncertainty] (deltaftc.fdi.detection, deltaftc.fdi.threshold)."""
+    d = DetectionParams()
+    thr_raw = de.get("threshold")
+    thr: tuple[float, float, float] | None = None
+    if thr_raw is not None:
+        scalar = isinstance(thr_raw, (int, float)) and not isinstance(thr_raw, bool)
+        vals = [thr_raw] * 3 if scalar else de.numbers("threshold", 3)  # one for every channel
+        if not all(is_number(x) and math.isfinite(x) and x > 0 for x in vals):
+            raise ConfigError(f"{de.where('threshold')} must be finite numbers > 0 N, got {thr_raw}")
+        thr = tuple(float(x) for x in vals)  # type: ignore[assignment]
+    kw: dict[str, Any] = {}
+    for key, lo, hi, unit in (
+        ("noise_std", 0.0, 1e3, "N"), ("unmodelled", 0.0, 1e3, "N"), ("filter_time", 0.0, 1.0, "s"),
+        ("estimate_filter_time", 0.0, 1.0, "s"), ("hold_time", 0.0, 1.0, "s"), ("isolation_window", 0.0, 10.0, "s"),
+        ("release_ratio", 0.0, 1.0, ""), ("clear_time", 0.0, 10.0, "s"), ("mismatch_hold", 0.0, 1e3, "s"),
+        ("change_time", 0.0, 1e3, "s"), ("change_hold", 0.0, 10.0, "s"), ("window", 0.0, 10.0, "s"),
+    ):  # fmt: skip
+        kw[key] = de.num(key, getattr(d, key), lo, hi, unit)
+    kw["false_alarm_rate"] = de.num("false_alarm_rate", d.false_alarm_rate, unit="per hour", above=0.0)
+    raw_u = de.get("uncertainty")
+    if raw_u is False:
+        unc = Uncertainty.none()
+    elif raw_u is None or isinstance(raw_u, dict):
+        unc = _uncertainty(de.sub("uncertainty"))
+    else:
+        raise ConfigError(f"{de.where('uncertainty')} must be a table [detection.uncertainty] or false, got {raw_u!r}")
+    de.finish()
+    d = DetectionParams(threshold=thr, uncertainty=unc, **kw)
+    if not min(d.margin) > 0:
+        raise ConfigError(
+            f"{de.where('noise_std')}: the designed threshold is 0 N (noise_std = unmodelled = 0): every residual "
+            "ripple would alarm; give noise_std or unmodelled > 0, or a threshold"
+        )
+    return d
+
+
+def _uncertainty(ut: Table) -> Uncertainty:
+    """[detection.uncertainty]: an interval [lo, hi] per plant parameter, the disturbance bound."""
+    base = Uncertainty()
+    kw: dict[str, Any] = {}
+    for f in dataclasses.fields(Uncertainty):
+        if f.name == "disturbance":
+            kw[f.name] = ut.num(f.name, base.disturbance, 0.0, 1e3, "N")
+            continue
+        v = ut.get(f.name, getattr(base, f.name))
+        ok = isinstance(v, (list, tuple)) and len(v) == 2 and all(is_number(x) and math.isfinite(x) for x in v)
+        if not ok or not 0 <= v[0] <= v[1]:
+            raise ConfigError(f"{ut.where(f.name)} must be an interval [lo, hi] with 0 <= lo <= hi, got {v!r}")
+        kw[f.name] = (float(v[0]), float(v[1]))
+    ut.finish()
+    return Uncertainty(**kw)
 
 
 def _plant_params(pt: Table, variant: str, saturation: float, robot: DeltaRobot) -> PlantParams:

@@ -40,12 +40,32 @@ def metrics_doc(sc: Any, results: Mapping[str, EpisodeResult]) -> dict[str, Any]
         "seed": sc.seed,
         "fault_time": sc.fault_time,
         "faulty_channels": sc.faults.faulty_channels(),
-        "threshold_N": list(sc.detection.threshold),
+        "threshold_N": list(sc.detection.margin),
+        "detection": detection_doc(sc.detection),
         "units": UNITS,
         "controllers": {name: _graded(run_metrics(r, sc)) for name, r in results.items()},
         "plant_params": sc.plant_params.as_dict(),
         "plant_params_changed": sc.plant_params.changed(),
         "actuator_faults": actuator_faults_doc(sc.faults),
+    }
+
+
+def detection_doc(d: Any) -> dict[str, Any]:
+    """The detector's design as metrics.json states it (fdi/README.md): the threshold beyond the
+    fault-free band, how it was obtained, and the uncertainty set the band covers."""
+    import dataclasses
+
+    return {
+        "threshold_N": list(d.margin),
+        "threshold_from": "declared" if d.threshold is not None else "designed false-alarm rate",
+        "false_alarm_rate_per_hour": d.false_alarm_rate if d.threshold is None else None,
+        "noise_std_N": d.noise_std,
+        "unmodelled_N": d.unmodelled,
+        "filter_time_s": d.filter_time,
+        "hold_time_s": d.hold_time,
+        "isolation_window_s": d.isolation_window,
+        "clear_time_s": d.clear_time,
+        "uncertainty": None if d.uncertainty.is_none else dataclasses.asdict(d.uncertainty),
     }
 
 

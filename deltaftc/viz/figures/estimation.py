@@ -88,7 +88,7 @@ def moving_rms(x: np.ndarray, n: float) -> np.ndarray:
 
 
 def fig11_residuals(ctx: FigureContext) -> Figure:
-    fig, axes = new_figure("Fault-detection residuals r = LPF(M z_hat) vs threshold", 3, 1, sharex=True)
+    fig, axes = new_figure("Fault-detection residuals (equivalent injection) vs alarm limits", 3, 1, sharex=True)
     for i, ax in enumerate(axes[:, 0]):
         ok_data, all_data = [], []
         thr = float(ctx.threshold[i]) if len(ctx.threshold) > i else None
@@ -105,7 +105,14 @@ def fig11_residuals(ctx: FigureContext) -> Figure:
             all_data.append(y)
             if r.status != "diverged":
                 ok_data.append(y)
-        if thr is not None:
+        first = next(iter(ctx.results.values()), None)
+        if first is not None and "alarm_hi" in first.series:
+            for key in ("alarm_lo", "alarm_hi"):
+                lim = series(first, key)[:, i]
+                ax.plot(first.t, lim, color="k", lw=1.1, ls="--", zorder=2)
+                ok_data.append(lim[np.isfinite(lim)])
+                all_data.append(lim[np.isfinite(lim)])
+        elif thr is not None:
             for s in (1, -1):
                 ax.axhline(s * thr, color="k", lw=1.1, ls="--", zorder=2)
             ok_data.append(np.array([thr, -thr]))
@@ -114,9 +121,9 @@ def fig11_residuals(ctx: FigureContext) -> Figure:
         robust_ylim(ax, ctx, ok_data, all_data)
         ax.set_ylabel(f"r{i + 1} (N)")
     time_axes(axes, ctx, t_max(ctx))
-    thr_txt = ", ".join(f"{x:g}" for x in ctx.threshold)
+    thr_txt = ", ".join(f"{x:.2f}" for x in ctx.threshold)
     extra = [
-        Line2D([], [], color="k", lw=1.1, ls="--", label=f"threshold ±[{thr_txt}] N"),
+        Line2D([], [], color="k", lw=1.1, ls="--", label=f"alarm limits: fault-free band ±[{thr_txt}] N"),
         Line2D([], [], ls="none", marker="v", mfc="0.6", mec="k", mew=0.4, ms=6, label="alarm (rising edge)"),
     ]
     legend(fig, controller_handles(ctx) + extra + event_handles(ctx))

@@ -14,6 +14,11 @@ LEVEL = {
     EventKind.SENSOR: "WARN",
     EventKind.ACCOMMODATION: "INFO",
     EventKind.ALARM: "DEBUG",
+    EventKind.CHANGED: "WARN",
+    EventKind.DIAG_CLEARED: "INFO",
+    EventKind.RELEASED: "INFO",
+    EventKind.REARMED: "DEBUG",
+    EventKind.MISMATCH: "INFO",
     EventKind.DIVERGED: "ERROR",
     EventKind.CLEARED: "INFO",
     EventKind.UNRECOVERABLE: "ERROR",
@@ -23,6 +28,7 @@ STATE_COLORS = {
     "fault (undetected)": style.rgb255(style.FAULT_ACTIVE),
     "fault detected": style.rgb255(style.FAULT_DETECTED),
     "accommodating": style.ACCOMMODATING,
+    "released (re-armed)": style.NOMINAL,
     "diverged": style.DIVERGED,
     "unrecoverable": style.DIVERGED,
 }
@@ -55,9 +61,20 @@ def event_text(e: TimelineEvent, controller: str = "") -> str:
         false = " FALSE ALARM (before the fault)" if e.false_alarm else ""
         chs = ", ".join(str(c) for c in sorted(set(e.channels or e.alarms))) or "?"
         iso = f", isolated: ch {', '.join(str(c) for c in e.isolated)}" if e.isolated else ""
+        false = false if e.delay is not None or not e.false_alarm else " FALSE ALARM (no fault)"
         return f"{who}ACTUATOR FAULT DETECTED{late}{false} (alarm ch {chs}){iso}"
     if e.kind is EventKind.ISOLATION:
         return f"{who}actuator fault isolated to ch {e.channels[0]}"
+    if e.kind is EventKind.CHANGED:
+        return f"{who}ACTUATOR FAULT CHANGED on ch {e.channels[0]} (a new fault on an isolated channel)"
+    if e.kind is EventKind.DIAG_CLEARED:
+        return f"{who}actuator fault cleared on ch {e.channels[0]} (residual back in its fault-free band); re-armed"
+    if e.kind is EventKind.RELEASED:
+        return f"{who}accommodation released (no fault left isolated)"
+    if e.kind is EventKind.REARMED:
+        return f"{who}diagnosis re-armed: new alarms are new faults"
+    if e.kind is EventKind.MISMATCH:
+        return f"{who}suspected model mismatch on ch {e.channels[0]} (residual over +-threshold, inside the band)"
     if e.kind is EventKind.ACCOMMODATION:
         return f"{who}accommodation ON (compensates M z_hat)"
     if e.kind is EventKind.ALARM:

@@ -39,18 +39,13 @@ def log_series(w: ColumnWriter, c: str, sc: Any, r: EpisodeResult, color: tuple,
     w.series(f"/{c}/fault/true", truth, channel_names("true"), L, 3.0)
     w.series(f"/{c}/fault/estimate", r["fault_est"], channel_names("est"), S, 1.0)
     w.series(f"/{c}/residual/value", r["residual"], channel_names("r"), S, 1.5)
-    thr = [float(x) for x in r.threshold]
-    if len(set(thr)) == 1:
-        w.constant(f"/{c}/residual/threshold", [thr[0], -thr[0]], t0, t1, ["+thr", "-thr"], [(0, 0, 0)] * 2)
+    if "alarm_hi" in r.series:  # the detector's alarm limits: fault-free band +- threshold
+        w.series(f"/{c}/residual/limit_lo", r["alarm_lo"], channel_names("lo"), L, 1.0)
+        w.series(f"/{c}/residual/limit_hi", r["alarm_hi"], channel_names("hi"), L, 1.0)
     else:
-        w.constant(
-            f"/{c}/residual/threshold",
-            thr + [-x for x in thr],
-            t0,
-            t1,
-            channel_names("+thr") + channel_names("-thr"),
-            L + L,
-        )
+        thr = [float(x) for x in r.threshold]
+        w.constant(f"/{c}/residual/threshold", thr + [-x for x in thr], t0, t1,
+                   channel_names("+thr") + channel_names("-thr"), L + L)  # fmt: skip
     w.series(f"/{c}/velocity/true", r["qd"], channel_names("true"), L, 3.0)
     w.series(f"/{c}/velocity/estimate", r["qd_hat"], channel_names("est"), S, 1.0)
 
@@ -82,7 +77,7 @@ def log_series(w: ColumnWriter, c: str, sc: Any, r: EpisodeResult, color: tuple,
     spans = {
         "task": span(np.linalg.norm(e_p, axis=1), np.zeros(1)),
         "fault": span(truth, r["fault_est"]),
-        "residual": span(r["residual"], np.asarray(thr), -np.asarray(thr)),
+        "residual": span(r["residual"], *_limits(r)),
         "force": span(r["tau_sat"], r["tau_cmd"], r["tau_applied"]),
     }
     if sensor:
@@ -150,3 +145,11 @@ def log_video(w: ColumnWriter, c: str, video: Path) -> bool:
         columns=rr.VideoFrameReference.columns_nanos(ts),
     )
     return True
+
+
+def _limits(r: EpisodeResult) -> tuple[np.ndarray, np.ndarray]:
+    """The residual plot's alarm limits: the recorded ones, else the constant +-threshold."""
+    if "alarm_hi" in r.series:
+        return r["alarm_lo"], r["alarm_hi"]
+    thr = np.asarray(r.threshold, float)
+    return -thr, thr

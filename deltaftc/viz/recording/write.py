@@ -39,8 +39,7 @@ def write_recording(
     path.parent.mkdir(parents=True, exist_ok=True)
     names = list(results)
     types = {s.name: s.type for s in getattr(sc, "controllers", ()) if hasattr(s, "name")}
-    iso_win = float(getattr(getattr(sc, "detection", None), "isolation_window", 0.1))
-    timelines = {n: Timeline.from_result(r, is_ftc(n, types.get(n)), iso_win) for n, r in results.items()}
+    timelines = {n: Timeline.from_result(r, is_ftc(n, types.get(n))) for n, r in results.items()}
     colors = {n: style.rgb(c) for n, c in style.controller_colors(names).items()}
     offsets = {n: np.array([(i - (len(names) - 1) / 2) * ROBOT_SPACING, 0.0, 0.0]) for i, n in enumerate(names)}
 

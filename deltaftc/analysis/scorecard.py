@@ -1,0 +1,162 @@
+"""The diagnosis scorecard of one episode: every decision against the ground truth.
+
+Ground truth: the declared faults (``r.faults``, with their windows) and the true fault force on
+each channel (the ``fault`` series).  Definitions (fdi/README.md, "Scorecard"):
+
+* a **detection** is an actuator event "observer residual" (a confirmed residual alarm) or
+  "changed", or any sensor event; it *matches* a declared fault of its class, component and
+  channel whose window [onset, end + GRACE) contains it.  A detection that matches no fault is
+  a **false alarm**;
+* a fault is **detectable** from the first instant its true force on one of its channels
+  reaches the minimum detectable fault of that channel (`MIN_DETECTABLE_FAULT`);
+* a correct **isolation** of an actuator fault names exactly the channels on which its true
+  force reached the minimum detectable fault (an eq 48 fault acts on all three channels, but
+  may be detectable on one or two only); the channels named are those of "isolated" (and
+  "changed") events from its onset to its end + GRACE, or to the next fault's onset;
+* **time to recover**: from the first actuator onset to the instant after which the joint error
+  norm stays below `RECOVER_BOUND` (None: it never gets back under it).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from deltaftc.analysis.timeline import EPS, Decision, DeclaredFault
+from deltaftc.record import EpisodeResult
+
+GRACE = 0.1  # s after a fault window closes during which its residual may still alarm
+RECOVER_BOUND = 1e-3  # m, joint error norm
+# N per channel: the fault force the default detector detects on every plant of the default
+# uncertainty set, whatever its sign -- the largest distance of the fault-free residual to an
+# alarm limit, measured over the fault-free campaign (docs/campaign_fault_free/summary.md, p99)
+MIN_DETECTABLE_FAULT = (7.0, 7.0, 7.0)
+
+
+def is_detection(d: Decision) -> bool:
+    """Whether a decision reports a (new) fault (not a clearing, release, re-arming or a mismatch)."""
+    return d.cls == "sensor" or d.type in ("observer residual", "changed")
+
+
+def matches(d: Decision, f: DeclaredFault) -> bool:
+    """The detection d names the declared fault f within one of its windows (+ GRACE)."""
+    if not d.matches(f):
+        return False
+    return any(a - EPS <= d.t < (math.inf if b is None else b + GRACE) for a, b in f.windows)
+
+
+def fault_free_mask(r: EpisodeResult, faults: list[DeclaredFault]) -> np.ndarray:
+    """The periods outside every declared actuator fault window (+ GRACE)."""
+    free = np.ones(len(r.t), bool)
+    for f in faults:
+        if f.cls != "actuator":
+            continue
+        for a, b in f.windows:
+            free &= ~((r.t >= a - EPS) & (r.t < (math.inf if b is None else b + GRACE)))
+    return free
+
+
+def episode_mdf(r: EpisodeResult, mask: np.ndarray) -> list[float | None]:
+    """Per channel, the largest distance (N) of the residual to an alarm limit over `mask`: the
+    smallest fault force of either sign sure to leave the limits at every instant of this episode."""
+    if not mask.any() or "alarm_hi" not in r.series:
+        return [None, None, None]
+    res = r["residual"][mask]
+    d = np.maximum(r["alarm_hi"][mask] - res, res - r["alarm_lo"][mask])
+    return [float(np.nanmax(d[:, i])) if np.isfinite(d[:, i]).any() else None for i in range(3)]
+
+
+def scorecard(r: EpisodeResult) -> dict[str, Any]:
+    """The scorecard entries of metrics.json for one episode (module docstring)."""
+    faults = [DeclaredFault.from_record(f) for f in r.faults]
+    decisions = [Decision.from_record(e) for e in r.events]
+    dets = [d for d in decisions if is_detection(d)]
+    false = sorted({round(d.t, 9) for d in dets if not any(matches(d, f) for f in faults)})
+    free = fault_free_mask(r, faults)
+    warm = free & (r.t >= 0.1)
+    mdf = np.asarray(MIN_DETECTABLE_FAULT, float)
+    force = np.abs(np.nan_to_num(r["fault"])) if "fault" in r.series else np.zeros((len(r.t), 3))
+    onsets = sorted(f.onset for f in faults)
+    per_fault = []
+    for f in faults:
+        hits = [d for d in dets if matches(d, f)]
+        t_det = hits[0].t if hits else None
+        entry: dict[str, Any] = {
+            "label": f.label,
+            "class": f.cls,
+            "component": f.component,
+            "channels": list(f.channels),
+            "onset": f.onset,
+            "windows": [list(w) for w in f.windows],
+            "detected_at": t_det,
+            "delay": t_det - f.onset if t_det is not None else None,
+            "classified_as": [{"class": d.cls, "component": d.component, "channel": d.channel} for d in hits[:3]],
+        }
+        if f.cls == "actuator":
+            entry.update(_actuator_truth(r, f, decisions, force, mdf, onsets, t_det))
+        per_fault.append(entry)
+    act = [p for p in per_fault if p["class"] == "actuator" and p["detected_at"] is not None]
+    first = min(act, key=lambda p: p["detected_at"]) if act else None
+    dt = r.dt
+    return {
+        "detection_time": first["detected_at"] if first else None,
+        "detection_delay": first["delay"] if first else None,
+        "isolated_channels": list(r.isolated_channels) if act else [],
+        "false_alarms": len(false),
+        "false_alarm_times": false,
+        "fault_free_time": float(free.sum() * dt),
+        "min_detectable_fault": episode_mdf(r, warm),
+        "suspected_mismatch": sorted({d.channel for d in decisions if d.type == "suspected mismatch" and d.channel}),
+        "time_to_recover": time_to_recover(r),
+        "faults": per_fault,
+        "events": r.events,
+    }
+
+
+def _actuator_truth(
+    r: EpisodeResult, f: DeclaredFault, decisions: list[Decision], force: np.ndarray, mdf: np.ndarray,
+    onsets: list[float], t_det: float | None,
+) -> dict[str, Any]:  # fmt: skip
+    """Detectability, the isolation's truth and what was named, and the clearing of one actuator fault."""
+    end = max((math.inf if b is None else b) for _, b in f.windows)
+    later = [o for o in onsets if o > f.onset + EPS]
+    stop = min(end + GRACE, later[0] if later else math.inf)
+    win = (r.t >= f.onset - EPS) & (r.t < end)
+    chans = [c for c in f.channels if c]
+    truth = sorted(c for c in chans if win.any() and float(force[win, c - 1].max()) >= mdf[c - 1])
+    over = np.zeros(len(r.t), bool)
+    for c in chans:
+        over |= win & (force[:, c - 1] >= mdf[c - 1])
+    k = np.flatnonzero(over)
+    t_dbl = float(r.t[k[0]]) if len(k) else None
+    named = sorted(
+        {d.channel for d in decisions if d.cls == "actuator" and d.type in ("isolated", "changed") and d.channel
+         and f.onset - EPS <= d.t < stop}
+    )  # fmt: skip
+    cleared = [d.t for d in decisions if d.type == "cleared" and d.channel in chans and d.t >= min(end, stop) - EPS]
+    return {
+        "detectable_at": t_dbl,
+        "delay_from_detectable": (t_det - t_dbl) if (t_det is not None and t_dbl is not None) else None,
+        "true_channels": truth,
+        "isolated_channels": named,
+        "isolation_exact": (named == truth) if truth else None,
+        "cleared_at": cleared[0] if cleared and math.isfinite(end) else None,
+    }
+
+
+def time_to_recover(r: EpisodeResult, bound: float = RECOVER_BOUND) -> float | None:
+    """Seconds from the first actuator onset until the joint error norm stays below `bound`
+    (0: it never left it; None: no actuator fault, or it never got back under it)."""
+    tf = r.actuator_fault_time
+    if tf is None or not len(r.t):
+        return None
+    e = np.linalg.norm(r["q"] - r["q_d"], axis=1)
+    after = r.t >= tf - EPS
+    bad = np.flatnonzero(after & ~(e < bound))
+    if not len(bad):
+        return 0.0
+    if bad[-1] == len(r.t) - 1 or r.status != "ok":
+        return None
+    return float(r.t[bad[-1] + 1] - tf)

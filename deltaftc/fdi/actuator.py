@@ -1,0 +1,179 @@
+"""The actuator-fault decisions: detect, isolate, follow, clear and re-arm (fdi/README.md).
+
+Per control period, from the detector's per-channel alarms (`deltaftc.fdi.detection`):
+
+* **detected** ("observer residual"): a channel that is neither isolated nor awaiting isolation
+  alarms for `confirm` seconds with no sensor event in that time (nor `settle_time` before it:
+  the alarm would be the echo of a sensor fault).  The first detection switches the
+  accommodation on (ftc_hinf) and opens the isolation window.
+* **isolated**: at the end of the window (`isolation_window` after the last detection) every
+  detected channel whose alarm is still on is named faulty.  The window lets the other
+  channels' transient (the observer's velocity estimate re-converging after the fault) die
+  out, so a one-channel fault is named alone.  Nothing left alarmed: the detection was a
+  transient, and the accommodation is released.  Then the diagnosis is **re-armed**: an alarm
+  on a channel not isolated is a new fault, detected and isolated on its own.
+* **changed**: an isolated channel's residual moves away from its level (a slow average,
+  `change_time`) by more than the band's width plus the threshold, for `hold_time`: a new
+  fault on the same channel.
+* **cleared**: an isolated channel whose alarm has been off for `clear_time` (residual back in
+  the fault-free band) is cleared and re-armed.  When no channel is left isolated the
+  accommodation is **released**.
+* **suspected mismatch**: a residual over +-threshold but inside the band for `mismatch_hold`
+  (what a fixed-threshold detector would have alarmed on): reported once per channel, no alarm.
+
+Every decision is an event of the log (`deltaftc.fdi.events`).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from deltaftc._jit import jitable
+from deltaftc.fdi.events import (
+    ACTUATOR,
+    ACTUATOR_COMPONENT,
+    CHANGED,
+    CLEARED,
+    ISOLATED,
+    OBSERVER,
+    REARMED,
+    RELEASED,
+    SUSPECTED,
+    push_event,
+)
+
+
+class ActuatorDecision(NamedTuple):
+    """Parameter record of `decide_actuator`."""
+
+    confirm: float  # s an alarm must persist
+    settle_time: float  # s after a sensor event during which alarms are its echo
+    isolation_window: float  # s after a detection before the isolation is decided
+    clear_time: float  # s an isolated channel's alarm must stay off to clear it
+    change_gain: float  # per-step gain of the level a change is measured from
+    change_hold: float  # s a change must persist
+
+
+ACTUATOR_STATE = np.dtype(
+    [
+        ("detected", np.bool_),  # accommodating now (an actuator fault is diagnosed and not cleared)
+        ("t_detect", np.float64),  # s, the first detection of the episode (NaN before)
+        ("t_on", np.float64),  # s, the accommodation's latest switch-on (NaN: never)
+        ("t_off", np.float64),  # s, its latest release (NaN: never)
+        ("candidate", np.float64),  # s the current unconfirmed alarm started (NaN: none)
+        ("last_sensor_event", np.float64),  # s (-inf: none)
+        ("window_open", np.bool_),
+        ("t_window", np.float64),  # s, the latest detection (the isolation window's start)
+        ("isolated", np.int8, 3),  # 1 per channel isolated now
+        ("channels", np.int8, 3),  # 1 per channel isolated at some time
+        ("pending", np.int8, 3),  # 1 per channel detected, awaiting the isolation
+        ("suspected", np.int8, 3),  # 1 per channel reported as a suspected mismatch
+        ("level", np.float64, 3),  # N, the level of an isolated channel's residual
+        ("inside_since", np.float64, 3),  # s an isolated channel's alarm is off (NaN: on)
+        ("change_since", np.float64, 3),  # s an isolated channel is away from its level (NaN: not)
+    ],
+    align=True,
+)
+
+
+def new_actuator_state() -> np.ndarray:
+    """A fresh `ACTUATOR_STATE` record (an array of one)."""
+    s = np.zeros(1, ACTUATOR_STATE)
+    for k in ("t_detect", "t_on", "t_off", "candidate", "t_window", "inside_since", "change_since"):
+        s[k] = math.nan
+    s["last_sensor_event"] = -math.inf
+    return s
+
+
+@jitable
+def diagnose_actuator(t, k, p, law, det, d) -> None:
+    """The actuator decisions at period k (time t) on d.act (`ACTUATOR_STATE`), from the detector's
+    state det (`DetectorState`) and law (`DetectorLaw`); every decision is logged in d."""
+    a = d.act[0]
+    eps = 1e-12
+    alarm, r = det.alarm_on, det.residual
+    # detection: alarms on channels neither isolated nor awaiting the isolation
+    new = False
+    for i in range(3):
+        if alarm[i] and not a["isolated"][i] and not a["pending"][i]:
+            new = True
+    if not new:
+        a["candidate"] = math.nan
+    else:
+        if a["candidate"] != a["candidate"]:
+            a["candidate"] = t
+        if t - a["candidate"] >= p.confirm - eps:
+            if a["last_sensor_event"] >= a["candidate"] - p.confirm - p.settle_time:
+                a["candidate"] = t  # the echo of a sensor fault: restart the confirmation
+            else:
+                for i in range(3):
+                    if alarm[i] and not a["isolated"][i] and not a["pending"][i]:
+                        a["pending"][i] = 1
+                        push_event(d, t, ACTUATOR, ACTUATOR_COMPONENT, i + 1, OBSERVER)
+                if not a["detected"]:
+                    a["detected"], a["t_on"], a["t_off"] = True, t, math.nan
+                if a["t_detect"] != a["t_detect"]:
+                    a["t_detect"] = t
+                a["window_open"], a["t_window"], a["candidate"] = True, t, math.nan
+    # isolation at the end of the window
+    if a["window_open"] and t - a["t_window"] >= p.isolation_window - eps:
+        a["window_open"] = False
+        for i in range(3):
+            if a["pending"][i]:
+                a["pending"][i] = 0
+                if alarm[i]:
+                    a["isolated"][i], a["channels"][i], a["level"][i] = 1, 1, r[i]
+                    a["inside_since"][i], a["change_since"][i] = math.nan, math.nan
+                    push_event(d, t, ACTUATOR, ACTUATOR_COMPONENT, i + 1, ISOLATED)
+        if _any_isolated(a):
+            push_event(d, t, ACTUATOR, ACTUATOR_COMPONENT, 0, REARMED)
+        else:
+            _release(d, a, t)
+    # isolated channels: cleared, or changed
+    cleared = False
+    for i in range(3):
+        if not a["isolated"][i]:
+            continue
+        if alarm[i]:
+            a["inside_since"][i] = math.nan
+        else:
+            if a["inside_since"][i] != a["inside_since"][i]:
+                a["inside_since"][i] = t
+            if t - a["inside_since"][i] >= p.clear_time - eps:
+                a["isolated"][i] = 0
+                a["change_since"][i] = math.nan
+                push_event(d, t, ACTUATOR, ACTUATOR_COMPONENT, i + 1, CLEARED)
+                cleared = True
+                continue
+        width = det.hi[k, i] - det.lo[k, i] + law.threshold[i]
+        if abs(r[i] - a["level"][i]) > width:
+            if a["change_since"][i] != a["change_since"][i]:
+                a["change_since"][i] = t
+            if t - a["change_since"][i] >= p.change_hold - eps:
+                push_event(d, t, ACTUATOR, ACTUATOR_COMPONENT, i + 1, CHANGED)
+                a["level"][i], a["change_since"][i] = r[i], math.nan
+        else:
+            a["change_since"][i] = math.nan
+            a["level"][i] = a["level"][i] + p.change_gain * (r[i] - a["level"][i])
+    if cleared and a["detected"] and not a["window_open"] and not _any_isolated(a):
+        _release(d, a, t)
+    # a mismatch the band explains
+    for i in range(3):
+        if det.suspect[i] and not a["suspected"][i] and not a["isolated"][i]:
+            a["suspected"][i] = 1
+            push_event(d, t, ACTUATOR, ACTUATOR_COMPONENT, i + 1, SUSPECTED)
+
+
+@jitable
+def _any_isolated(a) -> bool:
+    return a["isolated"][0] != 0 or a["isolated"][1] != 0 or a["isolated"][2] != 0
+
+
+@jitable
+def _release(d, a, t) -> None:
+    if a["detected"]:
+        a["detected"], a["t_off"] = False, t
+        push_event(d, t, ACTUATOR, ACTUATOR_COMPONENT, 0, RELEASED)

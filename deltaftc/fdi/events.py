@@ -1,0 +1,49 @@
+"""The diagnosis event log: what each decision is called, and `push_event`, which writes one.
+
+An event is a row (t, class, component, channel, type) of codes into the names below; the log
+is a fixed array (`MAX_EVENTS` rows) both engines write through `push_event`, and
+`deltaftc.fdi.diagnosis.Diagnoser.events` reads back as dicts.
+"""
+
+from __future__ import annotations
+
+from deltaftc._jit import jitable
+
+EVENT_CLASSES = ("sensor", "actuator")
+COMPONENTS = ("encoder", "camera", "actuator")
+EVENT_TYPES = (
+    "frozen reading",
+    "missing samples",
+    "no samples",
+    "inconsistent position",
+    "kinematic residual on several channels",
+    "kinematic residual",
+    "observer residual",  # actuator: a residual alarm confirmed as an actuator fault (detected)
+    "isolated",  # actuator: the channel is named faulty at the end of the isolation window
+    "changed",  # actuator: an isolated channel's fault changed (a new fault on the same channel)
+    "cleared",  # actuator: an isolated channel's residual is back in its fault-free band
+    "released",  # actuator: nothing left to accommodate, the compensation is switched off
+    "re-armed",  # actuator: after an isolation, new alarms are new faults
+    "suspected mismatch",  # actuator: residual over +-threshold but inside the fault-free band (no alarm)
+)
+SENSOR, ACTUATOR = 0, 1
+ENCODER, CAMERA, ACTUATOR_COMPONENT = 0, 1, 2
+FROZEN, MISSING, NO_SAMPLES, INCONSISTENT, SEVERAL, KINEMATIC, OBSERVER = range(7)
+ISOLATED, CHANGED, CLEARED, RELEASED, REARMED, SUSPECTED = range(7, 13)
+DETECTION_TYPES = ("observer residual", "changed")  # actuator events that report a (new) fault
+INFO_TYPES = ("released", "re-armed", "suspected mismatch")  # actuator events that decide nothing about a fault
+MAX_EVENTS = 512  # rows of the log; further events are counted, not written
+
+
+@jitable
+def push_event(d, t, cls, component, channel, kind) -> None:
+    """Log an event (codes of EVENT_CLASSES, COMPONENTS, EVENT_TYPES; channel 1-based, 0: none) in
+    the diagnosis state d; a sensor event also restarts the actuator decision's settle time."""
+    s = d.scalars[0]
+    n = s["n_events"]
+    if n < d.events.shape[0]:
+        row = d.events[n]
+        row[0], row[1], row[2], row[3], row[4] = t, cls, component, channel, kind
+    s["n_events"] = n + 1
+    if cls == SENSOR:
+        d.act[0]["last_sensor_event"] = t
