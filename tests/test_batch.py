@@ -156,7 +156,8 @@ def test_batch_sensor_episodes_equal_one_at_a_time():
     for s, seed, rb in zip(scs, seeds, batch, strict=True):
         assert rb.extra["engine"] == "compiled"
         assert_same(run_episode(s, spec, seed=seed, engine="python"), rb)
-    assert [e["component"] for e in batch[0].events] == ["actuator", "encoder"]
+    found = [e["component"] for e in batch[0].events if e["class"] == "sensor" or e["type"] == "observer residual"]
+    assert found == ["actuator", "encoder"]  # the eq 48 fault, then the encoder bias
     assert [e["type"] for e in batch[1].events][:1] == ["frozen reading"]
     assert [e["component"] for e in batch[2].events][:1] == ["camera"]
 

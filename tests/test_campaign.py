@@ -123,7 +123,9 @@ def _toml_value(v: object) -> str:
 def hook_env(hook: dict) -> dict[str, str]:
     """The environment of a process whose campaign workers run `hook` before each episode."""
     path = os.pathsep.join(p for p in (str(HOOKS), os.environ.get("PYTHONPATH")) if p)
-    return {"PYTHONPATH": path, HOOK_ENV: json.dumps(hook)}
+    # headless GL: without it every Python start-up (this hook imports deltaftc, and mujoco then glfw,
+    # whose library probe starts Python again) would recurse
+    return {"PYTHONPATH": path, HOOK_ENV: json.dumps(hook), "MUJOCO_GL": os.environ.get("MUJOCO_GL") or "egl"}
 
 
 def by_episode(rows: list[dict]) -> dict[int, dict]:

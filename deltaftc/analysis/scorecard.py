@@ -4,8 +4,8 @@ Ground truth: the declared faults (``r.faults``, with their windows) and the tru
 each channel (the ``fault`` series).  Definitions (fdi/README.md, "Scorecard"):
 
 * a **detection** is an actuator event "observer residual" (a confirmed residual alarm) or
-  "changed", or any sensor event; it *matches* a declared fault of its class, component and
-  channel whose window [onset, end + GRACE) contains it.  A detection that matches no fault is
+  "changed", or any sensor event; it *matches* a declared fault of its class and component
+  (and, for a sensor fault, channel) whose window [onset, end + GRACE) contains it.  A detection that matches no fault is
   a **false alarm**;
 * a fault is **detectable** from the first instant its true force on one of its channels
   reaches the minimum detectable fault of that channel (`MIN_DETECTABLE_FAULT`);
@@ -32,7 +32,7 @@ RECOVER_BOUND = 1e-3  # m, joint error norm
 # N per channel: the fault force the default detector detects on every plant of the default
 # uncertainty set, whatever its sign -- the largest distance of the fault-free residual to an
 # alarm limit, measured over the fault-free campaign (docs/campaign_fault_free/summary.md, p99)
-MIN_DETECTABLE_FAULT = (7.0, 7.0, 7.0)
+MIN_DETECTABLE_FAULT = (8.0, 8.0, 8.2)
 
 
 def is_detection(d: Decision) -> bool:
@@ -41,8 +41,12 @@ def is_detection(d: Decision) -> bool:
 
 
 def matches(d: Decision, f: DeclaredFault) -> bool:
-    """The detection d names the declared fault f within one of its windows (+ GRACE)."""
-    if not d.matches(f):
+    """The detection d reports the declared fault f within one of its windows (+ GRACE): same
+    class and component and, for a sensor fault, its channel (an actuator detection on another
+    channel is a detection with a wrong isolation, which the isolation scores, not a false alarm)."""
+    if d.cls != f.cls or d.component != f.component:
+        return False
+    if f.cls == "sensor" and not d.matches(f):
         return False
     return any(a - EPS <= d.t < (math.inf if b is None else b + GRACE) for a, b in f.windows)
 

@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from deltaftc.campaign.scorecard import diagnosis_scorecard, mdf_summary, scorecard_markdown
 from deltaftc.campaign.spec import CampaignSpec
 
 STATUSES = ("ok", "diverged", "error", "crashed", "unrecoverable")
@@ -64,8 +65,8 @@ def _group_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
     ran = [r for r in rows if r["status"] in RAN]
     faulty = [r for r in ran if r.get("fault_onset") is not None]
     detected = [r for r in faulty if r.get("detection_delay") is not None]
-    iso_exact = sum(set(r.get("isolated_channels") or []) == set(r.get("faulty_channels") or []) for r in detected)
-    iso_cont = sum(set(r.get("faulty_channels") or []) <= set(r.get("isolated_channels") or []) for r in detected)
+    iso_exact = sum(_isolation(r, lambda named, truth: named == truth) for r in detected)
+    iso_cont = sum(_isolation(r, lambda named, truth: truth <= named) for r in detected)
     d: dict[str, Any] = {
         "episodes": n,
         **status,
@@ -81,6 +82,14 @@ def _group_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
     d["detection_delay"] = _stats([float(r["detection_delay"]) for r in detected])
     d["fault_detection"] = _fault_detection(ran)
     return d
+
+
+def _isolation(row: dict[str, Any], test: Callable[[set[int], set[int]], bool]) -> bool:
+    """Whether every detected actuator fault of the row with a non-empty truth passes `test` on
+    (channels named, true channels) (`deltaftc.analysis.scorecard`); none such: False."""
+    fs = [f for f in (row.get("faults") or []) if f.get("class") == "actuator" and f.get("true_channels")
+          and f.get("detected_at") is not None]  # fmt: skip
+    return bool(fs) and all(test(set(f.get("isolated_channels") or []), set(f["true_channels"])) for f in fs)
 
 
 def _fault_detection(ran: list[dict[str, Any]]) -> dict[str, Any]:
@@ -117,13 +126,15 @@ def summarize(rows: list[dict[str, Any]], spec: CampaignSpec) -> dict[str, Any]:
             "success": "status ok and every [success] metric <= its bound",
             "criteria": "ITAE/ITASE/IASE/rms quantiles over episodes with status ok",
             "detection_rate": "detected (first true alarm after onset) / episodes that ran (ok, diverged or unrecoverable)",
-            "false_alarm_rate": "episodes with an alarm before the onset / episodes that ran",
-            "isolation_exact": "isolated channels == faulty channels, over detected episodes",
-            "isolation_contains": "faulty channels within the isolated ones, over detected episodes",
+            "false_alarm_rate": "episodes with a detection matching no declared fault window / episodes that ran",
+            "isolation_exact": "every detected actuator fault isolated to exactly its true channels, over detected episodes",
+            "isolation_contains": "every detected actuator fault's true channels within those named, over detected episodes",
             "detection_delay": "s, over detected episodes",
             "fault_detection": "per fault class: declared faults the diagnosis named / faults, over episodes that ran",
         },
         "controllers": {c: _group_summary(rs) for c, rs in by_c.items()},
+        "scorecard": {c: diagnosis_scorecard(rs, RAN) for c, rs in by_c.items()},
+        "min_detectable_fault": mdf_summary(rows, RAN),
     }
     for key, (_, group) in GROUPINGS.items():
         values = sorted({group(r) for r in rows} - {None}, key=str)
@@ -237,6 +248,7 @@ def summary_markdown(doc: dict[str, Any], figures: list[Path] | None = None) -> 
                     str(fd["faults"]), _f(fd["rate"], "%"), _f(fd["delay"]["median"], "ms")
                 ]  # fmt: skip
             out.append(f"| {c} | " + " | ".join(cells) + " |")
+    out += scorecard_markdown(doc)
     if figures:
         out += ["", "## Figures", ""]
         out += [f"![{p.stem}](figures/{p.name})" for p in figures]

@@ -7,7 +7,8 @@ Per control period, from the detector's per-channel alarms (`deltaftc.fdi.detect
   the alarm would be the echo of a sensor fault).  The first detection switches the
   accommodation on (ftc_hinf) and opens the isolation window.
 * **isolated**: at the end of the window (`isolation_window` after the last detection) every
-  detected channel whose alarm is still on is named faulty.  The window lets the other
+  channel that alarmed in the window and whose alarm is still on is named faulty (an alarm
+  inside the window is the same fault's: no new detection).  The window lets the other
   channels' transient (the observer's velocity estimate re-converging after the fault) die
   out, so a one-channel fault is named alone.  Nothing left alarmed: the detection was a
   transient, and the accommodation is released.  Then the diagnosis is **re-armed**: an alarm
@@ -95,6 +96,12 @@ def diagnose_actuator(t, k, p, law, det, d) -> None:
     a = d.act[0]
     eps = 1e-12
     alarm, r = det.alarm_on, det.residual
+    # while the isolation window is open, further alarms are the same fault's (or its transient's):
+    # they await the isolation with the channels detected
+    if a["window_open"]:
+        for i in range(3):
+            if alarm[i] and not a["isolated"][i]:
+                a["pending"][i] = 1
     # detection: alarms on channels neither isolated nor awaiting the isolation
     new = False
     for i in range(3):
@@ -149,7 +156,7 @@ def diagnose_actuator(t, k, p, law, det, d) -> None:
                 cleared = True
                 continue
         width = det.hi[k, i] - det.lo[k, i] + law.threshold[i]
-        if abs(r[i] - a["level"][i]) > width:
+        if alarm[i] and abs(r[i] - a["level"][i]) > width:  # still faulty, by another amount
             if a["change_since"][i] != a["change_since"][i]:
                 a["change_since"][i] = t
             if t - a["change_since"][i] >= p.change_hold - eps:

@@ -60,4 +60,7 @@ def install(hook: dict[str, Any]) -> None:
 
 
 if os.environ.get(ENV):
+    # installing imports deltaftc (and mujoco); with MUJOCO_GL unset mujoco imports glfw, whose
+    # library probe starts Python subprocesses -- which would run this hook again, without end
+    os.environ.setdefault("MUJOCO_GL", "egl")
     install(json.loads(os.environ[ENV]))
