@@ -9,10 +9,14 @@ each channel (the ``fault`` series).  Definitions (fdi/README.md, "Scorecard"):
   a **false alarm**;
 * a fault is **detectable** from the first instant its true force on one of its channels
   reaches the minimum detectable fault of that channel (`MIN_DETECTABLE_FAULT`);
-* a correct **isolation** of an actuator fault names exactly the channels on which its true
-  force reached the minimum detectable fault (an eq 48 fault acts on all three channels, but
-  may be detectable on one or two only); the channels named are those of "isolated" (and
-  "changed") events from its onset to its end + GRACE, or to the next fault's onset;
+* a correct **isolation** of an actuator fault names every channel on which its true force
+  reached the minimum detectable fault (*true channels*: they leave the limits on every plant)
+  and none on which it stayed below the threshold (a force under the threshold cannot push a
+  fault-free residual out of the band widened by it); a channel in between (*possible
+  channels*: it leaves the limits on some plants) may be named or not.  An eq 48 fault acts on
+  all three channels but may be detectable on one or two only.  The channels named are those
+  of "isolated" (and "changed") events from its onset to its end + GRACE, or to the next
+  fault's onset;
 * **time to recover**: from the first actuator onset to the instant after which the joint error
   norm stays below `RECOVER_BOUND` (None: it never gets back under it).
 """
@@ -123,13 +127,16 @@ def _actuator_truth(
     r: EpisodeResult, f: DeclaredFault, decisions: list[Decision], force: np.ndarray, mdf: np.ndarray,
     onsets: list[float], t_det: float | None,
 ) -> dict[str, Any]:  # fmt: skip
+    thr = np.asarray(r.threshold, float) if len(r.threshold) == 3 else np.zeros(3)
     """Detectability, the isolation's truth and what was named, and the clearing of one actuator fault."""
     end = max((math.inf if b is None else b) for _, b in f.windows)
     later = [o for o in onsets if o > f.onset + EPS]
     stop = min(end + GRACE, later[0] if later else math.inf)
     win = (r.t >= f.onset - EPS) & (r.t < end)
     chans = [c for c in f.channels if c]
-    truth = sorted(c for c in chans if win.any() and float(force[win, c - 1].max()) >= mdf[c - 1])
+    peak = {c: float(force[win, c - 1].max()) if win.any() else 0.0 for c in chans}
+    truth = sorted(c for c in chans if peak[c] >= mdf[c - 1])  # must be named
+    maybe = sorted(c for c in chans if thr[c - 1] <= peak[c] < mdf[c - 1])  # may be named
     over = np.zeros(len(r.t), bool)
     for c in chans:
         over |= win & (force[:, c - 1] >= mdf[c - 1])
@@ -144,8 +151,9 @@ def _actuator_truth(
         "detectable_at": t_dbl,
         "delay_from_detectable": (t_det - t_dbl) if (t_det is not None and t_dbl is not None) else None,
         "true_channels": truth,
+        "possible_channels": maybe,
         "isolated_channels": named,
-        "isolation_exact": (named == truth) if truth else None,
+        "isolation_exact": (set(truth) <= set(named) <= set(truth) | set(maybe)) if truth else None,
         "cleared_at": cleared[0] if cleared and math.isfinite(end) else None,
     }
 

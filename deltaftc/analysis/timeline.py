@@ -250,14 +250,24 @@ class Timeline:
         return found[0] if found else None
 
     def actuator_state(self, t: float) -> str:
-        """'none' (no actuator fault in the scenario), 'healthy', 'active' or 'detected' at time t."""
+        """'none' (no actuator fault in the scenario), 'healthy', 'active', 'detected' or 'released'
+        (the diagnosis cleared every isolated fault and released the accommodation) at time t."""
         if self.actuator_onset is None or not self.faulty_channels:
             return "none"
         if t < self.actuator_onset - EPS:
             return "healthy"
         if self.t_detect is not None and t >= self.t_detect - EPS:
-            return "detected"
+            return "released" if self.released_at(t) is not None else "detected"
         return "active"
+
+    def released_at(self, t: float) -> float | None:
+        """When the accommodation was released, if it is released at time t (None: it is not)."""
+        last = None
+        for e in self.of(EventKind.RELEASED, EventKind.DETECTION):
+            if e.t > t + EPS:
+                break
+            last = e.t if e.kind is EventKind.RELEASED else None
+        return last
 
     def actuator_lane(self) -> list[tuple[float, str]]:
         """(time, state) transitions of the actuator fault state: nominal -> fault (undetected) ->

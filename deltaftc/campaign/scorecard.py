@@ -6,7 +6,9 @@ pooled per controller, with 95 % intervals (Wilson for rates, exact Poisson for 
 * detection and missed detection over the declared actuator faults that became *detectable*;
 * delay from onset and from detectability, over the detected detectable faults;
 * isolation exact over the detected faults with a non-empty truth; per channel precision,
-  recall and F1 of the channels named against the true channels, over every detectable fault;
+  recall and F1 over every detectable fault: a channel named is a true positive when it is a
+  true channel, a false positive when it is neither true nor possible (a possible channel
+  named or not counts neither way), a true channel not named a false negative;
 * by position in the episode (first, second, third fault): detection and exact isolation;
 * time to recover, over episodes with status ok and an actuator fault;
 * the share of each criterion's total that comes from episodes with a false alarm.
@@ -71,9 +73,12 @@ def diagnosis_scorecard(rows: list[dict[str, Any]], ran_statuses: tuple[str, ...
     iso = [(i, f) for i, f in det if f.get("isolation_exact") is not None]
     per_ch = {}
     for c in (1, 2, 3):
-        tp = sum(c in (f.get("isolated_channels") or []) and c in (f.get("true_channels") or []) for _, f in detectable)
-        fp = sum(c in (f.get("isolated_channels") or []) and c not in (f.get("true_channels") or []) for _, f in detectable)
-        fn = sum(c not in (f.get("isolated_channels") or []) and c in (f.get("true_channels") or []) for _, f in detectable)
+        named = [c in (f.get("isolated_channels") or []) for _, f in detectable]
+        must = [c in (f.get("true_channels") or []) for _, f in detectable]
+        may = [c in (f.get("possible_channels") or []) for _, f in detectable]
+        tp = sum(n and m for n, m in zip(named, must, strict=True))
+        fp = sum(n and not m and not y for n, m, y in zip(named, must, may, strict=True))
+        fn = sum(m and not n for n, m in zip(named, must, strict=True))
         prec = tp / (tp + fp) if tp + fp else None
         rec = tp / (tp + fn) if tp + fn else None
         f1 = 2 * prec * rec / (prec + rec) if prec and rec else (0.0 if prec == 0 or rec == 0 else None)
@@ -155,7 +160,8 @@ def scorecard_markdown(doc: dict[str, Any]) -> list[str]:
             f"{_ms(d1['median'])} / {_ms(d1['p95'])}", f"{_ms(d2['median'])} / {_ms(d2['p95'])}",
             _pct(s["isolation_exact"]), "-" if rec is None else f"{rec:.2f}",
         ]) + " |")  # fmt: skip
-    out += ["", "Isolation per channel (channels named against the true channels, over detectable faults):", ""]
+    out += ["", "Isolation per channel, over detectable faults (named vs true channels; a *possible* channel -- "
+            "true force between the threshold and the minimum detectable fault -- counts neither way):", ""]
     out += ["| controller | " + " | ".join(f"ch{c} P / R / F1" for c in (1, 2, 3)) + " |", "|---|---|---|---|"]
     for c, s in sc.items():
         cells = []

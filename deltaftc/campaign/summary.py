@@ -24,6 +24,11 @@ GROUPINGS: dict[str, tuple[str, Callable[[dict[str, Any]], Any]]] = {
         lambda r: f"{r['sensor_fault_sensor']} {r['sensor_fault_type']}" if r.get("sensor_fault_type") else None,
     ),
     "by_fault_count": ("number of faults", lambda r: r.get("fault_count")),
+    "by_fault_profile": (
+        "actuator fault profile",
+        lambda r: None if r.get("fault_nu") is None else ("incipient (nu < 20 1/s)" if float(r["fault_nu"]) < 20
+                                                          else "abrupt (nu >= 20 1/s)"),
+    ),
 }
 
 
@@ -65,8 +70,9 @@ def _group_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
     ran = [r for r in rows if r["status"] in RAN]
     faulty = [r for r in ran if r.get("fault_onset") is not None]
     detected = [r for r in faulty if r.get("detection_delay") is not None]
-    iso_exact = sum(_isolation(r, lambda named, truth: named == truth) for r in detected)
-    iso_cont = sum(_isolation(r, lambda named, truth: truth <= named) for r in detected)
+    scored = [r for r in detected if _isolation(r, "scored")]  # a detected fault that had true channels
+    iso_exact = sum(_isolation(r, "exact") for r in scored)
+    iso_cont = sum(_isolation(r, "contains") for r in scored)
     d: dict[str, Any] = {
         "episodes": n,
         **status,
@@ -77,19 +83,25 @@ def _group_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
         d[k] = _stats([float(r[k]) for r in ok if r.get(k) is not None])
     d["detection_rate"] = _rate(len(detected), len(faulty))
     d["false_alarm_rate"] = _rate(sum((r.get("false_alarms") or 0) > 0 for r in ran), len(ran))
-    d["isolation_exact"] = _rate(iso_exact, len(detected))
-    d["isolation_contains"] = _rate(iso_cont, len(detected))
+    d["isolation_exact"] = _rate(iso_exact, len(scored))
+    d["isolation_contains"] = _rate(iso_cont, len(scored))
     d["detection_delay"] = _stats([float(r["detection_delay"]) for r in detected])
     d["fault_detection"] = _fault_detection(ran)
+    d["scorecard"] = diagnosis_scorecard(rows, RAN)
     return d
 
 
-def _isolation(row: dict[str, Any], test: Callable[[set[int], set[int]], bool]) -> bool:
-    """Whether every detected actuator fault of the row with a non-empty truth passes `test` on
-    (channels named, true channels) (`deltaftc.analysis.scorecard`); none such: False."""
+def _isolation(row: dict[str, Any], how: str) -> bool:
+    """Whether every detected actuator fault of the row with true channels is isolated ``"exact"``ly
+    (`deltaftc.analysis.scorecard`: every true channel named, none below the threshold) or
+    ``"contains"`` its true channels; a row without such a fault: False."""
     fs = [f for f in (row.get("faults") or []) if f.get("class") == "actuator" and f.get("true_channels")
           and f.get("detected_at") is not None]  # fmt: skip
-    return bool(fs) and all(test(set(f.get("isolated_channels") or []), set(f["true_channels"])) for f in fs)
+    if how == "scored":
+        return bool(fs)
+    if how == "exact":
+        return bool(fs) and all(bool(f.get("isolation_exact")) for f in fs)
+    return bool(fs) and all(set(f["true_channels"]) <= set(f.get("isolated_channels") or []) for f in fs)
 
 
 def _fault_detection(ran: list[dict[str, Any]]) -> dict[str, Any]:
@@ -127,15 +139,16 @@ def summarize(rows: list[dict[str, Any]], spec: CampaignSpec) -> dict[str, Any]:
             "criteria": "ITAE/ITASE/IASE/rms quantiles over episodes with status ok",
             "detection_rate": "detected (first true alarm after onset) / episodes that ran (ok, diverged or unrecoverable)",
             "false_alarm_rate": "episodes with a detection matching no declared fault window / episodes that ran",
-            "isolation_exact": "every detected actuator fault isolated to exactly its true channels, over detected episodes",
-            "isolation_contains": "every detected actuator fault's true channels within those named, over detected episodes",
+            "isolation_exact": "every detected actuator fault isolated exactly (its true channels, none under the "
+            "threshold: deltaftc/analysis/scorecard.py), over detected episodes whose fault reached the minimum detectable fault",
+            "isolation_contains": "every detected actuator fault's true channels within those named, over the same episodes",
             "detection_delay": "s, over detected episodes",
             "fault_detection": "per fault class: declared faults the diagnosis named / faults, over episodes that ran",
         },
         "controllers": {c: _group_summary(rs) for c, rs in by_c.items()},
-        "scorecard": {c: diagnosis_scorecard(rs, RAN) for c, rs in by_c.items()},
         "min_detectable_fault": mdf_summary(rows, RAN),
     }
+    doc["scorecard"] = {c: s.pop("scorecard") for c, s in doc["controllers"].items()}
     for key, (_, group) in GROUPINGS.items():
         values = sorted({group(r) for r in rows} - {None}, key=str)
         if values or key == "by_fault_type":
@@ -222,7 +235,7 @@ def summary_markdown(doc: dict[str, Any], figures: list[Path] | None = None) -> 
         summary_table(doc),
         "",
         "Criteria quantiles over episodes with status ok; detection over episodes that ran (ok, diverged or unrecoverable); "
-        "isolation over detected episodes.",
+        "isolation over detected episodes whose fault reached the minimum detectable fault.",
     ]
     for key, (what, _) in GROUPINGS.items():
         bt = doc.get(key) or {}
@@ -233,6 +246,20 @@ def summary_markdown(doc: dict[str, Any], figures: list[Path] | None = None) -> 
             out.append("|---|" + "|".join("---" for _ in types) + "|")
             for c, d in bt.items():
                 cells = [f"{_f(d[t]['success_rate'], '%')} ({d[t]['episodes']})" if t in d else "-" for t in types]
+                out.append(f"| {c} | " + " | ".join(cells) + " |")
+    for key, (what, _) in GROUPINGS.items():
+        bt = doc.get(key) or {}
+        types = list(next(iter(bt.values()), {}))
+        if types and key in ("by_fault_type", "by_fault_profile"):
+            out += ["", f"## Diagnosis by {what} (detection of detectable faults; exact isolation)", ""]
+            out.append("| controller | " + " | ".join(types) + " |")
+            out.append("|---|" + "|".join("---" for _ in types) + "|")
+            for c, d in bt.items():
+                cells = []
+                for t in types:
+                    sc = (d.get(t) or {}).get("scorecard")
+                    cells.append("-" if sc is None else f"{_f(sc['detected']['rate'], '%')} of {sc['detected']['n']}; "
+                                 f"{_f(sc['isolation_exact']['rate'], '%')} of {sc['isolation_exact']['n']}")  # fmt: skip
                 out.append(f"| {c} | " + " | ".join(cells) + " |")
     classes = [k for k in ("actuator", "sensor") if any(k in s["fault_detection"] for s in doc["controllers"].values())]
     if classes:

@@ -100,6 +100,9 @@ class Overlay:
             if td is not None and t >= td:
                 return f"{pre}{what} - false alarm at {td:.3f} s", FALSE_ALARM_TEXT
             return f"{pre}{what}", GREY if state == "none" else HEALTHY_TEXT
+        if state == "released":
+            t_rel = tl.released_at(t)
+            return f"{pre}fault cleared, accommodation released {t_rel:.3f} s (re-armed)", HEALTHY_TEXT
         if state == "active":
             onset = tl.actuator_onset
             if compact:
