@@ -156,7 +156,9 @@ def diagnose_actuator(t, k, p, law, det, d) -> None:
                 cleared = True
                 continue
         width = det.hi[k, i] - det.lo[k, i] + law.threshold[i]
-        if alarm[i] and abs(r[i] - a["level"][i]) > width:  # still faulty, by another amount
+        mid = 0.5 * (det.hi[k, i] + det.lo[k, i])
+        same_side = (r[i] - mid) * (a["level"][i] - mid) > 0.0  # the other side: a cleared fault's transient
+        if alarm[i] and same_side and abs(r[i] - a["level"][i]) > width:  # still faulty, by another amount
             if a["change_since"][i] != a["change_since"][i]:
                 a["change_since"][i] = t
             if t - a["change_since"][i] >= p.change_hold - eps:
