@@ -10,7 +10,8 @@ each channel (the ``fault`` series).  Definitions (fdi/README.md, "Scorecard"):
 * a fault is **detectable** from the first instant its true force on one of its channels
   reaches the minimum detectable fault of that channel (`MIN_DETECTABLE_FAULT`);
 * a correct **isolation** of an actuator fault names every channel on which its true force
-  reached the minimum detectable fault (*true channels*: they leave the limits on every plant)
+  stayed at or above the minimum detectable fault for `ISOLATION_HOLD` (the isolation window: a
+  shorter peak is detected, not isolated) (*true channels*: they leave the limits on every plant)
   and none on which it stayed below the threshold (a force under the threshold cannot push a
   fault-free residual out of the band widened by it); a channel in between (*possible
   channels*: it leaves the limits on some plants) may be named or not.  An eq 48 fault acts on
@@ -32,6 +33,7 @@ from deltaftc.analysis.timeline import EPS, Decision, DeclaredFault
 from deltaftc.record import EpisodeResult
 
 GRACE = 0.1  # s after a fault window closes during which its residual may still alarm
+ISOLATION_HOLD = 0.08  # s a channel's fault force must last to be isolated (the detector's isolation window)
 RECOVER_BOUND = 1e-3  # m, joint error norm
 # N per channel: the fault force the default detector detects on every plant of the default
 # uncertainty set, whatever its sign -- the largest distance of the fault-free residual to an
@@ -135,7 +137,9 @@ def _actuator_truth(
     win = (r.t >= f.onset - EPS) & (r.t < end)
     chans = [c for c in f.channels if c]
     peak = {c: float(force[win, c - 1].max()) if win.any() else 0.0 for c in chans}
-    truth = sorted(c for c in chans if peak[c] >= mdf[c - 1])  # must be named
+    held = max(1, int(round(ISOLATION_HOLD / r.dt))) if r.dt > 0 else 1
+    kept = {c: _sustained(force[win, c - 1], held) for c in chans}  # the level held for ISOLATION_HOLD
+    truth = sorted(c for c in chans if kept[c] >= mdf[c - 1])  # must be named
     maybe = sorted(c for c in chans if thr[c - 1] <= peak[c] < mdf[c - 1])  # may be named
     over = np.zeros(len(r.t), bool)
     for c in chans:
@@ -156,6 +160,15 @@ def _actuator_truth(
         "isolation_exact": (set(truth) <= set(named) <= set(truth) | set(maybe)) if truth else None,
         "cleared_at": cleared[0] if cleared and math.isfinite(end) else None,
     }
+
+
+def _sustained(x: np.ndarray, n: int) -> float:
+    """The largest value x stays at or above for n consecutive samples (max of the running min)."""
+    if len(x) < n:
+        return 0.0
+    from numpy.lib.stride_tricks import sliding_window_view
+
+    return float(sliding_window_view(x, n).min(axis=1).max())
 
 
 def time_to_recover(r: EpisodeResult, bound: float = RECOVER_BOUND) -> float | None:

@@ -55,6 +55,7 @@ class ActuatorDecision(NamedTuple):
     isolation_window: float  # s after a detection before the isolation is decided
     clear_time: float  # s an isolated channel's alarm must stay off to clear it
     change_gain: float  # per-step gain of the level a change is measured from
+    change_time: float  # s after the level was set before changes are watched
     change_hold: float  # s a change must persist
 
 
@@ -75,6 +76,7 @@ ACTUATOR_STATE = np.dtype(
         ("level", np.float64, 3),  # N, the level of an isolated channel's residual
         ("inside_since", np.float64, 3),  # s an isolated channel's alarm is off (NaN: on)
         ("change_since", np.float64, 3),  # s an isolated channel is away from its level (NaN: not)
+        ("level_since", np.float64, 3),  # s the level was (re)set: changes are watched change_time later
     ],
     align=True,
 )
@@ -83,7 +85,7 @@ ACTUATOR_STATE = np.dtype(
 def new_actuator_state() -> np.ndarray:
     """A fresh `ACTUATOR_STATE` record (an array of one)."""
     s = np.zeros(1, ACTUATOR_STATE)
-    for k in ("t_detect", "t_on", "t_off", "candidate", "t_window", "inside_since", "change_since"):
+    for k in ("t_detect", "t_on", "t_off", "candidate", "t_window", "inside_since", "change_since", "level_since"):
         s[k] = math.nan
     s["last_sensor_event"] = -math.inf
     return s
@@ -133,7 +135,7 @@ def diagnose_actuator(t, k, p, law, det, d) -> None:
                 a["pending"][i] = 0
                 if alarm[i]:
                     a["isolated"][i], a["channels"][i], a["level"][i] = 1, 1, r[i]
-                    a["inside_since"][i], a["change_since"][i] = math.nan, math.nan
+                    a["inside_since"][i], a["change_since"][i], a["level_since"][i] = math.nan, math.nan, t
                     push_event(d, t, ACTUATOR, ACTUATOR_COMPONENT, i + 1, ISOLATED)
         if _any_isolated(a):
             push_event(d, t, ACTUATOR, ACTUATOR_COMPONENT, 0, REARMED)
@@ -158,12 +160,13 @@ def diagnose_actuator(t, k, p, law, det, d) -> None:
         width = det.hi[k, i] - det.lo[k, i] + law.threshold[i]
         mid = 0.5 * (det.hi[k, i] + det.lo[k, i])
         same_side = (r[i] - mid) * (a["level"][i] - mid) > 0.0  # the other side: a cleared fault's transient
-        if alarm[i] and same_side and abs(r[i] - a["level"][i]) > width:  # still faulty, by another amount
+        settled = t - a["level_since"][i] >= p.change_time - eps  # the level is an average again
+        if alarm[i] and same_side and settled and abs(r[i] - a["level"][i]) > width:  # faulty, by another amount
             if a["change_since"][i] != a["change_since"][i]:
                 a["change_since"][i] = t
             if t - a["change_since"][i] >= p.change_hold - eps:
                 push_event(d, t, ACTUATOR, ACTUATOR_COMPONENT, i + 1, CHANGED)
-                a["level"][i], a["change_since"][i] = r[i], math.nan
+                a["level"][i], a["change_since"][i], a["level_since"][i] = r[i], math.nan, t
         else:
             a["change_since"][i] = math.nan
             a["level"][i] = a["level"][i] + p.change_gain * (r[i] - a["level"][i])

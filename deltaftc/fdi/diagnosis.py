@@ -173,7 +173,7 @@ class Diagnoser:
         dp = self.detector.params
         decision = ActuatorDecision(
             float(self.confirm), float(p.settle_time), float(dp.isolation_window), float(dp.clear_time),
-            self.dt / (dp.change_time + self.dt), float(dp.change_hold),
+            self.dt / (dp.change_time + self.dt), float(dp.change_time), float(dp.change_hold),
         )  # fmt: skip
         self.law = DiagnosisLaw(
             float(p.kin_threshold), int(p.kin_hold), int(p.freeze_samples), bool(self.encoder_noise_std > 0),
