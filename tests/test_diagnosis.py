@@ -82,7 +82,7 @@ def test_wilson_and_poisson_intervals_against_reference_values():
 # ------------------------------------------------------------------ episodes on the MuJoCo plant
 @pytest.fixture(scope="module")
 def bias(tmp_path_factory):
-    """An abrupt -20 N bias on actuator 1 at 1.5 s, with a +0.3 kg unmodelled payload (the issue's cases)."""
+    """An abrupt -20 N bias on actuator 1 at 1.5 s, on a plant carrying a 0.4 kg payload the model lacks."""
     sc = scenario_with(tmp_path_factory.mktemp("bias"), "bias1",
                        '[[faults.actuator]]\ntype = "bias"\nchannel = 1\nvalue = -20.0\nonset = 1.5')  # fmt: skip
     return sc, run_episode(sc, sc.controllers[0])
