@@ -26,7 +26,11 @@ SERIES = {
     "qd_hat": (3, "m/s", "observer velocity estimate"),
     "z_hat": (3, "m/s^2", "observer lumped fault/uncertainty estimate (eq 58)"),
     "fault_est": (3, "N", "force-domain fault estimate M z_hat"),
-    "residual": (3, "N", "filtered residual: the lumped force from the observer's equivalent injection (fdi/README.md)"),
+    "residual": (
+        3,
+        "N",
+        "filtered residual: the lumped force from the observer's equivalent injection (fdi/README.md)",
+    ),
     "tau_cmd": (3, "N", "controller force command (before saturation)"),
     "tau_sat": (3, "N", "saturated command sent to the motors"),
     "fault": (3, "N", "true actuator fault delta_tau"),

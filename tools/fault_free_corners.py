@@ -45,7 +45,9 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for corner in CORNERS:
         params, _ = parse_plant_table(corner, lambda k: f"corner key '{k}'", "realistic")
-        sc = dataclasses.replace(base, duration=args.duration, traj_times=times, traj_points=points, plant_params=params)
+        sc = dataclasses.replace(
+            base, duration=args.duration, traj_times=times, traj_points=points, plant_params=params
+        )
         ref = scenario_reference(sc, robot)
         for spec in sc.controllers:
             t0 = time.perf_counter()

@@ -36,7 +36,6 @@ from typing import Any
 import numpy as np
 
 from deltaftc.analysis.scorecard import scorecard
-from deltaftc.analysis.timeline import Decision, DeclaredFault
 from deltaftc.record import EpisodeResult
 from deltaftc.scenario.obstacles import clearance
 
@@ -222,8 +221,21 @@ METRICS: tuple[Metric, ...] = (
         fmt="{:.0f}",
         boundable=True,
     ),
-    Metric("isolated_channels", "-", "channels the diagnosis isolated (named faulty) at some time", label="isolated", fmt="{}"),
-    Metric("false_alarms", "count", "detections matching no declared fault window", label="false al.", fmt="{}", boundable=True),
+    Metric(
+        "isolated_channels",
+        "-",
+        "channels the diagnosis isolated (named faulty) at some time",
+        label="isolated",
+        fmt="{}",
+    ),
+    Metric(
+        "false_alarms",
+        "count",
+        "detections matching no declared fault window",
+        label="false al.",
+        fmt="{}",
+        boundable=True,
+    ),
     Metric("false_alarm_times", "s", "times of the false alarms (detections matching no declared fault window)"),
     Metric("fault_free_time", "s", "time outside every actuator fault window (+0.1 s): the false alarms' exposure"),
     Metric("min_detectable_fault", "N", "per channel: largest fault-free distance of the residual to an alarm limit"),

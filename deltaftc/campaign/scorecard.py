@@ -108,8 +108,9 @@ def diagnosis_scorecard(rows: list[dict[str, Any]], ran_statuses: tuple[str, ...
         "detected": _prop(len(det), len(detectable)),
         "missed": _prop(len(detectable) - len(det), len(detectable)),
         "delay_from_onset": _stats([float(f["delay"]) for _, f in det]),
-        "delay_from_detectable": _stats([float(f["delay_from_detectable"]) for _, f in det
-                                         if f.get("delay_from_detectable") is not None]),  # fmt: skip
+        "delay_from_detectable": _stats(
+            [float(f["delay_from_detectable"]) for _, f in det if f.get("delay_from_detectable") is not None]
+        ),  # fmt: skip
         "isolation_exact": _prop(sum(bool(f["isolation_exact"]) for _, f in iso), len(iso)),
         "isolation_by_channel": per_ch,
         "by_position": by_pos,
@@ -124,7 +125,13 @@ def mdf_summary(rows: list[dict[str, Any]], ran_statuses: tuple[str, ...]) -> di
     for c in range(3):
         v = [float(r["min_detectable_fault"][c]) for r in rows if r.get("status") in ran_statuses
              and r.get("min_detectable_fault") and r["min_detectable_fault"][c] is not None]  # fmt: skip
-        out[str(c + 1)] = {"n": len(v), "median": _q(v, 50), "p95": _q(v, 95), "p99": _q(v, 99), "max": max(v) if v else None}
+        out[str(c + 1)] = {
+            "n": len(v),
+            "median": _q(v, 50),
+            "p95": _q(v, 95),
+            "p99": _q(v, 99),
+            "max": max(v) if v else None,
+        }
     return out
 
 
@@ -152,7 +159,11 @@ def scorecard_markdown(doc: dict[str, Any]) -> list[str]:
     out += ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
     for c, s in sc.items():
         fh = s["false_alarms_per_hour"]
-        fht = "-" if fh["rate"] is None else f"{fh['rate']:.2f} [{fh['ci95'][0]:.2f}, {fh['ci95'][1]:.2f}] ({fh['events']} in {fh['hours']:.2f} h)"
+        fht = (
+            "-"
+            if fh["rate"] is None
+            else f"{fh['rate']:.2f} [{fh['ci95'][0]:.2f}, {fh['ci95'][1]:.2f}] ({fh['events']} in {fh['hours']:.2f} h)"
+        )
         d1, d2 = s["delay_from_onset"], s["delay_from_detectable"]
         rec = s["time_to_recover"]["median"]
         out.append("| " + " | ".join([
@@ -160,8 +171,12 @@ def scorecard_markdown(doc: dict[str, Any]) -> list[str]:
             f"{_ms(d1['median'])} / {_ms(d1['p95'])}", f"{_ms(d2['median'])} / {_ms(d2['p95'])}",
             _pct(s["isolation_exact"]), "-" if rec is None else f"{rec:.2f}",
         ]) + " |")  # fmt: skip
-    out += ["", "Isolation per channel, over detectable faults (named vs true channels; a *possible* channel -- "
-            "true force between the threshold and the minimum detectable fault -- counts neither way):", ""]
+    out += [
+        "",
+        "Isolation per channel, over detectable faults (named vs true channels; a *possible* channel -- "
+        "true force between the threshold and the minimum detectable fault -- counts neither way):",
+        "",
+    ]
     out += ["| controller | " + " | ".join(f"ch{c} P / R / F1" for c in (1, 2, 3)) + " |", "|---|---|---|---|"]
     for c, s in sc.items():
         cells = []
@@ -172,7 +187,10 @@ def scorecard_markdown(doc: dict[str, Any]) -> list[str]:
     pos = sorted({p for s in sc.values() for p in s["by_position"]})
     if len(pos) > 1:
         out += ["", "By position of the fault in its episode (detection / exact isolation):", ""]
-        out += ["| controller | " + " | ".join(f"fault {p}" for p in pos) + " |", "|---|" + "|".join("---" for _ in pos) + "|"]
+        out += [
+            "| controller | " + " | ".join(f"fault {p}" for p in pos) + " |",
+            "|---|" + "|".join("---" for _ in pos) + "|",
+        ]
         for c, s in sc.items():
             cells = [f"{_pct(s['by_position'][p]['detected'])}; {_pct(s['by_position'][p]['isolation_exact'])}"
                      if p in s["by_position"] else "-" for p in pos]  # fmt: skip
@@ -181,12 +199,20 @@ def scorecard_markdown(doc: dict[str, Any]) -> list[str]:
     out += ["| controller | ITAE | ITASE | IASE |", "|---|---|---|---|"]
     for c, s in sc.items():
         sh = s["criteria_share_false_alarm_episodes"]
-        out.append(f"| {c} | " + " | ".join("-" if sh[k] is None else f"{100 * sh[k]:.1f}%" for k in ("ITAE", "ITASE", "IASE")) + " |")
+        out.append(
+            f"| {c} | "
+            + " | ".join("-" if sh[k] is None else f"{100 * sh[k]:.1f}%" for k in ("ITAE", "ITASE", "IASE"))
+            + " |"
+        )
     mdf = doc.get("min_detectable_fault")
     if mdf:
         out += ["", "Minimum detectable fault measured per episode (largest fault-free distance of the residual to an "
                 "alarm limit, N), over the episodes:", ""]  # fmt: skip
         out += ["| channel | median | p95 | p99 | max |", "|---|---|---|---|---|"]
         for ch, m in mdf.items():
-            out.append(f"| {ch} | " + " | ".join("-" if m[k] is None else f"{m[k]:.2f}" for k in ("median", "p95", "p99", "max")) + " |")
+            out.append(
+                f"| {ch} | "
+                + " | ".join("-" if m[k] is None else f"{m[k]:.2f}" for k in ("median", "p95", "p99", "max"))
+                + " |"
+            )
     return out

@@ -26,8 +26,11 @@ GROUPINGS: dict[str, tuple[str, Callable[[dict[str, Any]], Any]]] = {
     "by_fault_count": ("number of faults", lambda r: r.get("fault_count")),
     "by_fault_profile": (
         "actuator fault profile",
-        lambda r: None if r.get("fault_nu") is None else ("incipient (nu < 20 1/s)" if float(r["fault_nu"]) < 20
-                                                          else "abrupt (nu >= 20 1/s)"),
+        lambda r: (
+            None
+            if r.get("fault_nu") is None
+            else ("incipient (nu < 20 1/s)" if float(r["fault_nu"]) < 20 else "abrupt (nu >= 20 1/s)")
+        ),
     ),
 }
 

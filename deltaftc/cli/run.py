@@ -66,8 +66,10 @@ def run(args: argparse.Namespace) -> int:
     gaps = [g for g in gaps if g is not None]
     if gaps:
         band = "fixed +-threshold" if sc.detection.uncertainty.is_none else "the fault-free band"
-        print(f"detection: threshold [{thr}] N beyond {band}; before the fault the residual came within "
-              f"{min(gaps):.2f} N of an alarm limit")
+        print(
+            f"detection: threshold [{thr}] N beyond {band}; before the fault the residual came within "
+            f"{min(gaps):.2f} N of an alarm limit"
+        )
     views = write_views(
         out, sc, results, doc, robot, figures=not args.no_figures, recording=not args.no_recording, video=args.video
     )

@@ -26,8 +26,8 @@ from deltaftc.engine import kernel
 from deltaftc.engine.python_loop import run_python
 from deltaftc.engine.setup import Episode
 from deltaftc.fdi.detection import Detector
-from deltaftc.fdi.threshold import fault_free_band
 from deltaftc.fdi.diagnosis import Diagnoser
+from deltaftc.fdi.threshold import fault_free_band
 from deltaftc.interface import Controller
 from deltaftc.model.robot import DeltaRobot
 from deltaftc.observers import REGISTRY as OBSERVERS

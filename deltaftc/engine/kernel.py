@@ -428,7 +428,9 @@ def _make_chunk(law: Callable[..., Any], observer_start: Callable[..., Any], obs
             res = vec3(det.state.residual)
             diagnose_actuator(tk, k, dg.params.decision, det.params, det.state, dg.state)
             a = dg.state.act[0]
-            lin = LawInput(y, qd_hat, z_hat, vec3(det.state.estimate), fe, a["detected"], a["t_on"], a["t_off"], qd_true)
+            lin = LawInput(
+                y, qd_hat, z_hat, vec3(det.state.estimate), fe, a["detected"], a["t_on"], a["t_off"], qd_true
+            )
             r = RefSample(row3(inp.ref_q, k), row3(inp.ref_qd, k), row3(inp.ref_qdd, k))
             tau = law(ctl.params, ctl.state, tk, lin, r, m)
             ts = saturate(tau, inp.saturation)

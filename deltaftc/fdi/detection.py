@@ -138,7 +138,9 @@ class Detector:
         thr = np.asarray(self.law.threshold)
         return self.state.lo - thr, self.state.hi + thr
 
-    def update(self, k: int, t: float, fe: np.ndarray, qd: np.ndarray, tau_prev: np.ndarray, terms: object) -> np.ndarray:
+    def update(
+        self, k: int, t: float, fe: np.ndarray, qd: np.ndarray, tau_prev: np.ndarray, terms: object
+    ) -> np.ndarray:
         """Feed period k: M z_hat (fe, N), the observer velocity after its step, the previous
         command and the model terms at the reading (`ModelTerms`); returns the residual."""
         inj = injection_force(k, self.law.dt, terms.f_M, terms.f_L, terms.f_J, terms.f_n, terms.f_G,  # type: ignore[attr-defined]

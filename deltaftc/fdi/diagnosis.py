@@ -75,6 +75,7 @@ from deltaftc.fdi.events import (
 from deltaftc.model.robot import DeltaRobot
 from deltaftc.sim.sensors import CameraParams
 
+
 @dataclass(frozen=True)
 class DiagnosisParams:
     kin_threshold: float = 5e-4  # m, on |q_meas - IK(p_cam)|

@@ -98,7 +98,12 @@ def fault_free_band(
         return lo, hi
     phi_q, phi_a, phi_p = regressors(robot, p, pdd, qdd)
     dmq, dmp = mass_intervals(robot, u)
-    for phi, (a, b) in ((phi_q, dmq), (phi_a, u.slider_armature), (phi_p, dmp), (np.asarray(qd, float), u.slider_damping)):
+    for phi, (a, b) in (
+        (phi_q, dmq),
+        (phi_a, u.slider_armature),
+        (phi_p, dmp),
+        (np.asarray(qd, float), u.slider_damping),
+    ):
         v1, v2 = -phi * a, -phi * b
         lo += np.minimum(v1, v2)
         hi += np.maximum(v1, v2)

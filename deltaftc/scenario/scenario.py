@@ -17,8 +17,8 @@ from deltaftc.config import REQUIRED, Table, is_number, params_from_table, read_
 from deltaftc.controllers import REGISTRY as CONTROLLERS
 from deltaftc.errors import ConfigError
 from deltaftc.fdi.detection import DetectionParams
-from deltaftc.fdi.threshold import Uncertainty
 from deltaftc.fdi.diagnosis import DiagnosisParams
+from deltaftc.fdi.threshold import Uncertainty
 from deltaftc.model.robot import DeltaRobot
 from deltaftc.observers import REGISTRY as OBSERVERS
 from deltaftc.resources import DEFAULT_SCENARIO, scenario_path

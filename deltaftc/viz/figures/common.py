@@ -246,9 +246,7 @@ def make_context(results: dict[str, Any], doc: dict[str, Any], sc: Any, robot: A
     first = next(iter(results.values()), None)
     # the scenario is authoritative; the episodes' record is the fallback for a scenario-less call
     tf = sc.fault_time if hasattr(sc, "fault_time") else getattr(first, "fault_time", None)
-    thr = np.asarray(
-        doc.get("threshold_N") or (first.threshold if first is not None else sc.detection.margin), float
-    )
+    thr = np.asarray(doc.get("threshold_N") or (first.threshold if first is not None else sc.detection.margin), float)
     return FigureContext(
         results=dict(results),
         timelines={n: Timeline.from_result(r) for n, r in results.items()},
