@@ -20,7 +20,7 @@ from deltaftc.fdi.threshold import Uncertainty, _running, fault_free_band, noise
 from deltaftc.model.robot import DeltaRobot
 from deltaftc.resources import SCENARIO_DIR
 from deltaftc.scenario.scenario import load_scenario
-from tests.helpers import assert_same_episode
+from helpers import assert_same_episode
 
 ROBOT = DeltaRobot.default()
 
