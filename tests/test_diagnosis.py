@@ -9,6 +9,7 @@ import re
 
 import numpy as np
 import pytest
+from helpers import assert_same_episode
 
 from deltaftc.analysis.metrics import episode_metrics
 from deltaftc.analysis.scorecard import MIN_DETECTABLE_FAULT
@@ -20,7 +21,6 @@ from deltaftc.fdi.threshold import Uncertainty, _running, fault_free_band, noise
 from deltaftc.model.robot import DeltaRobot
 from deltaftc.resources import SCENARIO_DIR
 from deltaftc.scenario.scenario import load_scenario
-from helpers import assert_same_episode
 
 ROBOT = DeltaRobot.default()
 
