@@ -102,7 +102,9 @@ def test_expression_domain_errors_are_one_outcome_in_both_engines(text):
     sc = scenario(0.05, **{"disturbance.expr": [text, "0", "0"]})
     a, b = both(sc, "hinf")
     assert_same(a, b)
-    assert a.status == "diverged" and "t=0.001 s" in a.reason  # a non-finite force on slider 1 ends the episode
+    # a non-finite force on slider 1 ends the episode as an error of the scenario, naming the expression
+    assert a.status == "error" and a.reason.startswith("t=0.000 s: disturbance channel 1: ")
+    assert text in a.reason and a.n == 1
 
 
 def test_evaluator_gives_ieee_results_where_python_would_raise():

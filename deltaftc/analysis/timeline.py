@@ -18,6 +18,7 @@ time order as `TimelineEvent`\\ s of an `EventKind`:
     accommodation           an FTC controller switches its compensation on (at the detection)
     alarm                   a later residual alarm (rising edge)
     diverged                the episode stopped
+    error                   the episode stopped on a scenario expression undefined there (status "error")
     cleared                 an actuator fault window closes on a channel (ground truth, from the
                             ``fault_active`` series)
     unrecoverable           the episode is graded unrecoverable (a slider locked), at the lock's onset
@@ -57,6 +58,7 @@ class EventKind(enum.Enum):
     REARMED = "rearmed"
     MISMATCH = "mismatch"
     DIVERGED = "diverged"
+    ERROR = "error"
     CLEARED = "cleared"
     UNRECOVERABLE = "unrecoverable"
 
@@ -219,6 +221,8 @@ class Timeline:
         events += cleared_events(r)
         if r.status == "unrecoverable":
             events.append(TimelineEvent(declared_at(r.reason, t_end), EventKind.UNRECOVERABLE, detail=str(r.reason)))
+        elif r.status == "error":
+            events.append(TimelineEvent(t_end, EventKind.ERROR, detail=str(r.reason)))
         elif r.status != "ok":
             events.append(TimelineEvent(t_end, EventKind.DIVERGED, detail=str(r.reason)))
         return cls(

@@ -56,6 +56,7 @@ from deltaftc.engine.stages import (
     LogRow,
     alarm_limits,
     all_finite,
+    expression_error_reason,
     graded,
     health_due,
     health_reason,
@@ -81,7 +82,7 @@ from deltaftc.sim.plant import PlantLayout, apply_locks
 from deltaftc.sim.sensors import camera_step, read_encoders
 
 # kernel return codes
-DONE, MODEL_FAILED, NON_FINITE, UNHEALTHY = 0, 1, 2, 3
+DONE, MODEL_FAILED, NON_FINITE, UNHEALTHY, FAULT_NON_FINITE = 0, 1, 2, 3, 4
 CHUNK = 250  # periods per kernel call (progress is reported between calls)
 
 # what the kernel reports besides its return code (one record, updated in place)
@@ -354,6 +355,9 @@ def run_compiled(e: Episode) -> LoopOutcome:
         if code == NON_FINITE:
             outcome, reason, last = "diverged", non_finite_reason(e.t[kk]), kk + 1
             break
+        if code == FAULT_NON_FINITE:
+            outcome, reason, last = "error", expression_error_reason(e.t[kk], sc.faults, w.env), kk + 1
+            break
         if code == UNHEALTHY:
             t_end = e.t[kk] + sc.dt_control
             reason = health_reason(int(st["health"]), plant, float(st["violation"]), float(st["tilt"]), t_end)
@@ -448,6 +452,8 @@ def _make_chunk(law: Callable[..., Any], observer_start: Callable[..., Any], obs
             log.qpos[k, :] = qpos
             if not all_finite(tau, qd_hat):
                 return NON_FINITE, k
+            if not all_finite(dl, ds):  # a fault or disturbance expression is undefined here
+                return FAULT_NON_FINITE, k
             # Plant.step: motor commands, extra slider forces, mj_step2 then mj_step1 per sub-step
             for i in range(3):
                 mj.ctrl[i] = ts[i]

@@ -18,6 +18,7 @@ from deltaftc.engine.stages import (
     LogRow,
     alarm_limits,
     all_finite,
+    expression_error_reason,
     graded,
     health_due,
     health_reason,
@@ -93,6 +94,9 @@ def run_python(e: Episode) -> LoopOutcome:
         e.qpos[k] = mdata.qpos
         if not all_finite(tau_cmd.tolist(), qd_hat.tolist()):
             status, reason, last = "diverged", non_finite_reason(tk), k + 1
+            break
+        if not all_finite(delta.tolist(), dist.tolist()):  # a fault or disturbance expression is undefined here
+            status, reason, last = "error", expression_error_reason(tk, faults, env), k + 1
             break
         plant.step(tau_sat, delta + dist, held)
         tau_prev = tau_sat

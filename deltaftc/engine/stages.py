@@ -194,7 +194,7 @@ def graded(outcome: LoopOutcome, faults: FaultSet, t_end: float) -> LoopOutcome:
     controller tracks a path in 3-D on two remaining actuators of a 3-DoF robot), declared at the
     lock's onset; the episode still ran to its end (or to where it diverged, said in the reason)."""
     locks = [f for f in faults.locked() if f.onset < t_end]
-    if not locks:
+    if not locks or outcome.status == "error":  # a broken scenario is not graded
         return outcome
     f = min(locks, key=lambda f: f.onset)
     why = (f"t={f.onset:.3f} s: slider {f.channel} locked: no controller can track the path on the two remaining "
@@ -220,6 +220,13 @@ def model_failure_reason(t: float, exc: Exception) -> str:
 def non_finite_reason(t: float) -> str:
     """The divergence reason when the command or the velocity estimate is not finite."""
     return f"t={t:.3f} s: non-finite control or estimate"
+
+
+def expression_error_reason(t: float, faults: FaultSet, env: Any) -> str:
+    """Why an episode ended with status ``error``: a fault or disturbance expression evaluated to a
+    non-finite force at t (a domain error -- log(0), 1/0, sqrt(-1), an overflow -- under the IEEE 754
+    semantics of `deltaftc.sim.expr`), naming the expression and its value."""
+    return f"t={t:.3f} s: {faults.nonfinite_source(t, env)}: the scenario's expression is undefined here"
 
 
 def health_reason(code: int, plant: Plant, violation: float, tilt: float, t_end: float) -> str:

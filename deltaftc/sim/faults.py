@@ -207,6 +207,30 @@ class FaultSet:
         fault_forces(t, env, env[7:10], ft, [0.0] * (len(ft.ops) + 1), [0.0, 0.0, 0.0], delta, dist, active)
         return np.array(delta), np.array(dist)
 
+    def nonfinite_source(self, t: float, env: Any) -> str:
+        """Which expression gave a non-finite force at time t for the variable values env (both
+        engines' `fault_env` values of that period): "actuator fault 'label' channel i: expr = value"
+        or "disturbance channel i: expr = value"; the first one found, in declaration order."""
+        ft = self.table
+        env = [float(x) for x in env]
+        stack = [0.0] * (len(ft.ops) + 1)
+        rows = [(f, w) for f in self.actuator for w in f.active_windows]
+        for j, (f, w) in enumerate(rows):
+            if f.type != "expression" or not (w[0] <= t < w[1]):
+                continue
+            for i in range(3):
+                v = eval_program(ft.ops, ft.args, ft.consts, ft.start[3 * j + i], ft.end[3 * j + i], env, stack)
+                if not math.isfinite(v):
+                    name = f"'{f.label}' " if f.label else ""
+                    return f"actuator fault {name}channel {i + 1}: {f.texts[i]} = {v}"
+        if ft.disturbance:
+            m = 3 * len(rows)
+            for i in range(3):
+                v = eval_program(ft.ops, ft.args, ft.consts, ft.start[m + i], ft.end[m + i], env, stack)
+                if not math.isfinite(v):
+                    return f"disturbance channel {i + 1}: {self.disturbance.texts[i]} = {v}"
+        return "a fault or disturbance force"
+
     def evaluate(self, t: float, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(delta_tau, d): the actuator-fault force and the disturbance force, both in N (platform
         position and model terms read as 0: the engines fill them with `fault_env`)."""

@@ -20,6 +20,7 @@ LEVEL = {
     EventKind.REARMED: "DEBUG",
     EventKind.MISMATCH: "INFO",
     EventKind.DIVERGED: "ERROR",
+    EventKind.ERROR: "ERROR",
     EventKind.CLEARED: "INFO",
     EventKind.UNRECOVERABLE: "ERROR",
 }
@@ -88,6 +89,8 @@ def event_text(e: TimelineEvent, controller: str = "") -> str:
         return f"ACTUATOR FAULT CLEARED on channel {_channels(e.channels)} (its window closed)"
     if e.kind is EventKind.UNRECOVERABLE:
         return f"{who}UNRECOVERABLE: {e.detail}"
+    if e.kind is EventKind.ERROR:
+        return f"{who}EPISODE ERROR: {e.detail}"
     return f"{who}DIVERGED: {e.detail}"
 
 
