@@ -62,7 +62,9 @@ class EpisodeResult:
     t: np.ndarray
     series: dict[str, np.ndarray]
     qpos: np.ndarray  # full MuJoCo qpos per step (for replay, rendering, recordings)
-    status: str = "ok"  # "ok", "diverged", "unrecoverable" (a slider locked) or "error" (an undefined expression): see `reason`
+    status: str = (
+        "ok"  # "ok", "diverged", "unrecoverable" (a slider locked) or "error" (an undefined expression): see `reason`
+    )
     reason: str | None = None
     t_detect: float | None = None
     alarms: list[tuple[float, int]] = field(default_factory=list)
