@@ -62,9 +62,8 @@ class EpisodeResult:
     t: np.ndarray
     series: dict[str, np.ndarray]
     qpos: np.ndarray  # full MuJoCo qpos per step (for replay, rendering, recordings)
-    status: str = (
-        "ok"  # "ok", "diverged", "unrecoverable" (a slider locked) or "error" (an undefined expression): see `reason`
-    )
+    # "ok", "diverged", "unrecoverable" (a slider locked) or "error" (an undefined expression): see `reason`
+    status: str = "ok"
     reason: str | None = None
     t_detect: float | None = None
     alarms: list[tuple[float, int]] = field(default_factory=list)
