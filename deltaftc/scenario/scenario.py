@@ -199,8 +199,8 @@ def parse_scenario(data: dict[str, Any], src: str, robot: DeltaRobot | None = No
 
     sens = top.sub("sensors")
     noise = sens.num("encoder_noise_std", 1e-5, 0.0, 0.01, "m")
+    present = "camera" in sens.data  # [sensors.camera] without keys is a camera with the defaults
     cam_t = sens.sub("camera")
-    present = bool(cam_t.data)  # [sensors.camera] without keys is a camera with the defaults
     camera = CameraParams(
         enabled=cam_t.boolean("enabled", True) and present,
         rate=cam_t.num("rate", 200.0, 1.0, 10000.0, "Hz"),

@@ -79,7 +79,7 @@ RMS_WINDOW = 0.02  # s, moving RMS of the velocity-estimation error in fig10
 
 def moving_rms(x: np.ndarray, n: float) -> np.ndarray:
     """Centred moving RMS over about n samples (NaNs count as zero; no RuntimeWarnings)."""
-    n = max(1, int(round(n)))
+    n = max(1, min(int(round(n)), len(x)))  # a window no longer than the series (a one-step episode)
     x2 = np.where(np.isfinite(x), x, 0.0) ** 2
     if len(x2) == 0:
         return x2

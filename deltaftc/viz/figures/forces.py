@@ -101,9 +101,10 @@ def fig09_criteria(ctx: FigureContext) -> Figure:
                 if np.isfinite(vi):
                     ax.text(xi, vi * 1.15, f"{vi:.2g}", ha="center", va="bottom", fontsize=7, rotation=90)
             vals_all.extend(v[np.isfinite(v)])
-        ax.set_yscale("log")
-        if vals_all:
-            ax.set_ylim(min(vals_all) / 4, max(vals_all) * 12)
+        pos = [v for v in vals_all if v > 0]
+        if pos:  # a log axis needs a positive value (not so for a one-step episode: every criterion is 0)
+            ax.set_yscale("log")
+            ax.set_ylim(min(pos) / 4, max(pos) * 12)
         ax.set_xticks(np.arange(len(CRITERIA)))
         ax.set_xticklabels([f"{c}{suffix}\n({metric(c + suffix).unit})" for c in CRITERIA])
         ax.set_title(what, fontsize=10)
