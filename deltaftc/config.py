@@ -215,6 +215,8 @@ def params_from_table(cls: type, table: dict[str, Any], where: str) -> Any:
             if isinstance(v, bool) or not isinstance(v, (int, float)):
                 raise ConfigError(f"{where}: key '{k}' must be a number, got {v!r}")
             v = float(v)
+            if not math.isfinite(v):
+                raise ConfigError(f"{where}: key '{k}' must be a finite number, got {v!r}")
         elif isinstance(default, str) and not isinstance(v, str):
             raise ConfigError(f"{where}: key '{k}' must be a string, got {v!r}")
         kw[k] = v

@@ -103,6 +103,9 @@ def _paper_with(tmp_path: Path, name: str, old: str, new: str) -> Path:
         ("unc_key", "payload = [0.0, 0.5] ", "payload = [0.0, 0.5]\nmass = [1, 2]\n", "'detection.uncertainty.mass' is unknown"),
         ("unc_type", "[detection.uncertainty] ", "[detection.uncertainty_x] ", "'detection.uncertainty_x' is unknown"),
         ("nul", 'name = "paper"', 'name = "pa\\u0000per"', "'scenario.name' must be a non-empty printable name"),
+        ("finf", "f_plus = 100.0 ", "f_plus = inf ", "key 'f_plus' must be a finite number"),
+        ("kinhold", "[observer]", "[diagnosis]\nkin_hold = -1\n\n[observer]", "kin_hold must be a whole number"),
+        ("freeze", "[observer]", "[diagnosis]\nfreeze_samples = 2.5\n\n[observer]", "freeze_samples must be a whole"),
     ],
 )  # fmt: skip
 def test_invalid_scenarios_exit_2_before_anything_is_written(tmp_path, capsys, name, old, new, words):

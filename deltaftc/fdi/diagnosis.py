@@ -86,6 +86,16 @@ class DiagnosisParams:
     freeze_samples: int = 3  # bit-identical consecutive readings = a stuck encoder (a live one is noisy)
     accommodate_sensors: bool = True
 
+    def __post_init__(self) -> None:
+        if not self.kin_threshold > 0:
+            raise ValueError(f"kin_threshold must be > 0 m, got {self.kin_threshold}")
+        for name in ("kin_hold", "freeze_samples"):
+            v = getattr(self, name)
+            if not (1 <= v <= 10**6 and float(v).is_integer()):
+                raise ValueError(f"{name} must be a whole number of samples >= 1, got {v}")
+        if not self.settle_time >= 0:
+            raise ValueError(f"settle_time must be >= 0 s, got {self.settle_time}")
+
 
 class DiagnosisLaw(NamedTuple):
     """Parameter record of the jitable diagnosis stages (`diagnose_reading`, `diagnose_actuator`)."""
