@@ -1,5 +1,8 @@
 """`deltaftc plan`: plan an obstacle-avoiding path (paper §7), check its feasibility and write
-plan.png (the working plane) and plan.json (path, accuracy points, feasibility report)."""
+plan.png (the working plane) and plan.json (path, accuracy points, feasibility report).
+
+OUT is checked before planning and written, once the plan is feasible, through a staging folder
+(`deltaftc.viz.outdir`): both files and a manifest.json, or, on failure, OUT as it was."""
 
 from __future__ import annotations
 
@@ -10,12 +13,13 @@ from pathlib import Path
 
 import numpy as np
 
-from deltaftc.errors import ConfigError
+from deltaftc import __version__
 from deltaftc.model.robot import DeltaRobot
 from deltaftc.resources import DEFAULT_SCENARIO, scenario_path
 from deltaftc.scenario.planning import load_trajectory_table, plan_table
 from deltaftc.scenario.shortest_path import Arc
 from deltaftc.viz.figures.plan import plot_plan
+from deltaftc.viz.outdir import check_out, command_about, staged_output
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -35,8 +39,7 @@ def run(args: argparse.Namespace) -> int:
     scen = scenario_path(args.scenario) if args.scenario is not None else DEFAULT_SCENARIO
     cfg = load_trajectory_table(scen)
     out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise ConfigError(f"--out {out}: exists and is not a folder")
+    check_out(out)
     robot = DeltaRobot.default()
     res = plan_table(cfg, robot, str(scen))
     path, rep, times, points = res.path, res.report, res.times, res.points
@@ -71,10 +74,12 @@ def run(args: argparse.Namespace) -> int:
         **common,
     )
     doc = res.to_dict()
-    out.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out / "plan.png", dpi=110, bbox_inches="tight")
-    plt.close(fig)
-    (out / "plan.json").write_text(json.dumps(doc, indent=1) + "\n")
+    try:
+        with staged_output(out, "plan", command_about(args, __version__)) as stage:
+            fig.savefig(stage.path / "plan.png", dpi=110, bbox_inches="tight")
+            (stage.path / "plan.json").write_text(json.dumps(doc, indent=1) + "\n")
+    finally:
+        plt.close(fig)
 
     print(f"scenario        {scen} (mode {res.mode})")
     if path is not None:

@@ -6,7 +6,11 @@
 Runs the scenario's episodes (or, with ``--episodes DIR``, loads the ``episodes/*.npz`` of an
 earlier ``deltaftc run``) and writes, in ``OUT/videos/``, ``<controller>.mp4`` per controller
 and ``side_by_side.mp4``.  ``--slowmo T0:T1:F`` plays [T0, T1] F times slower.  Every input
-error, and a missing OpenGL context, is reported before the episodes run.
+error, and a missing OpenGL context or an unwritable OUT, is reported before the episodes run.
+OUT is written through a staging folder (`deltaftc.viz.outdir`): ``videos/`` is replaced as a
+whole and the rest of OUT (a run's episodes, metrics, figures) carried over, under a new
+manifest.json; a failed render leaves OUT as it was.  MuJoCo's log, where it warned, is
+``videos/MUJOCO_LOG.TXT``.
 """
 
 from __future__ import annotations
@@ -18,12 +22,14 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from deltaftc.cli.run import controller_names
+from deltaftc import __version__
+from deltaftc.cli.run import controller_names, safe_name
 from deltaftc.errors import ConfigError, DeltaFTCError
 from deltaftc.model.robot import DeltaRobot
 from deltaftc.scenario.scenario import load_scenario
 from deltaftc.study import prepare, run_all
-from deltaftc.viz.outputs import load_episodes, same_trajectory
+from deltaftc.viz.outdir import command_about, staged_output
+from deltaftc.viz.outputs import MUJOCO_LOG, load_episodes, mujoco_log, same_trajectory
 from deltaftc.viz.video import (
     DEFAULT_CAMERA,
     DEFAULT_FPS,
@@ -100,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
             duration = max(duration, sc.duration)
     else:
         sc, robot, ref = prepare(args.scenario, names, args.seed, robot=robot)
-        out = Path(args.out) if args.out else Path("out") / sc.name
+        out = Path(args.out) if args.out else Path("out") / safe_name(sc.name)
         duration = sc.duration
         plant = sc.plant
         results = None
@@ -108,31 +114,32 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--slowmo: T1={slowmo[1]:g} s is past the episode end ({duration:g} s)")
     check_camera(plant, settings.camera)
     backend = check_gl()  # fail before the (long) episodes run
-    if results is None:
-        results = run_all(sc, robot, ref, quiet=args.quiet)
-    vdir = out / "videos"
-    bar = None
-    if not args.quiet:
-        bar = tqdm(total=len(frame_times(duration, settings.fps, slowmo)), unit="frame", desc="render", file=sys.stderr)
-    t0 = time.perf_counter()
-    try:
-        render_results(
-            results,
-            sc,
-            vdir,
-            settings=settings,
-            side_by_side=not args.no_side_by_side,
-            duration=duration,
-            progress=(lambda j, n: bar.update(1)) if bar else None,
-        )
-    finally:
-        if bar is not None:
-            bar.close()
-    wall = time.perf_counter() - t0
     nfr = len(frame_times(duration, settings.fps, slowmo))
+    with staged_output(out, "render", command_about(args, __version__)) as stage:
+        vdir = stage.path / "videos"
+        vdir.mkdir()
+        with mujoco_log(vdir / MUJOCO_LOG):
+            if results is None:
+                results = run_all(sc, robot, ref, quiet=args.quiet)
+            bar = None if args.quiet else tqdm(total=nfr, unit="frame", desc="render", file=sys.stderr)
+            t0 = time.perf_counter()
+            try:
+                render_results(
+                    results,
+                    sc,
+                    vdir,
+                    settings=settings,
+                    side_by_side=not args.no_side_by_side,
+                    duration=duration,
+                    progress=(lambda j, n: bar.update(1)) if bar else None,
+                )
+            finally:
+                if bar is not None:
+                    bar.close()
+            wall = time.perf_counter() - t0
     files = [video_name(n) for n in results] + ([] if args.no_side_by_side else ["side_by_side.mp4"])
     print(
-        f"wrote {vdir}/: {', '.join(files)} ({nfr} frames each, {w}x{h} @ {settings.fps} fps, "
+        f"wrote {out / 'videos'}/: {', '.join(files)} ({nfr} frames each, {w}x{h} @ {settings.fps} fps, "
         f"MUJOCO_GL={backend}, {wall:.1f} s)"
     )
     return 0

@@ -4,8 +4,11 @@
                  [--no-recording]
 
 Everything that can be wrong with the input (scenario, controllers, trajectory) is checked
-before anything is written.  The outputs in DIR are those of `deltaftc.viz.outputs`
-(metrics.json, timeseries/, episodes/, figures/, report.md/.html, recording.rrd, videos/).
+before anything is written, and DIR before anything is simulated.  The outputs in DIR are those
+of `deltaftc.viz.outputs` (metrics.json, timeseries/, episodes/, figures/, report.md/.html,
+recording.rrd, videos/, MuJoCo's MUJOCO_LOG.TXT where it warned), with a manifest.json; they are
+written into a staging folder and swapped in when complete (`deltaftc.viz.outdir`): a run that
+fails leaves a previous output as it was.
 
 Exit status: 0; 1 when an episode diverged or is unrecoverable (its reason is in metrics.json); 2 on
 bad input; 3 on an internal error (`deltaftc.cli`).
@@ -17,10 +20,11 @@ import argparse
 import re
 from pathlib import Path
 
+from deltaftc import __version__
 from deltaftc.analysis.metrics import run_table
-from deltaftc.errors import ConfigError
 from deltaftc.study import ENGINES, prepare, run_all
-from deltaftc.viz.outputs import metrics_doc, write_data, write_views
+from deltaftc.viz.outdir import command_about, staged_output
+from deltaftc.viz.outputs import MUJOCO_LOG, metrics_doc, mujoco_log, write_data, write_views
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -49,31 +53,36 @@ def run(args: argparse.Namespace) -> int:
     # every input error surfaces here, before any output
     sc, robot, ref = prepare(args.scenario, controller_names(args.controllers), args.seed, args.engine)
     out = Path(args.out) if args.out else Path("out") / safe_name(sc.name)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ConfigError(f"--out {out}: cannot create directory ({exc.strerror})") from None
-    results = run_all(sc, robot, ref, quiet=args.quiet, engine=args.engine)
-    doc = metrics_doc(sc, results)
-    write_data(out, results, doc)
-    print(f"scenario {sc.name!r} ({sc.source}), plant {sc.plant}, seed {sc.seed}, fault at {sc.fault_time} s")
-    print(run_table(doc["controllers"]))
-    for name, m in doc["controllers"].items():
-        if m["status"] != "ok":
-            print(f"  {name}: {m['status']}: {m['reason']}")
-    thr = ", ".join(f"{x:.2f}" for x in sc.detection.margin)
-    gaps = [m["residual_margin_before_fault"] for m in doc["controllers"].values()]
-    gaps = [g for g in gaps if g is not None]
-    if gaps:
-        band = "fixed +-threshold" if sc.detection.uncertainty.is_none else "the fault-free band"
-        print(
-            f"detection: threshold [{thr}] N beyond {band}; before the fault the residual came within "
-            f"{min(gaps):.2f} N of an alarm limit"
+    with staged_output(out, "run", command_about(args, __version__)) as stage, mujoco_log(stage.path / MUJOCO_LOG):
+        results = run_all(sc, robot, ref, quiet=args.quiet, engine=args.engine)
+        doc = metrics_doc(sc, results)
+        write_data(stage.path, results, doc)
+        print(f"scenario {sc.name!r} ({sc.source}), plant {sc.plant}, seed {sc.seed}, fault at {sc.fault_time} s")
+        print(run_table(doc["controllers"]))
+        for name, m in doc["controllers"].items():
+            if m["status"] != "ok":
+                print(f"  {name}: {m['status']}: {m['reason']}")
+        thr = ", ".join(f"{x:.2f}" for x in sc.detection.margin)
+        gaps = [m["residual_margin_before_fault"] for m in doc["controllers"].values()]
+        gaps = [g for g in gaps if g is not None]
+        if gaps:
+            band = "fixed +-threshold" if sc.detection.uncertainty.is_none else "the fault-free band"
+            print(
+                f"detection: threshold [{thr}] N beyond {band}; before the fault the residual came within "
+                f"{min(gaps):.2f} N of an alarm limit"
+            )
+        views = write_views(
+            stage.path,
+            sc,
+            results,
+            doc,
+            robot,
+            figures=not args.no_figures,
+            recording=not args.no_recording,
+            video=args.video,
         )
-    views = write_views(
-        out, sc, results, doc, robot, figures=not args.no_figures, recording=not args.no_recording, video=args.video
-    )
-    print(f"wrote {out}/: " + ", ".join(["metrics.json", "timeseries/", "episodes/", *views]))
+    log = [MUJOCO_LOG] if (out / MUJOCO_LOG).is_file() else []
+    print(f"wrote {out}/: " + ", ".join(["metrics.json", "timeseries/", "episodes/", *views, *log, "manifest.json"]))
     if not args.no_recording:
         print(f"replay: deltaftc view {out / 'recording.rrd'}")
     return 1 if any(m["status"] != "ok" for m in doc["controllers"].values()) else 0

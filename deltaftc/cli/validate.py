@@ -1,18 +1,21 @@
 """`deltaftc validate`: headless plant-mismatch validation of the MuJoCo plant against the analytical
-model; writes validation.json and validation.png (atomically: both or neither) and prints a table."""
+model; writes validation.json and validation.png and prints a table.
+
+OUT is checked (its staging folder made) before the validation runs and written through it
+(`deltaftc.viz.outdir`, without a manifest: OUT holds just these files, and MuJoCo's
+MUJOCO_LOG.TXT where it warned): both files or, on any failure, OUT as it was."""
 
 from __future__ import annotations
 
 import argparse
 import json
 import math
-import os
-import tempfile
 from pathlib import Path
 
-from deltaftc.errors import DeltaFTCError
 from deltaftc.sim.validate import IDEAL_TARGETS, PLANTS, validate
 from deltaftc.viz.figures.validation import validation_png
+from deltaftc.viz.outdir import staged_output
+from deltaftc.viz.outputs import MUJOCO_LOG, mujoco_log
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -81,38 +84,6 @@ def table(results: dict) -> str:
     return "\n".join(lines)
 
 
-def _check_out_dir(out: Path) -> None:
-    """Fail before any work if `out` cannot become a writable directory (creates nothing)."""
-    p = out.resolve()
-    probe = p
-    while not probe.exists():
-        if probe.parent == probe:
-            break
-        probe = probe.parent
-    if probe.exists() and not probe.is_dir():
-        raise DeltaFTCError(f"cannot write to --out {out}: {probe} is not a directory")
-    if not os.access(probe, os.W_OK | os.X_OK):
-        raise DeltaFTCError(f"cannot write to --out {out}: {probe} is not writable")
-
-
-def _write_atomic(out: Path, files: dict[str, bytes]) -> None:
-    """Write every file to a temporary name in `out` first, then rename them all into place."""
-    tmps: list[tuple[str, Path]] = []
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        for name, data in files.items():
-            fd, tmp = tempfile.mkstemp(dir=out, prefix=f".{name}.", suffix=".tmp")
-            tmps.append((tmp, out / name))
-            with os.fdopen(fd, "wb") as f:
-                f.write(data)
-        for tmp, dst in tmps:
-            os.replace(tmp, dst)
-    except OSError as exc:
-        for tmp, _ in tmps:
-            Path(tmp).unlink(missing_ok=True)
-        raise DeltaFTCError(f"cannot write to --out {out}: {exc.strerror or exc}") from None
-
-
 def _clean(x: object) -> object:
     """JSON-safe: non-finite floats become null."""
     if isinstance(x, dict):
@@ -124,11 +95,12 @@ def _clean(x: object) -> object:
 
 def run(args: argparse.Namespace) -> int:
     plants = PLANTS if args.plant == "all" else (args.plant,)
-    _check_out_dir(args.out)
-    results, rel, s = validate(plants, args.samples, args.seed, args.duration, args.params)
-    png = validation_png(s, rel, results)
-    doc = json.dumps(_clean(results), indent=2, allow_nan=False).encode() + b"\n"
-    _write_atomic(args.out, {"validation.json": doc, "validation.png": png})
+    with staged_output(args.out, "validate", manifest=False) as stage:
+        with mujoco_log(stage.path / MUJOCO_LOG):
+            results, rel, s = validate(plants, args.samples, args.seed, args.duration, args.params)
+        doc = json.dumps(_clean(results), indent=2, allow_nan=False) + "\n"
+        (stage.path / "validation.json").write_text(doc)
+        (stage.path / "validation.png").write_bytes(validation_png(s, rel, results))
     print(table(results))
     print(f"wrote {args.out / 'validation.json'} and {args.out / 'validation.png'}")
     if "ideal" in results and not results["ideal"]["passed"]:

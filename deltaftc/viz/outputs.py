@@ -6,10 +6,13 @@
     figures/, report.md, report.html    (deltaftc.viz.figures, deltaftc.viz.report)
     recording.rrd           (deltaftc.viz.recording)
     videos/                 (deltaftc.viz.video)
+    MUJOCO_LOG.TXT          MuJoCo's own log, where a warning was raised (`mujoco_log`)
 
-For the results of `deltaftc.study.run_all`: `metrics_doc` makes metrics.json's content,
-`write_data` writes it with the series, `write_views` the figures, report, recording and
-videos; `load_episodes` reads a directory's episodes (and metrics.json) back.
+`deltaftc run` writes them into a staged folder (deltaftc.viz.outdir: complete, with a
+manifest.json, or absent).  For the results of `deltaftc.study.run_all`: `metrics_doc` makes
+metrics.json's content, `write_data` writes it with the series, `write_views` the figures,
+report, recording and videos; `load_episodes` reads a directory's episodes (and metrics.json)
+back.
 """
 
 from __future__ import annotations
@@ -17,7 +20,7 @@ from __future__ import annotations
 import contextlib
 import json
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -146,6 +149,31 @@ def write_views(
         write_recording(results, sc, out / "recording.rrd", video_dir=video_dir)
         written.append("recording.rrd")
     return written
+
+
+MUJOCO_LOG = "MUJOCO_LOG.TXT"
+_MJ_LOGFILE_MAX = 1023  # bytes of mjLogConfig.logfile
+
+
+@contextlib.contextmanager
+def mujoco_log(path: Path) -> Iterator[None]:
+    """MuJoCo's default log handler appends each warning and error to `path` while the block runs,
+    instead of to MUJOCO_LOG.TXT in the working directory (where a path too long for MuJoCo's
+    setting: to no file; the message still goes to the console and the episode's reason); the
+    previous setting is restored after.  The setting is the process's, for every thread."""
+    import mujoco
+
+    previous = mujoco.MjLogConfig.get()
+    cfg = mujoco.MjLogConfig.get()
+    if len(str(path).encode()) <= _MJ_LOGFILE_MAX:
+        cfg.logfile = str(path)
+    else:
+        cfg.logto_file = False
+    cfg.set()
+    try:
+        yield
+    finally:
+        previous.set()
 
 
 def load_episodes(d: Path, names: Sequence[str] | None = None) -> tuple[dict[str, EpisodeResult], dict[str, Any]]:
