@@ -12,7 +12,8 @@ the command has written everything, `Stage.commit`:
    run, since it writes ``videos/`` itself or not at all);
 2. writes ``manifest.json`` (`MANIFEST`): every file's path, size and sha256, the status
    ``"complete"``, the command and its arguments, the deltaftc version and the times, and under
-   ``"earlier"`` the commands whose files were carried over; every file is fsync'ed first;
+   ``"earlier"`` the folder's earlier commands where files were carried over; every file is
+   fsync'ed first;
 3. swaps the staging folder into place: DIR is renamed to ``DIR.old-<pid>``, the staging folder
    to DIR, and the old folder is removed; if the second rename fails, the first is undone.
 
