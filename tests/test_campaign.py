@@ -520,7 +520,7 @@ def test_cli_input_errors(spec_path, tmp_path, capsys):
     assert "--workers must be >= 1" in capsys.readouterr().err
     # an out dir with results needs --resume (or --overwrite); --resume refuses a changed spec
     out = tmp_path / "o"
-    ResultStore(out).write_part(0, [{"episode": 0, "controller": "hinf", "status": "ok"}])
+    ResultStore(out, "0" * 16).write_part(0, [{"episode": 0, "controller": "hinf", "status": "ok"}])
     (out / "campaign.json").write_text(json.dumps({"name": "tiny", "digest": "0" * 16}))
     assert cli.main(["campaign", str(spec_path), "--out", str(out)]) == 2
     assert "pass --resume to finish it" in capsys.readouterr().err

@@ -5,6 +5,7 @@ Outputs in DIR:
 
     campaign.json                 the spec as resolved, its digest (checked by ``resume``)
     parts/episode-NNNNNN.parquet  one part per finished episode, written atomically
+    rejected/                     parts that did not verify (another campaign's, corrupt, misnamed)
     results.parquet               all rows (one per episode x controller), at the end
     summary.json, summary.md      per controller: success rate, criteria quantiles, detection, ...
     figures/*.png                 box plots of the criteria, CDF of the detection delay
@@ -12,7 +13,10 @@ Outputs in DIR:
 Reliability: a worker process that dies mid-episode costs that episode a retry (after
 `max_attempts` deaths it is recorded as ``crashed``); an episode that raises is recorded as
 ``error`` and one whose plant diverges as ``diverged``, with the reason; the campaign goes
-on.  ``resume`` runs only the episodes that have no part file yet.
+on.  An episode that runs longer than the spec's ``timeout_s`` has its worker killed and counts
+as a death.  ``resume`` runs only the episodes that have no verified part yet: every part is
+checked (its campaign digest, its episode index and its checksum) on resume and again before
+the merge, and one that fails is named on stderr, moved to DIR/rejected and its episode re-run.
 """
 
 from __future__ import annotations
@@ -33,7 +37,7 @@ from deltaftc.campaign.draws import episode_payloads
 from deltaftc.campaign.executors import run_dask, run_local, warm_forkserver
 from deltaftc.campaign.plots import write_figures
 from deltaftc.campaign.spec import CampaignSpec, json_default, load_campaign
-from deltaftc.campaign.store import ResultStore, comparable, read_results, rows_table
+from deltaftc.campaign.store import PartScan, ResultStore, comparable, read_results, rows_table
 from deltaftc.campaign.summary import is_success, summarize, summary_markdown
 from deltaftc.campaign.worker import batch_tasks, batch_unsupported_reason, fail_row
 from deltaftc.errors import ConfigError
@@ -53,11 +57,10 @@ class CampaignOutcome:
     wall_s: float = 0.0
 
 
-def _prepare_dir(out: Path, spec: CampaignSpec, resume: bool, overwrite: bool) -> ResultStore:
-    """Check (``resume``) or clear (``overwrite``) ``out`` and write its campaign.json."""
-    store = ResultStore(out)
+def _check_dir(out: Path, spec: CampaignSpec, resume: bool, overwrite: bool) -> None:
+    """Refuse an ``out`` that holds another campaign (``resume``: its campaign.json names another
+    digest) or results that neither ``resume`` nor ``overwrite`` allows to touch; reads only."""
     meta = out / "campaign.json"
-    have = store.done() if store.parts.is_dir() else set()
     if resume:
         if meta.exists():
             try:
@@ -70,13 +73,20 @@ def _prepare_dir(out: Path, spec: CampaignSpec, resume: bool, overwrite: bool) -
                     f"{spec.source} now gives digest {spec.digest} (spec or scenario changed); "
                     "use the same spec, another --out, or --overwrite"
                 )
-    elif have:  # (a campaign.json without parts is a run that stopped before its first episode)
-        if not overwrite:
-            raise ConfigError(
-                f"--out {out} already holds a campaign ({len(have)} episodes written); "
-                "pass --resume to finish it, --overwrite to start again, or choose another --out"
-            )
-        for p in store.parts.glob("*.parquet") if store.parts.is_dir() else []:
+        return
+    have = ResultStore(out, spec.digest).part_files()
+    if have and not overwrite:  # (a campaign.json without parts is a run that stopped before its first episode)
+        raise ConfigError(
+            f"--out {out} already holds a campaign ({len(have)} episode parts written); "
+            "pass --resume to finish it, --overwrite to start again, or choose another --out"
+        )
+
+
+def _prepare_dir(out: Path, spec: CampaignSpec, resume: bool, bad: dict[Path, str]) -> ResultStore:
+    """Clear ``out`` (unless ``resume``), move the ``bad`` parts aside and write its campaign.json."""
+    store = ResultStore(out, spec.digest)
+    if not resume:
+        for p in store.part_files():
             p.unlink()
         for name in ("results.parquet", "summary.json", "summary.md", "campaign.json"):
             (out / name).unlink(missing_ok=True)
@@ -85,16 +95,16 @@ def _prepare_dir(out: Path, spec: CampaignSpec, resume: bool, overwrite: bool) -
     except OSError as exc:
         raise ConfigError(f"--out {out}: cannot create directory ({exc.strerror})") from None
     store.clean_tmp()
-    meta.write_text(json.dumps(spec.doc(), indent=2, default=json_default) + "\n")
+    store.reject(bad, sys.stderr)
+    (out / "campaign.json").write_text(json.dumps(spec.doc(), indent=2, default=json_default) + "\n")
     return store
 
 
-def finalize(
-    out: Path, spec: CampaignSpec, figures: bool = True
+def _write_outputs(
+    out: Path, spec: CampaignSpec, parts: PartScan, figures: bool
 ) -> tuple[dict[str, Any] | None, Path | None, list[Path]]:
-    """Consolidate the parts into results.parquet (with `success`), write summary.json/.md and figures."""
-    store = ResultStore(out)
-    rows = store.read_rows(spec.episodes)
+    """results.parquet (with `success`), summary.json/.md and the figures from the verified parts."""
+    rows = [r for i in sorted(parts.rows) for r in parts.rows[i]]
     if not rows:
         return None, None, []
     order = {c: i for i, c in enumerate(spec.controllers)}
@@ -111,6 +121,17 @@ def finalize(
     (out / "summary.json").write_text(json.dumps(doc, indent=2, default=json_default) + "\n")
     (out / "summary.md").write_text(summary_markdown(doc, figs))
     return doc, res, figs
+
+
+def finalize(
+    out: Path, spec: CampaignSpec, figures: bool = True
+) -> tuple[dict[str, Any] | None, Path | None, list[Path]]:
+    """Verify the parts and consolidate them into results.parquet (with `success`), summary.json/.md
+    and figures; a part that does not verify is named on stderr, moved to DIR/rejected and not merged."""
+    store = ResultStore(out, spec.digest)
+    parts = store.scan(spec.episodes)
+    store.reject(parts.bad, sys.stderr)
+    return _write_outputs(Path(out), spec, parts, figures)
 
 
 def run_campaign(
@@ -143,11 +164,12 @@ def run_campaign(
         raise ConfigError(f"--batch must be >= 1, got {batch}")
     out = Path(out)
     wall0 = time.perf_counter()
-    existing = ResultStore(out)
-    done = {i for i in existing.done() if i < spec.episodes} if resume and existing.parts.is_dir() else set()
+    _check_dir(out, spec, resume, overwrite)
+    found = ResultStore(out, spec.digest).scan(spec.episodes) if resume else PartScan({}, {})
+    done = set(found.rows)
     todo = [i for i in range(spec.episodes) if i not in done]
     payloads = episode_payloads(spec, todo)  # every drawn episode is validated before anything is written
-    store = _prepare_dir(out, spec, resume, overwrite)
+    store = _prepare_dir(out, spec, resume, found.bad)
     if batch > 1:
         why = batch_unsupported_reason(payloads)
         if why is not None:
@@ -156,7 +178,6 @@ def run_campaign(
                 file=sys.stderr,
             )
             batch = 1
-    tasks = batch_tasks(payloads, batch, workers)
 
     tty = sys.stderr.isatty()
     failed = 0
@@ -200,16 +221,36 @@ def run_campaign(
         for q in p.get("batch", [p]):
             record(q, [fail_row(c, "crashed", reason) for c in q["controllers"]], None, attempts)
 
-    try:
+    def execute(todo_payloads: list[dict[str, Any]]) -> None:
+        tasks = batch_tasks(todo_payloads, batch, workers)
         if scheduler is not None or client is not None:
             run_dask(
-                tasks, scheduler, client, workers, spec.max_attempts, f"deltaftc-{spec.digest}", on_result, on_crash
+                tasks,
+                scheduler,
+                client,
+                workers,
+                spec.max_attempts,
+                spec.timeout_s,
+                f"deltaftc-{spec.digest}",
+                on_result,
+                on_crash,
             )
         else:
-            run_local(tasks, workers, spec.max_attempts, on_result, on_crash)
+            run_local(tasks, workers, spec.max_attempts, spec.timeout_s, on_result, on_crash)
+
+    try:
+        execute(payloads)
+        parts = store.scan(spec.episodes)
+        if parts.bad:  # a part spoilt while the campaign ran: never merged, its episode runs again
+            store.reject(parts.bad, sys.stderr)
+            again = [i for i in range(spec.episodes) if i not in parts.rows]
+            seen.difference_update(again)
+            execute(episode_payloads(spec, again))
+            parts = store.scan(spec.episodes)
+            store.reject(parts.bad, sys.stderr)
     finally:
         bar.close()
-    doc, res, figs = finalize(out, spec, figures)
+    doc, res, figs = _write_outputs(out, spec, parts, figures)
     return CampaignOutcome(out, spec, len(todo), len(done), doc, res, figs, time.perf_counter() - wall0)
 
 

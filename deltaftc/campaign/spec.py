@@ -28,6 +28,11 @@ from deltaftc.sim.sensors import SENSOR_FAULT_TYPES, SENSORS
 # Numeric metrics of deltaftc.analysis.metrics.episode_metrics that [success] may bound.
 SUCCESS_METRICS = tuple(m.name for m in METRICS if m.boundable)
 DEFAULT_SUCCESS = {"rms_error_after_fault": 0.002}  # m, when the spec has no [success]
+# The default episode timeout: max(TIMEOUT_FLOOR_S, TIMEOUT_PER_S x simulated seconds x controllers).
+# An episode costs about 0.06 s of wall time per simulated second and controller in the compiled
+# engine and 0.3 s in the Python engine; the floor covers a fresh worker's imports and compilation.
+TIMEOUT_FLOOR_S, TIMEOUT_PER_S = 60.0, 50.0
+TIMEOUT_RANGE = (0.1, 1e6)  # s: the values [campaign] episode_timeout may take
 
 
 @dataclass(frozen=True)
@@ -61,6 +66,7 @@ class CampaignSpec:
     plant: dict[str, tuple[str, Dist]]
     sensor_fault: dict[str, Dist] | None = None
     sequence: dict[str, Any] | None = None
+    episode_timeout: float | None = None  # s of wall time per episode ([campaign] episode_timeout); None: default
     # the scenario's trajectory as resolved once (a planned one becomes its sampled points, so an
     # episode does not re-plan: the episode loop only uses the times and points)
     trajectory: dict[str, Any] | None = None
@@ -76,6 +82,24 @@ class CampaignSpec:
 
     def with_duration(self, duration: float) -> CampaignSpec:
         return dataclasses.replace(self, duration=float(duration))
+
+    def with_episode_timeout(self, seconds: float) -> CampaignSpec:
+        """The same campaign with another per-episode timeout (``--episode-timeout``)."""
+        if not (is_number(seconds) and TIMEOUT_RANGE[0] <= seconds <= TIMEOUT_RANGE[1]):
+            raise ConfigError(
+                f"--episode-timeout must be a number of seconds in [{TIMEOUT_RANGE[0]:g}, {TIMEOUT_RANGE[1]:g}], "
+                f"got {seconds!r}"
+            )
+        return dataclasses.replace(self, episode_timeout=float(seconds))
+
+    @property
+    def timeout_s(self) -> float:
+        """Wall-clock seconds an episode (every controller) may take before its worker is killed and
+        the episode retried: ``episode_timeout``, or by default
+        max(`TIMEOUT_FLOOR_S`, `TIMEOUT_PER_S` x duration x controllers)."""
+        if self.episode_timeout is not None:
+            return self.episode_timeout
+        return max(TIMEOUT_FLOOR_S, TIMEOUT_PER_S * self.duration * len(self.controllers))
 
     def digest_doc(self) -> dict[str, Any]:
         """Everything that decides an episode's outcome (not the count, bounds or retries).
@@ -114,6 +138,7 @@ class CampaignSpec:
             "scenario": self.scenario_path,
             "episodes": self.episodes,
             "max_attempts": self.max_attempts,
+            "episode_timeout_s": self.timeout_s,
             "success": self.success,
             "digest": self.digest,
             **self.digest_doc(),
@@ -186,6 +211,7 @@ def parse_campaign(
             f"(the scenario's duration), got {duration!r}"
         )
     max_attempts = c.integer("max_attempts", 3, 1, 100)
+    episode_timeout = c.num("episode_timeout", None, *TIMEOUT_RANGE, "s")
     c.finish()
 
     success = _success_bounds(top.sub("success"))
@@ -247,6 +273,7 @@ def parse_campaign(
         controllers=tuple(ctrls),
         duration=float(duration),
         max_attempts=int(max_attempts),
+        episode_timeout=episode_timeout,
         success=success,
         variant=variant,
         noise_seed=noise_seed,

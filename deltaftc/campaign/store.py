@@ -1,16 +1,19 @@
 """The campaign's results on disk: one parquet part per finished episode, written atomically
 (``DIR/parts/episode-NNNNNN.parquet``, so an interrupted campaign resumes where it was), and the
-consolidated ``results.parquet``.  Nested values (dicts, lists of dicts) are stored as JSON text
+consolidated ``results.parquet``.  A part carries the campaign's spec digest, its episode index and
+a checksum of its rows (parquet metadata); a part that does not verify is never merged.  Nested values (dicts, lists of dicts) are stored as JSON text
 and decoded when read back.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 import numpy as np
 import pyarrow as pa
@@ -114,52 +117,118 @@ def rows_table(rows: list[dict[str, Any]]) -> pa.Table:
     return pa.Table.from_arrays(arrays, schema=pa.schema(fields, metadata=meta))
 
 
-class ResultStore:
-    """Part files in DIR/parts (one per episode, atomic rename) and the consolidated table."""
+PART_DIGEST, PART_EPISODE, PART_CHECKSUM = b"deltaftc.digest", b"deltaftc.episode", b"deltaftc.checksum"
 
-    def __init__(self, out: str | Path):
+
+class PartError(Exception):
+    """A part file that may not be merged: unreadable, corrupt, or of another episode or campaign."""
+
+
+def rows_checksum(table: pa.Table) -> str:
+    """SHA-256 of a table's content (its rows as JSON, in column order; floats exactly)."""
+    text = json.dumps(table.to_pylist(), default=json_default)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+@dataclass(frozen=True)
+class PartScan:
+    """The verified parts of a campaign directory: the rows of each good one, and the bad ones."""
+
+    rows: dict[int, list[dict[str, Any]]]  # episode -> its rows (JSON columns decoded)
+    bad: dict[Path, str]  # part file -> why it may not be merged
+
+
+class ResultStore:
+    """Part files in DIR/parts (one per episode, atomic rename) of the campaign whose spec digest is
+    ``digest``.  Each part carries, in its parquet metadata, that digest, its episode index and the
+    checksum of its rows (`rows_checksum`); `scan` merges only the parts whose three agree."""
+
+    def __init__(self, out: str | Path, digest: str):
         self.out = Path(out)
         self.parts = self.out / "parts"
+        self.rejected = self.out / "rejected"
+        self.digest = digest
 
     def part_path(self, index: int) -> Path:
         """The part file of episode ``index``."""
         return self.parts / f"episode-{index:06d}.parquet"
 
-    def done(self) -> set[int]:
-        """The episodes whose part is complete (a torn part is deleted: its episode runs again)."""
-        out = set()
-        if not self.parts.is_dir():
-            return out
-        for p in self.parts.glob("episode-*.parquet"):
+    def part_files(self) -> list[Path]:
+        """Every part file in DIR/parts, sorted by name."""
+        return sorted(self.parts.glob("episode-*.parquet")) if self.parts.is_dir() else []
+
+    def read_part(self, path: Path) -> tuple[int, list[dict[str, Any]]]:
+        """The episode index and rows of a part file; raises `PartError` (why) for a part that is
+        unreadable, has lost its checksum or does not match it, or belongs to another episode
+        (index and file name disagree) or another campaign (digest)."""
+        try:
+            index = int(path.stem.removeprefix("episode-"))
+        except ValueError:
+            raise PartError("not a part file name (expected episode-NNNNNN.parquet)") from None
+        try:
+            table = pq.read_table(path)
+        except Exception as exc:  # noqa: BLE001 - whatever pyarrow says, the part is unreadable
+            raise PartError(f"unreadable ({type(exc).__name__}: {exc})") from None
+        meta = table.schema.metadata or {}
+        if PART_DIGEST not in meta or PART_EPISODE not in meta or PART_CHECKSUM not in meta:
+            raise PartError("carries no campaign digest, episode index or checksum (not written by this campaign)")
+        digest, episode = meta[PART_DIGEST].decode(errors="replace"), meta[PART_EPISODE].decode(errors="replace")
+        if digest != self.digest:
+            raise PartError(f"belongs to another campaign (spec digest {digest}, this campaign's is {self.digest})")
+        if episode != str(index):
+            raise PartError(f"holds episode {episode}, not episode {index} as its name says")
+        try:
+            if rows_checksum(table) != meta[PART_CHECKSUM].decode(errors="replace"):
+                raise PartError("corrupt (its rows do not match their checksum)")
+            rows = _decode_json(table, table.to_pylist())
+        except PartError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - undecodable values: corrupt
+            raise PartError(f"corrupt ({type(exc).__name__}: {exc})") from None
+        return index, rows
+
+    def scan(self, episodes: int) -> PartScan:
+        """Verify every part (`read_part`): the rows of the good ones of episodes < ``episodes``, and
+        the bad ones; reads only."""
+        rows: dict[int, list[dict[str, Any]]] = {}
+        bad: dict[Path, str] = {}
+        for f in self.part_files():
             try:
-                i = int(p.stem.split("-")[1])
-                pq.read_metadata(p)
-            except Exception:  # noqa: BLE001 - a torn part: run the episode again
-                p.unlink(missing_ok=True)
+                i, r = self.read_part(f)
+            except PartError as exc:
+                bad[f] = str(exc)
                 continue
-            out.add(i)
-        return out
+            if i < episodes:
+                rows[i] = r
+        return PartScan(rows, bad)
+
+    def reject(self, bad: dict[Path, str], log: TextIO) -> None:
+        """Move each bad part to DIR/rejected (never merged; its episode runs again), one line on
+        ``log`` each naming the file and why."""
+        self.rejected.mkdir(parents=True, exist_ok=True)
+        for f, why in sorted(bad.items()):
+            dest = self.rejected / f.name
+            k = 0
+            while dest.exists():
+                k += 1
+                dest = self.rejected / f"{f.name}.{k}"
+            os.replace(f, dest)
+            print(f"campaign: rejected part {f}: {why}; moved to {dest}, its episode runs again", file=log)
 
     def write_part(self, index: int, rows: list[dict[str, Any]]) -> None:
-        """Write episode ``index``'s rows (through a temporary file and a rename)."""
+        """Write episode ``index``'s rows (through a temporary file and a rename), stamped with the
+        campaign's digest, the index and the rows' checksum."""
         self.parts.mkdir(parents=True, exist_ok=True)
         final = self.part_path(index)
         if final.exists():  # a late duplicate (e.g. a task that Dask ran twice): the first one stays
             return
+        table = rows_table(rows)
+        stamp = {PART_DIGEST: self.digest.encode(), PART_EPISODE: str(index).encode()}
+        stamp[PART_CHECKSUM] = rows_checksum(table).encode()
+        table = table.replace_schema_metadata({**(table.schema.metadata or {}), **stamp})
         tmp = self.parts / f".{final.name}.tmp-{os.getpid()}"
-        pq.write_table(rows_table(rows), tmp)
+        pq.write_table(table, tmp)
         os.replace(tmp, final)
-
-    def read_rows(self, episodes: int | None = None) -> list[dict[str, Any]]:
-        """Rows of every part (of episodes < `episodes`), JSON columns decoded."""
-        files = sorted(self.parts.glob("episode-*.parquet"))
-        if episodes is not None:
-            files = [f for f in files if int(f.stem.split("-")[1]) < episodes]
-        rows: list[dict[str, Any]] = []
-        for f in files:
-            t = pq.read_table(f)
-            rows += _decode_json(t, t.to_pylist())
-        return rows
 
     def clean_tmp(self) -> None:
         """Delete the temporary files of parts that an interrupted run did not finish."""

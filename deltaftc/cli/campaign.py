@@ -1,7 +1,8 @@
 """`deltaftc campaign`: Monte Carlo fault campaigns over a scenario (`deltaftc.campaign`).
 
     deltaftc campaign SPEC [--out DIR] [--workers N] [--scheduler tcp://HOST:PORT | local] [--resume]
-                           [--episodes N] [--batch N] [--overwrite] [--no-figures] [--quiet]
+                           [--episodes N] [--batch N] [--episode-timeout S] [--overwrite] [--no-figures]
+                           [--quiet]
 
 The spec format and the outputs are documented in `scenarios/README.md`, "Campaign specs".
 """
@@ -47,6 +48,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="N",
         help="run up to N episodes at a time per worker on threads (batch mode, deltaftc.engine.batch; same results; default 1)",
     )
+    p.add_argument(
+        "--episode-timeout",
+        type=float,
+        default=None,
+        metavar="S",
+        help="wall-clock seconds an episode may run before its worker is killed and the episode retried "
+        "(default: the spec's [campaign] episode_timeout, else max(60, 50 x duration x controllers))",
+    )
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -56,6 +65,8 @@ def run(args: argparse.Namespace) -> int:
     spec = load_campaign(args.spec)
     if args.episodes is not None:
         spec = spec.with_episodes(args.episodes)
+    if args.episode_timeout is not None:
+        spec = spec.with_episode_timeout(args.episode_timeout)
     workers = args.workers if args.workers is not None else max(1, os.cpu_count() or 1)
     if workers < 1:
         raise ConfigError(f"--workers must be >= 1, got {workers}")
@@ -86,7 +97,7 @@ def run(args: argparse.Namespace) -> int:
             batch=args.batch,
         )
     except KeyboardInterrupt:
-        n = len(ResultStore(out).done())
+        n = len(ResultStore(out, spec.digest).part_files())
         print(
             f"interrupted: {n} of {spec.episodes} episodes are in {out}/parts; finish with: "
             f"deltaftc campaign {args.spec} --out {out} --resume",
