@@ -152,6 +152,26 @@ def test_paused_worker_times_out_and_its_episode_is_retried(spec_path, reference
     )
 
 
+@pytest.mark.slow
+@pytest.mark.dask
+def test_dask_paused_worker_times_out_and_its_episode_is_retried(spec_path, reference, tmp_path, monkeypatch):
+    distributed = pytest.importorskip("distributed")
+    marker = tmp_path / "markers"
+    marker.mkdir()
+    for k, v in hook_env({"pause_once": [1], "marker_dir": str(marker)}).items():
+        monkeypatch.setenv(k, v)  # read by the Dask worker processes the cluster starts
+    with distributed.LocalCluster(processes=True, n_workers=2, threads_per_worker=1, dashboard_address=None) as cluster:
+        rc = cli.main(
+            ["campaign", str(spec_path), "--out", str(tmp_path / "o"), "--scheduler", cluster.scheduler_address]
+            + ["--quiet", "--no-figures", "--episode-timeout", "5"]
+        )
+    assert rc == 0
+    assert (marker / "paused-1").exists()  # a worker really stopped on episode 1
+    raw = read_results(tmp_path / "o")
+    assert by_episode(raw) == reference
+    assert {r["episode"]: r["attempts"] for r in raw}[1] == 2
+
+
 SCHEDULER = """
 import sys, time
 import distributed

@@ -233,6 +233,24 @@ def _connect(scheduler: str | None, workers: int) -> tuple[Any, Any]:
         raise ConfigError(f"--scheduler {scheduler}: cannot connect to the Dask scheduler ({exc})") from None
 
 
+def _drop_holder(client: Any, key: str) -> None:
+    """Best effort: remove from the cluster the worker that runs task ``key`` (a hung or paused
+    worker would otherwise be handed the next try).  ``drop`` runs on the scheduler; being local,
+    it is pickled by value (the scheduler needs no deltaftc)."""
+
+    async def drop(key: str, dask_scheduler: Any = None) -> None:
+        ts = dask_scheduler.tasks.get(key)
+        if ts is not None and ts.processing_on is not None:
+            await dask_scheduler.remove_worker(
+                address=ts.processing_on.address, stimulus_id="deltaftc-episode-timeout", close=True
+            )
+
+    try:
+        client.run_on_scheduler(drop, key, callback_timeout=PROBE_TIMEOUT_S)
+    except Exception:  # noqa: BLE001 - the timeout stands either way
+        pass
+
+
 def run_dask(
     payloads: list[dict[str, Any]],
     scheduler: str | None,
@@ -249,8 +267,8 @@ def run_dask(
     task whose worker died; after its allowed failures (KilledWorker) the episode is ``crashed``.
 
     At most one task per worker thread is in flight, so that a task runs from its submission on: one
-    that runs past `task_timeout` is cancelled and submitted again (after `max_attempts` tries it is
-    ``crashed``).  The scheduler is probed every `PROBE_EVERY_S`; after `SCHEDULER_LOST_S` without an
+    that runs past `task_timeout` is cancelled, its worker removed from the cluster, and the task
+    submitted again (after `max_attempts` tries it is ``crashed``).  The scheduler is probed every `PROBE_EVERY_S`; after `SCHEDULER_LOST_S` without an
     answer `SchedulerLostError` is raised (the tasks lost with a scheduler are not charged)."""
     try:
         from distributed import KilledWorker
@@ -331,6 +349,7 @@ def run_dask(
                     on_result(p, msg, attempts[p["index"]])
                 elif time.monotonic() >= deadline and client.status == "running":
                     del running[key]
+                    _drop_holder(client, key)
                     f.cancel()
                     timeouts[p["index"]] = timeouts.get(p["index"], 0) + 1
                     limit = task_timeout(p, episode_timeout)
