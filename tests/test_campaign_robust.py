@@ -95,7 +95,7 @@ def test_corrupt_and_misnamed_parts_are_named_and_rerun(spec_path, clean, refere
     rc, err = _resume(spec_path, out, capsys)
     assert rc == 0, err
     rejected = [line for line in err if line.startswith("campaign: rejected part")]
-    assert len(rejected) == 3, err
+    assert len(rejected) == 3 == len(err) and all(line.endswith("its episode runs again") for line in rejected), err
     assert str(p1) in rejected[0] and ("corrupt" in rejected[0] or "unreadable" in rejected[0])
     assert str(p2) in rejected[1] and "holds episode 3, not episode 2" in rejected[1]
     assert str(p3) in rejected[2] and "holds episode 2, not episode 3" in rejected[2]
@@ -122,7 +122,7 @@ def test_parts_of_another_spec_are_never_merged(spec_path, clean, reference, tmp
     victim.write_bytes(victim.read_bytes()[:-40])
     _, res, _ = finalize(out, load_campaign(spec_path), figures=False)
     err = capsys.readouterr().err
-    assert str(victim) in err and "unreadable" in err
+    assert str(victim) in err and "unreadable" in err and err.strip().endswith("not merged")
     assert sorted(by_episode(read_results(res))) == [1, 2, 3]
 
 

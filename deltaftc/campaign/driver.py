@@ -130,7 +130,7 @@ def finalize(
     and figures; a part that does not verify is named on stderr, moved to DIR/rejected and not merged."""
     store = ResultStore(out, spec.digest)
     parts = store.scan(spec.episodes)
-    store.reject(parts.bad, sys.stderr)
+    store.reject(parts.bad, sys.stderr, rerun=False)
     return _write_outputs(Path(out), spec, parts, figures)
 
 
@@ -247,7 +247,7 @@ def run_campaign(
             seen.difference_update(again)
             execute(episode_payloads(spec, again))
             parts = store.scan(spec.episodes)
-            store.reject(parts.bad, sys.stderr)
+            store.reject(parts.bad, sys.stderr, rerun=False)
     finally:
         bar.close()
     doc, res, figs = _write_outputs(out, spec, parts, figures)

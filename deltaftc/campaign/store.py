@@ -124,6 +124,12 @@ class PartError(Exception):
     """A part file that may not be merged: unreadable, corrupt, or of another episode or campaign."""
 
 
+def _describe(exc: Exception, limit: int = 160) -> str:
+    """An exception as one printable line of at most ``limit`` characters (pyarrow's span lines)."""
+    text = " ".join("".join(c if c.isprintable() else " " for c in f"{type(exc).__name__}: {exc}").split())
+    return text if len(text) <= limit else text[: limit - 1] + "…"
+
+
 def rows_checksum(table: pa.Table) -> str:
     """SHA-256 of a table's content (its rows as JSON, in column order; floats exactly)."""
     text = json.dumps(table.to_pylist(), default=json_default)
@@ -168,10 +174,12 @@ class ResultStore:
         try:
             table = pq.read_table(path)
         except Exception as exc:  # noqa: BLE001 - whatever pyarrow says, the part is unreadable
-            raise PartError(f"unreadable ({type(exc).__name__}: {exc})") from None
+            raise PartError(f"unreadable ({_describe(exc)})") from None
         meta = table.schema.metadata or {}
         if PART_DIGEST not in meta or PART_EPISODE not in meta or PART_CHECKSUM not in meta:
-            raise PartError("carries no campaign digest, episode index or checksum (not written by this campaign)")
+            raise PartError(
+                "carries no campaign digest, episode index and checksum (written by an older deltaftc, or not by a campaign)"
+            )
         digest, episode = meta[PART_DIGEST].decode(errors="replace"), meta[PART_EPISODE].decode(errors="replace")
         if digest != self.digest:
             raise PartError(f"belongs to another campaign (spec digest {digest}, this campaign's is {self.digest})")
@@ -184,7 +192,7 @@ class ResultStore:
         except PartError:
             raise
         except Exception as exc:  # noqa: BLE001 - undecodable values: corrupt
-            raise PartError(f"corrupt ({type(exc).__name__}: {exc})") from None
+            raise PartError(f"corrupt ({_describe(exc)})") from None
         return index, rows
 
     def scan(self, episodes: int) -> PartScan:
@@ -202,9 +210,9 @@ class ResultStore:
                 rows[i] = r
         return PartScan(rows, bad)
 
-    def reject(self, bad: dict[Path, str], log: TextIO) -> None:
-        """Move each bad part to DIR/rejected (never merged; its episode runs again), one line on
-        ``log`` each naming the file and why."""
+    def reject(self, bad: dict[Path, str], log: TextIO, rerun: bool = True) -> None:
+        """Move each bad part to DIR/rejected (never merged; ``rerun``: its episode runs again), one
+        line on ``log`` each naming the file and why."""
         self.rejected.mkdir(parents=True, exist_ok=True)
         for f, why in sorted(bad.items()):
             dest = self.rejected / f.name
@@ -213,7 +221,8 @@ class ResultStore:
                 k += 1
                 dest = self.rejected / f"{f.name}.{k}"
             os.replace(f, dest)
-            print(f"campaign: rejected part {f}: {why}; moved to {dest}, its episode runs again", file=log)
+            then = "its episode runs again" if rerun else "not merged"
+            print(f"campaign: rejected part {f}: {why}; moved to {dest}, {then}", file=log)
 
     def write_part(self, index: int, rows: list[dict[str, Any]]) -> None:
         """Write episode ``index``'s rows (through a temporary file and a rename), stamped with the
