@@ -13,8 +13,8 @@ Outputs in DIR:
 Reliability: a worker process that dies mid-episode costs that episode a retry (after
 `max_attempts` deaths it is recorded as ``crashed``); an episode that raises is recorded as
 ``error`` and one whose plant diverges as ``diverged``, with the reason; the campaign goes
-on.  An episode that runs longer than the spec's ``timeout_s`` has its worker killed and counts
-as a death.  ``resume`` runs only the episodes that have no verified part yet: every part is
+on.  An episode that runs longer than the spec's ``timeout_s`` has its worker killed, which counts
+as an attempt like a death.  ``resume`` runs only the episodes that have no verified part yet: every part is
 checked (its campaign digest, its episode index and its checksum) on resume and again before
 the merge, and one that fails is named on stderr, moved to DIR/rejected and its episode re-run.
 """
