@@ -19,3 +19,9 @@ class GLUnavailableError(DeltaFTCError):
 
 class PlanningError(DeltaFTCError):
     """No feasible path or trajectory: blocked goal, clearance, force or timing violation."""
+
+
+class EnvironmentFailure(Exception):
+    """The run's execution environment failed (e.g. a lost Dask scheduler), not its input nor the
+    code: what finished is saved and the run can be resumed.  The CLI prints one line and exits 3,
+    without a crash report."""

@@ -218,7 +218,7 @@ def test_lost_scheduler_ends_the_campaign_and_resume_finishes_it(spec_path, refe
         sched.wait()
     assert took < 60, took
     assert camp.returncode == 3 and len(err.strip().splitlines()) == 1, err
-    assert "SchedulerLostError: lost the Dask scheduler" in err and "--resume" in err
+    assert "stopped: lost the Dask scheduler" in err and "--resume" in err and "crash report" not in err
     assert 1 <= len(list((out / "parts").glob("episode-*.parquet"))) < N_EP
     assert cli.main(["campaign", str(spec_path), "--out", str(out), "--resume", "--workers", "1", "--quiet"]) == 0
     assert by_episode(read_results(out)) == reference

@@ -19,7 +19,7 @@ from multiprocessing.connection import wait
 from typing import Any
 
 from deltaftc.campaign.worker import run_task
-from deltaftc.errors import ConfigError
+from deltaftc.errors import ConfigError, EnvironmentFailure
 
 OnResult = Callable[[dict[str, Any], dict[str, Any], int], None]
 OnCrash = Callable[[dict[str, Any], str, int], None]
@@ -197,7 +197,7 @@ PROBE_TIMEOUT_S = 5.0  # how long one probe waits for the answer
 SCHEDULER_LOST_S = 20.0  # no answer for this long (or no connection): the scheduler is lost
 
 
-class SchedulerLostError(RuntimeError):
+class SchedulerLostError(EnvironmentFailure):
     """The Dask scheduler stopped answering; the finished episodes are saved (``--resume`` finishes)."""
 
 

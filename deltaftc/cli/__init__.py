@@ -18,7 +18,7 @@ import traceback
 from pathlib import Path
 
 from deltaftc import __version__
-from deltaftc.errors import DeltaFTCError
+from deltaftc.errors import DeltaFTCError, EnvironmentFailure
 
 EXIT_OK, EXIT_DIVERGED, EXIT_BAD_INPUT, EXIT_INTERNAL = 0, 1, 2, 3
 MAX_MESSAGE = 300  # characters of an error line
@@ -77,7 +77,8 @@ def crash_report(command: str, exc: BaseException) -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the command line; returns the exit code (0 ok, 1 diverged, 2 bad input, 3 internal error)."""
+    """Run the command line; returns the exit code (0 ok, 1 diverged, 2 bad input, 3 internal error or a
+    failed execution environment)."""
     parser = build_parser(argv)
     args = parser.parse_args(argv)
     prefix = f"deltaftc {args.command}"
@@ -86,6 +87,9 @@ def main(argv: list[str] | None = None) -> int:
     except DeltaFTCError as exc:
         print(one_line(f"{prefix}: error: {exc}"), file=sys.stderr)
         return EXIT_BAD_INPUT
+    except EnvironmentFailure as exc:  # not the input, not the code: one line, resumable
+        print(one_line(f"{prefix}: stopped: {exc}"), file=sys.stderr)
+        return EXIT_INTERNAL
     except KeyboardInterrupt:
         print(f"{prefix}: interrupted", file=sys.stderr)
         return 130
