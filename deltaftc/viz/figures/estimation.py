@@ -87,8 +87,19 @@ def moving_rms(x: np.ndarray, n: float) -> np.ndarray:
     return np.sqrt(np.convolve(x2, k, mode="same"))
 
 
+# the actuator decisions marked on a channel's residual (deltaftc.fdi.actuator), and their legend text
+DECISION_MARKERS = {"isolated": "s", "changed": "D", "cleared": "o", "suspected mismatch": "X"}
+DECISION_LABELS = {
+    "isolated": "isolated",
+    "changed": "changed (new fault, same channel)",
+    "cleared": "cleared (back in the band)",
+    "suspected mismatch": "suspected mismatch",
+}
+
+
 def fig11_residuals(ctx: FigureContext) -> Figure:
     fig, axes = new_figure("Fault-detection residuals (equivalent injection) vs alarm limits", 3, 1, sharex=True)
+    shown: set[str] = set()
     for i, ax in enumerate(axes[:, 0]):
         ok_data, all_data = [], []
         thr = float(ctx.threshold[i]) if len(ctx.threshold) > i else None
@@ -102,6 +113,13 @@ def fig11_residuals(ctx: FigureContext) -> Figure:
                 ta = np.array([a[0] for a in al], float)
                 k = np.clip(np.searchsorted(r.t, ta), 0, max(r.n - 1, 0))
                 ax.plot(ta, y[k], "v", color=ctx.colors[n], mec="k", mew=0.4, ms=6, zorder=5)
+            for kind, marker in DECISION_MARKERS.items():  # the diagnosis' later decisions on this channel
+                td = np.array([e["t"] for e in r.events if e["type"] == kind and e["channel"] == i + 1], float)
+                td = td[td <= t_end + 1e-12]
+                if len(td):
+                    k = np.clip(np.searchsorted(r.t, td), 0, max(r.n - 1, 0))
+                    ax.plot(td, y[k], marker, color=ctx.colors[n], mec="k", mew=0.5, ms=6, zorder=6)
+                    shown.add(kind)
             all_data.append(y)
             if r.status != "diverged":
                 ok_data.append(y)
@@ -125,6 +143,11 @@ def fig11_residuals(ctx: FigureContext) -> Figure:
     extra = [
         Line2D([], [], color="k", lw=1.1, ls="--", label=f"alarm limits: fault-free band ±[{thr_txt}] N"),
         Line2D([], [], ls="none", marker="v", mfc="0.6", mec="k", mew=0.4, ms=6, label="alarm (rising edge)"),
+    ]
+    extra += [
+        Line2D([], [], ls="none", marker=m, mfc="0.6", mec="k", mew=0.5, ms=6, label=DECISION_LABELS[kind])
+        for kind, m in DECISION_MARKERS.items()
+        if kind in shown
     ]
     legend(fig, controller_handles(ctx) + extra + event_handles(ctx))
     return fig
