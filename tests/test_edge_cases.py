@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from deltaftc import cli
 from deltaftc.scenario.scenario import load_scenario
 
@@ -19,6 +21,7 @@ points = [[0.0, 0.0, -0.42], [0.001, 0.0, -0.42]]
 """
 
 
+@pytest.mark.slow
 def test_an_episode_that_ends_at_its_first_step_still_gets_its_figures_and_report(tmp_path, capsys):
     path = tmp_path / "edge.toml"
     path.write_text(SHORT + '[[faults.actuator]]\ntype = "expression"\nonset = 0.0\nexpr = ["log(-1 - t)", "0", "0"]\n')
