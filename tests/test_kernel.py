@@ -368,3 +368,20 @@ def test_cache_is_keyed_by_content_not_install_path(tmp_path):
     assert Path(first["package"]).parent == src and Path(second["package"]).parent == site / "deltaftc"
     assert first["misses"] == 1 and first["hits"] == 0  # compiled once, into the empty cache
     assert second["hits"] == 1 and second["misses"] == 0  # the clone loads it: no compilation
+
+
+@pytest.mark.parametrize("base", ["smc", "fl"])
+def test_accommodated_baselines_equal_in_both_engines_and_compensate_after_the_detection(base):
+    # ftc_smc / ftc_fl: the base law, then the accommodation of controllers/accommodation.py
+    sc = scenario(1.7)  # the paper's eq 48 fault from 1.5 s, detected about 30 ms later
+    a, b = both(sc, f"ftc_{base}")
+    assert_same(a, b)
+    plain = both(sc, base)[1]
+    td = b.t_detect
+    assert td is not None and 1.5 < td < 1.56
+    before = b.t < td
+    np.testing.assert_array_equal(b["tau_cmd"][before], plain["tau_cmd"][before])  # exactly the base before
+    after = b.t > td + 0.1
+    assert np.abs(b["tau_cmd"][after] - plain["tau_cmd"][after]).max() > 0.1  # another loop after the fault
+    e = lambda r: np.sqrt(np.mean(np.sum((r["q"] - r["q_d"])[after] ** 2, axis=1)))  # noqa: E731
+    assert e(b) < 0.5 * e(plain)  # and pays: the accommodated baseline tracks better after the fault
