@@ -100,7 +100,10 @@ def accommodated(base: type[Controller], name: str, module: str, doc: str = "") 
 
     params = dataclasses.make_dataclass(  # the base's fields, then ramp_time and filtered
         f"FTC{base.__name__}Params",
-        [("ramp_time", float, dataclasses.field(default=RAMP_TIME)), ("filtered", bool, dataclasses.field(default=True))],
+        [
+            ("ramp_time", float, dataclasses.field(default=RAMP_TIME)),
+            ("filtered", bool, dataclasses.field(default=True)),
+        ],
         bases=(base.Params,),
         frozen=True,
         namespace={"__post_init__": post_init, "__doc__": f"{base.Params.__name__} plus the accommodation's."},
