@@ -123,7 +123,7 @@ def test_unsupported_features_raise_clear_errors():
     with pytest.raises(BatchUnsupportedError, match="observer"):
         run_batch(dataclasses.replace(sc, observer_type="other"), spec, [0])
     odd = dataclasses.replace(spec, type="mystery", name="mystery")
-    with pytest.raises(BatchUnsupportedError, match="mystery.*supports hinf, ftc_hinf, smc, fl"):
+    with pytest.raises(BatchUnsupportedError, match="mystery.*supports hinf, ftc_hinf, smc, ftc_smc, fl, ftc_fl"):
         run_batch(sc, odd, [0])
     longer = dataclasses.replace(sc, duration=2 * DURATION)  # episodes are independent: any mix runs
     moved = dataclasses.replace(sc, traj_points=sc.traj_points + 0.001)
