@@ -62,3 +62,16 @@ def test_bench_command_is_registered():
     argv = ["bench", "--quick", "--json", "x.json"]
     args = cli.build_parser(argv).parse_args(argv)
     assert args.quick is True and args.json == "x.json" and args._run.__module__ == "deltaftc.cli.bench"
+
+
+def test_an_unwritable_json_path_is_refused_before_the_bench_runs(tmp_path, monkeypatch, capsys):
+    import deltaftc.cli.bench as bench_cli
+
+    def never(**_kw):
+        raise AssertionError("the bench ran although its output cannot be written")
+
+    monkeypatch.setattr(bench_cli, "run_bench", never)
+    (tmp_path / "afile").write_text("not a folder")
+    assert cli.main(["bench", "--quick", "--json", str(tmp_path / "afile" / "b.json")]) == cli.EXIT_BAD_INPUT
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--json" in err[0] and "cannot write there" in err[0]

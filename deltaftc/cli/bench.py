@@ -32,9 +32,12 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import tempfile
 from pathlib import Path
 
 from deltaftc.bench.suite import format_table, json_default, run_bench
+from deltaftc.errors import ConfigError
+from deltaftc.viz.outdir import write_atomic
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -44,12 +47,26 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the bench, print its table and write the JSON when asked."""
+    """Run the bench, print its table and write the JSON when asked (its folder checked writable
+    before the minute of measuring, the file written atomically)."""
+    path = Path(args.json) if args.json else None
+    if path is not None:
+        _check_writable(path)
     res = run_bench(quick=bool(args.quick), log=lambda s: print(s, file=sys.stderr, flush=True))
     print(format_table(res))
-    if args.json:
-        path = Path(args.json)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(res, indent=2, default=json_default) + "\n")
+    if path is not None:
+        write_atomic(path, json.dumps(res, indent=2, default=json_default) + "\n")
         print(f"wrote {path}")
     return 0
+
+
+def _check_writable(path: Path) -> None:
+    """ConfigError (exit 2) unless a file can be written at `path` (its folder is created)."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=path.parent, prefix=f".{path.name}.probe-"):
+            pass
+    except OSError as exc:
+        raise ConfigError(f"--json {path}: cannot write there ({exc.strerror})") from None
+    if path.is_dir():
+        raise ConfigError(f"--json {path}: is a folder, not a file")
