@@ -1,4 +1,5 @@
-"""Controllers (importable as ``deltaftc.controllers``): registry name -> class."""
+"""Controllers (importable as ``deltaftc.controllers``): registry name -> class, the built-ins and
+the plug-ins other installed packages register (`deltaftc.plugins`)."""
 
 from deltaftc.controllers.fl import FL
 from deltaftc.controllers.ftc_fl import FTCFL
@@ -8,7 +9,9 @@ from deltaftc.controllers.hinf import HInf
 from deltaftc.controllers.smc import SMC
 
 from deltaftc.interface import Controller
+from deltaftc.plugins import CONTROLLER_GROUP, discover
 
-REGISTRY: dict[str, type[Controller]] = {c.name: c for c in (HInf, FTCHInf, SMC, FTCSMC, FL, FTCFL)}
+BUILTIN: dict[str, type[Controller]] = {c.name: c for c in (HInf, FTCHInf, SMC, FTCSMC, FL, FTCFL)}
+REGISTRY: dict[str, type[Controller]] = BUILTIN | discover(CONTROLLER_GROUP, Controller, BUILTIN)
 
-__all__ = ["REGISTRY", "FL", "FTCFL", "FTCHInf", "FTCSMC", "HInf", "SMC"]
+__all__ = ["BUILTIN", "REGISTRY", "FL", "FTCFL", "FTCHInf", "FTCSMC", "HInf", "SMC"]

@@ -21,6 +21,7 @@ from deltaftc.fdi.diagnosis import DiagnosisParams
 from deltaftc.fdi.threshold import Uncertainty
 from deltaftc.model.robot import DeltaRobot
 from deltaftc.observers import REGISTRY as OBSERVERS
+from deltaftc.plugins import broken
 from deltaftc.resources import DEFAULT_SCENARIO, scenario_path
 from deltaftc.scenario.planning import trajectory_from_config
 from deltaftc.sim.expr import compile_expr
@@ -102,6 +103,13 @@ def _exprs(t: Table, key: str, what: str) -> tuple[tuple[str, ...], tuple[Any, .
     return tuple(v), fns
 
 
+def _refuse_broken_plugin(where: str, name: Any) -> None:
+    """ConfigError when `name` is a plug-in that could not be loaded (`deltaftc.plugins`), with why."""
+    why = broken(name) if isinstance(name, str) else None
+    if why is not None:
+        raise ConfigError(f"{where}: {why}")
+
+
 def _controller_spec(source: str, name: str, table: dict[str, Any]) -> ControllerSpec:
     t = Table(source, f"controller.{name}", table)
     ctype = t.choice("type", tuple(CONTROLLERS), name if name in CONTROLLERS else REQUIRED)
@@ -147,6 +155,7 @@ def parse_scenario(data: dict[str, Any], src: str, robot: DeltaRobot | None = No
     specs = []
     for cname in ctrl_names:
         table = ctab.data.get(cname, {})
+        _refuse_broken_plugin(sc.where("controllers"), table.get("type", cname) if isinstance(table, dict) else cname)
         if cname not in CONTROLLERS and "type" not in table:
             raise ConfigError(
                 f"{sc.where('controllers')}: unknown controller {cname!r} "
@@ -243,6 +252,7 @@ def parse_scenario(data: dict[str, Any], src: str, robot: DeltaRobot | None = No
     dist_t.finish()
 
     ob = top.sub("observer")
+    _refuse_broken_plugin(ob.where("type"), ob.data.get("type"))
     otype = ob.choice("type", tuple(OBSERVERS), "stw_tosm")
     otab = {k: v for k, v in ob.data.items() if k != "type"}
     oparams = params_from_table(OBSERVERS[otype].Params, otab, f"{src}: [observer]")
