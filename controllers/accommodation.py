@@ -42,14 +42,9 @@ class AccommodatedLaw(NamedTuple):
     filtered: bool  # compensate the detector's filtered estimate (else the raw M z_hat)
 
 
-def switch_in(t: float, t_detect: float | None, ramp: float) -> float:
-    """Smooth 0 -> 1 ramp starting at the detection time (None: not detected)."""
-    return 0.0 if t_detect is None else switch_in_at(t, t_detect, ramp)
-
-
 @jitable
 def switch_in_at(t: float, t_detect: float, ramp: float) -> float:
-    """`switch_in` for a detection at t_detect."""
+    """Smooth 0 -> 1 cosine ramp over `ramp` seconds from t_detect."""
     if t < t_detect:
         return 0.0
     if ramp <= 0:

@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from deltaftc.analysis.timeline import EPS, Decision, DeclaredFault
+from deltaftc.fdi.events import DETECTION_TYPES, NAMING_TYPES
 from deltaftc.record import EpisodeResult
 
 GRACE = 0.1  # s after a fault window closes during which its residual may still alarm
@@ -43,7 +44,7 @@ MIN_DETECTABLE_FAULT = (8.0, 8.0, 8.2)
 
 def is_detection(d: Decision) -> bool:
     """Whether a decision reports a (new) fault (not a clearing, release, re-arming or a mismatch)."""
-    return d.cls == "sensor" or d.type in ("observer residual", "changed")
+    return d.cls == "sensor" or d.type in DETECTION_TYPES
 
 
 def matches(d: Decision, f: DeclaredFault) -> bool:
@@ -147,7 +148,7 @@ def _actuator_truth(
     k = np.flatnonzero(over)
     t_dbl = float(r.t[k[0]]) if len(k) else None
     named = sorted(
-        {d.channel for d in decisions if d.cls == "actuator" and d.type in ("isolated", "changed") and d.channel
+        {d.channel for d in decisions if d.cls == "actuator" and d.type in NAMING_TYPES and d.channel
          and f.onset - EPS <= d.t < stop}
     )  # fmt: skip
     cleared = [d.t for d in decisions if d.type == "cleared" and d.channel in chans and d.t >= min(end, stop) - EPS]

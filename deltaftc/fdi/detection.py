@@ -122,21 +122,9 @@ class Detector:
         )  # type: ignore[arg-type]  # fmt: skip
 
     @property
-    def residual(self) -> np.ndarray:
-        return self.state.residual
-
-    @property
     def estimate(self) -> np.ndarray:
+        """LPF(M z_hat) (N): what an accommodating controller compensates."""
         return self.state.estimate
-
-    @property
-    def alarm_on(self) -> np.ndarray:
-        return self.state.alarm_on
-
-    def limits(self) -> tuple[np.ndarray, np.ndarray]:
-        """The alarm limits per period, (lo - thr, hi + thr), each (n, 3)."""
-        thr = np.asarray(self.law.threshold)
-        return self.state.lo - thr, self.state.hi + thr
 
     def update(
         self, k: int, t: float, fe: np.ndarray, qd: np.ndarray, tau_prev: np.ndarray, terms: object
@@ -204,9 +192,3 @@ def _channel(i, k, t, fe, inj, p, s):
         s.outside_nominal[i] = math.nan
         s.suspect[i] = False
     return rose
-
-
-def exceeds(residual: np.ndarray, lo: np.ndarray, hi: np.ndarray, threshold: tuple[float, ...]) -> np.ndarray:
-    """Where a residual series (n, 3) is outside the alarm limits (for the viewers)."""
-    thr = np.asarray(threshold, float)
-    return (residual > hi + thr) | (residual < lo - thr)

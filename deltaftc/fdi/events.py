@@ -31,7 +31,7 @@ ENCODER, CAMERA, ACTUATOR_COMPONENT = 0, 1, 2
 FROZEN, MISSING, NO_SAMPLES, INCONSISTENT, SEVERAL, KINEMATIC, OBSERVER = range(7)
 ISOLATED, CHANGED, CLEARED, RELEASED, REARMED, SUSPECTED = range(7, 13)
 DETECTION_TYPES = ("observer residual", "changed")  # actuator events that report a (new) fault
-INFO_TYPES = ("released", "re-armed", "suspected mismatch")  # actuator events that decide nothing about a fault
+NAMING_TYPES = ("isolated", "changed")  # actuator events that name a faulty channel
 MAX_EVENTS = 512  # rows of the log; further events are counted, not written
 
 
