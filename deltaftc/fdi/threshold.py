@@ -30,7 +30,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from deltaftc.model.kinematics import batch_kinematics
+from deltaftc.model.kinematics import batch_jacobian, batch_kinematics
 from deltaftc.model.robot import DeltaRobot
 
 
@@ -78,8 +78,7 @@ def mass_intervals(robot: DeltaRobot, u: Uncertainty) -> tuple[tuple[float, floa
 def regressors(robot: DeltaRobot, p: np.ndarray, pdd: np.ndarray, qdd: np.ndarray) -> tuple[np.ndarray, ...]:
     """(phi_q, phi_a, phi_p), each (n, 3), along platform positions p and accelerations pdd."""
     P = robot.params
-    kin = batch_kinematics(robot, np.asarray(p, float))
-    J = -np.linalg.solve(kin["s"], kin["sn"][:, :, None] * np.eye(3)[None])  # p' = J q'
+    J = batch_jacobian(batch_kinematics(robot, np.asarray(p, float)))  # p' = J q'
     acc = np.asarray(pdd, float) + np.array([0.0, 0.0, P.g])
     phi_p = np.einsum("kji,kj->ki", J, acc)  # J^T (p'' + g e_z)
     qdd = np.asarray(qdd, float)

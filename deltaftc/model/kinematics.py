@@ -46,6 +46,11 @@ def batch_workspace(robot: DeltaRobot, p: np.ndarray, cond_max: float) -> tuple[
     return ok, kin
 
 
+def batch_jacobian(kin: dict[str, np.ndarray]) -> np.ndarray:
+    """J (N, 3, 3) with pdot = J qdot at the points of `batch_kinematics`: J = -J_p^{-1} diag(s.n) (eq 11)."""
+    return -np.linalg.solve(kin["s"], kin["sn"][:, :, None] * np.eye(3)[None])
+
+
 def reachable(robot: DeltaRobot, points: np.ndarray, cond_max: float = 20.0) -> np.ndarray:
     """Boolean mask of points (N,3) that are usable poses (same test as robot.workspace_violation)."""
     return batch_workspace(robot, np.atleast_2d(np.asarray(points, float)), cond_max)[0]
@@ -65,9 +70,9 @@ def inverse_dynamics(
     if not np.all(kin["reach"]):
         k = int(np.argmin(kin["reach"]))
         raise WorkspaceError(robot.workspace_violation(p[k]) or f"point {p[k]} is unreachable")
-    S, sn, q = kin["s"], kin["sn"], kin["q"]
+    S, q = kin["s"], kin["q"]
     eye = np.eye(3)[None]
-    J = -np.linalg.solve(S, sn[:, :, None] * eye)  # J = -J_p^{-1} diag(s.n)
+    J = batch_jacobian(kin)
     qd = np.linalg.solve(J, pd[:, :, None])[:, :, 0]
     sd = (J @ qd[:, :, None])[:, None, :, 0] + qd[:, :, None] * robot.n[None]
     Jd = -np.linalg.solve(S, sd @ J + np.einsum("kij,ij->ki", sd, robot.n)[:, :, None] * eye)
