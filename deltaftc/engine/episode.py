@@ -25,6 +25,7 @@ from deltaftc.controllers.tuning import matched_omega
 from deltaftc.engine import kernel
 from deltaftc.engine.python_loop import run_python
 from deltaftc.engine.setup import Episode
+from deltaftc.engine.stages import PREPARED_SERIES
 from deltaftc.fdi.detection import Detector
 from deltaftc.fdi.diagnosis import Diagnoser
 from deltaftc.fdi.threshold import fault_free_band
@@ -81,6 +82,8 @@ def run_episode(
     if outcome is None:
         outcome = run_python(e)
     last = outcome.last
+    for name, limit in zip(PREPARED_SERIES, e.detector.alarm_limits(), strict=True):
+        e.series[list(SERIES).index(name)] = limit
     return EpisodeResult(
         controller=spec.name,
         scenario=scenario.name,

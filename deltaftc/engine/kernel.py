@@ -54,7 +54,6 @@ from deltaftc.engine import cache
 from deltaftc.engine.setup import Episode, LoopOutcome
 from deltaftc.engine.stages import (
     LogRow,
-    alarm_limits,
     all_finite,
     expression_error_reason,
     graded,
@@ -447,7 +446,7 @@ def _make_chunk(law: Callable[..., Any], observer_start: Callable[..., Any], obs
             pv = (qvel[lay.platform_dof], qvel[lay.platform_dof + 1], qvel[lay.platform_dof + 2])
             row = LogRow(q_true, qd_true, vec3(w.y_raw), y, pc, vec3(dg.state.kin_residual), r.q, r.qd, qd_hat,
                          z_hat, fe, res, tau, ts, dl, ds, pp, row3(inp.ref_p, k), pv, vec3(w.active),
-                         lock_forces(q_true, qd_true, w.held, lay), *alarm_limits(k, det.params, det.state))  # fmt: skip
+                         lock_forces(q_true, qd_true, w.held, lay))  # fmt: skip
             log_row(log.series, k, row, J)
             log.qpos[k, :] = qpos
             if not all_finite(tau, qd_hat):

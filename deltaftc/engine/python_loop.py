@@ -16,7 +16,6 @@ import numpy as np
 from deltaftc.engine.setup import Episode, LoopOutcome
 from deltaftc.engine.stages import (
     LogRow,
-    alarm_limits,
     all_finite,
     expression_error_reason,
     graded,
@@ -88,8 +87,7 @@ def run_python(e: Episode) -> LoopOutcome:
         p_cam = sens.samples.p[j1 - 1] if j1 > j0 else _NAN3
         row = LogRow(q_true, qd_true, y_raw, y, p_cam, diag.kin_residual, ref_q[k], ref_qd[k], qd_hat, z_hat,
                      fault_est, residual, tau_cmd, tau_sat, delta, dist, p_true, ref_p[k], plant.platform_vel,
-                     active, lock_forces(q_true.tolist(), qd_true.tolist(), held, lay),
-                     *alarm_limits(k, detector.law, detector.state))  # fmt: skip
+                     active, lock_forces(q_true.tolist(), qd_true.tolist(), held, lay))  # fmt: skip
         log_row(e.series, k, row, terms.f_J)
         e.qpos[k] = mdata.qpos
         if not all_finite(tau_cmd.tolist(), qd_hat.tolist()):

@@ -129,13 +129,13 @@ class LogRow(NamedTuple):
     pd: Any
     fault_active: Any
     lock_force: Any
-    alarm_lo: Any
-    alarm_hi: Any
 
 
 # the record's series, in the order of the block `log_row` writes (tau_applied and pd_hat are derived)
 LOG_SERIES = (*LogRow._fields[:16], "tau_applied", *LogRow._fields[16:19], "pd_hat", *LogRow._fields[19:])
-assert LOG_SERIES == tuple(SERIES), "LogRow must follow deltaftc.record.SERIES"
+# the series known before the episode, written once after it (`deltaftc.engine.episode`), not per period
+PREPARED_SERIES = ("alarm_lo", "alarm_hi")
+assert (*LOG_SERIES, *PREPARED_SERIES) == tuple(SERIES), "LogRow must follow deltaftc.record.SERIES"
 
 
 @jitable
@@ -167,17 +167,6 @@ def log_row(out, k: int, r, J) -> None:
     _put(out, 20, k, mv(J, r.qd_hat[0], r.qd_hat[1], r.qd_hat[2]))
     _put(out, 21, k, r.fault_active)
     _put(out, 22, k, r.lock_force)
-    _put(out, 23, k, r.alarm_lo)
-    _put(out, 24, k, r.alarm_hi)
-
-
-@jitable
-def alarm_limits(k: int, p, s) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
-    """The detector's alarm limits at period k (band -+ threshold; p `DetectorLaw`, s `DetectorState`)."""
-    t = p.threshold
-    lo = (s.lo[k, 0] - t[0], s.lo[k, 1] - t[1], s.lo[k, 2] - t[2])
-    hi = (s.hi[k, 0] + t[0], s.hi[k, 1] + t[1], s.hi[k, 2] + t[2])
-    return lo, hi
 
 
 @jitable

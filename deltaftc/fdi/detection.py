@@ -126,6 +126,11 @@ class Detector:
         """LPF(M z_hat) (N): what an accommodating controller compensates."""
         return self.state.estimate
 
+    def alarm_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """The alarm limits of every period, (lo - thr, hi + thr), each (n, 3) in N."""
+        thr = np.asarray(self.law.threshold)
+        return self.state.lo - thr, self.state.hi + thr
+
     def update(
         self, k: int, t: float, fe: np.ndarray, qd: np.ndarray, tau_prev: np.ndarray, terms: object
     ) -> np.ndarray:
