@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from deltaftc.analysis.scorecard import scorecard
+from deltaftc.analysis.scorecard import limit_margin, scorecard
 from deltaftc.record import EpisodeResult
 from deltaftc.scenario.obstacles import clearance
 
@@ -367,16 +367,6 @@ def diagnosis_metrics(r: EpisodeResult) -> dict[str, Any]:
     return scorecard(r)
 
 
-def _limit_margin(r: EpisodeResult, mask: np.ndarray) -> float | None:
-    """Smallest distance (N) of the residual to the detector's alarm limits over `mask` (negative: outside)."""
-    if not mask.any() or "alarm_hi" not in r.series:
-        return None
-    res = r["residual"][mask]
-    gap = np.minimum(r["alarm_hi"][mask] - res, res - r["alarm_lo"][mask])
-    good = np.isfinite(gap)
-    return float(gap[good].min()) if good.any() else None
-
-
 def episode_metrics(r: EpisodeResult) -> dict[str, Any]:
     """All metrics of one episode as a JSON-ready dict (None where undefined)."""
     t, dt = r.t, r.dt
@@ -406,7 +396,7 @@ def episode_metrics(r: EpisodeResult) -> dict[str, Any]:
     out.update(diagnosis_metrics(r))
     warm = before & (t >= 0.1)
     out["residual_peak_before_fault"] = float(np.abs(r["residual"][warm]).max()) if warm.any() else None
-    out["residual_margin_before_fault"] = _limit_margin(r, warm)
+    out["residual_margin_before_fault"] = limit_margin(r, warm)
     out["max_constraint_violation"] = r.max_constraint_violation
     out["max_tilt"] = r.max_tilt
     return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in out.items()}

@@ -69,14 +69,33 @@ def fault_free_mask(r: EpisodeResult, faults: list[DeclaredFault]) -> np.ndarray
     return free
 
 
+def limit_distances(r: EpisodeResult, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """(to the upper limit, to the lower limit): the residual's distances (N) to the detector's
+    alarm limits over `mask`, each (m, 3), positive inside; None without limits or samples."""
+    if not mask.any() or "alarm_hi" not in r.series:
+        return None
+    res = r["residual"][mask]
+    return r["alarm_hi"][mask] - res, res - r["alarm_lo"][mask]
+
+
+def limit_margin(r: EpisodeResult, mask: np.ndarray) -> float | None:
+    """Smallest distance (N) of the residual to the alarm limits over `mask` (negative: outside)."""
+    d = limit_distances(r, mask)
+    if d is None:
+        return None
+    gap = np.minimum(*d)
+    good = np.isfinite(gap)
+    return float(gap[good].min()) if good.any() else None
+
+
 def episode_mdf(r: EpisodeResult, mask: np.ndarray) -> list[float | None]:
     """Per channel, the largest distance (N) of the residual to an alarm limit over `mask`: the
     smallest fault force of either sign sure to leave the limits at every instant of this episode."""
-    if not mask.any() or "alarm_hi" not in r.series:
+    d = limit_distances(r, mask)
+    if d is None:
         return [None, None, None]
-    res = r["residual"][mask]
-    d = np.maximum(r["alarm_hi"][mask] - res, res - r["alarm_lo"][mask])
-    return [float(np.nanmax(d[:, i])) if np.isfinite(d[:, i]).any() else None for i in range(3)]
+    far = np.maximum(*d)
+    return [float(np.nanmax(far[:, i])) if np.isfinite(far[:, i]).any() else None for i in range(3)]
 
 
 def scorecard(r: EpisodeResult) -> dict[str, Any]:
