@@ -14,6 +14,14 @@ encoder noise, and feeding that ripple straight into the motors multiplied the c
 variation by ~3 (ftc_hinf, f+ = 200: 5060 N vs 1531 N for hinf) without improving tracking.  Set
 `filtered = false` to compensate the raw M z_hat.
 
+**An unrecoverable fault** (the diagnosis declares it beyond the actuator's authority at t_u,
+`deltaftc.fdi.actuator.check_authority`: a locked or stuck slider, a loss of effectiveness the
+remaining gain cannot make up): the scheme stops safely instead of pushing on.  From t_u the
+compensation ramps out as on a release, and the base law runs on a reference at rest where the
+robot is, q_d = q (the reading), qd_d = qdd_d = 0: it brakes to rest with its model's gravity
+compensation, and its error integral (hinf) no longer grows.  No scheme can track a 3-D path on two
+actuators of a 3-DoF robot; holding still with nothing wound up is what is left.
+
 `accommodated(Base, name)` makes the accommodated controller of a registered one: its parameters
 are the base's plus `ramp_time` and `filtered`, its compiled law the base's law followed by
 `compensate` (one jitable closure, so both engines run it and the compiled engine compiles it).
@@ -73,10 +81,25 @@ def compensate(tau, t, x, ramp, filtered):
     return tau
 
 
+@jitable
+def stopped(tau, t, x, ramp, filtered):
+    """tau minus the compensation ramping out from the beyond-authority declaration x.t_unrecoverable."""
+    sw = weight(t, x.detected, x.t_detect, x.t_release, ramp) * (1.0 - switch_in_at(t, x.t_unrecoverable, ramp))
+    if sw > 0.0:
+        f = x.f_hat if filtered else x.f_raw
+        tau = (tau[0] - sw * f[0], tau[1] - sw * f[1], tau[2] - sw * f[2])
+    return tau
+
+
 def accommodated_law(base_law: Any) -> Any:
-    """The law of the accommodated controller: base_law, then `compensate` (a jitable closure)."""
+    """The law of the accommodated controller: base_law, then `compensate` (a jitable closure); once
+    the fault is declared beyond authority, base_law at rest where the robot is, then `stopped`."""
 
     def law(p, s, t, x, ref, m):
+        tu = x.t_unrecoverable
+        if tu == tu and t >= tu:
+            rest = RefSample((x.q[0], x.q[1], x.q[2]), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+            return stopped(base_law(p.base, s, t, x, rest, m), t, x, p.ramp_time, p.filtered)
         return compensate(base_law(p.base, s, t, x, ref, m), t, x, p.ramp_time, p.filtered)
 
     return jitable(law)

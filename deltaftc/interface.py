@@ -28,6 +28,7 @@ then compiles that same function into its loop (see controllers/README.md):
 
 from __future__ import annotations
 
+import math
 from abc import ABC
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -50,6 +51,7 @@ class Estimate:
     t_detect: float | None = None  # the accommodation's latest switch-on
     qd_true: np.ndarray | None = None  # only for oracle reference controllers (never the default)
     t_release: float | None = None  # the accommodation's latest release (None: never)
+    t_unrecoverable: float | None = None  # the fault declared beyond the actuator's authority (None: not)
 
 
 class RefSample(NamedTuple):
@@ -92,6 +94,7 @@ class LawInput(NamedTuple):
     t_detect: float  # the accommodation's latest switch-on (NaN: never)
     t_release: float  # its latest release (NaN: never)
     qd_true: Any  # MuJoCo's true velocity (oracle reference controllers only)
+    t_unrecoverable: float  # the fault declared beyond the actuator's authority (NaN: not)
 
     @classmethod
     def of(cls, est: Estimate, terms: ModelTerms) -> LawInput:
@@ -109,6 +112,7 @@ class LawInput(NamedTuple):
             float("nan") if est.t_detect is None else float(est.t_detect),
             float("nan") if est.t_release is None else float(est.t_release),
             qd if est.qd_true is None else est.qd_true.tolist(),
+            float("nan") if est.t_unrecoverable is None else float(est.t_unrecoverable),
         )
 
 
@@ -202,6 +206,9 @@ class Controller(ABC):
     Params: ClassVar[type]
     law: ClassVar[Callable[..., tuple[float, float, float]] | None] = None
     state_size: ClassVar[int] = 0  # length of the law's state array
+    # N, the actuator limit the loop saturates the command at; the episode sets it before running, and
+    # a law with integral action holds its integral there (anti-windup)
+    saturation: float = math.inf
 
     def __init__(self, robot: DeltaRobot, params: Any, dt: float):
         self.robot, self.params, self.dt = robot, params, dt

@@ -138,11 +138,21 @@ def test_a_locked_slider_holds_its_onset_position_and_the_episode_is_unrecoverab
     assert a.n == int(round(sc.duration / sc.dt_control))  # ran to its end
     assert np.max(np.abs(a["q"][k:, 1] - a["q"][k, 1])) < 1e-4  # m: held within 0.1 mm
     assert np.all(a["lock_force"][:k] == 0.0) and np.all(a["lock_force"][:, [0, 2]] == 0.0)
-    assert a.status == "unrecoverable" and a.reason.startswith("t=2.000 s: slider 2 locked")
     assert np.all(a["fault_active"][k:, 1] == 1.0) and np.all(a["fault_active"][:k, 1] == 0.0)
     tl = Timeline.from_result(a)
-    assert [round(e.t, 6) for e in tl.of(EventKind.UNRECOVERABLE)] == [2.0] and not tl.of(EventKind.DIVERGED)
-    assert metrics_doc(sc, {name: a})["controllers"][name]["t_unrecoverable"] == 2.0
+    assert a.status == "unrecoverable" and not tl.of(EventKind.DIVERGED)
+    (declared,) = [round(e.t, 6) for e in tl.of(EventKind.UNRECOVERABLE)]
+    assert metrics_doc(sc, {name: a})["controllers"][name]["t_unrecoverable"] == declared
+    beyond = [d for d in a.events if d["type"] == "beyond authority"]
+    if name.startswith("ftc_"):  # the scheme declares it itself: its command on the lock beyond the limit for 0.2 s
+        assert a.reason.startswith(f"t={declared:.3f} s: actuator 2 declared beyond its authority")
+        assert 2.2 <= declared < 3.0 and [(round(d["t"], 6), d["channel"]) for d in beyond] == [(declared, 2)]
+        # then it stops: nothing wound up -- no command beyond the limit after the compensation has ramped out
+        after = a.t >= declared + 0.05
+        assert np.all(np.abs(a["tau_cmd"][after]) <= sc.saturation)
+        assert np.max(np.abs(a["lock_force"][after, 1])) < np.max(np.abs(a["lock_force"][~after, 1]))
+    elif not beyond:  # the testbed grades it at the lock's onset
+        assert a.reason.startswith("t=2.000 s: slider 2 locked") and declared == 2.0
 
 
 def test_locks_in_batch_mode_share_the_read_only_model_and_give_the_single_episodes():

@@ -93,7 +93,7 @@ def _paper_with(tmp_path: Path, name: str, old: str, new: str) -> Path:
     "name, old, new, words",
     [
         ("dt", "dt_control = 0.001 ", "dt_control = 0.0007 ", "multiple of the MuJoCo timestep"),
-        ("notype", "[controller.hinf]", "[controller.foo]\nkp = 1.0\n\n[controller.hinf]", "'controller.foo.type' is missing"),
+        ("notype", "[controller.ftc_hinf]", "[controller.foo]\nkp = 1.0\n\n[controller.ftc_hinf]", "'controller.foo.type' is missing"),
         ("nan", "hold_time = 0.003 ", "threshold = [nan, 3.0, 3.0]\nhold_time = 0.003 ", "'detection.threshold' must be"),
         ("inf", "hold_time = 0.003 ", "threshold = inf\nhold_time = 0.003 ", "'detection.threshold' must be finite"),
         ("far0", "false_alarm_rate = 1.0 ", "false_alarm_rate = 0.0 ", "'detection.false_alarm_rate' must be a number > 0"),

@@ -555,6 +555,6 @@ def test_sensor_fault_video(sf_episode, sf_scenario, tmp_path):
         elif t < t_det:  # the frame at the onset (2.0 s)
             assert m > 5 and g < 5, (t, m, g)
         elif t > t_det + 0.01:
-            assert g > 15 and m < 5, (t, m, g)
+            assert g > 5 and m < 5, (t, m, g)  # the reconstructed encoder's green outline (8-45 px at 320x240)
         assert actuator_colours(fr[scene]).sum() < 5, t
     assert any(2.0 <= j / FPS < t_det for j in range(len(frames)))

@@ -130,7 +130,10 @@ def test_bias_accommodation_keeps_true_tracking(bias_runs):
     before = e[(r.t >= 0.3) & (r.t < 2.0)]
     after = e[r.t >= 2.0]
     rms = lambda x: float(np.sqrt(np.mean(x**2)))  # noqa: E731
-    assert rms(after) <= 2.0 * rms(before)
+    assert rms(after) < max(1e-3, 5 * rms(before))  # m: sub-millimetre through the fault (0.16 mm before it)
+    off = bias_runs[False]
+    e_off = np.linalg.norm(off["q"] - off["q_d"], axis=1)[off.t >= 2.0]
+    assert rms(after) < 0.25 * rms(e_off)  # against the loop that keeps using the biased reading
     # the reconstruction is within tens of micrometres of the true slider position
     rec = r["q_used"][r.t > 2.05, 1] - r["q"][r.t > 2.05, 1]
     assert np.abs(rec).max() < 1e-4

@@ -20,8 +20,7 @@ from typing import Any
 import numpy as np
 
 from deltaftc.controllers import REGISTRY as CONTROLLERS
-from deltaftc.controllers.hinf import HInfParams
-from deltaftc.controllers.tuning import matched_omega
+from deltaftc.controllers.tuning import protocol_params
 from deltaftc.engine import kernel
 from deltaftc.engine.python_loop import run_python
 from deltaftc.engine.setup import Episode
@@ -42,13 +41,13 @@ from deltaftc.sim.sensors import sensor_streams
 ENGINES = ("auto", "compiled", "python")
 
 
-def make_controller(spec: ControllerSpec, robot: DeltaRobot, dt: float) -> Controller:
-    """Instantiate a controller, resolving protocol-tuned gains (omega = 0 -> matched bandwidth)."""
+def make_controller(spec: ControllerSpec, robot: DeltaRobot, dt: float, saturation: float = math.inf) -> Controller:
+    """Instantiate a controller, its gains left at 0 resolved by the tuning protocol (controllers/tuning.py),
+    told the actuator limit (N) the loop saturates its command at."""
     cls = CONTROLLERS[spec.type]
-    params = spec.params
-    if hasattr(params, "omega") and params.omega == 0.0:
-        params = dataclasses.replace(params, omega=matched_omega(HInfParams(), robot.model_terms(robot.q0).Minv))
-    return cls(robot, params, dt)
+    controller = cls(robot, protocol_params(spec.params, robot.model_terms(robot.q0).Minv), dt)
+    controller.saturation = float(saturation)
+    return controller
 
 
 def run_episode(
@@ -136,7 +135,7 @@ def prepare_episode(
     enc_faults = tuple(f for f in scenario.sensor_faults if f.sensor == "encoder")
     cam_faults = tuple(f for f in scenario.sensor_faults if f.sensor == "camera")
     plant.set_state(reference.q[0], np.zeros(3), robot)
-    controller = make_controller(spec, robot, dt)
+    controller = make_controller(spec, robot, dt, scenario.saturation)
     controller.reset()
     det = scenario.detection
     lo, hi = fault_free_band(robot, reference.p[:n], reference.pdd[:n], reference.qd[:n], reference.qdd[:n],

@@ -69,7 +69,7 @@ from deltaftc.engine.stages import (
     vec3,
 )
 from deltaftc.errors import DeltaFTCError
-from deltaftc.fdi.actuator import diagnose_actuator
+from deltaftc.fdi.actuator import check_authority, diagnose_actuator
 from deltaftc.fdi.detection import detect, injection_force
 from deltaftc.fdi.diagnosis import diagnose_reading, newly_faulty
 from deltaftc.interface import Controller, LawInput, LawTerms, Observer, ObserverState, RefSample
@@ -369,7 +369,7 @@ def run_compiled(e: Episode) -> LoopOutcome:
     # the decisions, as the Python engine's objects hold them
     e.detector.alarms = [(e.t[int(kk)], int(c)) for kk, c in log.alarms[: int(st["n_alarms"])]]
     done = LoopOutcome(outcome, reason, last, float(st["max_violation"]), float(st["max_tilt"]))
-    return graded(done, sc.faults, float(e.t[last - 1]) + sc.dt_control if last else 0.0)
+    return graded(done, sc.faults, float(e.t[last - 1]) + sc.dt_control if last else 0.0, e.diag)
 
 
 def _arrays(ft: FaultTable) -> FaultTable:
@@ -432,10 +432,20 @@ def _make_chunk(law: Callable[..., Any], observer_start: Callable[..., Any], obs
             diagnose_actuator(tk, k, dg.params.decision, det.params, det.state, dg.state)
             a = dg.state.act[0]
             lin = LawInput(
-                y, qd_hat, z_hat, vec3(det.state.estimate), fe, a["detected"], a["t_on"], a["t_off"], qd_true
+                y,
+                qd_hat,
+                z_hat,
+                vec3(det.state.estimate),
+                fe,
+                a["detected"],
+                a["t_on"],
+                a["t_off"],
+                qd_true,
+                a["t_unrecoverable"],
             )
             r = RefSample(row3(inp.ref_q, k), row3(inp.ref_qd, k), row3(inp.ref_qdd, k))
             tau = law(ctl.params, ctl.state, tk, lin, r, m)
+            check_authority(tk, tau, inp.saturation, dg.params.decision, dg.state)
             ts = saturate(tau, inp.saturation)
             pp = (mj.xpos[lay.platform_body, 0], mj.xpos[lay.platform_body, 1], mj.xpos[lay.platform_body, 2])
             fault_env(w.env, tk, q_true, qd_true, ts, pp, ft, inp.model)

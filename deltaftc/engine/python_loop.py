@@ -77,8 +77,12 @@ def run_python(e: Episode) -> LoopOutcome:
         fault_est = mv(terms.f_M, *z_hat.tolist())
         residual = detector.update(k, tk, fault_est, qd_hat, tau_prev, terms)
         diag.actuator(k, tk)
-        est = Estimate(y, qd_hat, z_hat, detector.estimate, diag.actuator_detected, diag.t_on, qd_true, diag.t_off)
+        est = Estimate(
+            y, qd_hat, z_hat, detector.estimate, diag.actuator_detected, diag.t_on, qd_true, diag.t_off,
+            diag.t_unrecoverable,
+        )  # fmt: skip
         tau_cmd = controller.control(tk, est, RefSample(ref_q[k], ref_qd[k], ref_qdd[k]), terms)
+        diag.authority(tk, tau_cmd.tolist(), sat)
         tau_sat = np.array(saturate(tau_cmd, sat))
         p_true = plant.platform_pos
         fault_env(env, tk, q_true.tolist(), qd_true.tolist(), tau_sat.tolist(), p_true.tolist(), ft, mc)
@@ -107,5 +111,5 @@ def run_python(e: Episode) -> LoopOutcome:
         if e.progress is not None and (k + 1) % 100 == 0:
             e.progress(100)
     return graded(
-        LoopOutcome(status, reason, last, max_viol, max_tilt), faults, float(t[last - 1]) + dt if last else 0.0
+        LoopOutcome(status, reason, last, max_viol, max_tilt), faults, float(t[last - 1]) + dt if last else 0.0, diag
     )

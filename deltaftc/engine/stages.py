@@ -178,16 +178,30 @@ def lock_forces(q, qd, held, lay) -> tuple[float, float, float]:
     return f0, f1, f2
 
 
-def graded(outcome: LoopOutcome, faults: FaultSet, t_end: float) -> LoopOutcome:
-    """The outcome graded: an episode with a slider locked before its end is ``unrecoverable`` (no
-    controller tracks a path in 3-D on two remaining actuators of a 3-DoF robot), declared at the
-    lock's onset; the episode still ran to its end (or to where it diverged, said in the reason)."""
+def graded(outcome: LoopOutcome, faults: FaultSet, t_end: float, diag: Any = None) -> LoopOutcome:
+    """The outcome graded ``unrecoverable``, with when that was declared: by the diagnosis, when it
+    declared a fault beyond an actuator's authority (`deltaftc.fdi.actuator.check_authority`) --
+    the scheme's own declaration; else, for an episode with a slider locked before its end, at the
+    lock's onset (no controller tracks a path in 3-D on two remaining actuators of a 3-DoF robot).
+    The episode still ran to its end (or to where it diverged, said in the reason)."""
+    if outcome.status == "error":  # a broken scenario is not graded
+        return outcome
     locks = [f for f in faults.locked() if f.onset < t_end]
-    if not locks or outcome.status == "error":  # a broken scenario is not graded
+    t_u = None if diag is None else diag.t_unrecoverable
+    if t_u is not None:
+        why = (f"t={t_u:.3f} s: actuator {diag.unrecoverable_channel} declared beyond its authority by the "
+               "diagnosis (its command stayed beyond the actuator limit while accommodated)")  # fmt: skip
+        if locks:
+            f = min(locks, key=lambda f: f.onset)
+            why += f"; slider {f.channel} locked at {f.onset:.3f} s"
+        if outcome.status == "diverged":
+            why += f"; the episode then diverged ({outcome.reason})"
+        return dataclasses.replace(outcome, status="unrecoverable", reason=why, declared=t_u)
+    if not locks:
         return outcome
     f = min(locks, key=lambda f: f.onset)
     why = (f"t={f.onset:.3f} s: slider {f.channel} locked: no controller can track the path on the two remaining "
-           "actuators of a 3-DoF robot")  # fmt: skip
+           "actuators of a 3-DoF robot (not declared by the diagnosis)")  # fmt: skip
     if outcome.status == "diverged":
         why += f"; the episode then diverged ({outcome.reason})"
     return dataclasses.replace(outcome, status="unrecoverable", reason=why, declared=f.onset)

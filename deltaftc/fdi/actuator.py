@@ -21,6 +21,12 @@ Per control period, from the detector's per-channel alarms (`deltaftc.fdi.detect
   accommodation is **released**.
 * **suspected mismatch**: a residual over +-threshold but inside the band for `mismatch_hold`
   (what a fixed-threshold detector would have alarmed on): reported once per channel, no alarm.
+* **beyond authority** (unrecoverable, `check_authority`, after the controller): while
+  accommodating, an isolated channel's command stays beyond the actuator limit for
+  `authority_time`: the fault asks more force than the actuator has (a locked or stuck slider, a
+  loss of effectiveness the remaining gain cannot make up).  Declared once; the FTC schemes then
+  stop accommodating and hold their position (controllers/accommodation.py), and the episode is
+  graded unrecoverable from that instant.
 
 Every decision is an event of the log (`deltaftc.fdi.events`).
 """
@@ -43,6 +49,7 @@ from deltaftc.fdi.events import (
     REARMED,
     RELEASED,
     SUSPECTED,
+    UNRECOVERABLE,
     push_event,
 )
 
@@ -57,6 +64,7 @@ class ActuatorDecision(NamedTuple):
     change_gain: float  # per-step gain of the level a change is measured from
     change_time: float  # s after the level was set before changes are watched
     change_hold: float  # s a change must persist
+    authority_time: float  # s an isolated channel's command must stay beyond the limit: unrecoverable
 
 
 ACTUATOR_STATE = np.dtype(
@@ -77,6 +85,9 @@ ACTUATOR_STATE = np.dtype(
         ("inside_since", np.float64, 3),  # s an isolated channel's alarm is off (NaN: on)
         ("change_since", np.float64, 3),  # s an isolated channel is away from its level (NaN: not)
         ("level_since", np.float64, 3),  # s the level was (re)set: changes are watched change_time later
+        ("beyond_since", np.float64, 3),  # s an isolated channel's command is beyond the limit (NaN: not)
+        ("t_unrecoverable", np.float64),  # s, declared beyond authority (NaN: not)
+        ("unrecoverable_channel", np.int8),  # 1-based channel declared (0: none)
     ],
     align=True,
 )
@@ -85,7 +96,10 @@ ACTUATOR_STATE = np.dtype(
 def new_actuator_state() -> np.ndarray:
     """A fresh `ACTUATOR_STATE` record (an array of one)."""
     s = np.zeros(1, ACTUATOR_STATE)
-    for k in ("t_detect", "t_on", "t_off", "candidate", "t_window", "inside_since", "change_since", "level_since"):
+    for k in (
+        "t_detect", "t_on", "t_off", "candidate", "t_window", "inside_since", "change_since", "level_since",
+        "beyond_since", "t_unrecoverable",
+    ):  # fmt: skip
         s[k] = math.nan
     s["last_sensor_event"] = -math.inf
     return s
@@ -177,6 +191,26 @@ def diagnose_actuator(t, k, p, law, det, d) -> None:
         if det.suspect[i] and not a["suspected"][i] and not a["isolated"][i]:
             a["suspected"][i] = 1
             push_event(d, t, ACTUATOR, ACTUATOR_COMPONENT, i + 1, SUSPECTED)
+
+
+@jitable
+def check_authority(t, tau, limit, p, d) -> None:
+    """After the controller at time t: declare the fault beyond the actuator's authority (once) when an
+    isolated channel's command tau (N, before saturation) has stayed beyond +-limit for
+    p.authority_time while accommodating (d.act, `ACTUATOR_STATE`)."""
+    a = d.act[0]
+    if a["t_unrecoverable"] == a["t_unrecoverable"]:
+        return
+    for i in range(3):
+        if a["detected"] and a["isolated"][i] and abs(tau[i]) > limit:
+            if a["beyond_since"][i] != a["beyond_since"][i]:
+                a["beyond_since"][i] = t
+            if t - a["beyond_since"][i] >= p.authority_time - 1e-12:
+                a["t_unrecoverable"], a["unrecoverable_channel"] = t, i + 1
+                push_event(d, t, ACTUATOR, ACTUATOR_COMPONENT, i + 1, UNRECOVERABLE)
+                return
+        else:
+            a["beyond_since"][i] = math.nan
 
 
 @jitable

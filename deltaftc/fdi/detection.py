@@ -51,6 +51,7 @@ class DetectionParams:
     mismatch_hold: float = 0.2  # s over +-threshold, inside the band: a suspected mismatch
     change_time: float = 0.5  # s, time constant of the level an isolated channel's changes are measured from
     change_hold: float = 0.03  # s a change must persist (longer than the accommodation's transient)
+    authority_time: float = 0.2  # s an isolated channel's command stays beyond the limit: unrecoverable
     window: float = 0.05  # s, band envelope (the residual's lag)
     uncertainty: Uncertainty = field(default_factory=Uncertainty)
 

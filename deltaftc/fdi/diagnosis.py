@@ -54,7 +54,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from deltaftc._jit import jitable
-from deltaftc.fdi.actuator import ActuatorDecision, diagnose_actuator, new_actuator_state
+from deltaftc.fdi.actuator import ActuatorDecision, check_authority, diagnose_actuator, new_actuator_state
 from deltaftc.fdi.detection import Detector
 from deltaftc.fdi.events import (
     CAMERA,
@@ -185,6 +185,7 @@ class Diagnoser:
         decision = ActuatorDecision(
             float(self.confirm), float(p.settle_time), float(dp.isolation_window), float(dp.clear_time),
             self.dt / (dp.change_time + self.dt), float(dp.change_time), float(dp.change_hold),
+            float(dp.authority_time),
         )  # fmt: skip
         self.law = DiagnosisLaw(
             float(p.kin_threshold), int(p.kin_hold), int(p.freeze_samples), bool(self.encoder_noise_std > 0),
@@ -267,6 +268,21 @@ class Diagnoser:
         """The actuator decisions at period k, time t (call after detector.update)."""
         d = self.detector
         diagnose_actuator(t, k, self.law.decision, d.law, d.state, self.state)
+
+    def authority(self, t: float, tau, limit: float) -> None:
+        """After the controller: the beyond-authority decision on its command tau (N, unsaturated)."""
+        check_authority(t, tau, limit, self.law.decision, self.state)
+
+    @property
+    def t_unrecoverable(self) -> float | None:
+        """Time the fault was declared beyond the actuator's authority (None: not)."""
+        t = float(self.actuator_state["t_unrecoverable"][0])
+        return None if math.isnan(t) else t
+
+    @property
+    def unrecoverable_channel(self) -> int:
+        """The 1-based channel declared beyond authority (0: none)."""
+        return int(self.actuator_state["unrecoverable_channel"][0])
 
 
 # -- the jitable stages ---------------------------------------------------------------------

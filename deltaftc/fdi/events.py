@@ -25,11 +25,12 @@ EVENT_TYPES = (
     "released",  # actuator: nothing left to accommodate, the compensation is switched off
     "re-armed",  # actuator: after an isolation, new alarms are new faults
     "suspected mismatch",  # actuator: residual over +-threshold but inside the fault-free band (no alarm)
+    "beyond authority",  # actuator: an isolated channel's command stayed beyond the limit: unrecoverable
 )
 SENSOR, ACTUATOR = 0, 1
 ENCODER, CAMERA, ACTUATOR_COMPONENT = 0, 1, 2
 FROZEN, MISSING, NO_SAMPLES, INCONSISTENT, SEVERAL, KINEMATIC, OBSERVER = range(7)
-ISOLATED, CHANGED, CLEARED, RELEASED, REARMED, SUSPECTED = range(7, 13)
+ISOLATED, CHANGED, CLEARED, RELEASED, REARMED, SUSPECTED, UNRECOVERABLE = range(7, 14)
 DETECTION_TYPES = ("observer residual", "changed")  # actuator events that report a (new) fault
 NAMING_TYPES = ("isolated", "changed")  # actuator events that name a faulty channel
 MAX_EVENTS = 512  # rows of the log; further events are counted, not written
