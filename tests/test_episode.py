@@ -13,6 +13,7 @@ import pytest
 from deltaftc.controllers.hinf import TABLE1, hinf_gains
 from deltaftc.observers.stw_tosm import STWTOSM, STWTOSMParams
 
+from deltaftc.analysis.claims import FAILS, HOLDS, episode_claims
 from deltaftc.analysis.metrics import criteria, episode_metrics
 from deltaftc.cli import main
 from deltaftc.engine.episode import run_episode
@@ -184,7 +185,8 @@ def test_criteria_on_analytic_signals():
 # ---------------------------------------------------------------- integration: the paper episode on the plant
 @pytest.fixture(scope="module")
 def paper_results():
-    sc = load_scenario().with_controllers(["ftc_hinf", "hinf", "smc", "fl"])
+    sc = load_scenario()
+    assert [c.name for c in sc.controllers] == ["ftc_hinf", "ftc_smc", "ftc_fl", "hinf", "smc", "fl"]  # the default
     return {s.name: run_episode(sc, s) for s in sc.controllers}
 
 
@@ -215,6 +217,23 @@ def test_paper_episode_on_the_realistic_plant(paper_results):
     # the observer estimates velocity to a few mm/s and the fault force to ~1 N
     assert ftc["velocity_rmse"] < 5e-3
     assert ftc["fault_estimate_rmse"] < 3.0
+
+
+def test_the_papers_claims_measured_on_its_episode(paper_results):
+    m = {k: episode_metrics(r) for k, r in paper_results.items()}
+    claims = {c.key: c for c in episode_claims(m)}
+    # against the baselines as the paper simulates them (no accommodation): its Figure 9 holds
+    assert claims["lowest_criteria_vs_baselines"].verdict == HOLDS
+    assert claims["baselines_degrade"].verdict == HOLDS and claims["residuals_cross"].verdict == HOLDS
+    # against the SMC-based FTC scheme (the same accommodation): it does not, on all three criteria
+    assert claims["lowest_criteria_vs_ftc"].verdict == FAILS
+    assert all(m["ftc_smc"][k] < m["ftc_hinf"][k] < m["ftc_fl"][k] for k in ("ITAE", "ITASE", "IASE"))
+    # every verdict is what its numbers say
+    ratio = m["ftc_hinf"]["rms_error_after_fault"] / m["ftc_hinf"]["rms_error_before_fault"]
+    assert (
+        claims["proposed_maintains"].verdict == (HOLDS if ratio <= 2 else FAILS)
+        and f"{ratio:.2f}x" in claims["proposed_maintains"].value
+    )
 
 
 def test_controllers_never_exceed_saturation(paper_results):

@@ -193,6 +193,24 @@ METRICS: tuple[Metric, ...] = (
         boundable=True,
     ),
     Metric(
+        "velocity_relative_rmse",
+        "1",
+        "RMS |qd_hat - qd| / RMS |qd|",
+        better=LOWER,
+        label="vel rel. RMSE",
+        fmt="{:.3f}",
+        boundable=True,
+    ),
+    Metric(
+        "velocity_tv_ratio",
+        "1",
+        "total variation of qd_hat / that of qd (chattering of the estimate: >> 1)",
+        better=LOWER,
+        label="vel TV ratio",
+        fmt="{:.2f}",
+        boundable=True,
+    ),
+    Metric(
         "fault_estimate_rmse",
         "N",
         "RMS |M z_hat - (delta_tau + d)| from T_f",
@@ -388,6 +406,10 @@ def episode_metrics(r: EpisodeResult) -> dict[str, Any]:
     out["control_tv"] = float(np.sum(np.abs(np.diff(tau, axis=0))))
     out["saturated_fraction"] = float(np.mean(np.any(np.abs(r["tau_cmd"]) > np.abs(tau) + 1e-12, axis=1)))
     out["velocity_rmse"] = _rms(np.linalg.norm(r["qd_hat"] - r["qd"], axis=1))
+    v_rms = _rms(np.linalg.norm(r["qd"], axis=1))
+    out["velocity_relative_rmse"] = out["velocity_rmse"] / v_rms if v_rms else None
+    tv_true = float(np.sum(np.abs(np.diff(r["qd"], axis=0))))
+    out["velocity_tv_ratio"] = float(np.sum(np.abs(np.diff(r["qd_hat"], axis=0)))) / tv_true if tv_true else None
     truth = r["fault"] + r["dist"]
     after = ~before if tf is not None else np.zeros_like(before)
     out["fault_estimate_rmse"] = (

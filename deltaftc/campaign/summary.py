@@ -3,18 +3,22 @@ quantiles, detection and isolation rates; as a dict (``summary.json``) and as Ma
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from deltaftc.analysis.claims import Claim, campaign_claims, claims_markdown, win_rate_markdown, win_rates
 from deltaftc.campaign.scorecard import diagnosis_scorecard, mdf_summary, scorecard_markdown
 from deltaftc.campaign.spec import CampaignSpec
 
 STATUSES = ("ok", "diverged", "error", "crashed", "unrecoverable")
 RAN = ("ok", "diverged", "unrecoverable")  # the episodes that ran (an error or crash did not)
 CRITERIA = ("ITAE", "ITASE", "IASE")
+WIN_RATE_METRICS = (*CRITERIA, "rms_error_after_fault", "control_tv")  # the paired win-rate tables
+WIN_RATE_ROWS = ("ftc_hinf", "ftc_hinf_table1", "ftc_smc", "ftc_fl")  # their rows (the FTC schemes)
 # summary groupings: key -> (what it groups by, in words; the group of a row, None for none)
 GROUPINGS: dict[str, tuple[str, Callable[[dict[str, Any]], Any]]] = {
     "by_fault_type": ("actuator fault type", lambda r: r.get("fault_type")),
@@ -152,6 +156,8 @@ def summarize(rows: list[dict[str, Any]], spec: CampaignSpec) -> dict[str, Any]:
         "min_detectable_fault": mdf_summary(rows, RAN),
     }
     doc["scorecard"] = {c: s.pop("scorecard") for c, s in doc["controllers"].items()}
+    doc["claims"] = [dataclasses.asdict(c) for c in campaign_claims(rows, RAN)]
+    doc["win_rates"] = win_rates(rows, ctrls, RAN, WIN_RATE_METRICS)
     for key, (_, group) in GROUPINGS.items():
         values = sorted({group(r) for r in rows} - {None}, key=str)
         if values or key == "by_fault_type":
@@ -278,6 +284,16 @@ def summary_markdown(doc: dict[str, Any], figures: list[Path] | None = None) -> 
                     str(fd["faults"]), _f(fd["rate"], "%"), _f(fd["delay"]["median"], "ms")
                 ]  # fmt: skip
             out.append(f"| {c} | " + " | ".join(cells) + " |")
+    if doc.get("claims"):
+        out += [""] + claims_markdown([Claim(**c) for c in doc["claims"]])
+        out += ["", "Paired over the draws (`deltaftc/analysis/claims.py`): a claim holds when the 95 % interval of "
+                "the win rate (or of the share) lies above 50 %, does not hold when it lies below, and is undecided "
+                "otherwise."]  # fmt: skip
+    if doc.get("win_rates"):
+        rows_of = tuple(c for c in WIN_RATE_ROWS if c in doc["win_rates"])
+        out += ["", "## Paired win rates", ""]
+        out += [f"Row over column on the same draw (plant, fault, noise), per criterion; rows: {', '.join(rows_of)}."]
+        out += win_rate_markdown(doc["win_rates"], rows_of, WIN_RATE_METRICS)
     out += scorecard_markdown(doc)
     if figures:
         out += ["", "## Figures", ""]

@@ -19,6 +19,7 @@ import os
 from pathlib import Path
 from typing import Any
 
+from deltaftc.analysis.claims import UNTESTED, claims_markdown, episode_claims
 from deltaftc.analysis.metrics import run_table
 from deltaftc.viz.figures import FIGURES
 from deltaftc.viz.report.markdown import markdown_to_html
@@ -66,12 +67,19 @@ def build_markdown(
     for n, m in stopped:
         L += [f"**{n} {m.get('status', 'diverged')}**: {m.get('reason')}", ""]
     if any(m.get("status") == "unrecoverable" for _, m in stopped):
-        L += ["A locked slider leaves two actuators for three degrees of freedom: no controller can track the "
-              "path, so the episode is graded *unrecoverable* at the lock's onset (not diverged) and recorded to "
-              "its end.", ""]  # fmt: skip
+        L += ["A locked or stuck slider (or a fault asking more force than the actuator has) leaves two actuators "
+              "for three degrees of freedom: no controller can track the path, so the episode is graded "
+              "*unrecoverable* (not diverged) -- from when the diagnosis declared the fault beyond the actuator's "
+              "authority (the FTC schemes then stop at rest), else from a lock's onset -- and recorded to its "
+              "end.", ""]  # fmt: skip
 
     L += ["## Summary", "", "As printed by `deltaftc run` (errors in mm, delays in ms):", ""]
     L += ["```", run_table(doc.get("controllers", {})), "```", ""]
+    claims = episode_claims(doc.get("controllers", {}))
+    if any(c.verdict != UNTESTED for c in claims):
+        L += claims_markdown(claims) + ["", "Bounds and method: `deltaftc/analysis/claims.py`.  One run decides "
+                                        "nothing about a plant set: the campaign summary pairs the controllers over "
+                                        "its draws.", ""]  # fmt: skip
     L += [
         "## Metrics",
         "",

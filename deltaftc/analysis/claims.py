@@ -1,0 +1,329 @@
+"""The paper's claims as measured tests: for one run (report.md) and over a campaign (summary.md).
+
+Each claim is quoted from the paper (§8, Figures 3-11, and its conclusion), with the number that
+tests it and a verdict: *holds*, *does not hold on this plant*, or *undecided* (a campaign whose 95 %
+interval straddles the bound), or *not tested* (a controller it needs did not run).
+
+One run: the comparison itself.  A campaign: **paired** over the episodes, each a plant and fault
+draw that every controller ran -- the win rate of A over B is the share of the draws on which A's
+criterion is lower than B's (an episode that did not end ``ok`` loses to one that did; draws where
+neither did are left out), with its Wilson 95 % interval; a claim "A beats B" holds when the
+interval lies above 50 %, does not hold when it lies below, and is undecided otherwise.  The
+bounds every claim is tested against are fixed here, not fitted to a result:
+
+* "declined significantly" / "maintained its performance": RMS joint error after the fault over
+  RMS error before it, > 2 and <= 2 (`DEGRADED`);
+* "reasonable control effort compared to" the FTC baselines: at most `REASONABLE` = 1.1x theirs
+  (effort and total variation); "the lowest criteria": strictly lower;
+* "high accuracy" of the velocity estimate: RMS error <= 10 % of the RMS true velocity
+  (`VELOCITY_ACCURACY`); "no chattering": the estimate's total variation <= 2x the true velocity's
+  (`CHATTER_RATIO`);
+* "as the fault occurs, the residuals cross the threshold": detected within 0.1 s of the onset
+  (`PROMPT`), no false alarm.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from typing import Any
+
+from scipy.stats import binomtest
+
+DEGRADED = 2.0  # RMS after / RMS before the fault: "declined significantly" above, "maintained" at or below
+VELOCITY_ACCURACY = 0.10  # velocity RMSE / RMS true velocity: "high accuracy" at or below
+CHATTER_RATIO = 2.0  # TV(qd_hat) / TV(qd): "no chattering" at or below
+PROMPT = 0.1  # s from the onset: "as the fault occurs"
+REASONABLE = 1.1  # effort of the proposed / effort of a baseline: "reasonable" at or below
+CRITERIA = ("ITAE", "ITASE", "IASE")  # eq 62
+PROPOSED = "ftc_hinf"
+FTC_BASELINES = ("ftc_smc", "ftc_fl")  # the conclusion's "SMC- and FL-based FTC schemes"
+BASELINES = ("smc", "fl")  # Figures 3-9: the baselines as the paper simulates them
+HOLDS, FAILS, UNDECIDED, UNTESTED = "holds", "does not hold on this plant", "undecided", "not tested"
+
+
+@dataclass
+class Claim:
+    """One claim of the paper, the number that tests it and the verdict."""
+
+    key: str
+    claim: str  # the paper's words
+    source: str  # where the paper makes it
+    test: str  # what is measured
+    value: str = ""  # the measured number(s)
+    verdict: str = UNTESTED
+    details: dict[str, Any] = field(default_factory=dict)
+
+
+def _verdict(ok: bool | None) -> str:
+    return UNTESTED if ok is None else HOLDS if ok else FAILS
+
+
+def _all(values: Iterable[bool | None]) -> bool | None:
+    v = list(values)
+    return None if not v or any(x is None for x in v) else all(v)
+
+
+def _ratio(m: dict[str, Any]) -> float | None:
+    a, b = m.get("rms_error_after_fault"), m.get("rms_error_before_fault")
+    return None if a is None or not b else a / b
+
+
+def _claim_texts() -> list[Claim]:
+    return [
+        Claim("lowest_criteria_vs_ftc", "the proposed FTC ... compared to conventional SMC- and FL-based FTC schemes "
+              "(lowest ITAE, ITASE, IASE)", "§9 conclusion; Figure 9",
+              "ftc_hinf's ITAE, ITASE and IASE against ftc_smc and ftc_fl (the same diagnosis and accommodation)"),
+        Claim("lowest_criteria_vs_baselines", "FTC on the basis of H∞ has the minimum value for the three criteria",
+              "§8, Figure 9", "ftc_hinf's ITAE, ITASE and IASE against smc and fl (no accommodation)"),
+        Claim("baselines_degrade", "under the influence of actuator faults the tracking performance of the SM and "
+              "FL controllers is declined significantly", "§8, Figures 3-6",
+              f"smc's and fl's RMS error after the fault > {DEGRADED:g}x before it"),
+        Claim("proposed_maintains", "upon occurring fault at 1.5 sec, it has maintained its high performance",
+              "§8, Figures 3-4", f"ftc_hinf's RMS error after the fault <= {DEGRADED:g}x before it"),
+        Claim("reasonable_effort", "for reasonable control effort compared to conventional SMC- and FL-based FTC "
+              "schemes", "§9 conclusion; Figure 8",
+              f"ftc_hinf's control effort (int |tau|^2 dt) and total variation <= {REASONABLE:g}x ftc_smc's and "
+              "ftc_fl's"),
+        Claim("velocity_no_chattering", "this observer is able to estimate the velocities with high accuracy and "
+              "no chattering", "§8, Figure 10",
+              f"ftc_hinf's velocity RMSE <= {100 * VELOCITY_ACCURACY:g} % of the RMS true velocity and "
+              f"TV(qd_hat) <= {CHATTER_RATIO:g}x TV(qd)"),
+        Claim("residuals_cross", "as the fault occurs, the residuals cross the predefined threshold", "§8, Figure 11",
+              f"ftc_hinf: detected within {1e3 * PROMPT:g} ms of the onset, no false alarm"),
+    ]  # fmt: skip
+
+
+# -- one run -----------------------------------------------------------------------------------
+def episode_claims(metrics: dict[str, dict[str, Any]]) -> list[Claim]:
+    """The claims tested on one run: ``metrics`` maps controller -> `episode_metrics`."""
+    out = _claim_texts()
+    by = {c.key: c for c in out}
+    p = metrics.get(PROPOSED)
+    if p is None:
+        return out
+
+    def beats(others: tuple[str, ...], keys: tuple[str, ...], factor: float = 0.0) -> tuple[bool | None, list[str]]:
+        """Whether the proposed is lower than every other on every key (factor > 0: at most factor x theirs)."""
+        oks, vals = [], []
+        for o in others:
+            m = metrics.get(o)
+            if m is None:
+                oks.append(None)
+                continue
+            for k in keys:
+                a, b = p.get(k), m.get(k)
+                ok = None if a is None or b is None else (a <= factor * b if factor else a < b)
+                oks.append(ok)
+                vals.append(f"{k} {a:.3g} vs {o} {b:.3g}" if ok is not None else f"{k}: -")
+        return _all(oks), vals
+
+    for key, others in (("lowest_criteria_vs_ftc", FTC_BASELINES), ("lowest_criteria_vs_baselines", BASELINES)):
+        ok, vals = beats(others, CRITERIA)
+        by[key].verdict, by[key].value = _verdict(ok), "; ".join(vals)
+    oks, vals = [], []
+    for o in BASELINES:
+        r = _ratio(metrics[o]) if o in metrics else None
+        oks.append(None if r is None else r > DEGRADED)
+        vals.append(f"{o} {r:.2f}x" if r is not None else f"{o}: -")
+    by["baselines_degrade"].verdict, by["baselines_degrade"].value = _verdict(_all(oks)), "; ".join(vals)
+    r = _ratio(p)
+    c = by["proposed_maintains"]
+    c.verdict, c.value = _verdict(None if r is None else r <= DEGRADED), "-" if r is None else f"{r:.2f}x"
+    ok, vals = beats(FTC_BASELINES, ("control_effort", "control_tv"), REASONABLE)
+    c = by["reasonable_effort"]
+    c.verdict, c.value = _verdict(ok), "; ".join(vals)
+    c = by["velocity_no_chattering"]
+    acc, chat = p.get("velocity_relative_rmse"), p.get("velocity_tv_ratio")
+    c.verdict = _verdict(None if acc is None or chat is None else acc <= VELOCITY_ACCURACY and chat <= CHATTER_RATIO)
+    c.value = "-" if acc is None or chat is None else f"RMSE {100 * acc:.1f} % of the RMS velocity; TV ratio {chat:.2f}"
+    c = by["residuals_cross"]
+    d, fa = p.get("detection_delay"), p.get("false_alarms")
+    c.verdict = _verdict(None if fa is None else d is not None and d <= PROMPT and fa == 0)
+    c.value = f"delay {'-' if d is None else f'{1e3 * d:.0f} ms'}, false alarms {fa}"
+    return out
+
+
+# -- a campaign: paired over the draws ---------------------------------------------------------
+def _wilson(k: int, n: int) -> list[float] | None:
+    if n <= 0:
+        return None
+    ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
+    return [float(ci.low), float(ci.high)]
+
+
+def _interval_verdict(ci: list[float] | None) -> str:
+    if ci is None:
+        return UNTESTED
+    return HOLDS if ci[0] > 0.5 else FAILS if ci[1] < 0.5 else UNDECIDED
+
+
+def _pairs(rows: list[dict[str, Any]], a: str, b: str, ran: tuple[str, ...]) -> list[tuple[dict, dict]]:
+    """(row of a, row of b) per episode both have a row for, both ran."""
+    ra = {r["episode"]: r for r in rows if r["controller"] == a}
+    rb = {r["episode"]: r for r in rows if r["controller"] == b}
+    return [(ra[e], rb[e]) for e in sorted(set(ra) & set(rb)) if ra[e]["status"] in ran and rb[e]["status"] in ran]
+
+
+def win_rate(
+    rows: list[dict[str, Any]], a: str, b: str, key: str, ran: tuple[str, ...], factor: float = 0.0
+) -> dict[str, Any]:
+    """Paired win rate of controller a over b on metric ``key`` (lower wins; factor > 0: a wins at or
+    below factor x b's) over the campaign's draws."""
+    wins = losses = ties = 0
+    for x, y in _pairs(rows, a, b, ran):
+        ok_x, ok_y = x["status"] == "ok", y["status"] == "ok"
+        if ok_x != ok_y:
+            wins, losses = wins + ok_x, losses + ok_y
+            continue
+        vx, vy = x.get(key), y.get(key)
+        if not ok_x or vx is None or vy is None or not (math.isfinite(vx) and math.isfinite(vy)):
+            ties += 1
+        elif factor:
+            wins, losses = wins + (vx <= factor * vy), losses + (vx > factor * vy)
+        elif vx == vy:
+            ties += 1
+        elif vx < vy:
+            wins += 1
+        else:
+            losses += 1
+    n = wins + losses
+    return {
+        "wins": wins,
+        "losses": losses,
+        "ties": ties,
+        "n": n,
+        "rate": wins / n if n else None,
+        "ci95": _wilson(wins, n),
+    }
+
+
+def win_rates(
+    rows: list[dict[str, Any]], controllers: list[str], ran: tuple[str, ...], keys: tuple[str, ...] = CRITERIA
+) -> dict[str, dict[str, dict[str, Any]]]:
+    """{A: {B: {metric: win_rate}}} for every ordered pair of distinct controllers A, B."""
+    return {a: {b: {k: win_rate(rows, a, b, k, ran) for k in keys} for b in controllers if b != a} for a in controllers}
+
+
+def _share(rows: list[dict[str, Any]], c: str, ran: tuple[str, ...], test: Callable[[dict], bool | None]) -> dict:
+    vals = [test(r) for r in rows if r["controller"] == c and r["status"] in ran]
+    vals = [v for v in vals if v is not None]
+    k, n = sum(vals), len(vals)
+    return {"k": k, "n": n, "rate": k / n if n else None, "ci95": _wilson(k, n)}
+
+
+def _fmt_share(name: str, s: dict[str, Any]) -> str:
+    if not s["n"]:
+        return f"{name}: -"
+    lo, hi = s["ci95"]
+    return f"{name} {100 * s['rate']:.0f} % [{100 * lo:.0f}, {100 * hi:.0f}] of {s['n']}"
+
+
+def _combine(verdicts: list[str]) -> str:
+    if not verdicts or UNTESTED in verdicts:
+        return UNTESTED
+    if FAILS in verdicts:
+        return FAILS
+    return UNDECIDED if UNDECIDED in verdicts else HOLDS
+
+
+def campaign_claims(rows: list[dict[str, Any]], ran: tuple[str, ...]) -> list[Claim]:
+    """The claims tested over a campaign's rows (one per controller and episode)."""
+    out = _claim_texts()
+    by = {c.key: c for c in out}
+    have = {r["controller"] for r in rows}
+    if PROPOSED not in have:
+        return out
+
+    def paired(key: str, others: tuple[str, ...], metrics: tuple[str, ...], factor: float = 0.0) -> None:
+        verdicts, vals, det = [], [], {}
+        for o in others:
+            if o not in have:
+                verdicts.append(UNTESTED)
+                continue
+            for k in metrics:
+                w = win_rate(rows, PROPOSED, o, k, ran, factor)
+                det[f"{o}/{k}"] = w
+                verdicts.append(_interval_verdict(w["ci95"]))
+                if w["n"]:
+                    vals.append(
+                        f"{k} vs {o}: {100 * w['rate']:.0f} % [{100 * w['ci95'][0]:.0f}, {100 * w['ci95'][1]:.0f}]"
+                    )
+        c = by[key]
+        c.verdict, c.value, c.details = _combine(verdicts), "; ".join(vals), det
+        c.test += " -- paired win rate over the draws"
+
+    paired("lowest_criteria_vs_ftc", FTC_BASELINES, CRITERIA)
+    paired("lowest_criteria_vs_baselines", BASELINES, CRITERIA)
+    paired("reasonable_effort", FTC_BASELINES, ("control_effort", "control_tv"), REASONABLE)
+
+    def shares(key: str, ctrls: tuple[str, ...], test: Callable[[dict], bool | None]) -> None:
+        verdicts, vals, det = [], [], {}
+        for name in ctrls:
+            if name not in have:
+                verdicts.append(UNTESTED)
+                continue
+            s = det[name] = _share(rows, name, ran, test)
+            verdicts.append(_interval_verdict(s["ci95"]))
+            vals.append(_fmt_share(name, s))
+        c = by[key]
+        c.verdict, c.value, c.details = _combine(verdicts), "; ".join(vals), det
+        c.test += " -- share of the episodes"
+
+    def ratio_above(r: dict) -> bool | None:  # an episode that did not end ok has declined
+        x = _ratio(r)
+        return True if r["status"] != "ok" else None if x is None else x > DEGRADED
+
+    def ratio_within(r: dict) -> bool | None:
+        x = _ratio(r)
+        return False if r["status"] != "ok" else None if x is None else x <= DEGRADED
+
+    def accurate(r: dict) -> bool | None:
+        acc, chat = r.get("velocity_relative_rmse"), r.get("velocity_tv_ratio")
+        return None if acc is None or chat is None else acc <= VELOCITY_ACCURACY and chat <= CHATTER_RATIO
+
+    def prompt(r: dict) -> bool | None:
+        d = r.get("detection_delay")
+        return r.get("false_alarms") == 0 and d is not None and d <= PROMPT
+
+    shares("baselines_degrade", BASELINES, ratio_above)
+    shares("proposed_maintains", (PROPOSED,), ratio_within)
+    shares("velocity_no_chattering", (PROPOSED,), accurate)
+    shares("residuals_cross", (PROPOSED,), prompt)
+    return out
+
+
+# -- markdown ----------------------------------------------------------------------------------
+def claims_markdown(claims: list[Claim], heading: str = "## The paper's claims, measured") -> list[str]:
+    """A markdown table of the claims (lines)."""
+    out = [heading, "", "| claim (the paper) | where | test | measured | verdict |", "|---|---|---|---|---|"]
+    for c in claims:
+        verdict = f"**{c.verdict}**" if c.verdict == FAILS else c.verdict
+        out.append(f"| {c.claim} | {c.source} | {c.test} | {c.value or '-'} | {verdict} |")
+    return out
+
+
+def win_rate_markdown(
+    rates: dict[str, dict[str, dict[str, Any]]], rows_of: tuple[str, ...], keys: tuple[str, ...] = CRITERIA
+) -> list[str]:
+    """The paired win-rate tables (one per metric) of the controllers ``rows_of`` against every other (lines)."""
+    rows_of = tuple(a for a in rows_of if a in rates)
+    cols = [b for b in rates if any(b in rates[a] for a in rows_of)]
+    out: list[str] = []
+    for key in keys:
+        out += ["", f"**{key}**: share of the draws on which the row's controller is lower than the column's "
+                "(95 % interval; an episode not `ok` loses to one that is)", ""]  # fmt: skip
+        out.append("| | " + " | ".join(f"`{b}`" for b in cols) + " |")
+        out.append("|---|" + "|".join("---:" for _ in cols) + "|")
+        for a in rows_of:
+            cells = []
+            for b in cols:
+                w = rates[a].get(b, {}).get(key)
+                if w is None or not w["n"]:
+                    cells.append("-")
+                else:
+                    lo, hi = w["ci95"]
+                    cells.append(f"{100 * w['rate']:.0f} % [{100 * lo:.0f}, {100 * hi:.0f}]")
+            out.append(f"| `{a}` | " + " | ".join(cells) + " |")
+    return out
