@@ -147,7 +147,7 @@ def parse_scenario(data: dict[str, Any], src: str, robot: DeltaRobot | None = No
     seed = sc.num("seed", 0, 0, 2**32 - 1)
     if not float(seed).is_integer():
         raise ConfigError(f"{sc.where('seed')} must be an integer, got {seed!r}")
-    ctrl_names = sc.strings("controllers", ["ftc_hinf", "hinf", "smc", "fl"], "controller names")
+    ctrl_names = sc.strings("controllers", ["ftc_hinf", "ftc_smc", "ftc_fl", "hinf", "smc", "fl"], "controller names")
     sc.finish()
 
     ctab = top.sub("controller")
