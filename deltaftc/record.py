@@ -127,12 +127,18 @@ class EpisodeResult:
         return cls(t=z["t"], qpos=z["qpos"], series=series, **meta)
 
     def write_csv(self, path: Path) -> None:
+        """One row per control step, every value as ``%.9g`` (the bytes of ``np.savetxt(...,
+        fmt="%.9g")``, formatted from Python floats in one pass: ~3x faster)."""
         cols = ["t"]
         data = [self.t[:, None]]
         for k, arr in self.series.items():
             cols += _column_names(k, 3)
             data.append(arr)
-        np.savetxt(path, np.hstack(data), delimiter=",", header=",".join(cols), comments="", fmt="%.9g")
+        table = np.hstack(data)
+        row = ",".join(["%.9g"] * table.shape[1])
+        with open(path, "w", newline="\n") as f:
+            f.write(",".join(cols) + "\n")
+            f.writelines(row % tuple(r) + "\n" for r in table.tolist())
 
     def to_dataframe(self) -> Any:
         """The series as a pandas DataFrame: one row per control step, indexed by t (s).

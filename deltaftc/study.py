@@ -10,14 +10,14 @@ before anything runs.
 
 from __future__ import annotations
 
-import sys
+import dataclasses
+import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from tqdm import tqdm
-
 from deltaftc.engine import kernel
 from deltaftc.engine.episode import ENGINES, run_episode
+from deltaftc.engine.progress import Progress
 from deltaftc.errors import ConfigError
 from deltaftc.model.robot import DeltaRobot
 from deltaftc.record import EpisodeResult
@@ -62,27 +62,43 @@ def run_all(
     quiet: bool = False,
     engine: str = "auto",
     seed: int | None = None,
+    progress: Progress | None = None,
 ) -> dict[str, EpisodeResult]:
     """Run every controller of the scenario (`deltaftc.engine.episode.run_episode`) on the same
-    robot and reference (built once: default the shipped robot and the scenario's reference);
+    robot, reference and set-up (built once: default the shipped robot and the scenario's
+    reference; the MjModel and the fault-free band are shared through their caches);
     {name: EpisodeResult} in the scenario's order.  ``seed``: noise seed (default the scenario's);
-    ``engine``: as `run_episode`.  A progress bar on stderr unless `quiet`; the compiled loop is
-    compiled first (with a note) where a controller will use it."""
+    ``engine``: as `run_episode`.  Progress on `progress` (default: a `Progress` on stderr,
+    silent if `quiet`): first the compile phase -- the compiled loop of every controller that
+    will use it compiled (once per machine, announced) or loaded, so that the episodes' bar
+    starts at once and its ETA holds from its first update -- then the episodes."""
+    progress = progress or Progress(quiet=quiet)
     robot = robot or DeltaRobot.default()
     ref = ref if ref is not None else scenario_reference(sc, robot)
     n = len(ref.t)
     results: dict[str, EpisodeResult] = {}
-    if engine != "python":  # compile (or load) first, with a note, the loops the controllers will run
+    if engine != "python":
+        load_loops(sc, robot, ref, progress)
+    what = f"{len(sc.controllers)} x {n} periods"
+    with progress.phase("episodes", what, total=n * len(sc.controllers), unit="period") as advance:
+        t_cpu = time.process_time()
         for spec in sc.controllers:
-            if kernel.unsupported_reason(sc, spec) is None:
-                kernel.kernel(spec.type, sc.observer_type)
-    tty = sys.stderr.isatty()
-    with tqdm(
-        total=n * len(sc.controllers), unit="step", disable=quiet, file=sys.stderr, mininterval=0.1 if tty else 5.0
-    ) as bar:
-        for spec in sc.controllers:
-            bar.set_description(spec.name)
-            r = run_episode(sc, spec, seed=seed, robot=robot, reference=ref, progress=bar.update, engine=engine)
+            advance(0, desc=spec.name)
+            r = run_episode(sc, spec, seed=seed, robot=robot, reference=ref, progress=advance, engine=engine)
             results[spec.name] = r
-            bar.update(n - (r.n // 100) * 100)
+            advance(n - (r.n // 100) * 100)
+        advance.state["what"] = what + f", {time.process_time() - t_cpu:.2f} s CPU"  # type: ignore[attr-defined]
     return results
+
+
+def load_loops(sc: Scenario, robot: DeltaRobot, ref: Reference, progress: Progress) -> None:
+    """Compile (first use of the code on this machine) or load the compiled loop of every
+    controller of the scenario that runs compiled, by running its first two periods."""
+    specs = [s for s in sc.controllers if kernel.unsupported_reason(sc, s) is None]
+    types = list(dict.fromkeys(s.type for s in specs))
+    if not types:
+        return
+    tiny = dataclasses.replace(sc, duration=2 * sc.dt_control)
+    with progress.phase("compile", f"{len(types)} episode loop(s) ready ({', '.join(types)})"):
+        for spec in {s.type: s for s in specs}.values():
+            run_episode(tiny, spec, robot=robot, reference=ref, engine="compiled")

@@ -16,7 +16,7 @@ import deltaftc.cli.run as run_cmd
 import deltaftc.viz.figures as figures
 from deltaftc import cli
 from deltaftc.resources import SCENARIO_DIR
-from deltaftc.viz import outdir
+from deltaftc.viz import outdir, views
 from deltaftc.viz.outdir import MANIFEST, read_manifest, sha256_of, staged_output, write_atomic
 from deltaftc.viz.outputs import mujoco_log
 
@@ -44,14 +44,15 @@ def _siblings(d: Path) -> list[str]:
 
 
 def _full_disk_after(monkeypatch: pytest.MonkeyPatch, n: int) -> list[Path]:
-    """deltaftc.viz.figures saves `n` figures, then the disk is full; the paths it saved."""
+    """deltaftc.viz.figures saves `n` figures, then the disk is full; the paths it saved (in this
+    process: the figures drawn by a worker process are not counted)."""
     saved: list[Path] = []
     real = figures.save
 
-    def save(fig, path):
+    def save(fig, path, fmt="png"):
         if len(saved) == n:
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
-        saved.append(real(fig, path))
+        saved.append(real(fig, path, fmt))
         return saved[-1]
 
     monkeypatch.setattr(figures, "save", save)
@@ -86,6 +87,7 @@ def test_the_manifest_lists_every_file_with_its_size_and_sha256(complete_run):
 def test_a_full_disk_during_the_figures_leaves_the_previous_output_untouched(complete_run, monkeypatch, capsys):
     before = _snapshot(complete_run)
     saved = _full_disk_after(monkeypatch, 2)
+    monkeypatch.setattr(views, "default_workers", lambda: 1)  # the figures drawn here, to count them
     argv = ["run", str(complete_run.parent / "short.toml"), "--out", str(complete_run), *FAST]
     assert cli.main(argv) == cli.EXIT_INTERNAL
     err = capsys.readouterr().err.strip().splitlines()
@@ -97,7 +99,9 @@ def test_a_full_disk_during_the_figures_leaves_the_previous_output_untouched(com
 
 
 def test_a_full_disk_into_a_fresh_folder_leaves_only_a_failed_manifest(tmp_path, monkeypatch, capsys):
+    """The figures drawn in worker processes (deltaftc.viz.views): the worker's OSError fails the run as one."""
     out = tmp_path / "out"
+    monkeypatch.setattr(views, "default_workers", lambda: 2)
     _full_disk_after(monkeypatch, 1)
     argv = ["run", str(_scenario(tmp_path)), "--out", str(out), *FAST]
     assert cli.main(argv) == cli.EXIT_INTERNAL

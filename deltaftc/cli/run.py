@@ -1,14 +1,17 @@
 """`deltaftc run`: the main job -- a fault episode per controller on the MuJoCo plant.
 
     deltaftc run [SCENARIO] [--out DIR] [--controllers a,b] [--seed N] [--engine E] [--video] [--no-figures]
-                 [--no-recording]
+                 [--no-recording] [--figure-format png|svg|pdf] [--quiet]
 
 Everything that can be wrong with the input (scenario, controllers, trajectory) is checked
 before anything is written, and DIR before anything is simulated.  The outputs in DIR are those
 of `deltaftc.viz.outputs` (metrics.json, timeseries/, episodes/, figures/, report.md/.html,
 recording.rrd, videos/, MuJoCo's MUJOCO_LOG.TXT where it warned), with a manifest.json; they are
 written into a staging folder and swapped in when complete (`deltaftc.viz.outdir`): a run that
-fails leaves a previous output as it was.
+fails leaves a previous output as it was.  The figures are drawn in worker processes while the
+data, the report and the recording are written (`deltaftc.viz.views`); one progress display
+(`deltaftc.engine.progress`) covers the phases on stderr: compile, episodes, data, figures,
+report, recording, video (a bar on a terminal, one line per phase otherwise; none with --quiet).
 
 Exit status: 0; 1 when an episode diverged or is unrecoverable (its reason is in metrics.json); 2 on
 bad input; 3 on an internal error (`deltaftc.cli`).
@@ -22,9 +25,13 @@ from pathlib import Path
 
 from deltaftc import __version__
 from deltaftc.analysis.metrics import run_table
+from deltaftc.engine.progress import Progress
 from deltaftc.study import ENGINES, prepare, run_all
 from deltaftc.viz.outdir import command_about, staged_output
-from deltaftc.viz.outputs import MUJOCO_LOG, metrics_doc, mujoco_log, write_data, write_views
+from deltaftc.viz.outputs import MUJOCO_LOG, metrics_doc, mujoco_log
+from deltaftc.viz.views import write_run
+
+FORMATS = ("png", "svg", "pdf")  # deltaftc.viz.figures.FORMATS (matplotlib is imported only to draw)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -33,7 +40,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--controllers", default=None, help="comma-separated controller names (default: the scenario's)")
     p.add_argument("--seed", type=int, default=None, help="noise seed (default: the scenario's)")
     p.add_argument("--video", action="store_true", help="also render MP4 videos (deltaftc render)")
-    p.add_argument("--no-figures", action="store_true", help="skip the PNG figures and the report")
+    p.add_argument("--no-figures", action="store_true", help="skip the figures and the report")
+    p.add_argument("--figure-format", choices=FORMATS, default="png", help="file format of the figures (default: png)")
     p.add_argument("--no-recording", action="store_true", help="skip the rerun recording")
     p.add_argument(
         "--engine",
@@ -41,7 +49,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default="auto",
         help="episode loop: compiled (deltaftc.engine.kernel), python, or auto = compiled where supported (same numbers)",
     )
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--quiet", action="store_true", help="no progress display")
 
 
 def controller_names(text: str | None) -> list[str] | None:
@@ -54,9 +62,9 @@ def run(args: argparse.Namespace) -> int:
     sc, robot, ref = prepare(args.scenario, controller_names(args.controllers), args.seed, args.engine)
     out = Path(args.out) if args.out else Path("out") / safe_name(sc.name)
     with staged_output(out, "run", command_about(args, __version__)) as stage, mujoco_log(stage.path / MUJOCO_LOG):
-        results = run_all(sc, robot, ref, quiet=args.quiet, engine=args.engine)
+        progress = Progress(quiet=args.quiet)
+        results = run_all(sc, robot, ref, engine=args.engine, progress=progress)
         doc = metrics_doc(sc, results)
-        write_data(stage.path, results, doc)
         print(f"scenario {sc.name!r} ({sc.source}), plant {sc.plant}, seed {sc.seed}, fault at {sc.fault_time} s")
         print(run_table(doc["controllers"]))
         for name, m in doc["controllers"].items():
@@ -71,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
                 f"detection: threshold [{thr}] N beyond {band}; before the fault the residual came within "
                 f"{min(gaps):.2f} N of an alarm limit"
             )
-        views = write_views(
+        views = write_run(
             stage.path,
             sc,
             results,
@@ -80,6 +88,8 @@ def run(args: argparse.Namespace) -> int:
             figures=not args.no_figures,
             recording=not args.no_recording,
             video=args.video,
+            fmt=args.figure_format,
+            progress=progress,
         )
     log = [MUJOCO_LOG] if (out / MUJOCO_LOG).is_file() else []
     print(f"wrote {out}/: " + ", ".join(["metrics.json", "timeseries/", "episodes/", *views, *log, "manifest.json"]))

@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+import weakref
 from collections.abc import Callable
 from typing import Any
 
@@ -139,8 +140,7 @@ def prepare_episode(
     controller = make_controller(spec, robot, dt)
     controller.reset()
     det = scenario.detection
-    lo, hi = fault_free_band(robot, reference.p[:n], reference.pdd[:n], reference.qd[:n], reference.qdd[:n],
-                             det.uncertainty, max(1, int(round(det.window / dt))))  # fmt: skip
+    lo, hi = shared_band(robot, reference, n, det.uncertainty, max(1, int(round(det.window / dt))))
     detector = Detector(det, dt, lo, hi, n)
     return Episode(
         scenario=scenario,
@@ -158,6 +158,31 @@ def prepare_episode(
         qpos=np.full((n, plant.model.nq), np.nan),
         progress=progress,
     )
+
+
+# The set-up that every episode of a reference shares, made once: the fault-free band along it
+# (the model, the plant variant's MjModel and the reference itself are shared by their callers:
+# `deltaftc.study`, the campaign worker, `build_model`'s cache).  Keyed by the reference object
+# (held weakly, as the robot: a new reference, even an equal one, makes its own band) and the band's inputs.
+_BANDS: dict[tuple[Any, ...], tuple[weakref.ref, weakref.ref, np.ndarray, np.ndarray]] = {}
+_BANDS_MAX = 16
+
+
+def shared_band(
+    robot: DeltaRobot, reference: Reference, n: int, uncertainty: Any, window_steps: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """`fault_free_band` along the first n samples of `reference`, computed once per (robot,
+    reference, n, uncertainty, window) and returned as fresh copies (an episode may keep them)."""
+    key = (id(robot), id(reference), n, uncertainty, window_steps)
+    hit = _BANDS.get(key)
+    if hit is None or hit[0]() is not reference or hit[1]() is not robot:
+        if len(_BANDS) >= _BANDS_MAX:
+            _BANDS.clear()
+        r = reference
+        lo, hi = fault_free_band(robot, r.p[:n], r.pdd[:n], r.qd[:n], r.qdd[:n], uncertainty, window_steps)
+        hit = (weakref.ref(reference), weakref.ref(robot), lo, hi)
+        _BANDS[key] = hit
+    return hit[2].copy(), hit[3].copy()
 
 
 def warm() -> None:

@@ -1,11 +1,13 @@
-"""PNG figures of a run (the paper's Figures 3-11, plus three of the testbed's own).
+"""The figures of a run (the paper's Figures 3-11, plus three of the testbed's own).
 
     write_all(results, doc, sc, out, robot) -> [DIR/figures/fig03_actuator_motion.png, ...]
+    write_all(..., fmt="svg")                  # or "pdf": the same figures as vector files
 
 One file per figure, every controller in its palette colour (deltaftc.viz.style) in every
 figure, the fault onset T_f and the detection instant marked by vertical lines, axes in mm,
 mm/s and N.  The figures are drawn with matplotlib's object API on the Agg canvas (no pyplot,
-no global state), all at the fixed size FIGSIZE_PX.  Episodes that diverged are drawn as far
+no global state), all at the fixed size FIGSIZE_PX, on a fixed layout (`common.arrange`: no
+layout engine, which measured every label twice and cost half of each figure).  Episodes that diverged are drawn as far
 as they got, their end marked with a cross and "(diverged)" in the legend; the axis limits
 follow the episodes that did not diverge so a blown-up trace does not flatten the others.
 
@@ -80,6 +82,31 @@ def _any_sensor_story(results: dict[str, Any]) -> bool:
 _ONLY_WHEN: dict[str, Callable[[dict[str, Any]], bool]] = {"fig14_sensor_faults": _any_sensor_story}
 
 
+FORMATS = ("png", "svg", "pdf")
+
+
+def figure_stems(results: dict[str, Any], only: Sequence[str] | None = None) -> list[str]:
+    """The figures `write_all` draws, in FIGURES order: ``only`` (file stems of FIGURES; ValueError
+    for an unknown one), or every figure but those with nothing to show (`_ONLY_WHEN`)."""
+    stems = [stem for stem, _ in FIGURES]
+    unknown = sorted(set(only or ()) - set(stems))
+    if unknown:
+        raise ValueError(f"unknown figure(s) {unknown}; known: {stems}")
+    if only is not None:
+        return [s for s in stems if s in only]
+    return [s for s in stems if s not in _ONLY_WHEN or _ONLY_WHEN[s](results)]
+
+
+def figure_path(out: Path, stem: str, fmt: str = "png") -> Path:
+    """Where `write_all` writes a figure: OUT/figures/<stem>.<fmt>."""
+    return Path(out) / "figures" / f"{stem}.{fmt}"
+
+
+def draw_figure(ctx: FigureContext, stem: str, path: Path, fmt: str = "png") -> Path:
+    """Draw one figure (a file stem of FIGURES) and write it to `path`."""
+    return save(_DRAW[stem](ctx), path, fmt)
+
+
 def write_all(
     results: dict[str, Any],
     doc: dict[str, Any],
@@ -87,34 +114,24 @@ def write_all(
     out: Path,
     robot: DeltaRobot | None = None,
     only: Sequence[str] | None = None,
+    fmt: str = "png",
 ) -> list[Path]:
-    """Write every figure to OUT/figures/*.png; returns the PNG paths (deltaftc.viz.report
-    writes the report around them).  ``only``: draw just these figures (file stems of FIGURES);
-    without it, the sensor-fault figure only where an episode has a sensor story."""
-    out = Path(out)
-    fig_dir = out / "figures"
-    fig_dir.mkdir(parents=True, exist_ok=True)
-    robot = robot or DeltaRobot.default()
-    ctx = make_context(results, doc, sc, robot)
-    paths = []
-    stems = [stem for stem, _ in FIGURES]
-    unknown = sorted(set(only or ()) - set(stems))
-    if unknown:
-        raise ValueError(f"unknown figure(s) {unknown}; known: {stems}")
-    for stem in stems:
-        if only is not None and stem not in only:
-            continue
-        if only is None and stem in _ONLY_WHEN and not _ONLY_WHEN[stem](results):
-            continue
-        fig = _DRAW[stem](ctx)
-        paths.append(save(fig, fig_dir / f"{stem}.png"))
-    return paths
+    """Write every figure to OUT/figures/<stem>.<fmt> (fmt: png, svg or pdf); returns their paths
+    (deltaftc.viz.report writes the report around them).  ``only``: draw just these figures (file
+    stems of FIGURES); without it, the sensor-fault figure only where an episode has a sensor story."""
+    if fmt not in FORMATS:
+        raise ValueError(f"figure format must be one of {FORMATS}, got {fmt!r}")
+    stems = figure_stems(results, only)
+    (Path(out) / "figures").mkdir(parents=True, exist_ok=True)
+    ctx = make_context(results, doc, sc, robot or DeltaRobot.default())
+    return [draw_figure(ctx, stem, figure_path(out, stem, fmt), fmt) for stem in stems]
 
 
 __all__ = [
     "DPI",
     "FIGSIZE_PX",
     "FIGURES",
+    "FORMATS",
     "FigureContext",
     "fig03_actuator_motion",
     "fig04_joint_errors",
@@ -128,6 +145,9 @@ __all__ = [
     "fig12_fault_estimate",
     "fig13_fault_transient",
     "fig14_sensor_faults",
+    "draw_figure",
+    "figure_path",
+    "figure_stems",
     "make_context",
     "write_all",
 ]

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from matplotlib import rc_context
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
@@ -77,15 +78,74 @@ def absmax(a: np.ndarray) -> float:
 
 
 def new_figure(title: str, nrows: int = 1, ncols: int = 1, **kw: Any) -> tuple[Figure, np.ndarray]:
-    fig = Figure(figsize=FIGSIZE_IN, dpi=DPI, layout="constrained")
+    """A figure of FIGSIZE_PX with a grid of axes, laid out by `arrange` when it is saved."""
+    fig = Figure(figsize=FIGSIZE_IN, dpi=DPI)
     FigureCanvasAgg(fig)
-    axes = fig.subplots(nrows, ncols, squeeze=False, **kw)
+    # titles at a fixed height (no top tick labels to clear): matplotlib need not measure every
+    # axis below a title at each draw to place it
+    with rc_context({"axes.titley": 1.0}):
+        axes = fig.subplots(nrows, ncols, squeeze=False, **kw)
     fig.suptitle(title, fontsize=12)
     return fig, axes
 
 
-def save(fig: Figure, path: Path) -> Path:
-    fig.savefig(path, dpi=DPI, format="png")
+# The fixed layout (pixels).  A layout engine (constrained layout) measured every tick label and
+# title twice before the figure was drawn -- half the cost of a figure; these margins hold the
+# figures' labels (up to 7-character tick labels and two-line axis labels) without measuring them.
+LEFT_PX, RIGHT_PX, TOP_PX, BOTTOM_PX = 74, 14, 36, 46  # around the grid; the legend is added below
+TITLE_PX, LINE_PX = 20, 14  # an axes title above the first row; one more line of a label
+HGAP_PX, HGAP_SHARED_PX, WGAP_PX = 50, 10, 84  # between rows (with / without x tick labels), columns
+LEGEND_PAD_PX = 4
+
+
+def _lines(text: str) -> int:
+    return text.count("\n") + 1 if text else 0
+
+
+def arrange(fig: Figure) -> None:
+    """Place the grid of axes (and the figure legend below it) at fixed pixel margins: no layout
+    engine, no text measured but the legend's.  Called by `save`; idempotent."""
+    axes = [ax for ax in fig.axes if ax.get_subplotspec() is not None]
+    if not axes:
+        return
+    w, h = fig.bbox.width, fig.bbox.height
+    gs = axes[0].get_subplotspec().get_gridspec()
+    nrows, ncols = gs.get_geometry()
+    bottom = BOTTOM_PX
+    if fig.legends:
+        leg = fig.legends[0]
+        leg.set_bbox_to_anchor((0.5, LEGEND_PAD_PX / h), transform=fig.transFigure)
+        bottom += leg.get_window_extent(fig.canvas.get_renderer()).height + LEGEND_PAD_PX
+    first_row = [ax for ax in axes if ax.get_subplotspec().is_first_row()]
+    top = TOP_PX + (TITLE_PX * max(_lines(ax.get_title()) for ax in first_row) if first_row else 0)
+    ylab = max(_lines(ax.get_ylabel()) for ax in axes)
+    left = LEFT_PX + LINE_PX * max(ylab - 1, 0)
+    xtick = max((_lines(t.get_text()) for ax in axes for t in ax.get_xticklabels()), default=1)
+    bottom += LINE_PX * max(xtick - 1, 0)
+    inner_labels = any(
+        ax.xaxis.get_tick_params()["labelbottom"] for ax in axes if not ax.get_subplotspec().is_last_row()
+    )
+    hgap = HGAP_PX if inner_labels else HGAP_SHARED_PX
+    wgap = WGAP_PX + LINE_PX * max(ylab - 1, 0)
+    avail_h = h - top - bottom
+    avail_w = w - left - RIGHT_PX
+    cell_h = max((avail_h - (nrows - 1) * hgap) / nrows, 1.0)
+    cell_w = max((avail_w - (ncols - 1) * wgap) / ncols, 1.0)
+    fig.subplots_adjust(
+        left=left / w,
+        right=1 - RIGHT_PX / w,
+        top=1 - top / h,
+        bottom=bottom / h,
+        hspace=hgap / cell_h,
+        wspace=wgap / cell_w,
+    )
+
+
+def save(fig: Figure, path: Path, fmt: str = "png") -> Path:
+    """Lay the figure out (`arrange`) and write it to `path` in `fmt` (png, svg or pdf)."""
+    arrange(fig)
+    kw = {"pil_kwargs": {"compress_level": 3}} if fmt == "png" else {}
+    fig.savefig(path, dpi=DPI, format=fmt, **kw)
     return path
 
 
@@ -142,7 +202,7 @@ def legend(fig: Figure, handles: list[Any], ncol: int | None = None) -> None:
     while True:
         leg = fig.legend(
             handles=handles,
-            loc="outside lower center",
+            loc="lower center",
             ncol=ncol,
             fontsize=8.5,
             frameon=False,
