@@ -255,3 +255,86 @@ def test_sensor_fault_figure_only_where_there_is_a_sensor_story(robot, tmp_path)
     late = r.t > 2.1
     assert np.max(np.abs((r["q_meas"] - r["q"])[late, 1])) > 4e-3
     assert np.max(np.abs((r["q_used"] - r["q"])[late, 1])) < 1e-3
+
+
+def _lines_data(fig) -> list[list[tuple[str, np.ndarray, np.ndarray]]]:
+    """Per axes, every drawn line: (colour, x, y) -- what a figure shows, not its pixels."""
+    from matplotlib.colors import to_hex
+
+    return [
+        [
+            (to_hex(ln.get_color()), np.asarray(ln.get_xdata(), float), np.asarray(ln.get_ydata(), float))
+            for ln in ax.lines
+        ]
+        for ax in fig.axes
+    ]
+
+
+def test_fixed_layout_keeps_every_trace_and_every_label_inside_the_figure(run, robot):
+    """The fixed layout (common.arrange, no layout engine) draws the same data as a constrained
+    layout would: each controller's series is the drawn line, point for point; every axes, its
+    labels and the legend lie inside the figure, the legend below the lowest axes."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from deltaftc.viz.figures import common
+
+    ctx = figures.make_context(run["results"], run["doc"], run["sc"], robot)
+    fig = figures.fig04_joint_errors(ctx)
+    common.arrange(fig)
+    for i, lines in enumerate(_lines_data(fig)):
+        for name, r in run["results"].items():
+            e = (r["q"][:, i] - r["q_d"][:, i]) * 1e3
+            mine = [ln for ln in lines if ln[0] == style.controller_colors(CONTROLLERS)[name]]
+            assert len(mine) == 1 and np.array_equal(mine[0][1], r.t) and np.allclose(mine[0][2], e, equal_nan=True)
+    for stem, _ in figures.FIGURES[:-1]:
+        fig = figures._DRAW[stem](ctx)
+        common.arrange(fig)
+        FigureCanvasAgg(fig).draw()
+        renderer = fig.canvas.get_renderer()
+        w, h = figures.FIGSIZE_PX
+        low = min(ax.get_position().y0 for ax in fig.axes) * h
+        for ax in fig.axes:
+            bb = ax.get_tightbbox(renderer)
+            assert bb.x0 >= -1 and bb.x1 <= w + 1 and bb.y0 >= -1 and bb.y1 <= h + 1, (stem, bb)
+        if fig.legends:
+            leg = fig.legends[0].get_window_extent(renderer)
+            assert leg.y0 >= 0 and leg.y1 <= low, (stem, leg, low)
+
+
+def test_figures_drawn_in_worker_processes_equal_those_drawn_here(run, robot, tmp_path):
+    """deltaftc.viz.views: the same files (PNG bytes) from two forked workers as from this
+    process; the report and the data are written beside them; SVG on request."""
+    from deltaftc.engine.progress import Progress
+    from deltaftc.viz import views
+
+    one, two, svg = tmp_path / "one", tmp_path / "two", tmp_path / "svg"
+    args = (run["sc"], run["results"], run["doc"], robot)
+    views.write_run(one, *args, recording=False, workers=1)
+    shown = Progress(quiet=True)
+    assert views.write_run(two, *args, recording=False, workers=2, progress=shown) == [
+        "figures/",
+        "report.md",
+        "report.html",
+    ]
+    pngs = sorted(p.name for p in (one / "figures").iterdir())
+    assert pngs == [p.name for p in run["paths"]]
+    for name in pngs:
+        assert (one / "figures" / name).read_bytes() == (two / "figures" / name).read_bytes(), name
+    assert (one / "report.md").read_text() == (two / "report.md").read_text()
+    assert (two / "metrics.json").read_text() == (run["out"] / "metrics.json").read_text()
+    assert [ln.split(":")[1].strip() for ln in shown.lines] == ["data", "report", "figures"]
+    assert "11 png figures in 2 processes" in shown.lines[-1]
+    views.write_run(svg, *args, data=False, recording=False, fmt="svg", workers=2)
+    files = sorted(p.name for p in (svg / "figures").iterdir())
+    assert files == [p.stem + ".svg" for p in run["paths"]]
+    assert (svg / "figures" / files[0]).read_text().lstrip().startswith("<?xml")
+
+
+def test_views_groups_cover_every_figure_once():
+    stems = [s for s, _ in figures.FIGURES]
+    from deltaftc.viz.views import groups
+
+    for k in (1, 2, 3):
+        g = groups(stems, k)
+        assert len(g) == k and sorted(sum(g, [])) == sorted(stems)
+        assert all(x == sorted(x, key=stems.index) for x in g)

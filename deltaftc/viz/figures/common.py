@@ -92,7 +92,7 @@ def new_figure(title: str, nrows: int = 1, ncols: int = 1, **kw: Any) -> tuple[F
 # The fixed layout (pixels).  A layout engine (constrained layout) measured every tick label and
 # title twice before the figure was drawn -- half the cost of a figure; these margins hold the
 # figures' labels (up to 7-character tick labels and two-line axis labels) without measuring them.
-LEFT_PX, RIGHT_PX, TOP_PX, BOTTOM_PX = 74, 14, 36, 46  # around the grid; the legend is added below
+LEFT_PX, RIGHT_PX, TOP_PX, BOTTOM_PX = 74, 22, 36, 46  # around the grid; the legend is added below
 TITLE_PX, LINE_PX = 20, 14  # an axes title above the first row; one more line of a label
 HGAP_PX, HGAP_SHARED_PX, WGAP_PX = 50, 10, 84  # between rows (with / without x tick labels), columns
 LEGEND_PAD_PX = 4
