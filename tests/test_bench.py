@@ -2,6 +2,7 @@
 
 import json
 import math
+import re
 
 from deltaftc import cli
 from deltaftc.bench.closed_loop import STAGES, bare_plant, bench_closed_loop, bench_sensor_side, setup
@@ -9,6 +10,7 @@ from deltaftc.bench.recording import bench_recording
 from deltaftc.bench.suite import assemble, format_table, json_default
 from deltaftc.bench.throughput import bench_batch
 from deltaftc.bench.timing import machine_info
+from deltaftc.resources import SCENARIO_DIR
 
 
 def test_bench_pieces_table_and_json(tmp_path):
@@ -42,7 +44,7 @@ def test_bench_pieces_table_and_json(tmp_path):
         "campaign_speedup_2_workers",
         "batch_speedup",
     }
-    assert keys <= set(res)
+    assert keys <= set(res) and res["main_job_wall_s"] is None  # not measured here
     for k in keys - {"render_fps"}:
         assert math.isfinite(res[k]), k
     assert res["targets"]["recording_overhead"]["pass"] is True
@@ -51,6 +53,7 @@ def test_bench_pieces_table_and_json(tmp_path):
     table = format_table(res)
     for k in keys:
         assert k in table
+    assert re.search(r"main_job_wall_s +n/a", table) and "main job: n/a (not measured)" in table
     assert "stage shares" in table and "render: n/a (skipped in the test)" in table
     assert "recording, paper_run (ftc_hinf, hinf, smc, fl)" in table
     assert "sensor faults (sensor_faults, compiled)" in table
@@ -75,3 +78,28 @@ def test_an_unwritable_json_path_is_refused_before_the_bench_runs(tmp_path, monk
     assert cli.main(["bench", "--quick", "--json", str(tmp_path / "afile" / "b.json")]) == cli.EXIT_BAD_INPUT
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--json" in err[0] and "cannot write there" in err[0]
+
+
+def test_main_job_phases_and_physics_floor(tmp_path):
+    """The main job's pieces: the phase lines a run writes off a terminal are parsed, and the
+    physics floor replays a written run's episodes through mujoco.rollout."""
+    from deltaftc.bench.main_job import format_main_job, parse_phases, physics_floor
+    from deltaftc.engine.progress import Progress
+
+    shown = Progress(quiet=True)
+    shown.done("episodes", "2 x 300 periods, 0.04 s CPU", 0.05)
+    shown.done("figures", "11 png figures in 2 processes", 1.5)
+    phases, cpu = parse_phases("\n".join(["noise", *shown.lines]))
+    assert phases == {"episodes": 0.05, "figures": 1.5} and cpu == 0.04
+    out = tmp_path / "out"
+    toml = tmp_path / "short.toml"
+    toml.write_text((SCENARIO_DIR / "paper.toml").read_text().replace("duration = 4.0", "duration = 0.3", 1))
+    argv = ["run", str(toml), "--out", str(out), "--no-figures", "--no-recording"]
+    assert cli.main([*argv, "--controllers", "ftc_hinf,smc", "--quiet"]) == 0
+    floor = physics_floor(out, reps=1)
+    assert floor["episodes"] == 2 and floor["periods"] == 600 and floor["cpu_s"] > 0
+    m = {"value": 2.0, "controllers": ["a", "b"], "repetitions": 1, "wall_s": 2.0, "wall_s_each": [2.0], "cpu_s": 2.5,
+         "phases_s": phases, "episodes_cpu_s": 0.04, "figures_share_of_wall": 0.75, "physics_floor": floor,
+         "ratio_to_physics_floor": 2.0 / floor["cpu_s"], "closed_loop_over_floor": 0.04 / floor["cpu_s"]}  # fmt: skip
+    text = "\n".join(format_main_job(m))
+    assert "2.00 s wall" in text and "figures 75 % of the wall" in text and "physics floor" in text

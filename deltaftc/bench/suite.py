@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from deltaftc.bench.closed_loop import bench_closed_loop, bench_sensor_side, setup
+from deltaftc.bench.main_job import SIX, bench_main_job, format_main_job
 from deltaftc.bench.recording import bench_recording, bench_render, optional
 from deltaftc.bench.throughput import bench_batch, bench_campaign
 from deltaftc.bench.timing import loadavg, machine_info
@@ -23,6 +24,7 @@ TARGETS: dict[str, tuple[str, float, str]] = {
     "render_fps": (">=", 30.0, "render + encode fps at 640x480"),
     "campaign_speedup_2_workers": (">=", 1.8, "campaign throughput, 2 workers / 1 worker"),
     "batch_speedup": (">=", 5.0, "batch (B=64) / one-at-a-time episode throughput (same engine, wall)"),
+    "main_job_wall_s": ("<=", 3.0, "`deltaftc run paper`, six controllers, warm: wall seconds (median)"),
 }
 
 
@@ -46,9 +48,14 @@ def run_bench(quick: bool = False, log: Callable[[str], None] = lambda s: None) 
     camp = optional("campaign", lambda: bench_campaign(quick), log)
     log("batch mode ...")
     bat = bench_batch(quick, log, duration=0.25 if quick else 0.5)
+    log("the main job, deltaftc run paper (six controllers) ...")
+    main = optional("main job", lambda: bench_main_job(SIX, 2 if quick else 5, log), log)
+    if not quick:
+        log("the main job with the scenario's own controllers ...")
+        main["scenario_default"] = optional("main job", lambda: bench_main_job(None, 3, log), log)
     info["load_avg_after"] = loadavg()
     info["bench_wall_s"] = round(time.perf_counter() - t0, 1)
-    return assemble(quick, cl, rec, ren, camp, bat, info, sen)
+    return assemble(quick, cl, rec, ren, camp, bat, info, sen, main)
 
 
 def assemble(
@@ -60,6 +67,7 @@ def assemble(
     bat: dict[str, Any],
     info: dict[str, Any],
     sensor: dict[str, Any] | None = None,
+    main: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """The bench's JSON document from its parts: the five headline ratios, their verdicts, the
     stage shares and the campaign-like time per episode at top level, everything in `details`."""
@@ -69,6 +77,7 @@ def assemble(
         "render_fps": ren.get("value"),
         "campaign_speedup_2_workers": camp.get("value"),
         "batch_speedup": bat["value"],
+        "main_job_wall_s": (main or {}).get("value"),
     }
     out["targets"] = {k: verdict(k, out[k]) for k in TARGETS}
     out["stage_share"] = cl["stage_share"]
@@ -82,6 +91,7 @@ def assemble(
         "render": ren,
         "campaign": camp,
         "batch": bat,
+        "main_job": main or {"value": None, "reason": "not measured"},
         "machine": info,
     }
     return out
@@ -105,7 +115,8 @@ def format_table(res: dict[str, Any]) -> str:
     for k in TARGETS:
         v = res[k]
         t = res["targets"][k]
-        vs = "n/a" if v is None else (f"{v:.1f}" if k == "render_fps" else f"{v:.2f}x")
+        unit = {"render_fps": "", "main_job_wall_s": " s"}.get(k, "x")
+        vs = "n/a" if v is None else (f"{v:.1f}{unit}" if unit != "x" else f"{v:.2f}x")
         ps = t["pass"] if isinstance(t["pass"], str) else ("PASS" if t["pass"] else "FAIL")
         rows.append((k, vs, t["target"], ps))
     w = [max(len(r[i]) for r in rows) for i in range(4)]
@@ -153,6 +164,10 @@ def format_table(res: dict[str, Any]) -> str:
                 f"{x['episodes_cpu_s']:.2f} s of episodes -> {x['value']:.2f}x (wall {x['wall_value']:.2f}x); with a first import rerun "
                 f"({rec['import_rerun_cpu_s']:.2f} s): {x['first_write_value']:.2f}x"
             )
+    lines += format_main_job(d["main_job"])
+    default = d["main_job"].get("scenario_default")
+    if default:
+        lines += [ln.replace("main job", "main job, the scenario's controllers", 1) for ln in format_main_job(default)]
     for key in ("recording", "render", "campaign"):
         if d[key].get("value") is None:
             lines.append(f"{key}: n/a ({d[key].get('reason')})")

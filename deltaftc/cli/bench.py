@@ -17,7 +17,11 @@ All in one run, on the realistic plant and the paper scenario (ftc_hinf):
 * campaign throughput with 1 and 2 local workers;
 * batch mode (deltaftc.engine.batch, B = 64 compiled episodes on one thread per core) against
   one-at-a-time episodes in the default (compiled) and the Python engine, wall-clock throughput,
-  and its time per episode for campaign-like workloads of 16, 64 and 256 short episodes.
+  and its time per episode for campaign-like workloads of 16, 64 and 256 short episodes;
+* the main job (`deltaftc.bench.main_job`): `deltaftc run paper` with six controllers in fresh
+  processes, median wall of 5 (2 with --quick) after a warm-up run, its phases, and its ratio to
+  the physics floor of its episodes (a `mujoco.rollout` replay of their inputs, in the same run),
+  the episodes' closed loop against the same floor; then with the scenario's own controllers.
 
 Timings on a shared machine are noisy: per-period costs are CPU time of this process
 (`time.process_time`, which does not count the time other jobs hold the cores), wall time is
