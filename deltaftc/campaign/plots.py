@@ -25,19 +25,22 @@ def write_figures(rows: list[dict[str, Any]], doc: dict[str, Any], out: Path) ->
     ctrls = list(doc["controllers"])
     paths = []
 
-    fig, axes = plt.subplots(1, 4, figsize=(16, 4.2))
+    fig, axes = plt.subplots(1, 4, figsize=(16, 4.2 + 0.12 * max(0, len(ctrls) - 4)))
     for ax, key in zip(axes, ("ITAE", "ITASE", "IASE", "rms_error_after_fault"), strict=True):
         unit = metric(key).unit.replace("^2", "²")
         data = [
             [float(r[key]) for r in rows if r["controller"] == c and r["status"] == "ok" and r.get(key) is not None]
             for c in ctrls
         ]
-        labels = [f"{c}\n(n={len(d)})" for c, d in zip(ctrls, data, strict=True)]
+        labels = [f"{c} (n={len(d)})" for c, d in zip(ctrls, data, strict=True)]
         keep = [i for i, d in enumerate(data) if d]
         if keep:
             ax.boxplot([data[i] for i in keep], tick_labels=[labels[i] for i in keep], whis=(5, 95), showfliers=True)
             if all(min(data[i]) > 0 for i in keep):
                 ax.set_yscale("log")
+            ax.tick_params(axis="x", labelrotation=35, labelsize=8)
+            for t in ax.get_xticklabels():
+                t.set_horizontalalignment("right")
         if key == "rms_error_after_fault" and "rms_error_after_fault" in doc["success_bounds"]:
             ax.axhline(doc["success_bounds"][key], color="tab:red", ls="--", lw=1, label="success bound")
             ax.legend(loc="best", fontsize=8)
