@@ -30,7 +30,7 @@ def test_bench_pieces_table_and_json(tmp_path):
     info = machine_info()
     info["load_avg_after"] = info["load_avg_before"] = None
     rec = bench_recording(env, reps=1)
-    assert rec["paper_run"]["controllers"] == ["ftc_hinf", "hinf", "smc", "fl"]
+    assert rec["paper_run"]["controllers"] == ["ftc_hinf", "ftc_smc", "ftc_fl", "hinf", "smc", "fl"]
     assert rec["single_controller"]["controllers"] == ["ftc_hinf"]
     assert rec["value"] > 1.0 and rec["first_write_value"] >= rec["value"] and rec["paper_run"]["rrd_bytes"] > 0
     sen = bench_sensor_side(env, 1, lambda s: None)
@@ -55,7 +55,7 @@ def test_bench_pieces_table_and_json(tmp_path):
         assert k in table
     assert re.search(r"main_job_wall_s +n/a", table) and "main job: n/a (not measured)" in table
     assert "stage shares" in table and "render: n/a (skipped in the test)" in table
-    assert "recording, paper_run (ftc_hinf, hinf, smc, fl)" in table
+    assert "recording, paper_run (ftc_hinf, ftc_smc, ftc_fl, hinf, smc, fl)" in table
     assert "sensor faults (sensor_faults, compiled)" in table
     doc = json.loads(json.dumps(res, default=json_default))
     assert keys <= set(doc) and doc["details"]["batch"]["batch_size"] == 3
