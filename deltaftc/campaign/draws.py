@@ -38,6 +38,11 @@ def _fmt(x: float) -> str:
     return repr(float(x))
 
 
+def scaled_expressions(exprs: list[str], scale: float) -> list[str]:
+    """A fault's expressions (one per channel) times ``scale``, as exact text; a zero channel stays zero."""
+    return [e if e.strip() in ("", "0", "0.0") else f"({_fmt(scale)})*({e})" for e in exprs]
+
+
 def draw_episode(spec: CampaignSpec, index: int) -> dict[str, Any]:
     """Episode `index`'s drawn parameters (flat, as in the results) and its scenario dict.
 
@@ -142,7 +147,7 @@ def _draw_actuator(
         mag = float(_draw(spec, index, f"{prefix}scale", F["scale"]))
         tmpl = spec.fault_template
         fd["label"] = f"{tmpl.get('label', 'expression')} x{mag:.3g}"
-        fd["expr"] = [e if e.strip() in ("", "0", "0.0") else f"({_fmt(mag)})*({e})" for e in tmpl["expr"]]
+        fd["expr"] = scaled_expressions(tmpl["expr"], mag)
     else:
         channel = int(_draw(spec, index, f"{prefix}channel", F["channel"]))
         fd["channel"] = channel

@@ -47,10 +47,35 @@ def _reference(sc: Scenario, robot: DeltaRobot) -> Reference:
     return _REFS[key]
 
 
+_TRAJECTORIES: dict[str, tuple[Any, Any]] = {}  # per process: points trajectories validated already
+
+
+def _parse(p: dict[str, Any], robot: DeltaRobot) -> Scenario:
+    """`parse_scenario` of a payload's scenario.  A points trajectory already validated in this
+    process (the episodes of a campaign share theirs) is not checked again point by point: the rest
+    of the scenario is parsed with its end points and the scenario gets the validated times and
+    points, the same arrays a full parse gives."""
+    raw = p["scenario"]
+    tr = raw.get("trajectory", {})
+    if not isinstance(tr, dict) or tr.get("mode", "points") != "points" or len(tr.get("times", ())) <= 2:
+        return parse_scenario(raw, p["source"], robot)
+    key = json.dumps(tr, sort_keys=True)
+    known = _TRAJECTORIES.get(key)
+    if known is None:
+        sc = parse_scenario(raw, p["source"], robot)
+        if len(_TRAJECTORIES) > 8:
+            _TRAJECTORIES.clear()
+        _TRAJECTORIES[key] = (sc.traj_times, sc.traj_points)
+        return sc
+    ends = {**tr, "times": [tr["times"][0], tr["times"][-1]], "points": [tr["points"][0], tr["points"][-1]]}
+    sc = parse_scenario({**raw, "trajectory": ends}, p["source"], robot)
+    return dataclasses.replace(sc, traj_times=known[0], traj_points=known[1], raw=raw)
+
+
 def _setup_episode(p: dict[str, Any], robot: DeltaRobot) -> tuple[Scenario, Reference, Any]:
     """A payload's scenario (its controllers and duration), reference and MjModel (its plant
     variant and [plant] parameters); may raise."""
-    sc = parse_scenario(p["scenario"], p["source"], robot)
+    sc = _parse(p, robot)
     sc = dataclasses.replace(sc.with_controllers(p["controllers"]), duration=float(p["duration"]))
     return sc, _reference(sc, robot), mjcf.build_model(sc.plant, sc.plant_params)
 

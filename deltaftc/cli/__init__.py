@@ -34,6 +34,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "render": ("deltaftc.cli.render", "render offscreen MP4 videos of fault episodes"),
     "view": ("deltaftc.cli.view", "open a rerun recording (.rrd) in the viewer"),
     "campaign": ("deltaftc.cli.campaign", "Monte Carlo fault campaigns"),
+    "envelope": (
+        "deltaftc.cli.envelope",
+        "per controller, the largest fault (and fastest growth) that still meets the success criterion",
+    ),
     "scenarios": ("deltaftc.cli.scenarios", "list the built-in scenarios and campaign specs"),
     "bench": ("deltaftc.cli.bench", "benchmark the closed loop against the bare MuJoCo step"),
 }
