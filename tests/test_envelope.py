@@ -69,10 +69,12 @@ def test_deterministic_and_independent_of_workers_through_the_cli(small, tmp_pat
     assert (out / "envelope.png").stat().st_size > 10_000
     assert {f["path"] for f in json.loads((out / "manifest.json").read_text())["files"]} == {
         "envelope.json",
+        "envelope.md",
         "envelope.png",
     }
     assert "wrote" in r.stdout and "episodes in" in r.stdout
     md = envelope_markdown(again)
+    assert (out / "envelope.md").read_text().startswith(md)
     lo = {c["sign"]: c["largest_success"] for c in again["cells"]}
     assert "`hinf`" in md and f"{lo[-1]:.3g} / {lo[1]:.3g}" in md
 

@@ -45,6 +45,7 @@ from __future__ import annotations
 import copy
 import json
 import math
+import os
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -408,6 +409,7 @@ def run_envelope(
 ) -> dict[str, Any]:
     """Run the search of ``plan``; returns envelope.json's document (`envelope_doc`)."""
     t0 = time.perf_counter()
+    load0 = _loadavg()
     searches = [Search(c, plan.tops["nu" if c.quantity == "nu" else c.family]) for c in plan.cells]
     cache: dict[tuple[str, str], dict[str, Any]] = {}
     ran = {"requested": 0, "run": 0}
@@ -461,7 +463,16 @@ def run_envelope(
         evaluate(wanted, f"round {k + 2}/{plan.rounds} (bisection)")
         for s, m in wanted:
             s.update(m)
-    return envelope_doc(plan, searches, ran, rounds, time.perf_counter() - t0, workers, batch)
+    doc = envelope_doc(plan, searches, ran, rounds, time.perf_counter() - t0, workers, batch)
+    doc["load_average"] = {"start": load0, "end": _loadavg()}  # the machine's 1-min load (a shared machine is slower)
+    return doc
+
+
+def _loadavg() -> float | None:
+    try:
+        return round(os.getloadavg()[0], 2)
+    except OSError:  # pragma: no cover - not available
+        return None
 
 
 def _num(x: float | None) -> float | str | None:
@@ -543,6 +554,20 @@ def envelope_doc(
     }
 
 
+def criterion_text(bounds: dict[str, float]) -> str:
+    """The success bounds as text in the metrics' display units (rms_error_after_fault <= 2 mm)."""
+    from deltaftc.analysis.metrics import metric
+
+    parts = []
+    for k, v in bounds.items():
+        try:
+            m = metric(k)
+            parts.append(f"{k} <= {v * m.scale:g} {m.display_unit or m.unit}".rstrip())
+        except KeyError:
+            parts.append(f"{k} <= {v:g}")
+    return ", ".join(parts)
+
+
 def envelope_cells(doc: dict[str, Any], **match: Any) -> list[dict[str, Any]]:
     """The cells of an envelope document whose fields equal ``match``."""
     return [c for c in doc["cells"] if all(c.get(k) == v for k, v in match.items())]
@@ -551,31 +576,33 @@ def envelope_cells(doc: dict[str, Any], **match: Any) -> list[dict[str, Any]]:
 def _fmt(c: dict[str, Any]) -> str:
     """A cell's envelope as text: its largest success (>= when beyond the range, none when it fails
     at the mildest value)."""
+    star = "*" if c["non_monotone_at"] else ""
     if c["status"] == "fails_at_mildest":
-        return "none"
+        return "none" + star
     lo = c["largest_success"]
     if c["quantity"] == "nu":
         txt = "abrupt" if lo == "inf" else f"{float(lo):.3g}"
     else:
         txt = f"{float(lo):.3g}"
-    return (">=" if c["status"] == "beyond_range" and lo != "inf" else "") + txt + ("*" if c["non_monotone_at"] else "")
+    return (">=" if c["status"] == "beyond_range" and lo != "inf" else "") + txt + star
 
 
 def envelope_markdown(doc: dict[str, Any]) -> str:
     """A markdown section of an envelope document (for a campaign summary or a README): per fault
     family a table controller x channel of the largest magnitude that succeeded at every onset of
     the grid (the smallest over onsets of each cell's largest success), and the growth rates."""
-    b = ", ".join(f"{k} <= {v:g}" for k, v in doc["criterion"]["bounds"].items())
+    b = criterion_text(doc["criterion"]["bounds"])
     g = doc["grid"]
     ons = ", ".join(f"{t:g}" for t in g["onsets_s"])
-    nu = g["nu"]
+    nu = "inf (abrupt)" if g["nu"] == "inf" else f"{g['nu']:g}"
     lines = [
         f"### Fault-tolerance envelope ({doc['scenario']})",
         "",
         f"Largest fault magnitude with success ({b}) at every onset T_f in {{{ons}}} s, faults growing at "
         f"nu = {nu} 1/s; the lower end of a bracket whose upper end failed, found by a scan of {g['scan']} "
         f"values and {g['steps']} bisections per cell (success assumed monotone; `*`: a success was seen "
-        "above the first failure). `none`: fails without the fault; `>=`: succeeds at the top of the range. "
+        "above the first failure). `none`: fails at the mildest value (without the fault; a growth rate: at "
+        f"nu = {NU_MIN:g} 1/s); `>=`: succeeds at the top of the range. "
         f"{doc['episodes']['run']} episodes, {doc['wall_time_s']:.0f} s with {doc['workers']} worker(s).",
         "",
     ]
@@ -629,7 +656,8 @@ def _worst(cells: list[dict[str, Any]]) -> str:
         lo = c["largest_success"]
         return math.inf if lo == "inf" else float(lo)
 
-    return _fmt(min(cells, key=rank))
+    txt = _fmt(min(cells, key=rank))
+    return txt if txt.endswith("*") or not any(c["non_monotone_at"] for c in cells) else txt + "*"
 
 
 def default_out(plan: EnvelopePlan) -> Path:

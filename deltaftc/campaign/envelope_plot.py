@@ -8,8 +8,8 @@ signs: +|b| above zero, -|b| below, so the band between a controller's two lines
 criterion.  A growth row (the fastest growth rate nu that succeeded at the scenario fault's own
 magnitude) has a log axis, abrupt drawn at the top.  A triangle marks a cell that succeeded at
 the top of its range (the envelope reaches at least that), a cross one that failed at its mildest
-value (without the fault; for a growth cell at the slowest growth, drawn below the axis' range); a
-ring a cell with a success seen above its first failure (non-monotone).  Controllers
+value (without the fault; for a growth cell at the slowest growth, drawn below the axis' range);
+hollow circles the values that succeeded above a cell's first failure (success not monotone there).  Controllers
 named ``ftc_*`` are solid lines, the others dashed.
 """
 
@@ -18,7 +18,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from deltaftc.campaign.envelope import NU_MAX, envelope_cells
+from deltaftc.campaign.envelope import NU_MAX, criterion_text, envelope_cells
 from deltaftc.viz.style import controller_colors
 
 NU_FLOOR = 0.6  # 1/s: below the growth search's range (its cells that fail at the slowest growth)
@@ -97,8 +97,10 @@ def plot_envelope(doc: dict[str, Any], path: str | Path, dpi: int = 110) -> Path
                             ax.plot(x, y, marker="^" if s > 0 else "v", color=colors[c], ms=8)
                         if cell["status"] == "fails_at_mildest":
                             ax.plot(x, y, marker="x", color=colors[c], ms=8, mew=2)
-                        if cell["non_monotone_at"]:
-                            ax.plot(x, y, marker="o", mfc="none", color="k", ms=10)
+                        for v in cell["non_monotone_at"]:  # also succeeded, above the first failure
+                            yv = s * (top_nu if v == "inf" else float(v))
+                            reach = max(reach, abs(yv))
+                            ax.plot(x, yv, marker="o", mfc="none", mec=colors[c], ms=7, mew=1.5, ls="none")
             if quantity == "nu":
                 ax.set_yscale("log")
                 ax.set_ylim(NU_FLOOR / 1.4, top_nu * 1.6)
@@ -138,13 +140,22 @@ def plot_envelope(doc: dict[str, Any], path: str | Path, dpi: int = 110) -> Path
             label="fails at the mildest value (no fault / slowest growth)",
         ),
         Line2D([], [], color="0.3", lw=3, alpha=0.35, label="bracket (up to the smallest failure)"),
-        Line2D([], [], color="k", marker="o", mfc="none", ms=10, ls="none", label="success above the first failure"),
+        Line2D(
+            [],
+            [],
+            color="0.3",
+            marker="o",
+            mfc="none",
+            ms=7,
+            ls="none",
+            label="also succeeded, above the first failure",
+        ),
     ]
-    b = ", ".join(f"{k} <= {v:g}" for k, v in doc["criterion"]["bounds"].items())
-    nu = doc["grid"]["nu"]
+    b = criterion_text(doc["criterion"]["bounds"])
+    nu = "inf (abrupt)" if doc["grid"]["nu"] == "inf" else f"{doc['grid']['nu']:g}"
     fig.suptitle(
         f"Fault-tolerance envelope, scenario {doc['scenario']}: largest fault with success ({b}); "
-        f"faults grow at nu = {nu} 1/s, seed {doc['seed']}",
+        f"faults grow at nu = {nu} 1/s, seed {doc['seed']}; {doc['episodes']['run']} episodes",
         fontsize=11,
     )
     fig.legend(handles=handles, loc="outside lower center", ncol=min(len(handles), 5), fontsize=9)

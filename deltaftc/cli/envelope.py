@@ -6,9 +6,10 @@
 
 Everything is validated before anything runs (bad input: exit 2, one line naming the option), and
 --out before the first episode.  The search prints its plan (cells, the most episodes it runs,
-rounds), one line per round and the wall time; it writes envelope.json (the numbers) and
-envelope.png (the figure, `deltaftc.campaign.envelope_plot`) through a staging folder
-(`deltaftc.viz.outdir`): both with a manifest.json, or on failure DIR as it was.
+rounds), one line per round with an estimate of the time left, and the wall time; it writes
+envelope.json (the numbers), envelope.md (`envelope_markdown`: the tables) and envelope.png (the
+figure, `deltaftc.campaign.envelope_plot`) through a staging folder (`deltaftc.viz.outdir`): all
+three with a manifest.json, or on failure DIR as it was.
 """
 
 from __future__ import annotations
@@ -21,7 +22,15 @@ import time
 from pathlib import Path
 
 from deltaftc import __version__
-from deltaftc.campaign.envelope import DEFAULT_SCAN, DEFAULT_STEPS, default_out, plan_envelope, run_envelope
+from deltaftc.campaign.envelope import (
+    DEFAULT_SCAN,
+    DEFAULT_STEPS,
+    criterion_text,
+    default_out,
+    envelope_markdown,
+    plan_envelope,
+    run_envelope,
+)
 from deltaftc.campaign.spec import json_default
 from deltaftc.errors import ConfigError
 from deltaftc.viz.outdir import check_out, command_about, staged_output
@@ -92,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--batch must be >= 1, got {args.batch}")
     out = Path(args.out) if args.out else default_out(plan)
     check_out(out)
-    crit = ", ".join(f"{k} <= {v:g}" for k, v in plan.success.items())
+    crit = criterion_text(plan.success)
     print(
         f"envelope of {plan.scenario.name!r} ({plan.scenario.source}): {len(plan.controllers)} controllers x "
         f"{', '.join(plan.families)} x onsets {', '.join(f'{t:g}' for t in plan.onsets)} s = {len(plan.cells)} cells; "
@@ -103,15 +112,15 @@ def run(args: argparse.Namespace) -> int:
     with staged_output(out, "envelope", command_about(args, __version__)) as stage:
         doc = run_envelope(plan, workers=workers, batch=args.batch, log=log)
         (stage.path / "envelope.json").write_text(json.dumps(doc, indent=1, default=json_default) + "\n")
+        md = envelope_markdown(doc)
+        (stage.path / "envelope.md").write_text(md + "\n![envelope](envelope.png)\n")
         from deltaftc.campaign.envelope_plot import plot_envelope
 
         plot_envelope(doc, stage.path / "envelope.png")
-    from deltaftc.campaign.envelope import envelope_markdown
-
-    print(envelope_markdown(doc))
+    print(md)
     e = doc["episodes"]
     print(
-        f"wrote {out}/envelope.json, envelope.png: {e['run']} episodes in {doc['wall_time_s']:.1f} s "
+        f"wrote {out}/envelope.json, envelope.md, envelope.png: {e['run']} episodes in {doc['wall_time_s']:.1f} s "
         f"(total {time.perf_counter() - t0:.1f} s)",
         file=sys.stdout,
     )

@@ -73,7 +73,7 @@ OUTPUT_NAMES: dict[str, tuple[str, ...]] = {
     "render": ("videos",),
     "plan": ("plan.png", "plan.json"),
     "validate": ("validation.json", "validation.png", "MUJOCO_LOG.TXT"),
-    "envelope": ("envelope.json", "envelope.png"),
+    "envelope": ("envelope.json", "envelope.md", "envelope.png"),
 }
 _ABOUT_KEYS = ("command", "arguments", "deltaftc_version", "finished")
 _KNOWN = frozenset(n for names in OUTPUT_NAMES.values() for n in names) | {MANIFEST}
