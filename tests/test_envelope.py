@@ -73,8 +73,8 @@ def test_deterministic_and_independent_of_workers_through_the_cli(small, tmp_pat
         "envelope.png",
     }
     assert "wrote" in r.stdout and "episodes in" in r.stdout
-    md = envelope_markdown(again)
-    assert (out / "envelope.md").read_text().startswith(md)
+    md = envelope_markdown(out / "envelope.json")
+    assert md == envelope_markdown(again) and (out / "envelope.md").read_text().startswith(md)
     lo = {c["sign"]: c["largest_success"] for c in again["cells"]}
     assert "`hinf`" in md and f"{lo[-1]:.3g} / {lo[1]:.3g}" in md
 
@@ -114,3 +114,20 @@ def test_bad_input_is_one_line_naming_the_option(args, names, tmp_path):
     err = r.stderr.strip().splitlines()
     assert len(err) == 1 and names in err[0], err
     assert not out.exists()
+
+
+def test_expression_channel_spec_and_growth_cells():
+    plan = plan_envelope("paper", controllers="ftc_hinf", faults="expression", channel=2, onsets="1.5")
+    kinds = sorted((c.quantity, c.channel) for c in plan.cells)
+    assert kinds == [("magnitude", 2), ("nu", 2)]  # the paper's eq 48 fault is incipient (nu = 30 1/s)
+    mag = next(c for c in plan.cells if c.quantity == "magnitude")
+    assert mag.nu == 30.0
+    expr = _fault(plan, mag, 1.5)["expr"]
+    assert expr[0] == expr[2] == "0" and expr[1] == f"(1.5)*({plan.template['expr'][1]})"
+    growth = next(c for c in plan.cells if c.quantity == "nu")
+    assert _fault(plan, growth, 200.0)["nu"] == 200.0 and growth.at == 1.0
+    assert plan.max_episodes == 1 + (4 + 3) + (5 + 3)
+    # the success criterion from a campaign spec's [success]
+    spec = plan_envelope("paper", controllers="hinf", faults="loe", spec="campaign_paper", growth=False)
+    assert spec.success == {"rms_error_after_fault": 0.002} and "campaign_paper" in spec.success_source
+    assert {c.quantity for c in spec.cells} == {"magnitude"} and len(spec.cells) == 3 * 3

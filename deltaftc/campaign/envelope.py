@@ -587,10 +587,13 @@ def _fmt(c: dict[str, Any]) -> str:
     return (">=" if c["status"] == "beyond_range" and lo != "inf" else "") + txt + star
 
 
-def envelope_markdown(doc: dict[str, Any]) -> str:
+def envelope_markdown(doc: dict[str, Any] | str | Path) -> str:
     """A markdown section of an envelope document (for a campaign summary or a README): per fault
     family a table controller x channel of the largest magnitude that succeeded at every onset of
-    the grid (the smallest over onsets of each cell's largest success), and the growth rates."""
+    the grid (the smallest over onsets of each cell's largest success), and the growth rates.
+    ``doc``: envelope.json's document, or the path of an envelope.json."""
+    if not isinstance(doc, dict):
+        doc = json.loads(Path(doc).read_text())
     b = criterion_text(doc["criterion"]["bounds"])
     g = doc["grid"]
     ons = ", ".join(f"{t:g}" for t in g["onsets_s"])
