@@ -13,7 +13,8 @@ import sys
 import pytest
 
 from deltaftc.analysis.metrics import episode_metrics
-from deltaftc.campaign.envelope import Search, _fault, envelope_cells, envelope_markdown, plan_envelope, run_envelope
+from deltaftc.campaign.envelope import Search, _fault, plan_envelope, run_envelope
+from deltaftc.campaign.envelope_report import envelope_cells, envelope_markdown
 from deltaftc.campaign.spec import DEFAULT_SUCCESS
 from deltaftc.engine.episode import run_episode
 from deltaftc.scenario.scenario import parse_scenario

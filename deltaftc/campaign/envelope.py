@@ -4,6 +4,9 @@ fault, the fastest growth rate) under which an episode still meets the success c
     plan = plan_envelope("paper", controllers=["ftc_hinf", "hinf"])   # validates everything
     doc = run_envelope(plan, workers=2)                                # -> envelope.json's document
 
+Its tables: `deltaftc.campaign.envelope_report.envelope_markdown(doc)`; its figure:
+`deltaftc.campaign.envelope_plot.plot_envelope(doc, path)`; the command: `deltaftc envelope`.
+
 What is searched.  One *cell* per controller x fault family x channel x onset (x sign for a bias):
 
 * ``bias``: delta_tau_c = beta b on channel c; |b| is searched in [0, saturation] N, for b > 0 and
@@ -554,115 +557,6 @@ def envelope_doc(
     }
 
 
-def criterion_text(bounds: dict[str, float]) -> str:
-    """The success bounds as text in the metrics' display units (rms_error_after_fault <= 2 mm)."""
-    from deltaftc.analysis.metrics import metric
-
-    parts = []
-    for k, v in bounds.items():
-        try:
-            m = metric(k)
-            parts.append(f"{k} <= {v * m.scale:g} {m.display_unit or m.unit}".rstrip())
-        except KeyError:
-            parts.append(f"{k} <= {v:g}")
-    return ", ".join(parts)
-
-
-def envelope_cells(doc: dict[str, Any], **match: Any) -> list[dict[str, Any]]:
-    """The cells of an envelope document whose fields equal ``match``."""
-    return [c for c in doc["cells"] if all(c.get(k) == v for k, v in match.items())]
-
-
-def _fmt(c: dict[str, Any]) -> str:
-    """A cell's envelope as text: its largest success (>= when beyond the range, none when it fails
-    at the mildest value)."""
-    star = "*" if c["non_monotone_at"] else ""
-    if c["status"] == "fails_at_mildest":
-        return "none" + star
-    lo = c["largest_success"]
-    if c["quantity"] == "nu":
-        txt = "abrupt" if lo == "inf" else f"{float(lo):.3g}"
-    else:
-        txt = f"{float(lo):.3g}"
-    return (">=" if c["status"] == "beyond_range" and lo != "inf" else "") + txt + star
-
-
-def envelope_markdown(doc: dict[str, Any] | str | Path) -> str:
-    """A markdown section of an envelope document (for a campaign summary or a README): per fault
-    family a table controller x channel of the largest magnitude that succeeded at every onset of
-    the grid (the smallest over onsets of each cell's largest success), and the growth rates.
-    ``doc``: envelope.json's document, or the path of an envelope.json."""
-    if not isinstance(doc, dict):
-        doc = json.loads(Path(doc).read_text())
-    b = criterion_text(doc["criterion"]["bounds"])
-    g = doc["grid"]
-    ons = ", ".join(f"{t:g}" for t in g["onsets_s"])
-    nu = "inf (abrupt)" if g["nu"] == "inf" else f"{g['nu']:g}"
-    lines = [
-        f"### Fault-tolerance envelope ({doc['scenario']})",
-        "",
-        f"Largest fault magnitude with success ({b}) at every onset T_f in {{{ons}}} s, faults growing at "
-        f"nu = {nu} 1/s; the lower end of a bracket whose upper end failed, found by a scan of {g['scan']} "
-        f"values and {g['steps']} bisections per cell (success assumed monotone; `*`: a success was seen "
-        "above the first failure). `none`: fails at the mildest value (without the fault; a growth rate: at "
-        f"nu = {NU_MIN:g} 1/s); `>=`: succeeds at the top of the range. "
-        f"{doc['episodes']['run']} episodes, {doc['wall_time_s']:.0f} s with {doc['workers']} worker(s).",
-        "",
-    ]
-    ctrls = doc["controllers"]
-    heads = {"bias": "bias |b| (N), - / +", "loe": "loss of effectiveness k", "expression": "expression scale"}
-    for fam in g["families"]:
-        chans = g["channels"][fam]
-        cols = [f"{'all channels' if ch == 'all' else f'channel {ch}'}" for ch in chans]
-        lines += [f"**{heads[fam]}**", "", "| controller | " + " | ".join(cols) + " |", "|---|" + "---:|" * len(cols)]
-        for c in ctrls:
-            cells_txt = []
-            for ch in chans:
-                if fam == "bias":
-                    parts = [
-                        _worst(envelope_cells(doc, controller=c, family=fam, quantity="magnitude", channel=ch, sign=s))
-                        for s in (-1, 1)
-                    ]
-                    cells_txt.append(" / ".join(parts))
-                else:
-                    cells_txt.append(
-                        _worst(envelope_cells(doc, controller=c, family=fam, quantity="magnitude", channel=ch))
-                    )
-            lines.append(f"| `{c}` | " + " | ".join(cells_txt) + " |")
-        lines.append("")
-    if g["growth"]:
-        gr = g["growth"]
-        lines += [
-            f"**fastest growth rate nu (1/s) with success, {gr['family']} at magnitude {gr['at']:g}**, per onset",
-            "",
-            "| controller | " + " | ".join(f"T_f = {t:g} s" for t in g["onsets_s"]) + " |",
-            "|---|" + "---:|" * len(g["onsets_s"]),
-        ]
-        for c in ctrls:
-            row = []
-            for t in g["onsets_s"]:
-                cs = envelope_cells(doc, controller=c, quantity="nu", onset=t)
-                row.append(", ".join(_fmt(x) for x in cs) or "-")
-            lines.append(f"| `{c}` | " + " | ".join(row) + " |")
-        lines.append("")
-    return "\n".join(lines)
-
-
-def _worst(cells: list[dict[str, Any]]) -> str:
-    """The envelope over cells (onsets): the one with the smallest largest success."""
-    if not cells:
-        return "-"
-
-    def rank(c: dict[str, Any]) -> float:
-        if c["status"] == "fails_at_mildest":
-            return -1.0
-        lo = c["largest_success"]
-        return math.inf if lo == "inf" else float(lo)
-
-    txt = _fmt(min(cells, key=rank))
-    return txt if txt.endswith("*") or not any(c["non_monotone_at"] for c in cells) else txt + "*"
-
-
 def default_out(plan: EnvelopePlan) -> Path:
     """out/envelope-<scenario name>."""
     import re
@@ -674,8 +568,6 @@ __all__ = [
     "FAMILIES",
     "Cell",
     "EnvelopePlan",
-    "envelope_cells",
-    "envelope_markdown",
     "plan_envelope",
     "run_envelope",
     "default_out",

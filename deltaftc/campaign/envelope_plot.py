@@ -18,7 +18,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from deltaftc.campaign.envelope import NU_MAX, criterion_text, envelope_cells
+from deltaftc.campaign.envelope_report import criterion_text, envelope_cells
 from deltaftc.viz.style import controller_colors
 
 NU_FLOOR = 0.6  # 1/s: below the growth search's range (its cells that fail at the slowest growth)
@@ -62,7 +62,8 @@ def plot_envelope(doc: dict[str, Any], path: str | Path, dpi: int = 110) -> Path
     ons = doc["grid"]["onsets_s"]
     span = (max(ons) - min(ons)) or 1.0
     jitter = {c: (i - (len(ctrls) - 1) / 2) * 0.018 * span for i, c in enumerate(ctrls)}
-    top_nu = NU_MAX * 3.0  # where "abrupt" is drawn
+    nu_max = float(doc["grid"]["ranges"]["nu"][1])
+    top_nu = nu_max * 3.0  # where "abrupt" is drawn
     for r, (fam, panels) in enumerate(rows):
         for k in range(ncols):
             ax = axes[r][k]
@@ -104,7 +105,7 @@ def plot_envelope(doc: dict[str, Any], path: str | Path, dpi: int = 110) -> Path
             if quantity == "nu":
                 ax.set_yscale("log")
                 ax.set_ylim(NU_FLOOR / 1.4, top_nu * 1.6)
-                ax.axhline(NU_MAX, color="0.6", lw=0.8, ls=":")
+                ax.axhline(nu_max, color="0.6", lw=0.8, ls=":")
                 ax.text(min(ons), top_nu, "abrupt", va="bottom", fontsize=8, color="0.35")
                 at = doc["grid"]["growth"]["at"]
                 ax.set_ylabel("fastest growth rate nu [1/s]")

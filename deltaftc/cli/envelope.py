@@ -25,12 +25,11 @@ from deltaftc import __version__
 from deltaftc.campaign.envelope import (
     DEFAULT_SCAN,
     DEFAULT_STEPS,
-    criterion_text,
     default_out,
-    envelope_markdown,
     plan_envelope,
     run_envelope,
 )
+from deltaftc.campaign.envelope_report import criterion_text, envelope_markdown
 from deltaftc.campaign.spec import json_default
 from deltaftc.errors import ConfigError
 from deltaftc.viz.outdir import check_out, command_about, staged_output
