@@ -9,6 +9,7 @@ import dataclasses
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -17,7 +18,10 @@ from deltaftc.campaign.envelope import Search, _fault, plan_envelope, run_envelo
 from deltaftc.campaign.envelope_report import envelope_cells, envelope_markdown
 from deltaftc.campaign.spec import DEFAULT_SUCCESS
 from deltaftc.engine.episode import run_episode
+from deltaftc.errors import ConfigError
 from deltaftc.scenario.scenario import parse_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
 
 # small: a 2 s episode, one controller, one cell (bias on channel 2 from 1 s), 2 scanned values, 2 bisections
 SMALL = dict(controllers="hinf", faults="bias", channel=2, onsets="1.0", duration=2.0, scan=2, steps=2, growth=False)
@@ -132,3 +136,23 @@ def test_expression_channel_spec_and_growth_cells():
     spec = plan_envelope("paper", controllers="hinf", faults="loe", spec="campaign_paper", growth=False)
     assert spec.success == {"rms_error_after_fault": 0.002} and "campaign_paper" in spec.success_source
     assert {c.quantity for c in spec.cells} == {"magnitude"} and len(spec.cells) == 3 * 3
+
+
+def test_a_campaign_summary_includes_a_given_envelope_and_refuses_a_bad_file(tmp_path):
+    from deltaftc.campaign.envelope_report import envelope_summary
+    from deltaftc.campaign.spec import load_campaign
+    from deltaftc.campaign.summary import summary_markdown
+
+    spec = load_campaign(ROOT / "scenarios" / "campaign_paper.toml")
+    env = envelope_summary(ROOT / "docs" / "envelope" / "envelope.json", spec)
+    assert env["scenario"] == "paper" and env["note"] is None and "ftc_hinf" in env["controllers"]
+    doc = {"campaign": "x", "episodes": 0, "duration_s": 4.0, "scenario": "s", "source": "s", "digest": "d",
+           "success_bounds": {}, "controllers": {}, "envelope": env}  # fmt: skip
+    md = summary_markdown(doc)
+    assert "| `ftc_hinf` |" in md.split("\n## Fault-tolerance envelope\n")[1]
+    bad = tmp_path / "e.json"
+    bad.write_text('{"cells": []}')
+    with pytest.raises(ConfigError, match="not an envelope.json"):
+        envelope_summary(bad, spec)
+    with pytest.raises(ConfigError, match="not a readable envelope.json"):
+        envelope_summary(tmp_path / "missing.json", spec)

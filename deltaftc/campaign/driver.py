@@ -34,6 +34,7 @@ import pyarrow.parquet as pq
 from tqdm import tqdm
 
 from deltaftc.campaign.draws import episode_payloads
+from deltaftc.campaign.envelope_report import envelope_summary
 from deltaftc.campaign.executors import run_dask, run_local, warm_forkserver
 from deltaftc.campaign.plots import write_figures
 from deltaftc.campaign.spec import CampaignSpec, json_default, load_campaign
@@ -101,7 +102,7 @@ def _prepare_dir(out: Path, spec: CampaignSpec, resume: bool, bad: dict[Path, st
 
 
 def _write_outputs(
-    out: Path, spec: CampaignSpec, parts: PartScan, figures: bool
+    out: Path, spec: CampaignSpec, parts: PartScan, figures: bool, envelope: Path | None = None
 ) -> tuple[dict[str, Any] | None, Path | None, list[Path]]:
     """results.parquet (with `success`), summary.json/.md and the figures from the verified parts."""
     rows = [r for i in sorted(parts.rows) for r in parts.rows[i]]
@@ -117,6 +118,8 @@ def _write_outputs(
     pq.write_table(tbl, tmp)
     os.replace(tmp, res)
     doc = summarize(rows, spec)
+    if envelope is not None:
+        doc["envelope"] = envelope_summary(envelope, spec)
     figs = write_figures(rows, doc, out) if figures else []
     (out / "summary.json").write_text(json.dumps(doc, indent=2, default=json_default) + "\n")
     (out / "summary.md").write_text(summary_markdown(doc, figs))
@@ -124,14 +127,14 @@ def _write_outputs(
 
 
 def finalize(
-    out: Path, spec: CampaignSpec, figures: bool = True
+    out: Path, spec: CampaignSpec, figures: bool = True, envelope: Path | None = None
 ) -> tuple[dict[str, Any] | None, Path | None, list[Path]]:
     """Verify the parts and consolidate them into results.parquet (with `success`), summary.json/.md
     and figures; a part that does not verify is named on stderr, moved to DIR/rejected and not merged."""
     store = ResultStore(out, spec.digest)
     parts = store.scan(spec.episodes)
     store.reject(parts.bad, sys.stderr, rerun=False)
-    return _write_outputs(Path(out), spec, parts, figures)
+    return _write_outputs(Path(out), spec, parts, figures, envelope)
 
 
 def run_campaign(
@@ -145,13 +148,15 @@ def run_campaign(
     quiet: bool = True,
     figures: bool = True,
     batch: int = 1,
+    envelope: str | Path | None = None,
 ) -> CampaignOutcome:
     """Run (or finish, with `resume`) a campaign into `out`; see the module docstring.
 
     workers: local worker processes; scheduler: run on Dask distributed instead, at a scheduler
     address (tcp://HOST:PORT) or "local" (a LocalCluster of `workers` processes), or pass a
     connected Dask `client`.  overwrite: discard the results already in `out`.  quiet: no
-    progress bar.  figures: write the PNG figures.
+    progress bar.  figures: write the PNG figures.  envelope: an envelope.json (`deltaftc envelope`)
+    whose tables the summary includes (checked before anything runs).
 
     batch: > 1 steps up to that many episodes together in each worker (`deltaftc.engine.batch`), with
     results equal to the one-at-a-time run (but ``wall_time_s``); a campaign whose scenario batch
@@ -163,6 +168,9 @@ def run_campaign(
     if batch < 1:
         raise ConfigError(f"--batch must be >= 1, got {batch}")
     out = Path(out)
+    envelope = None if envelope is None else Path(envelope)
+    if envelope is not None:
+        envelope_summary(envelope, spec)  # a bad file is refused before anything runs
     wall0 = time.perf_counter()
     _check_dir(out, spec, resume, overwrite)
     found = ResultStore(out, spec.digest).scan(spec.episodes) if resume else PartScan({}, {})
@@ -250,7 +258,7 @@ def run_campaign(
             store.reject(parts.bad, sys.stderr, rerun=False)
     finally:
         bar.close()
-    doc, res, figs = _write_outputs(out, spec, parts, figures)
+    doc, res, figs = _write_outputs(out, spec, parts, figures, envelope)
     return CampaignOutcome(out, spec, len(todo), len(done), doc, res, figs, time.perf_counter() - wall0)
 
 

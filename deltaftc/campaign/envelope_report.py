@@ -127,3 +127,30 @@ def _worst(cells: list[dict[str, Any]]) -> str:
 
     txt = _fmt(min(cells, key=rank))
     return txt if txt.endswith("*") or not any(c["non_monotone_at"] for c in cells) else txt + "*"
+
+
+def envelope_summary(path: str | Path, spec: Any) -> dict[str, Any]:
+    """What a campaign summary keeps of an envelope.json (`deltaftc campaign --envelope FILE`): its
+    source, scenario, controllers and criterion, and its markdown tables; ConfigError naming the file
+    when it is not an envelope document."""
+    from deltaftc.errors import ConfigError
+
+    p = Path(path)
+    try:
+        doc = json.loads(p.read_text())
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"--envelope {p}: not a readable envelope.json ({exc})") from exc
+    if not isinstance(doc, dict) or "cells" not in doc or "criterion" not in doc:
+        raise ConfigError(f"--envelope {p}: not an envelope.json of `deltaftc envelope` (no 'cells' / 'criterion')")
+    scenario = Path(str(getattr(spec, "scenario_path", ""))).stem
+    note = None
+    if doc.get("scenario") not in (scenario, getattr(spec, "name", None)):
+        note = f"the envelope is of scenario {doc.get('scenario')!r}, the campaign's is {scenario!r}"
+    return {
+        "source": str(p),
+        "scenario": doc.get("scenario"),
+        "controllers": doc.get("controllers"),
+        "criterion": doc.get("criterion"),
+        "note": note,
+        "markdown": envelope_markdown(doc),
+    }

@@ -294,6 +294,11 @@ def summary_markdown(doc: dict[str, Any], figures: list[Path] | None = None) -> 
         out += ["", "## Paired win rates", ""]
         out += [f"Row over column on the same draw (plant, fault, noise), per criterion; rows: {', '.join(rows_of)}."]
         out += win_rate_markdown(doc["win_rates"], rows_of, WIN_RATE_METRICS)
+    env = doc.get("envelope")
+    if env:
+        out += ["", "## Fault-tolerance envelope", "", f"From `{env['source']}` (`deltaftc envelope`)"
+                + (f"; note: {env['note']}" if env.get("note") else "") + ".", ""]  # fmt: skip
+        out += [env["markdown"].replace("### ", "#### ").rstrip()]
     out += scorecard_markdown(doc)
     if figures:
         out += ["", "## Figures", ""]

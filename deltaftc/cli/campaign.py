@@ -58,6 +58,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--envelope",
+        default=None,
+        metavar="FILE",
+        help="an envelope.json of `deltaftc envelope` to include in the summary (the controllers' envelope)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -95,6 +101,7 @@ def run(args: argparse.Namespace) -> int:
             quiet=args.quiet,
             figures=not args.no_figures,
             batch=args.batch,
+            envelope=args.envelope,
         )
     except KeyboardInterrupt:
         n = len(ResultStore(out, spec.digest).part_files())
