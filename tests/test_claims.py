@@ -24,7 +24,7 @@ def _rows(values: dict[str, list[float | None]], status: dict[str, list[str]] | 
     for c, vs in values.items():
         for i, v in enumerate(vs):
             st = (status or {}).get(c, ["ok"] * len(vs))[i]
-            rows.append({"controller": c, "episode": i, "status": st, key: v})
+            rows.append({"controller": c, "episode": i, "status": st, "fault_type": "bias", key: v})
     return rows
 
 
@@ -55,7 +55,15 @@ def test_a_claim_holds_only_when_the_interval_is_above_one_half():
         for i in range(n):
             for c in ctrls:
                 v = 1.0 if c == "ftc_hinf" else (2.0 if i < k else 0.5)
-                r = {"controller": c, "episode": i, "status": "ok", "ITAE": v, "ITASE": v, "IASE": v}
+                r = {
+                    "controller": c,
+                    "episode": i,
+                    "status": "ok",
+                    "fault_type": "bias",
+                    "ITAE": v,
+                    "ITASE": v,
+                    "IASE": v,
+                }
                 r |= {"rms_error_before_fault": 1.0, "rms_error_after_fault": 1.5 if c == "ftc_hinf" else 3.0}
                 rows.append(r)
         return rows
@@ -81,3 +89,10 @@ def test_the_markdown_tables_show_every_claim_and_pair():
     rates = win_rates(rows, ["ftc_hinf", "smc"], RAN, ("ITAE",))
     table = "\n".join(win_rate_markdown(rates, ("ftc_hinf",), ("ITAE",)))
     assert "| `ftc_hinf` | 67 % [" in table and "`smc`" in table
+
+
+def test_a_campaign_without_actuator_faults_tests_no_claim():
+    rows = [
+        {"controller": c, "episode": 0, "status": "ok", "fault_type": None, "ITAE": 1.0} for c in ("ftc_hinf", "smc")
+    ]
+    assert {c.verdict for c in campaign_claims(rows, RAN)} == {UNTESTED}

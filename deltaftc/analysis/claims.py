@@ -229,7 +229,9 @@ def _combine(verdicts: list[str]) -> str:
 
 
 def campaign_claims(rows: list[dict[str, Any]], ran: tuple[str, ...]) -> list[Claim]:
-    """The claims tested over a campaign's rows (one per controller and episode)."""
+    """The claims tested over a campaign's rows (one per controller and episode) -- over the episodes
+    with an actuator fault (the paper's claims are about one): none, and every claim is not tested."""
+    rows = [r for r in rows if r.get("fault_type") is not None]
     out = _claim_texts()
     by = {c.key: c for c in out}
     have = {r["controller"] for r in rows}

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from deltaftc.analysis.claims import Claim, campaign_claims, claims_markdown, win_rate_markdown, win_rates
+from deltaftc.analysis.claims import UNTESTED, Claim, campaign_claims, claims_markdown, win_rate_markdown, win_rates
 from deltaftc.campaign.scorecard import diagnosis_scorecard, mdf_summary, scorecard_markdown
 from deltaftc.campaign.spec import CampaignSpec
 
@@ -284,7 +284,7 @@ def summary_markdown(doc: dict[str, Any], figures: list[Path] | None = None) -> 
                     str(fd["faults"]), _f(fd["rate"], "%"), _f(fd["delay"]["median"], "ms")
                 ]  # fmt: skip
             out.append(f"| {c} | " + " | ".join(cells) + " |")
-    if doc.get("claims"):
+    if any(c["verdict"] != UNTESTED for c in doc.get("claims") or ()):
         out += [""] + claims_markdown([Claim(**c) for c in doc["claims"]])
         out += ["", "Paired over the draws (`deltaftc/analysis/claims.py`): a claim holds when the 95 % interval of "
                 "the win rate (or of the share) lies above 50 %, does not hold when it lies below, and is undecided "
