@@ -52,6 +52,8 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
     ("analysis", ("deltaftc.analysis",)),
     ("viz", ("deltaftc.viz",)),
     ("campaign", ("deltaftc.campaign",)),
+    # the testbed opened to other methods: a Gymnasium environment, labelled datasets
+    ("gym and datasets", ("deltaftc.gym", "deltaftc.dataset")),
     ("bench", ("deltaftc.bench",)),
     ("user interfaces", ("deltaftc.api", "deltaftc.cli", "deltaftc.__main__", "deltaftc")),
 ]

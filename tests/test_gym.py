@@ -1,0 +1,192 @@
+"""The Gymnasium environment (deltaftc/gym): the API checker, the same episode as the Python engine
+bit for bit, campaign draws on reset(seed), the ground truth in info, bad actions, termination,
+vectorised use and rendering."""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+
+import numpy as np
+import pytest
+from helpers import assert_same_episode
+
+gym = pytest.importorskip("gymnasium")
+
+from deltaftc.controllers import REGISTRY  # noqa: E402
+from deltaftc.controllers.hinf import HInf  # noqa: E402
+
+import deltaftc.gym  # noqa: E402,F401 - registers the ids
+from deltaftc.campaign.draws import draw_episode  # noqa: E402
+from deltaftc.campaign.spec import load_campaign  # noqa: E402
+from deltaftc.engine.episode import run_episode  # noqa: E402
+from deltaftc.errors import ConfigError  # noqa: E402
+from deltaftc.gym.env import DeltaFTCEnv  # noqa: E402
+from deltaftc.scenario.scenario import load_scenario  # noqa: E402
+
+
+def _check(env) -> None:
+    from gymnasium.utils.env_checker import check_env
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # advice on unbounded boxes and unnormalised actions
+        check_env(env.unwrapped, skip_render_check=True)
+
+
+def test_the_registered_envs_pass_the_gymnasium_checker():
+    ids = deltaftc.gym.env_ids()
+    assert {"deltaftc/DeltaFTC-v0", "deltaftc/DeltaFTC-SensorFaults-v0", "deltaftc/DeltaFTC-CampaignPaper-v0"} <= set(
+        ids
+    )
+    _check(gym.make("deltaftc/DeltaFTC-v0", duration=0.03))
+    # a camera, the observer's estimates, a campaign's drawn episodes, residual mode
+    env = gym.make("deltaftc/DeltaFTC-CampaignSensor-v0", duration=0.03, observe_estimates=True,
+                   mode="residual", base_controller="hinf")  # fmt: skip
+    assert {"p_cam", "qd_hat", "z_hat", "residual", "f_hat"} <= set(env.observation_space.spaces)
+    _check(env)
+
+
+def test_residual_mode_with_a_zero_correction_is_the_python_engines_episode_bit_for_bit():
+    sc = dataclasses.replace(load_scenario("paper"), duration=1.8)  # the eq 48 fault from 1.5 s
+    env = DeltaFTCEnv(sc, mode="residual", base_controller="ftc_hinf", max_error=None)
+    obs, info = env.reset(seed=sc.seed)
+    steps, total = 0, 0.0
+    while True:
+        obs, reward, terminated, truncated, info = env.step(np.zeros(3))
+        steps, total = steps + 1, total + reward
+        assert "fault" not in obs and "fault_force" not in obs  # the truth stays out of the observation
+        if terminated or truncated:
+            break
+    assert truncated and not terminated and steps == 1800
+    ref = run_episode(sc, sc.with_controllers(["ftc_hinf"]).controllers[0], engine="python")
+    got = env.episode_result()
+    assert_same_episode(got, ref)
+    m = info["episode"]["metrics"]
+    assert m["detection_delay"] == pytest.approx(0.03, abs=1e-9) and m["isolated_channels"] == [2]
+    # the reward is the documented one: -|e|/1 mm - 0.01 |tau_sat|^2 / (3 * 100^2), summed
+    e = np.linalg.norm(ref["q"][1:] - ref["q_d"][1:], axis=1)
+    eff = np.sum(ref["tau_sat"][:-1] ** 2, axis=1) / 3e4
+    e_last = np.linalg.norm(env._stepper.e.plant.q - ref["q_d"][-1])
+    expect = -np.sum(e / 1e-3) - 0.01 * np.sum(eff) - e_last / 1e-3 - 0.01 * np.sum(ref["tau_sat"][-1] ** 2) / 3e4
+    assert total == pytest.approx(expect, rel=1e-9)
+
+
+def test_the_ground_truth_is_in_info_and_follows_the_fault():
+    env = DeltaFTCEnv("paper", duration=1.6, mode="residual", base_controller="hinf")
+    env.reset(seed=0)
+    seen = []
+    while True:
+        _, _, te, tr, info = env.step(np.zeros(3))
+        seen.append((info["t"], info["fault_active"], info["fault_class"], info["fault_force"].copy()))
+        if te or tr:
+            break
+    before = [s for s in seen if s[0] < 1.5 - 1e-9]
+    after = [s for s in seen if s[0] >= 1.5 + 0.02]
+    assert all(not s[1] and s[2] == "none" and not s[3].any() for s in before)
+    assert all(s[1] and s[2] == "actuator" for s in after)
+    assert max(abs(s[3][1]) for s in after) > 10.0  # the eq 48 force on channel 2 (N)
+    r = env.episode_result()
+    assert np.array_equal(np.array([s[3] for s in seen]), r["fault"])  # info's truth is the record's
+
+
+def test_a_campaign_episode_is_drawn_deterministically_from_the_seed():
+    spec = load_campaign("campaign_paper")
+    env = DeltaFTCEnv(campaign="campaign_paper", duration=0.05, mode="residual", base_controller="ftc_hinf")
+    o1, i1 = env.reset(seed=7)
+    sc1 = env._stepper.e.scenario
+    a = env.step(np.ones(3))
+    o2, i2 = env.reset(seed=7)
+    b = env.step(np.ones(3))
+    assert i1["campaign_episode"] == i2["campaign_episode"] == 7
+    for k in o1:
+        assert np.array_equal(o1[k], o2[k]) and np.array_equal(a[0][k], b[0][k])
+    drawn = draw_episode(spec, 7)["columns"]
+    f = sc1.faults.actuator[0]
+    assert f.type == drawn["fault_type"] and f.onset == drawn["fault_onset"] and sc1.seed == drawn["seed"]
+    env.reset(seed=8)
+    assert env._stepper.e.scenario.faults.actuator[0].onset != f.onset  # another episode, another draw
+
+
+def test_bad_actions_and_bad_set_ups_are_refused_naming_the_cause():
+    env = DeltaFTCEnv("paper", duration=0.05)
+    with pytest.raises(RuntimeError, match="call reset"):
+        env.step(np.zeros(3))
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"shape \(3,\).*got shape \(2,\)"):
+        env.step(np.zeros(2))
+    with pytest.raises(ValueError, match="non-finite slider forces on channel 2: nan"):
+        env.step([0.0, np.nan, 0.0])
+    with pytest.raises(ValueError, match="channel 3: inf"):
+        env.step([0.0, 0.0, np.inf])
+    with pytest.raises(ValueError, match="sequence of 3 numbers"):
+        env.step("push")
+    with pytest.raises(ConfigError, match="unknown controller 'nope'"):
+        DeltaFTCEnv("paper", mode="residual", base_controller="nope")
+    with pytest.raises(ConfigError, match="needs a base_controller"):
+        DeltaFTCEnv("paper", mode="residual")
+    with pytest.raises(ConfigError, match="mode must be one of"):
+        DeltaFTCEnv("paper", mode="torque")
+
+
+def test_divergence_and_a_lock_terminate_the_episode():
+    env = DeltaFTCEnv("paper", duration=1.0)  # no force: the platform falls
+    env.reset(seed=0)
+    for _ in range(1000):
+        _, reward, te, tr, info = env.step(np.zeros(3))
+        if te or tr:
+            break
+    assert te and not tr and info["episode"]["status"] == "diverged" and "max_error" in info["episode"]["reason"]
+    assert info["error_norm"] < 0.05 < np.linalg.norm(env._stepper.e.plant.q - env._stepper.e.reference.q[env._k])
+    lock = DeltaFTCEnv("locked_slider", duration=2.2, mode="residual", base_controller="smc")
+    lock.reset(seed=0)
+    while True:
+        _, _, te, tr, info = lock.step(np.zeros(3))
+        if te or tr:
+            break
+    assert te and info["episode"]["status"] == "unrecoverable" and "slider 2 locked" in info["episode"]["reason"]
+    assert info["t"] == pytest.approx(2.0) and lock.episode_result().n == 2001  # the lock's first period
+
+
+class _Raises(HInf):
+    name = "raises_at_10ms"
+
+    def control(self, t, est, ref, terms):
+        if t >= 0.01:
+            raise ZeroDivisionError("the plug-in's own bug")
+        return super().control(t, est, ref, terms)
+
+
+def test_a_base_controller_that_raises_ends_its_episode_as_error_with_the_traceback(monkeypatch):
+    monkeypatch.setitem(REGISTRY, _Raises.name, _Raises)
+    env = DeltaFTCEnv("paper", duration=0.1, mode="residual", base_controller=_Raises.name)
+    env.reset(seed=0)
+    for _ in range(100):
+        _, _, te, tr, info = env.step(np.zeros(3))
+        if te or tr:
+            break
+    assert te and info["episode"]["status"] == "error"
+    assert "raised ZeroDivisionError: the plug-in's own bug" in info["episode"]["reason"]
+    assert "Traceback" in info["traceback"] and "_Raises" not in info["episode"]["reason"]
+    assert env.episode_result().n == 10  # the periods before the failing one
+    env.reset(seed=0)  # the env itself goes on
+
+
+def test_the_vector_form_steps_many_envs_at_once():
+    venv = gym.make_vec("deltaftc/DeltaFTC-v0", num_envs=2, vectorization_mode="sync", duration=0.05,
+                        mode="residual", base_controller="hinf")  # fmt: skip
+    obs, _ = venv.reset(seed=[0, 1])
+    assert obs["q"].shape == (2, 3)
+    for _ in range(60):  # past the 50-period end: the vector env resets its members itself
+        obs, reward, te, tr, info = venv.step(np.zeros((2, 3)))
+    assert reward.shape == (2,) and np.all(np.isfinite(reward))
+    assert not np.array_equal(obs["q"][0], obs["q"][1])  # two noise seeds
+    venv.close()
+
+
+@pytest.mark.gl
+def test_rgb_array_rendering_uses_the_offscreen_renderer():
+    env = DeltaFTCEnv("paper", duration=0.05, render_mode="rgb_array", width=160, height=120)
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.shape == (120, 160, 3) and frame.dtype == np.uint8 and frame.std() > 5.0
+    env.close()
