@@ -11,6 +11,7 @@ failure becomes a row with status ``error`` and its reason.
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import json
 import math
 import os
@@ -103,7 +104,11 @@ def fail_row(controller: str, status: str, reason: str) -> dict[str, Any]:
 
 
 def run_task(task: dict[str, Any]) -> dict[str, Any]:
-    """A worker's unit of work: one payload (`run_payload`) or a batch of them (`run_payload_batch`)."""
+    """A worker's unit of work: one payload (`run_payload`) or a batch of them (`run_payload_batch`);
+    a task naming a ``call`` ("module:function", e.g. `deltaftc.dataset.export`'s) runs that function."""
+    if "call" in task:
+        module, _, fn = task["call"].partition(":")
+        return getattr(importlib.import_module(module), fn)(task)
     if "batch" in task:
         return run_payload_batch(task)
     return run_payload(task)

@@ -35,6 +35,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "view": ("deltaftc.cli.view", "open a rerun recording (.rrd) in the viewer"),
     "campaign": ("deltaftc.cli.campaign", "Monte Carlo fault campaigns"),
     "scenarios": ("deltaftc.cli.scenarios", "list the built-in scenarios and campaign specs"),
+    "dataset": ("deltaftc.cli.dataset", "export a campaign's episodes as a labelled Parquet dataset for diagnosis"),
     "bench": ("deltaftc.cli.bench", "benchmark the closed loop against the bare MuJoCo step"),
 }
 
