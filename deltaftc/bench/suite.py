@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from deltaftc.bench.closed_loop import bench_closed_loop, bench_sensor_side, setup
+from deltaftc.bench.gym import bench_gym, gym_lines
 from deltaftc.bench.recording import bench_recording, bench_render, optional
 from deltaftc.bench.throughput import bench_batch, bench_campaign
 from deltaftc.bench.timing import loadavg, machine_info
@@ -46,9 +47,13 @@ def run_bench(quick: bool = False, log: Callable[[str], None] = lambda s: None) 
     camp = optional("campaign", lambda: bench_campaign(quick), log)
     log("batch mode ...")
     bat = bench_batch(quick, log, duration=0.25 if quick else 0.5)
+    log("gym env.step vs bare step, vector env ...")
+    gym = optional("gym", lambda: bench_gym(quick, log), log)  # deltaftc.bench.gym
     info["load_avg_after"] = loadavg()
     info["bench_wall_s"] = round(time.perf_counter() - t0, 1)
-    return assemble(quick, cl, rec, ren, camp, bat, info, sen)
+    out = assemble(quick, cl, rec, ren, camp, bat, info, sen)
+    out["details"]["gym"] = gym
+    return out
 
 
 def assemble(
@@ -157,6 +162,7 @@ def format_table(res: dict[str, Any]) -> str:
         if d[key].get("value") is None:
             lines.append(f"{key}: n/a ({d[key].get('reason')})")
     m = d["machine"]
+    lines += gym_lines(d.get("gym"))
     lines.append(
         f"machine: {m['cpu']}, {m['cpu_count']} CPUs, load {m['load_avg_before']} -> {m['load_avg_after']}, "
         f"python {m['python']}, numpy {m['numpy']}, mujoco {m['mujoco']}"
