@@ -1,4 +1,4 @@
-"""Plug-ins: controllers and observers from other installed packages, found through entry points.
+"""Plug-ins: controllers, observers and detectors from other installed packages, found through entry points.
 
 A package registers a class in its metadata (``pyproject.toml``)::
 
@@ -8,8 +8,12 @@ A package registers a class in its metadata (``pyproject.toml``)::
     [project.entry-points."deltaftc.observers"]
     my_obs = "my_package.obs:MyObserver"  # a deltaftc.interface.Observer subclass
 
+    [project.entry-points."deltaftc.detectors"]
+    my_det = "my_package.det:MyDetector"  # a deltaftc.fdi.detection.Detector subclass
+
 and scenarios and campaigns name it like a built-in (``controllers = ["my_pd"]``,
-``[observer] type = "my_obs"``).  It runs in the Python engine, and compiled when it declares its
+``[observer] type = "my_obs"``, ``[detection] type = "my_det"``; a detector runs in the Python
+engine only, see `deltaftc.fdi.detection`).  It runs in the Python engine, and compiled when it declares its
 law the way controllers/README.md describes.  The entry point's name is the registry name (it
 must equal the class's `name`); a plug-in that claims a built-in's name is ignored (`IGNORED`).  A plug-in that fails to load
 does not break the package: the error is kept, and only a scenario that names it is refused,
@@ -23,6 +27,7 @@ from typing import Any
 
 CONTROLLER_GROUP = "deltaftc.controllers"
 OBSERVER_GROUP = "deltaftc.observers"
+DETECTOR_GROUP = "deltaftc.detectors"
 
 # registry name -> why its plug-in could not be loaded (for the scenario's error message)
 BROKEN: dict[str, str] = {}

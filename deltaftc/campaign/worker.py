@@ -17,6 +17,7 @@ import math
 import os
 import socket
 import time
+import traceback
 import warnings
 from typing import Any
 
@@ -70,8 +71,9 @@ def _episode_row(sc: Scenario, cspec: ControllerSpec, robot: DeltaRobot, ref: Re
             warnings.simplefilter("ignore", RuntimeWarning)  # overflow in a diverging loop is a result
             r = run_episode(sc, cspec, seed=sc.seed, robot=robot, reference=ref, plant=Plant(sc.plant, model=model))
             return _result_row(cspec.name, r)
-    except Exception as exc:  # noqa: BLE001
+    except Exception as exc:  # noqa: BLE001 - a component's failure (a plug-in's) ends its episode, not the campaign
         row = fail_row(cspec.name, "error", f"{type(exc).__name__}: {exc}")
+        row["traceback"] = traceback.format_exc()
         row["wall_time_s"] = time.perf_counter() - t0
         return row
 

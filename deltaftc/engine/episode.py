@@ -26,7 +26,7 @@ from deltaftc.engine import kernel
 from deltaftc.engine.python_loop import run_python
 from deltaftc.engine.setup import Episode
 from deltaftc.engine.stages import PREPARED_SERIES
-from deltaftc.fdi.detection import Detector
+from deltaftc.fdi.detection import DETECTORS
 from deltaftc.fdi.diagnosis import Diagnoser
 from deltaftc.fdi.threshold import fault_free_band
 from deltaftc.interface import Controller
@@ -141,7 +141,7 @@ def prepare_episode(
     det = scenario.detection
     lo, hi = fault_free_band(robot, reference.p[:n], reference.pdd[:n], reference.qd[:n], reference.qdd[:n],
                              det.uncertainty, max(1, int(round(det.window / dt))))  # fmt: skip
-    detector = Detector(det, dt, lo, hi, n)
+    detector = DETECTORS[scenario.detector_type](det, dt, lo, hi, n, options=scenario.detector_options)
     return Episode(
         scenario=scenario,
         seed=seed,

@@ -203,6 +203,8 @@ def unsupported_reason(sc: Any, spec: Any, plant: Any = None) -> str | None:
     ocls = OBSERVERS.get(sc.observer_type)
     if ocls is None or ocls.start is None or ocls.step is None:
         return f"{where}: the compiled engine needs an observer with a compiled step, not {sc.observer_type!r}"
+    if getattr(sc, "detector_type", "band") != "band":  # a plug-in detector (deltaftc.fdi.detection)
+        return f"{where}: detector {sc.detector_type!r} is a plug-in, which runs in the Python engine only"
     ccls = CONTROLLERS.get(spec.type)
     if ccls is None or ccls.law is None:
         return f"controller {spec.name!r} of type {spec.type!r}: the compiled engine supports {', '.join(compiled_controllers())}"

@@ -21,19 +21,29 @@ decided by `deltaftc.fdi.actuator`.
 
 The accommodation estimate that ftc_hinf compensates is the observer's own M z_hat, filtered
 (`estimate_filter_time`): the slow, converged estimate of eq 58.
+
+Detectors are a registry (`DETECTORS`, the scenario's ``[detection] type``): the built-in ``band``
+(`Detector`) and the plug-ins other installed packages register in the entry-point group
+``deltaftc.detectors`` (`deltaftc.plugins`).  A plug-in subclasses `Detector`, keeps its constructor
+and overrides `update`, leaving in `state` what the actuator decisions read: ``residual`` (N),
+``alarm_on`` (bool per channel), ``estimate`` (N, what an accommodating controller compensates),
+and appending the rising alarms to `alarms`; its ``[detection.options]`` table arrives as
+`options` (its `Params` dataclass when it declares one, else the dict).  It runs in the Python
+engine only (`deltaftc.engine.kernel.unsupported_reason` says so when the compiled engine is asked for).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 
 from deltaftc._jit import jitable
 from deltaftc.fdi.threshold import Uncertainty, noise_margin
 from deltaftc.model.robot import mv, xw
+from deltaftc.plugins import DETECTOR_GROUP, discover
 
 
 @dataclass(frozen=True)
@@ -96,14 +106,17 @@ def _gain(dt: float, tau: float) -> float:
 @dataclass
 class Detector:
     """The detector of one episode: its parameter record (`law`) and state (`state`), which both
-    engines hand to `detect`; `alarms` lists the rising edges (time, 1-based channel)."""
+    engines hand to `detect`; `alarms` lists the rising edges (time, 1-based channel); `options`: a
+    plug-in's ``[detection.options]`` (module docstring)."""
 
+    name: ClassVar[str] = "band"
     params: DetectionParams
     dt: float
     lo: np.ndarray | None = None  # (n, 3) band; None: [0, 0] (one row per period)
     hi: np.ndarray | None = None
     n: int = 1
     alarms: list[tuple[float, int]] = field(default_factory=list)
+    options: Any = None
 
     def __post_init__(self) -> None:
         z = np.zeros((self.n, 3))
@@ -197,3 +210,8 @@ def _channel(i, k, t, fe, inj, p, s):
         s.outside_nominal[i] = math.nan
         s.suspect[i] = False
     return rose
+
+
+BUILTIN_DETECTORS: dict[str, type[Detector]] = {Detector.name: Detector}
+# the scenario's [detection] type -> class: the built-in and the plug-ins (entry points "deltaftc.detectors")
+DETECTORS: dict[str, type[Detector]] = BUILTIN_DETECTORS | discover(DETECTOR_GROUP, Detector, BUILTIN_DETECTORS)

@@ -16,7 +16,7 @@ import numpy as np
 from deltaftc.config import REQUIRED, Table, is_number, params_from_table, read_toml
 from deltaftc.controllers import REGISTRY as CONTROLLERS
 from deltaftc.errors import ConfigError
-from deltaftc.fdi.detection import DetectionParams
+from deltaftc.fdi.detection import DETECTORS, DetectionParams
 from deltaftc.fdi.diagnosis import DiagnosisParams
 from deltaftc.fdi.threshold import Uncertainty
 from deltaftc.model.robot import DeltaRobot
@@ -67,6 +67,8 @@ class Scenario:
     declared: dict[str, ControllerSpec] = field(default_factory=dict)  # every [controller.X] table
     raw: dict[str, Any] = field(default_factory=dict)
     plant_params: PlantParams = field(default_factory=PlantParams.nominal)  # the MuJoCo plant's ([plant])
+    detector_type: str = "band"  # [detection] type: the registry name (deltaftc.fdi.detection.DETECTORS)
+    detector_options: Any = None  # [detection.options] of a plug-in detector (its Params, or the table)
 
     @property
     def fault_time(self) -> float | None:
@@ -257,7 +259,7 @@ def parse_scenario(data: dict[str, Any], src: str, robot: DeltaRobot | None = No
     otab = {k: v for k, v in ob.data.items() if k != "type"}
     oparams = params_from_table(OBSERVERS[otype].Params, otab, f"{src}: [observer]")
 
-    det = _detection(top.sub("detection"))
+    det, dtype, dopts = _detection(top.sub("detection"))
     top.finish()
 
     return Scenario(
@@ -284,11 +286,31 @@ def parse_scenario(data: dict[str, Any], src: str, robot: DeltaRobot | None = No
         declared=declared,
         raw=data,
         plant_params=plant_params,
+        detector_type=dtype,
+        detector_options=dopts,
     )
 
 
-def _detection(de: Table) -> DetectionParams:
-    """[detection] and [detection.uncertainty] (deltaftc.fdi.detection, deltaftc.fdi.threshold)."""
+def _detector_type(de: Table) -> tuple[str, Any]:
+    """[detection] type (a registry name: "band" or a plug-in) and its [detection.options]."""
+    _refuse_broken_plugin(de.where("type"), de.data.get("type"))
+    dtype = de.choice("type", tuple(DETECTORS), "band")
+    raw = de.get("options")
+    if raw is None:
+        return dtype, None
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{de.where('options')} must be a table [detection.options], got {raw!r}")
+    cls = DETECTORS[dtype]
+    if dtype == "band":
+        raise ConfigError(f"{de.where('options')}: the built-in detector takes its settings in [detection] itself")
+    params = getattr(cls, "Params", None)
+    return dtype, raw if params is None else params_from_table(params, raw, f"{de.source}: [detection.options]")
+
+
+def _detection(de: Table) -> tuple[DetectionParams, str, Any]:
+    """[detection], [detection.uncertainty] (deltaftc.fdi.detection, deltaftc.fdi.threshold) and the
+    detector's type and options."""
+    dtype, dopts = _detector_type(de)
     d = DetectionParams()
     thr_raw = de.get("threshold")
     thr: tuple[float, float, float] | None = None
@@ -321,7 +343,7 @@ def _detection(de: Table) -> DetectionParams:
             f"{de.where('noise_std')}: the designed threshold is 0 N (noise_std = unmodelled = 0): every residual "
             "ripple would alarm; give noise_std or unmodelled > 0, or a threshold"
         )
-    return d
+    return d, dtype, dopts
 
 
 def _uncertainty(ut: Table) -> Uncertainty:
