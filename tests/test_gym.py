@@ -46,9 +46,10 @@ def test_the_registered_envs_pass_the_gymnasium_checker():
     _check(env)
 
 
-def test_residual_mode_with_a_zero_correction_is_the_python_engines_episode_bit_for_bit():
+@pytest.mark.parametrize("engine", ["compiled", "python"])
+def test_residual_mode_with_a_zero_correction_is_the_engines_episode_bit_for_bit(engine):
     sc = dataclasses.replace(load_scenario("paper"), duration=1.8)  # the eq 48 fault from 1.5 s
-    env = DeltaFTCEnv(sc, mode="residual", base_controller="ftc_hinf", max_error=None)
+    env = DeltaFTCEnv(sc, mode="residual", base_controller="ftc_hinf", max_error=None, engine=engine)
     obs, info = env.reset(seed=sc.seed)
     steps, total = 0, 0.0
     while True:
@@ -57,7 +58,7 @@ def test_residual_mode_with_a_zero_correction_is_the_python_engines_episode_bit_
         assert "fault" not in obs and "fault_force" not in obs  # the truth stays out of the observation
         if terminated or truncated:
             break
-    assert truncated and not terminated and steps == 1800
+    assert truncated and not terminated and steps == 1800 and env.engine_used == engine
     ref = run_episode(sc, sc.with_controllers(["ftc_hinf"]).controllers[0], engine="python")
     got = env.episode_result()
     assert_same_episode(got, ref)
@@ -137,7 +138,7 @@ def test_divergence_and_a_lock_terminate_the_episode():
             break
     assert te and not tr and info["episode"]["status"] == "diverged" and "max_error" in info["episode"]["reason"]
     assert info["error_norm"] < 0.05 < np.linalg.norm(env._stepper.e.plant.q - env._stepper.e.reference.q[env._k])
-    lock = DeltaFTCEnv("locked_slider", duration=2.2, mode="residual", base_controller="smc")
+    lock = DeltaFTCEnv("locked_slider", duration=2.2, mode="residual", base_controller="hinf")
     lock.reset(seed=0)
     while True:
         _, _, te, tr, info = lock.step(np.zeros(3))
@@ -149,11 +150,12 @@ def test_divergence_and_a_lock_terminate_the_episode():
 
 class _Raises(HInf):
     name = "raises_at_10ms"
+    law = None  # no compiled law: the Python stepper runs control()
 
     def control(self, t, est, ref, terms):
         if t >= 0.01:
             raise ZeroDivisionError("the plug-in's own bug")
-        return super().control(t, est, ref, terms)
+        return np.asarray(terms.G) + 4000.0 * (np.asarray(ref.q) - est.q)
 
 
 def test_a_base_controller_that_raises_ends_its_episode_as_error_with_the_traceback(monkeypatch):
@@ -166,7 +168,8 @@ def test_a_base_controller_that_raises_ends_its_episode_as_error_with_the_traceb
             break
     assert te and info["episode"]["status"] == "error"
     assert "raised ZeroDivisionError: the plug-in's own bug" in info["episode"]["reason"]
-    assert "Traceback" in info["traceback"] and "_Raises" not in info["episode"]["reason"]
+    assert "Traceback" in info["traceback"] and "controller 'raises_at_10ms'" in info["episode"]["reason"]
+    assert env.engine_used == "python"
     assert env.episode_result().n == 10  # the periods before the failing one
     env.reset(seed=0)  # the env itself goes on
 
@@ -190,3 +193,24 @@ def test_rgb_array_rendering_uses_the_offscreen_renderer():
     frame = env.render()
     assert frame.shape == (120, 160, 3) and frame.dtype == np.uint8 and frame.std() > 5.0
     env.close()
+
+
+def test_sensor_faults_and_the_camera_step_alike_in_both_engines():
+    sc = dataclasses.replace(load_scenario("sensor_faults"), duration=2.2)  # the encoder-2 bias at 2 s
+    got = {}
+    for engine in ("compiled", "python"):
+        env = DeltaFTCEnv(sc, mode="residual", base_controller="hinf", engine=engine, observe_estimates=True)
+        obs, _ = env.reset(seed=3)
+        seen = [obs]
+        while True:
+            obs, _, te, tr, info = env.step(np.full(3, 0.5))
+            seen.append(obs)
+            if te or tr:
+                break
+        got[engine] = (env.episode_result(), seen, info)
+    (rc, oc, ic), (rp, op, _) = got["compiled"], got["python"]
+    assert_same_episode(rc, rp)
+    assert all(np.array_equal(a[k], b[k]) for a, b in zip(oc, op, strict=True) for k in a)
+    assert ic["fault_class"] == "sensor" and ic["fault_components"] == ["encoder 2"]
+    assert any(e["class"] == "sensor" and e["channel"] == 2 for e in rc.events)  # the diagnosis saw it
+    assert "p_cam" in oc[-1] and np.all(np.isfinite(oc[-1]["p_cam"]))

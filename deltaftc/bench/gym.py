@@ -3,8 +3,9 @@ the throughput of the vectorised form (gymnasium.make_vec, one and two processes
 
 The bare step is the plant alone replaying the commands of the same episode from Python (ctrl,
 applied force, the MuJoCo sub-steps: `deltaftc.bench.closed_loop.bare_plant`); env.step is the
-same episode through `DeltaFTCEnv` in direct mode, the recorded saturated commands as actions:
-readings, sensor diagnosis, observer, detector, the observation and the ground truth in info.
+same episode through `DeltaFTCEnv` in direct mode (compiled stepper), the recorded saturated
+commands as actions: readings, sensor diagnosis, observer, detector, the observation and the
+ground truth in info.
 """
 
 from __future__ import annotations
@@ -66,7 +67,8 @@ def bench_gym(quick: bool = False, log: Callable[[str], None] = lambda s: None) 
         "bare_step_us": median(bare_us),
         "periods": len(actions),
         "repetitions": reps,
-        "mode": "direct, replaying ftc_hinf's saturated commands (Python-engine stages)",
+        "mode": "direct, replaying ftc_hinf's saturated commands",
+        "engine": genv.engine_used,
     }
     steps = 200 if quick else 1000
     vec: dict[str, Any] = {}

@@ -1,9 +1,13 @@
 """`DeltaFTCEnv`: the testbed's fault episode as a Gymnasium environment on the MuJoCo plant.
 
-One step is one control period (``dt_control``, 1 ms in the shipped scenarios) of the Python
-engine's loop (`deltaftc.gym.loop.Stepper`): the policy's action takes the controller's place;
-the plant, the sensors, the faults, the observer, the detector and the diagnosis are the ones
-every built-in controller runs against.  Documented in docs/gym.md.
+One step is one control period (``dt_control``, 1 ms in the shipped scenarios): the policy's
+action takes the controller's place; the plant, the sensors, the faults, the observer, the
+detector and the diagnosis are the ones every built-in controller runs against.  The period runs
+compiled (`deltaftc.gym.compiled.CompiledStepper`: one numba call per step on the compiled
+engine's stage functions) wherever the compiled engine could run the episode, else on the Python
+engine's stages (`deltaftc.gym.loop.Stepper`: a plug-in controller, observer or detector);
+``engine`` ("auto", "compiled", "python") chooses, `engine_used` says which ran; both give the
+same numbers bit for bit.  Documented in docs/gym.md.
 
 Observation (a ``Dict`` of float64 boxes; `gymnasium.wrappers.FlattenObservation` makes a vector):
 
@@ -48,7 +52,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import traceback
 from pathlib import Path
 from typing import Any
 
@@ -60,9 +63,11 @@ from deltaftc.analysis.metrics import episode_metrics
 from deltaftc.campaign.draws import episode_payloads
 from deltaftc.campaign.spec import CampaignSpec, load_campaign
 from deltaftc.controllers import REGISTRY as CONTROLLERS
-from deltaftc.engine.episode import prepare_episode
+from deltaftc.engine import kernel
+from deltaftc.engine.episode import ENGINES, prepare_episode
 from deltaftc.errors import ConfigError
-from deltaftc.gym.loop import Sensed, Stepper
+from deltaftc.gym.compiled import CompiledStepper
+from deltaftc.gym.loop import Stepper, View
 from deltaftc.model.robot import DeltaRobot
 from deltaftc.record import SERIES, EpisodeResult
 from deltaftc.scenario.scenario import ControllerSpec, Scenario, load_scenario, parse_scenario
@@ -99,7 +104,11 @@ class DeltaFTCEnv(gym.Env):
         width: int = 480,
         height: int = 360,
         camera: str = "iso",
+        engine: str = "auto",
     ):
+        if engine not in ENGINES:
+            raise ConfigError(f"engine must be one of {list(ENGINES)}, got {engine!r}")
+        self.engine = engine
         if mode not in MODES:
             raise ConfigError(f"mode must be one of {list(MODES)}, got {mode!r}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -143,8 +152,10 @@ class DeltaFTCEnv(gym.Env):
         self.observation_space = spaces.Dict(obs)
         self._refs: dict[str, Reference] = {}
         self._models: dict[str, Any] = {}
-        self._stepper: Stepper | None = None
-        self._s: Sensed | None = None
+        self._stepper: Stepper | CompiledStepper | None = None
+        self._v: View | None = None
+        self._camera = "p_cam" in self.observation_space.spaces
+        self.engine_used: str | None = None
         self._renderer: Any = None
         self._render_model: Any = None
         self.episode_index: int | None = None
@@ -211,65 +222,65 @@ class DeltaFTCEnv(gym.Env):
         base = self.base if self.spec_c is None else sc.controllers[0]
         plant = Plant(sc.plant, substeps=1, model=self._model(sc))
         e = prepare_episode(sc, base, robot=self.robot, reference=self._reference(sc), plant=plant)
-        self._stepper = Stepper(e, "policy" if self.mode == "direct" else f"{base.name}+policy")
+        label = "policy" if self.mode == "direct" else f"{base.name}+policy"
+        why = kernel.unsupported_reason(sc, base, plant) if self.engine != "python" else "engine='python'"
+        if why is None:
+            self._stepper = CompiledStepper(e, label, self.mode == "residual")
+        elif self.engine == "compiled":
+            raise kernel.EngineUnavailable(f"DeltaFTCEnv(engine='compiled'): {why}")
+        else:
+            self._stepper = Stepper(e, label, self.mode == "residual")
+        self.engine_used = "compiled" if why is None else "python"
         self._k = 0
         self._q_obs = np.full(3, np.nan)
         self._p_cam = np.full(3, np.nan)
         self._locks = sorted(f.onset for f in sc.faults.locked())
-        self._s = self._stepper.sense(0)
-        if self._s is None:  # the first reading is outside the model: nothing to control
+        self._sq = plant.slider_qpos
+        self._truth = [(f.active_windows, "actuator", [f"actuator {c}" for c in f.channels()], f.label or f.type, None)
+                       for f in sc.faults.actuator]  # fmt: skip
+        self._truth += [(((f.onset, f.onset + f.duration),), "sensor", [f"{f.sensor} {f.channel}"], f.label or f.type,
+                         f.channel if f.sensor == "encoder" else None) for f in sc.sensor_faults]  # fmt: skip
+        if not self._stepper.begin():  # the first reading is outside the model: nothing to control
             raise ConfigError(f"{sc.source}: the episode's first reading is outside the model ({self._stepper.reason})")
-        return self._observation(self._s), self._info(self._s, None)
+        self._v = self._stepper.view()
+        return self._observation(self._v), self._info(self._v, False)
 
     def step(self, action: Any):
-        st, s = self._stepper, self._s
-        if st is None or s is None:
+        st, v = self._stepper, self._v
+        if st is None or v is None:
             raise RuntimeError("DeltaFTCEnv.step: call reset() first (or again: the episode has ended)")
         a = _check_action(action)
         e = st.e
-        tau_cmd = a
-        if self.mode == "residual":
-            try:
-                tau_cmd = np.asarray(e.controller.control(s.t, s.est, s.ref, s.terms), float) + a
-            except Exception as exc:  # noqa: BLE001 - a plug-in's failure ends its episode, never the caller's loop
-                tb = traceback.format_exc()
-                st.stop(
-                    s.k - 1, "error", f"t={s.t:.3f} s: controller {self.base.name!r} raised {type(exc).__name__}: {exc}"
-                )
-                self._s = None
-                info = self._info(s, None)
-                info["traceback"] = tb
-                info["episode"] = self._episode_info()
-                return self._observation(s), 0.0, True, False, info
-        tau_sat = st.act(s, tau_cmd)
-        k1 = s.k + 1
-        nxt = None
-        if not st.done and k1 < e.n:
-            nxt = st.sense(k1)
-        q = e.plant.q
-        err = float(np.linalg.norm(q - e.reference.q[min(k1, e.n - 1)]))
+        st.advance(a)
+        k1 = v.k + 1
+        if st.traceback is not None:  # the base controller raised: the period did not run
+            self._v = None
+            info = self._info(v, False)
+            info["traceback"] = st.traceback
+            info["episode"] = self._episode_info()
+            return self._observation(v), 0.0, True, False, info
+        sensed = not st.done and k1 < e.n  # the next period's first half ran: its view is the observation
+        q = e.plant.data.qpos[self._sq]
+        err = _norm(q - e.reference.q[min(k1, e.n - 1)])
         if not st.done and self.max_error is not None and err > self.max_error:
-            st.stop(s.k, "diverged", f"t={s.t + e.scenario.dt_control:.3f} s: joint error {err * 1e3:.1f} mm > "
+            st.stop(v.k, "diverged", f"t={v.t + e.scenario.dt_control:.3f} s: joint error {err * 1e3:.1f} mm > "
                     f"max_error {self.max_error * 1e3:.1f} mm")  # fmt: skip
-            nxt = None
-        locked = bool(self._locks) and s.t >= self._locks[0] - 1e-12  # the lock held the slider this period
+        locked = bool(self._locks) and v.t >= self._locks[0] - 1e-12  # the lock held the slider this period
         terminated = st.done or locked
         truncated = not terminated and k1 >= e.n
         sat = e.scenario.saturation
+        tau_sat = e.series[_TAU_SAT, v.k]
         if math.isfinite(err):
             reward = -err / self.error_scale - self.effort_weight * float(tau_sat @ tau_sat) / (3 * sat * sat)
         else:
             reward = -1e6
-        info = self._info(s, tau_sat)
+        info = self._info(v, True)
         self._k = k1
+        nxt = st.view() if sensed else v
+        obs = self._observation(nxt)
+        self._v = None if terminated or truncated else nxt
         if terminated or truncated:
-            self._s = None
             info["episode"] = self._episode_info()
-            obs = self._observation(nxt if nxt is not None else s)
-        else:
-            assert nxt is not None
-            self._s = nxt
-            obs = self._observation(nxt)
         return obs, float(reward), bool(terminated), bool(truncated), info
 
     def render(self) -> np.ndarray | None:
@@ -292,62 +303,68 @@ class DeltaFTCEnv(gym.Env):
             self._renderer = None
 
     # -- what the policy and the caller see --------------------------------------------------------
-    def _observation(self, s: Sensed) -> dict[str, np.ndarray]:
+    def _observation(self, v: View) -> dict[str, np.ndarray]:
         e = self._stepper.e  # type: ignore[union-attr]
-        y = s.y_raw
-        self._q_obs = np.where(np.isfinite(y), y, np.where(np.isfinite(self._q_obs), self._q_obs, s.y))
+        y = v.y_raw
+        if np.isfinite(y).all():
+            self._q_obs = y.copy()
+        else:  # a missing sample holds the previous reading (at the first period: the reading used)
+            self._q_obs = np.where(np.isfinite(y), y, np.where(np.isfinite(self._q_obs), self._q_obs, v.y))
+        r, k = e.reference, v.k
         o = {
-            "t": np.array([s.t]),
+            "t": np.array([v.t]),
             "q": self._q_obs.copy(),
-            "q_ref": np.asarray(s.ref.q, float).copy(),
-            "qd_ref": np.asarray(s.ref.qd, float).copy(),
-            "qdd_ref": np.asarray(s.ref.qdd, float).copy(),
-            "tau_prev": self._stepper.tau_prev.copy(),  # type: ignore[union-attr]
+            "q_ref": r.q[k].copy(),
+            "qd_ref": r.qd[k].copy(),
+            "qdd_ref": r.qdd[k].copy(),
+            "tau_prev": np.array(self._stepper.tau_prev, float),  # type: ignore[union-attr]
         }
-        if "p_cam" in self.observation_space.spaces:
-            if s.j1 > s.j0:
-                self._p_cam = e.sensors.samples.p[s.j1 - 1].copy()
-            o["p_cam"] = np.where(np.isfinite(self._p_cam), self._p_cam, e.reference.p[0])
+        if self._camera:
+            if v.j1 > v.j0:
+                self._p_cam = e.sensors.samples.p[v.j1 - 1].copy()
+            o["p_cam"] = np.where(np.isfinite(self._p_cam), self._p_cam, r.p[0])
         if self.observe_estimates:
-            o.update(qd_hat=s.est.qd.copy(), z_hat=s.est.z.copy(), residual=s.residual.copy(),
-                     f_hat=np.asarray(s.est.f_hat, float).copy())  # fmt: skip
+            o.update(qd_hat=np.array(v.qd_hat, float), z_hat=np.array(v.z_hat, float),
+                     residual=np.array(v.residual, float), f_hat=np.array(v.f_hat, float))  # fmt: skip
         return o
 
-    def _info(self, s: Sensed, tau_sat: np.ndarray | None) -> dict[str, Any]:
-        """Ground truth and per-step metrics of period s.k (after its step when tau_sat is given)."""
+    def _info(self, v: View, stepped: bool) -> dict[str, Any]:
+        """Ground truth and per-step metrics of period v.k (after its step when `stepped`)."""
         e = self._stepper.e  # type: ignore[union-attr]
-        k = s.k
-        row = {name: e.series[i, k] for i, name in enumerate(_SERIES_INDEX)} if tau_sat is not None else None
+        k, t = v.k, v.t
         sc = e.scenario
-        act = [f for f in sc.faults.actuator if any(a - 1e-12 <= s.t < b for a, b in f.active_windows)]
-        sen = [f for f in sc.sensor_faults if f.active(s.t)]
-        classes = sorted({"actuator"} if act else set()) + (["sensor"] if sen else [])
-        enc = np.zeros(3)
-        for f in sen:
-            if f.sensor == "encoder":
-                enc[f.channel - 1] = 1.0
+        classes, comps, labels, enc = [], [], [], np.zeros(3)
+        for windows, cls, comp, label, channel in self._truth:
+            if any(a - 1e-12 <= t < b for a, b in windows):
+                if cls not in classes:
+                    classes.append(cls)
+                comps += comp
+                labels.append(label)
+                if channel is not None:
+                    enc[channel - 1] = 1.0
+        ser = e.series
         info: dict[str, Any] = {
-            "t": s.t,
-            "fault_active": bool(act or sen),
-            "fault_class": "+".join(classes) if classes else "none",
-            "fault_components": [f"actuator {c}" for f in act for c in f.channels()]
-            + [f"{f.sensor} {f.channel}" for f in sen],
-            "fault_labels": [f.label or f.type for f in act] + [f.label or f.type for f in sen],
-            "actuator_fault_channels": (row["fault_active"].copy() if row else np.zeros(3)),
+            "t": t,
+            "fault_active": bool(classes),
+            "fault_class": "+".join(sorted(classes)) if classes else "none",
+            "fault_components": comps,
+            "fault_labels": labels,
+            "actuator_fault_channels": ser[_ACTIVE, k].copy() if stepped else np.zeros(3),
             "sensor_fault_channels": enc,
-            "q_true": s.q_true.copy(),
-            "error_norm": float(np.linalg.norm(s.q_true - np.asarray(s.ref.q))),
-            "detected": bool(s.est.detected),
+            "q_true": np.array(v.q_true, float),
+            "error_norm": _norm(v.q_true - e.reference.q[k]),
+            "detected": v.detected,
         }
-        if row is not None:
+        if stepped:
+            ts = ser[_TAU_SAT, k]
             info.update(
-                fault_force=row["fault"].copy(),
-                disturbance=row["dist"].copy(),
-                tau_cmd=row["tau_cmd"].copy(),
-                tau_sat=row["tau_sat"].copy(),
-                tau_applied=row["tau_applied"].copy(),
-                task_error_norm=float(np.linalg.norm(row["p"] - row["p_d"])),
-                effort=float(row["tau_sat"] @ row["tau_sat"]) * sc.dt_control,
+                fault_force=ser[_FAULT, k].copy(),
+                disturbance=ser[_DIST, k].copy(),
+                tau_cmd=ser[_TAU_CMD, k].copy(),
+                tau_sat=ts.copy(),
+                tau_applied=ser[_TAU_APPLIED, k].copy(),
+                task_error_norm=_norm(ser[_P, k] - ser[_P_D, k]),
+                effort=float(ts @ ts) * sc.dt_control,
             )
         if self.episode_index is not None:
             info["campaign_episode"] = self.episode_index
@@ -365,7 +382,14 @@ class DeltaFTCEnv(gym.Env):
         return st.result(None if st.done else max(1, self._k))
 
 
-_SERIES_INDEX = tuple(SERIES)
+_NAMES = list(SERIES)
+_TAU_SAT, _TAU_CMD, _TAU_APPLIED, _FAULT, _DIST, _ACTIVE, _P, _P_D = (
+    _NAMES.index(x) for x in ("tau_sat", "tau_cmd", "tau_applied", "fault", "dist", "fault_active", "p", "p_d")
+)
+
+
+def _norm(x: np.ndarray) -> float:
+    return math.sqrt(float(x @ x))
 
 
 def _check_action(action: Any) -> np.ndarray:
@@ -378,7 +402,7 @@ def _check_action(action: Any) -> np.ndarray:
         ) from None
     if a.shape != (3,):
         raise ValueError(f"action must have shape (3,) (slider forces in N), got shape {a.shape}")
-    if not np.all(np.isfinite(a)):
+    if not np.isfinite(a).all():
         bad = ", ".join(f"{i + 1}: {a[i]}" for i in range(3) if not math.isfinite(a[i]))
         raise ValueError(f"action must be finite (N), got non-finite slider forces on channel {bad}")
     return a

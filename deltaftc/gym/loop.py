@@ -17,7 +17,9 @@ bit for bit (tests/test_gym.py holds a whole episode equal to `run_episode(engin
 from __future__ import annotations
 
 import time
+import traceback
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -68,11 +70,32 @@ class Sensed:
     residual: np.ndarray
 
 
-class Stepper:
-    """One episode (`deltaftc.engine.episode.prepare_episode`) run period by period."""
+class View(NamedTuple):
+    """What a step-by-step caller reads after a period's first half (either stepper's `view`)."""
 
-    def __init__(self, e: Episode, label: str):
-        self.e, self.label = e, label
+    k: int
+    t: float
+    y_raw: np.ndarray  # encoder reading (NaN: missing sample)
+    y: np.ndarray  # the reading the built-in controllers use
+    qd_hat: np.ndarray
+    z_hat: np.ndarray
+    residual: np.ndarray
+    f_hat: np.ndarray
+    j0: int  # camera samples j0..j1-1 delivered this period
+    j1: int
+    q_true: np.ndarray
+    detected: bool
+
+
+class Stepper:
+    """One episode (`deltaftc.engine.episode.prepare_episode`) run period by period; ``residual``:
+    `advance` adds the policy's action to the episode's controller's command."""
+
+    def __init__(self, e: Episode, label: str, residual: bool = False):
+        self.e, self.label, self.residual = e, label, bool(residual)
+        self.k = -1
+        self.s: Sensed | None = None
+        self.traceback: str | None = None
         self.wall0 = time.perf_counter()
         self.tau_prev = np.zeros(3)
         self.status: str = "ok"
@@ -90,6 +113,38 @@ class Stepper:
     @property
     def done(self) -> bool:
         return self.status != "ok"
+
+    def begin(self) -> bool:
+        """The first half of period 0; False when the episode cannot start (`reason`)."""
+        self.k, self.s = 0, self.sense(0)
+        return self.s is not None
+
+    def advance(self, a: np.ndarray) -> None:
+        """The second half of the current period with the action a (direct: the command; residual:
+        added to the controller's), then the next period's first half.  A controller that raises
+        ends the episode as ``error`` (its traceback in `traceback`)."""
+        s = self.s
+        assert s is not None
+        tau = a
+        if self.residual:
+            try:
+                tau = np.asarray(self.e.controller.control(s.t, s.est, s.ref, s.terms), float) + a
+            except Exception as exc:  # noqa: BLE001 - a plug-in's failure ends its episode, not the caller's loop
+                self.traceback = traceback.format_exc()
+                name = getattr(self.e.controller, "name", type(self.e.controller).__name__)
+                self.stop(s.k - 1, "error", f"t={s.t:.3f} s: controller {name!r} raised {type(exc).__name__}: {exc}")
+                return
+        self.act(s, tau)
+        k1 = s.k + 1
+        if not self.done and k1 < self.e.n:
+            self.s = self.sense(k1)
+        self.k = k1
+
+    def view(self) -> View:
+        s = self.s
+        assert s is not None
+        return View(s.k, s.t, s.y_raw, s.y, s.est.qd, s.est.z, s.residual, np.asarray(s.est.f_hat, float), s.j0, s.j1,
+                    s.q_true, bool(s.est.detected))  # fmt: skip
 
     def sense(self, k: int) -> Sensed | None:
         """The first half of period k; None when the reading is outside the model's domain (the
