@@ -11,11 +11,13 @@ failure becomes a row with status ``error`` and its reason.
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import json
 import math
 import os
 import socket
 import time
+import traceback
 import warnings
 from typing import Any
 
@@ -94,8 +96,9 @@ def _episode_row(sc: Scenario, cspec: ControllerSpec, robot: DeltaRobot, ref: Re
             warnings.simplefilter("ignore", RuntimeWarning)  # overflow in a diverging loop is a result
             r = run_episode(sc, cspec, seed=sc.seed, robot=robot, reference=ref, plant=Plant(sc.plant, model=model))
             return _result_row(cspec.name, r)
-    except Exception as exc:  # noqa: BLE001
+    except Exception as exc:  # noqa: BLE001 - a component's failure (a plug-in's) ends its episode, not the campaign
         row = fail_row(cspec.name, "error", f"{type(exc).__name__}: {exc}")
+        row["traceback"] = traceback.format_exc()
         row["wall_time_s"] = time.perf_counter() - t0
         return row
 
@@ -128,7 +131,11 @@ def fail_row(controller: str, status: str, reason: str) -> dict[str, Any]:
 
 
 def run_task(task: dict[str, Any]) -> dict[str, Any]:
-    """A worker's unit of work: one payload (`run_payload`) or a batch of them (`run_payload_batch`)."""
+    """A worker's unit of work: one payload (`run_payload`) or a batch of them (`run_payload_batch`);
+    a task naming a ``call`` ("module:function", e.g. `deltaftc.dataset.export`'s) runs that function."""
+    if "call" in task:
+        module, _, fn = task["call"].partition(":")
+        return getattr(importlib.import_module(module), fn)(task)
     if "batch" in task:
         return run_payload_batch(task)
     return run_payload(task)

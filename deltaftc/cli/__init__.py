@@ -39,6 +39,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "per controller, the largest fault (and fastest growth) that still meets the success criterion",
     ),
     "scenarios": ("deltaftc.cli.scenarios", "list the built-in scenarios and campaign specs"),
+    "dataset": ("deltaftc.cli.dataset", "export a campaign's episodes as a labelled Parquet dataset for diagnosis"),
     "bench": ("deltaftc.cli.bench", "benchmark the closed loop against the bare MuJoCo step"),
 }
 
