@@ -34,8 +34,9 @@ saturation, weight 0.01 by default).
 ``terminated``: the plant diverged (loop-closure violation, tilt, a MuJoCo warning, a reading
 outside the model), the joint error exceeded ``max_error`` (default 50 mm), a fault or
 disturbance expression is undefined, the base controller raised (status ``error``, its traceback
-in ``info["traceback"]``), or a slider lock began (``unrecoverable``: no controller tracks a 3-DoF
-path on two actuators).  ``truncated``: the scenario's duration was reached.
+in ``info["traceback"]``), a slider lock began, or the diagnosis declared a fault beyond an
+actuator's authority (``unrecoverable``: no controller tracks a 3-DoF path on two actuators;
+controllers/README.md).  ``truncated``: the scenario's duration was reached.
 
 Episodes: ``scenario`` (a built-in name, a TOML path or a `Scenario`) with ``reset(seed=s)``
 running its episode with noise seed s (``deltaftc run --seed s``); or ``campaign`` (a built-in
@@ -266,7 +267,8 @@ class DeltaFTCEnv(gym.Env):
             st.stop(v.k, "diverged", f"t={v.t + e.scenario.dt_control:.3f} s: joint error {err * 1e3:.1f} mm > "
                     f"max_error {self.max_error * 1e3:.1f} mm")  # fmt: skip
         locked = bool(self._locks) and v.t >= self._locks[0] - 1e-12  # the lock held the slider this period
-        terminated = st.done or locked
+        declared = e.diag.t_unrecoverable is not None  # the diagnosis declared a fault beyond an actuator's authority
+        terminated = st.done or locked or declared
         truncated = not terminated and k1 >= e.n
         sat = e.scenario.saturation
         tau_sat = e.series[_TAU_SAT, v.k]
