@@ -1,6 +1,6 @@
 """Discretisation study of the STW-TOSM observer, in numbers.
 
-Runs `ftc_hinf` on the paper scenario for several f+ and sub-step counts and prints, per
+Runs `ftc_hinf_table1` (the AFTC with Table 1's gains) on the paper scenario for several f+ and sub-step counts and prints, per
 case: velocity RMSE, the fault-force estimate's RMSE after the fault, the chattering
 index of z_hat (mean |Delta z_hat| per control step, m/s^2) and the control total variation.
 
@@ -36,7 +36,7 @@ def main() -> None:
         d = copy.deepcopy(base)
         d["scenario"]["duration"] = args.duration
         d["observer"].update(f_plus=f_plus, substeps=sub)
-        sc = parse_scenario(d, f"observer study f+={f_plus} substeps={sub}").with_controllers(["ftc_hinf"])
+        sc = parse_scenario(d, f"observer study f+={f_plus} substeps={sub}").with_controllers(["ftc_hinf_table1"])
         r = run_episode(sc, sc.controllers[0])
         m = episode_metrics(r)
         chatter = float(np.mean(np.abs(np.diff(r["z_hat"], axis=0))))

@@ -517,7 +517,7 @@ def envelope_doc(
     return {
         "format": FORMAT,
         "scenario": plan.scenario.name,
-        "scenario_source": plan.scenario.source,
+        "scenario_source": _shown(plan.scenario.source),
         "controllers": list(plan.controllers),
         "seed": plan.seed,
         "duration_s": plan.duration,
@@ -572,3 +572,13 @@ __all__ = [
     "run_envelope",
     "default_out",
 ]
+
+
+def _shown(source: Any) -> Any:
+    """A built-in scenario's file as ``scenarios/NAME.toml`` (not this machine's path); others as given."""
+    from deltaftc.resources import SCENARIO_DIR
+
+    try:
+        return f"scenarios/{Path(source).resolve().relative_to(Path(SCENARIO_DIR).resolve()).as_posix()}"
+    except (TypeError, ValueError):
+        return source
