@@ -81,32 +81,49 @@ def run_episode(
             raise kernel.EngineUnavailable(why)
     if outcome is None:
         outcome = run_python(e)
-    last = outcome.last
+    extra = {"controller_params": _params_dict(e.controller.params), "engine": engine_used}
+    return episode_record(e, spec.name, outcome, wall0, extra)
+
+
+def episode_record(
+    e: Episode,
+    label: str,
+    outcome: Any,
+    wall0: float,
+    extra: dict[str, Any],
+    alarms: list[tuple[float, int]] | None = None,
+    copy: bool = False,
+) -> EpisodeResult:
+    """The `EpisodeResult` of episode e's first ``outcome.last`` periods (a `LoopOutcome`), labelled
+    ``label``; ``alarms``: the detector's rising edges (default: those the detector holds); ``copy``:
+    copy the arrays (a record taken while the episode may go on)."""
+    sc, n = e.scenario, outcome.last
     for name, limit in zip(PREPARED_SERIES, e.detector.alarm_limits(), strict=True):
         e.series[list(SERIES).index(name)] = limit
+    cut = (lambda a: a.copy()) if copy else (lambda a: a)  # noqa: E731
     return EpisodeResult(
-        controller=spec.name,
-        scenario=scenario.name,
-        plant=scenario.plant,
+        controller=label,
+        scenario=sc.name,
+        plant=sc.plant,
         seed=e.seed,
-        dt=scenario.dt_control,
-        fault_time=scenario.fault_time,
-        faulty_channels=scenario.faults.faulty_channels(),
-        threshold=list(scenario.detection.margin),
-        t=e.t[:last],
-        series={name: e.series[i, :last] for i, name in enumerate(SERIES)},
-        qpos=e.qpos[:last],
+        dt=sc.dt_control,
+        fault_time=sc.fault_time,
+        faulty_channels=sc.faults.faulty_channels(),
+        threshold=list(sc.detection.margin),
+        t=cut(e.t[:n]),
+        series={name: cut(e.series[i, :n]) for i, name in enumerate(SERIES)},
+        qpos=cut(e.qpos[:n]),
         status=outcome.status,
         reason=outcome.reason,
         t_detect=e.diag.t_detect,
-        alarms=[(float(a), int(c)) for a, c in e.detector.alarms],
-        events=e.diag.events,
-        faults=declared_faults(scenario),
+        alarms=[(float(a), int(c)) for a, c in e.detector.alarms] if alarms is None else alarms,
+        events=list(e.diag.events) if copy else e.diag.events,
+        faults=declared_faults(sc),
         isolated_channels=sorted(e.diag.isolated),
         max_constraint_violation=outcome.max_violation,
         max_tilt=outcome.max_tilt,
         wall_time=time.perf_counter() - wall0,
-        extra={"controller_params": _params_dict(e.controller.params), "engine": engine_used},
+        extra=extra,
     )
 
 

@@ -24,7 +24,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from deltaftc.engine import cache, kernel
-from deltaftc.engine.episode import declared_faults
+from deltaftc.engine.episode import episode_record
 from deltaftc.engine.kernel import (
     DONE,
     FAULT_NON_FINITE,
@@ -43,7 +43,6 @@ from deltaftc.engine.kernel import (
 )
 from deltaftc.engine.setup import Episode, LoopOutcome
 from deltaftc.engine.stages import (
-    PREPARED_SERIES,
     LogRow,
     all_finite,
     expression_error_reason,
@@ -65,7 +64,7 @@ from deltaftc.fdi.diagnosis import diagnose_reading, newly_faulty
 from deltaftc.gym.loop import View
 from deltaftc.interface import LawInput, LawTerms, RefSample
 from deltaftc.model.robot import model_constants, mv, terms_core, terms_error
-from deltaftc.record import SERIES, EpisodeResult
+from deltaftc.record import EpisodeResult
 from deltaftc.sim.expr import VARIABLES
 from deltaftc.sim.faults import fault_env, fault_forces, lock_targets
 from deltaftc.sim.plant import apply_locks
@@ -310,15 +309,4 @@ class CompiledStepper:
         out = graded(LoopOutcome(self.status, self.reason, n, float(st["max_violation"]), float(st["max_tilt"])),
                      sc.faults, float(e.t[n - 1]) + sc.dt_control if n else 0.0, e.diag)  # fmt: skip
         alarms = [(float(e.t[int(kk)]), int(c)) for kk, c in self.log.alarms[: int(st["n_alarms"])] if kk < n]
-        for name, limit in zip(PREPARED_SERIES, e.detector.alarm_limits(), strict=True):
-            e.series[list(SERIES).index(name)] = limit
-        return EpisodeResult(
-            controller=self.label, scenario=sc.name, plant=sc.plant, seed=e.seed, dt=sc.dt_control,
-            fault_time=sc.fault_time, faulty_channels=sc.faults.faulty_channels(),
-            threshold=list(sc.detection.margin), t=e.t[:n].copy(),
-            series={name: e.series[i, :n].copy() for i, name in enumerate(SERIES)}, qpos=e.qpos[:n].copy(),
-            status=out.status, reason=out.reason, t_detect=e.diag.t_detect, alarms=alarms,
-            events=list(e.diag.events), faults=declared_faults(sc), isolated_channels=sorted(e.diag.isolated),
-            max_constraint_violation=out.max_violation, max_tilt=out.max_tilt,
-            wall_time=time.perf_counter() - self.wall0, extra={"engine": "compiled", "gym": True},
-        )  # fmt: skip
+        return episode_record(e, self.label, out, self.wall0, {"engine": "compiled", "gym": True}, alarms, copy=True)

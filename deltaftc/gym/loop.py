@@ -17,11 +17,10 @@ from typing import NamedTuple
 
 import numpy as np
 
-from deltaftc.engine.episode import declared_faults
+from deltaftc.engine.episode import episode_record
 from deltaftc.engine.python_loop import PeriodLoop, Sensed
 from deltaftc.engine.setup import Episode
-from deltaftc.engine.stages import PREPARED_SERIES
-from deltaftc.record import SERIES, EpisodeResult
+from deltaftc.record import EpisodeResult
 
 
 class View(NamedTuple):
@@ -87,32 +86,5 @@ class Stepper(PeriodLoop):
 
     def result(self, last: int | None = None) -> EpisodeResult:
         """The episode's record as `run_episode` returns it (periods 0..last-1)."""
-        e, sc = self.e, self.e.scenario
-        outcome = self.outcome(last)
-        n = outcome.last
-        for name, limit in zip(PREPARED_SERIES, e.detector.alarm_limits(), strict=True):
-            e.series[list(SERIES).index(name)] = limit
-        return EpisodeResult(
-            controller=self.label,
-            scenario=sc.name,
-            plant=sc.plant,
-            seed=e.seed,
-            dt=sc.dt_control,
-            fault_time=sc.fault_time,
-            faulty_channels=sc.faults.faulty_channels(),
-            threshold=list(sc.detection.margin),
-            t=e.t[:n].copy(),
-            series={name: e.series[i, :n].copy() for i, name in enumerate(SERIES)},
-            qpos=e.qpos[:n].copy(),
-            status=outcome.status,
-            reason=outcome.reason,
-            t_detect=e.diag.t_detect,
-            alarms=[(float(a), int(c)) for a, c in e.detector.alarms],
-            events=list(e.diag.events),
-            faults=declared_faults(sc),
-            isolated_channels=sorted(e.diag.isolated),
-            max_constraint_violation=outcome.max_violation,
-            max_tilt=outcome.max_tilt,
-            wall_time=time.perf_counter() - self.wall0,
-            extra={"engine": "python", "gym": True},
-        )
+        return episode_record(self.e, self.label, self.outcome(last), self.wall0, {"engine": "python", "gym": True},
+                              copy=True)  # fmt: skip
