@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import types
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -91,9 +92,21 @@ def stopped(tau, t, x, ramp, filtered):
     return tau
 
 
+# The accommodated laws, one per base law, reachable by name from this module: the compiled engine's
+# disk cache keys a kernel by the pickled functions it closes over, and a function reachable by
+# module and name pickles by reference -- the same key in every copy of the sources (a closure
+# pickles by value, with its file's path, and would miss the cache in every other clone).
+LAWS = types.SimpleNamespace()
+
+
 def accommodated_law(base_law: Any) -> Any:
     """The law of the accommodated controller: base_law, then `compensate` (a jitable closure); once
-    the fault is declared beyond authority, base_law at rest where the robot is, then `stopped`."""
+    the fault is declared beyond authority, base_law at rest where the robot is, then `stopped`.
+    One law per base law (`LAWS`): `ftc_hinf` and `ftc_hinf_table1` share theirs."""
+    key = f"{base_law.__module__}.{base_law.__qualname__}".replace(".", "_")
+    known = getattr(LAWS, key, None)
+    if known is not None:
+        return known
 
     def law(p, s, t, x, ref, m):
         tu = x.t_unrecoverable
@@ -102,6 +115,8 @@ def accommodated_law(base_law: Any) -> Any:
             return stopped(base_law(p.base, s, t, x, rest, m), t, x, p.ramp_time, p.filtered)
         return compensate(base_law(p.base, s, t, x, ref, m), t, x, p.ramp_time, p.filtered)
 
+    law.__name__, law.__qualname__, law.__module__ = key, f"LAWS.{key}", __name__
+    setattr(LAWS, key, law)
     return jitable(law)
 
 

@@ -335,11 +335,12 @@ from deltaftc.errors import ConfigError
 from deltaftc.scenario.scenario import load_scenario
 
 sc = dataclasses.replace(load_scenario(), duration=0.01)
-spec = sc.with_controllers(["smc"]).controllers[0]
-run_episode(sc, spec, engine="compiled")
-st = kernel.kernel("smc").stats
-print(json.dumps({"package": deltaftc.__file__, "hits": sum(st.cache_hits.values()),
-                  "misses": sum(st.cache_misses.values())}))
+hits = misses = 0
+for spec in sc.with_controllers(["smc", "ftc_smc"]).controllers:  # a law, and an accommodated one (a closure)
+    run_episode(sc, spec, engine="compiled")
+    st = kernel.kernel(spec.type).stats
+    hits, misses = hits + sum(st.cache_hits.values()), misses + sum(st.cache_misses.values())
+print(json.dumps({"package": deltaftc.__file__, "hits": hits, "misses": misses}))
 """
 
 
@@ -366,8 +367,8 @@ def test_cache_is_keyed_by_content_not_install_path(tmp_path):
     first = probe(None)
     second = probe(str(site))
     assert Path(first["package"]).parent == src and Path(second["package"]).parent == site / "deltaftc"
-    assert first["misses"] == 1 and first["hits"] == 0  # compiled once, into the empty cache
-    assert second["hits"] == 1 and second["misses"] == 0  # the clone loads it: no compilation
+    assert first["misses"] == 2 and first["hits"] == 0  # compiled once each, into the empty cache
+    assert second["hits"] == 2 and second["misses"] == 0  # the clone loads them: no compilation
 
 
 @pytest.mark.parametrize("base", ["smc", "fl"])
