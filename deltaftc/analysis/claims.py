@@ -302,7 +302,8 @@ def claims_markdown(claims: list[Claim], heading: str = "## The paper's claims, 
     out = [heading, "", "| claim (the paper) | where | test | measured | verdict |", "|---|---|---|---|---|"]
     for c in claims:
         verdict = f"**{c.verdict}**" if c.verdict == FAILS else c.verdict
-        out.append(f"| {c.claim} | {c.source} | {c.test} | {c.value or '-'} | {verdict} |")
+        cells = (c.claim, c.source, c.test, c.value or "-", verdict)
+        out.append("| " + " | ".join(str(x).replace("|", "\\|") for x in cells) + " |")  # |tau| inside a cell
     return out
 
 
