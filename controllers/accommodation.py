@@ -73,9 +73,8 @@ def weight(t, detected, t_on, t_off, ramp) -> float:
 
 
 @jitable
-def compensate(tau, t, x, ramp, filtered):
-    """tau minus the switched-in fault estimate (x a `LawInput`)."""
-    sw = weight(t, x.detected, x.t_detect, x.t_release, ramp)
+def minus_estimate(tau, x, sw, filtered):
+    """tau minus sw times the fault estimate (x a `LawInput`; filtered: the detector's, else M z_hat)."""
     if sw > 0.0:
         f = x.f_hat if filtered else x.f_raw
         tau = (tau[0] - sw * f[0], tau[1] - sw * f[1], tau[2] - sw * f[2])
@@ -83,13 +82,16 @@ def compensate(tau, t, x, ramp, filtered):
 
 
 @jitable
+def compensate(tau, t, x, ramp, filtered):
+    """tau minus the switched-in fault estimate (x a `LawInput`)."""
+    return minus_estimate(tau, x, weight(t, x.detected, x.t_detect, x.t_release, ramp), filtered)
+
+
+@jitable
 def stopped(tau, t, x, ramp, filtered):
     """tau minus the compensation ramping out from the beyond-authority declaration x.t_unrecoverable."""
     sw = weight(t, x.detected, x.t_detect, x.t_release, ramp) * (1.0 - switch_in_at(t, x.t_unrecoverable, ramp))
-    if sw > 0.0:
-        f = x.f_hat if filtered else x.f_raw
-        tau = (tau[0] - sw * f[0], tau[1] - sw * f[1], tau[2] - sw * f[2])
-    return tau
+    return minus_estimate(tau, x, sw, filtered)
 
 
 # The accommodated laws, one per base law, reachable by name from this module: the compiled engine's

@@ -24,6 +24,8 @@ from deltaftc._jit import jitable
 from deltaftc.interface import Controller, Estimate, RefSample
 from deltaftc.model.robot import ModelTerms, mv, xw
 
+HINF_WEIGHTS = ("omega1", "omega2", "omega3", "omega_u")  # the weights of eq 46
+
 
 @dataclass(frozen=True)
 class HInfParams:
@@ -36,10 +38,9 @@ class HInfParams:
     true_velocity: bool = False  # oracle reference only: feed MuJoCo's velocity instead of the observer's
 
     def __post_init__(self) -> None:
-        w = [getattr(self, k) for k in ("omega1", "omega2", "omega3", "omega_u")]
-        if all(v == 0.0 for v in w):
+        if all(getattr(self, k) == 0.0 for k in HINF_WEIGHTS):
             return
-        for k in ("omega1", "omega2", "omega3", "omega_u"):
+        for k in HINF_WEIGHTS:
             if not getattr(self, k) > 0:
                 raise ValueError(
                     f"{k} must be > 0, got {getattr(self, k)} (set all four weights, or none: the tuning protocol)"

@@ -32,7 +32,7 @@ import math
 from typing import Any
 
 import numpy as np
-from deltaftc.controllers.hinf import TABLE1, HInfParams
+from deltaftc.controllers.hinf import HINF_WEIGHTS, TABLE1, HInfParams
 from scipy.optimize import brentq
 
 
@@ -75,8 +75,7 @@ def target_bandwidth(Minv: np.ndarray) -> float:
 
 def matched_omega(p: HInfParams, Minv: np.ndarray) -> float:
     """Natural frequency w of a critically damped PD loop with the bandwidth of `hinf` at weights p."""
-    bw = float(np.exp(np.mean(np.log(hinf_bandwidths(p, Minv)))))
-    return bw / PD_BANDWIDTH_RATIO
+    return _gm(hinf_bandwidths(p, Minv)) / PD_BANDWIDTH_RATIO
 
 
 def hinf_weights(w: float, Minv: np.ndarray, omega1: float = TABLE1.omega1) -> HInfParams:
@@ -96,9 +95,6 @@ def _protocol_hinf(minv: tuple[float, ...]) -> HInfParams:
 def protocol_hinf(Minv: np.ndarray) -> HInfParams:
     """`hinf`'s weights by the protocol (critically damped, bandwidth B) at the given M^-1."""
     return _protocol_hinf(tuple(float(v) for v in np.asarray(Minv).ravel()))
-
-
-HINF_WEIGHTS = ("omega1", "omega2", "omega3", "omega_u")
 
 
 def protocol_params(params: Any, Minv: np.ndarray) -> Any:

@@ -186,25 +186,22 @@ def graded(outcome: LoopOutcome, faults: FaultSet, t_end: float, diag: Any = Non
     The episode still ran to its end (or to where it diverged, said in the reason)."""
     if outcome.status == "error":  # a broken scenario is not graded
         return outcome
-    locks = [f for f in faults.locked() if f.onset < t_end]
-    t_u = None if diag is None else diag.t_unrecoverable
-    if t_u is not None:
-        why = (f"t={t_u:.3f} s: actuator {diag.unrecoverable_channel} declared beyond its authority by the "
+    lock = min((f for f in faults.locked() if f.onset < t_end), key=lambda f: f.onset, default=None)
+    declared = None if diag is None else diag.t_unrecoverable
+    if declared is not None:
+        why = (f"t={declared:.3f} s: actuator {diag.unrecoverable_channel} declared beyond its authority by the "
                "diagnosis (its command stayed beyond the actuator limit while accommodated)")  # fmt: skip
-        if locks:
-            f = min(locks, key=lambda f: f.onset)
-            why += f"; slider {f.channel} locked at {f.onset:.3f} s"
-        if outcome.status == "diverged":
-            why += f"; the episode then diverged ({outcome.reason})"
-        return dataclasses.replace(outcome, status="unrecoverable", reason=why, declared=t_u)
-    if not locks:
+        if lock is not None:
+            why += f"; slider {lock.channel} locked at {lock.onset:.3f} s"
+    elif lock is not None:
+        declared = lock.onset
+        why = (f"t={lock.onset:.3f} s: slider {lock.channel} locked: no controller can track the path on the two "
+               "remaining actuators of a 3-DoF robot (not declared by the diagnosis)")  # fmt: skip
+    else:
         return outcome
-    f = min(locks, key=lambda f: f.onset)
-    why = (f"t={f.onset:.3f} s: slider {f.channel} locked: no controller can track the path on the two remaining "
-           "actuators of a 3-DoF robot (not declared by the diagnosis)")  # fmt: skip
     if outcome.status == "diverged":
         why += f"; the episode then diverged ({outcome.reason})"
-    return dataclasses.replace(outcome, status="unrecoverable", reason=why, declared=f.onset)
+    return dataclasses.replace(outcome, status="unrecoverable", reason=why, declared=declared)
 
 
 @jitable

@@ -10,9 +10,9 @@
 
 `deltaftc run` writes them into a staged folder (deltaftc.viz.outdir: complete, with a
 manifest.json, or absent).  For the results of `deltaftc.study.run_all`: `metrics_doc` makes
-metrics.json's content, `write_data` writes it with the series, `write_views` the figures,
-report, recording and videos; `load_episodes` reads a directory's episodes (and metrics.json)
-back.
+metrics.json's content, `write_data` writes it with the series (`deltaftc.viz.views.write_run`
+writes them with the figures, report, recording and videos); `load_episodes` reads a directory's
+episodes (and metrics.json) back.
 """
 
 from __future__ import annotations
@@ -30,8 +30,6 @@ from deltaftc.analysis.metrics import UNITS, run_metrics
 from deltaftc.analysis.timeline import declared_at
 from deltaftc.errors import ConfigError
 from deltaftc.record import EpisodeResult
-from deltaftc.viz.recording import write_recording
-from deltaftc.viz.video import render_results
 
 
 def metrics_doc(sc: Any, results: Mapping[str, EpisodeResult]) -> dict[str, Any]:
@@ -121,34 +119,6 @@ def write_figures(
     paths = figures.write_all(results, doc, sc, out, robot, only=only)
     report.write_report(doc, sc, out, paths, results=results)
     return paths
-
-
-def write_views(
-    out: Path,
-    sc: Any,
-    results: Mapping[str, EpisodeResult],
-    doc: Mapping[str, Any],
-    robot: Any,
-    *,
-    figures: bool = True,
-    recording: bool = True,
-    video: bool = False,
-) -> list[str]:
-    """The views of a run in OUT: the videos (`video`), the figures and report (`figures`) and
-    the recording (`recording`, with the videos attached); what was written, relative to OUT."""
-    out = Path(out)
-    written = []
-    video_dir = None
-    if video:
-        video_dir = render_results(dict(results), sc, out / "videos")
-        written.append("videos/")
-    if figures:
-        write_figures(out, results, doc, sc, robot)
-        written += ["figures/", "report.md", "report.html"]
-    if recording:
-        write_recording(results, sc, out / "recording.rrd", video_dir=video_dir)
-        written.append("recording.rrd")
-    return written
 
 
 MUJOCO_LOG = "MUJOCO_LOG.TXT"
