@@ -115,8 +115,9 @@ class EpisodeResult:
         }
 
     def save(self, path: Path) -> None:
-        """Write an .npz with every series, qpos and a JSON `meta` entry."""
-        np.savez_compressed(path, t=self.t, qpos=self.qpos, meta=json.dumps(self.meta()), **self.series)
+        """Write an .npz with every series, qpos and a JSON `meta` entry (stored, not deflated: the
+        float series shrink by only ~30 % and deflating them cost 20x the write)."""
+        np.savez(path, t=self.t, qpos=self.qpos, meta=json.dumps(self.meta()), **self.series)
 
     @classmethod
     def load(cls, path: Path) -> EpisodeResult:

@@ -63,6 +63,7 @@ def run_all(
     engine: str = "auto",
     seed: int | None = None,
     progress: Progress | None = None,
+    loaded: bool = False,
 ) -> dict[str, EpisodeResult]:
     """Run every controller of the scenario (`deltaftc.engine.episode.run_episode`) on the same
     robot, reference and set-up (built once: default the shipped robot and the scenario's
@@ -71,23 +72,24 @@ def run_all(
     ``engine``: as `run_episode`.  Progress on `progress` (default: a `Progress` on stderr,
     silent if `quiet`): first the compile phase -- the compiled loop of every controller that
     will use it compiled (once per machine, announced) or loaded, so that the episodes' bar
-    starts at once and its ETA holds from its first update -- then the episodes."""
+    starts at once and its ETA holds from its first update (skipped when `loaded`: the caller ran
+    `load_loops` itself) -- then the episodes."""
     progress = progress or Progress(quiet=quiet)
     robot = robot or DeltaRobot.default()
     ref = ref if ref is not None else scenario_reference(sc, robot)
     n = len(ref.t)
     results: dict[str, EpisodeResult] = {}
-    if engine != "python":
+    if engine != "python" and not loaded:
         load_loops(sc, robot, ref, progress)
     what = f"{len(sc.controllers)} x {n} periods"
     with progress.phase("episodes", what, total=n * len(sc.controllers), unit="period") as advance:
-        t_cpu = time.process_time()
+        t_cpu = time.thread_time()  # this thread's: the episodes run here (a preloading thread may run beside)
         for spec in sc.controllers:
             advance(0, desc=spec.name)
             r = run_episode(sc, spec, seed=seed, robot=robot, reference=ref, progress=advance, engine=engine)
             results[spec.name] = r
             advance(n - (r.n // 100) * 100)
-        advance.state["what"] = what + f", {time.process_time() - t_cpu:.2f} s CPU"  # type: ignore[attr-defined]
+        advance.state["what"] = what + f", {time.thread_time() - t_cpu:.2f} s CPU"  # type: ignore[attr-defined]
     return results
 
 

@@ -301,9 +301,9 @@ def test_fixed_layout_keeps_every_trace_and_every_label_inside_the_figure(run, r
             assert leg.y0 >= 0 and leg.y1 <= low, (stem, leg, low)
 
 
-def test_figures_drawn_in_worker_processes_equal_those_drawn_here(run, robot, tmp_path):
-    """deltaftc.viz.views: the same files (PNG bytes) from two forked workers as from this
-    process; the report and the data are written beside them; SVG on request."""
+def test_outputs_written_by_helper_processes_equal_those_written_here(run, robot, tmp_path):
+    """deltaftc.viz.views: the same files (PNG, CSV and npz bytes) from this process and a forked
+    helper sharing the items as from this process alone; SVG on request."""
     from deltaftc.engine.progress import Progress
     from deltaftc.viz import views
 
@@ -318,23 +318,27 @@ def test_figures_drawn_in_worker_processes_equal_those_drawn_here(run, robot, tm
     ]
     pngs = sorted(p.name for p in (one / "figures").iterdir())
     assert pngs == [p.name for p in run["paths"]]
-    for name in pngs:
-        assert (one / "figures" / name).read_bytes() == (two / "figures" / name).read_bytes(), name
+    for sub in ("figures", "timeseries", "episodes"):
+        names = sorted(p.name for p in (one / sub).iterdir())
+        assert names and names == sorted(p.name for p in (two / sub).iterdir()), sub
+        for name in names:
+            assert (one / sub / name).read_bytes() == (two / sub / name).read_bytes(), (sub, name)
     assert (one / "report.md").read_text() == (two / "report.md").read_text()
     assert (two / "metrics.json").read_text() == (run["out"] / "metrics.json").read_text()
-    assert [ln.split(":")[1].strip() for ln in shown.lines] == ["data", "report", "figures"]
-    assert "11 png figures in 2 processes" in shown.lines[-1]
+    assert sorted(ln.split(":")[1].strip() for ln in shown.lines) == ["data", "figures", "report"]
+    assert any("11 png figures in 2 processes" in ln for ln in shown.lines)
     views.write_run(svg, *args, data=False, recording=False, fmt="svg", workers=2)
     files = sorted(p.name for p in (svg / "figures").iterdir())
     assert files == [p.stem + ".svg" for p in run["paths"]]
     assert (svg / "figures" / files[0]).read_text().lstrip().startswith("<?xml")
+    assert not (svg / "timeseries").exists()
 
 
-def test_views_groups_cover_every_figure_once():
+def test_work_items_cover_every_output_once_largest_first(run):
+    from deltaftc.viz.views import work_items
+
     stems = [s for s, _ in figures.FIGURES]
-    from deltaftc.viz.views import groups
-
-    for k in (1, 2, 3):
-        g = groups(stems, k)
-        assert len(g) == k and sorted(sum(g, [])) == sorted(stems)
-        assert all(x == sorted(x, key=stems.index) for x in g)
+    items = work_items(run["results"], stems)
+    assert sorted(it.name for it in items if it.kind == "figure") == sorted(stems)
+    assert [it.name for it in items if it.kind == "data"] == list(run["results"])
+    assert [it.cost for it in items] == sorted((it.cost for it in items), reverse=True)

@@ -192,3 +192,23 @@ def test_shipped_params_round_trip(robot):
     assert np.allclose(P.alpha, np.radians([90, 210, 330]))
     assert P.m_q == pytest.approx(1.1) and P.m_p == pytest.approx(0.8)
     assert robot.source == PARAMS_FILE
+
+
+def test_joint_reference_is_the_per_point_model_bit_for_bit(robot, workspace_points):
+    """The vectorised reference (q, qd, qdd) of a trajectory equals robot.py's IK, J and Jdot point by
+    point exactly (the reference every episode tracks must not depend on how it was computed)."""
+    from deltaftc.model.kinematics import joint_reference
+
+    rng = np.random.default_rng(7)
+    p = np.asarray(workspace_points, float)
+    pd = rng.normal(0.0, 0.2, p.shape)
+    pdd = rng.normal(0.0, 2.0, p.shape)
+    q, qd, qdd = joint_reference(robot, p, pd, pdd)
+    for k in range(len(p)):
+        qk = robot.inverse_kinematics(p[k])
+        J = robot.jacobian(qk, p[k])
+        qdk = np.linalg.solve(J, pd[k])
+        Jd = robot.jacobian_dot(qk, qdk, p[k])
+        assert np.array_equal(q[k], qk)
+        assert np.array_equal(qd[k], qdk)
+        assert np.array_equal(qdd[k], np.linalg.solve(J, pdd[k] - Jd @ qdk))

@@ -108,5 +108,19 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_INTERNAL
 
 
+def entry() -> None:
+    """The console command (``deltaftc``, ``python -m deltaftc``): `main`, then the process ends at
+    once.  Every output is complete (closed, or committed by `deltaftc.viz.outdir`) before `main`
+    returns and the standard streams are flushed here, so the interpreter's teardown -- 0.3-0.8 s of
+    freeing the modules of numba, scipy, matplotlib and rerun, and nothing else -- is skipped."""
+    rc = main()
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except (OSError, ValueError):  # a closed or broken pipe: what was written is what is shown
+        rc = rc or 1
+    os._exit(rc)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

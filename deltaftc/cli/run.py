@@ -8,8 +8,8 @@ before anything is written, and DIR before anything is simulated.  The outputs i
 of `deltaftc.viz.outputs` (metrics.json, timeseries/, episodes/, figures/, report.md/.html,
 recording.rrd, videos/, MuJoCo's MUJOCO_LOG.TXT where it warned), with a manifest.json; they are
 written into a staging folder and swapped in when complete (`deltaftc.viz.outdir`): a run that
-fails leaves a previous output as it was.  The figures are drawn in worker processes while the
-data, the report and the recording are written (`deltaftc.viz.views`); one progress display
+fails leaves a previous output as it was.  The data files and the figures are written by forked helpers and this process while it writes
+the recording and the report (`deltaftc.viz.views`); one progress display
 (`deltaftc.engine.progress`) covers the phases on stderr: compile, episodes, data, figures,
 report, recording, video (a bar on a terminal, one line per phase otherwise; none with --quiet).
 
@@ -26,10 +26,10 @@ from pathlib import Path
 from deltaftc import __version__
 from deltaftc.analysis.metrics import run_table
 from deltaftc.engine.progress import Progress
-from deltaftc.study import ENGINES, prepare, run_all
+from deltaftc.study import ENGINES, load_loops, prepare, run_all
 from deltaftc.viz.outdir import command_about, staged_output
 from deltaftc.viz.outputs import MUJOCO_LOG, metrics_doc, mujoco_log
-from deltaftc.viz.views import write_run
+from deltaftc.viz.views import preloaded, write_run
 
 FORMATS = ("png", "svg", "pdf")  # deltaftc.viz.figures.FORMATS (matplotlib is imported only to draw)
 
@@ -63,7 +63,11 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path("out") / safe_name(sc.name)
     with staged_output(out, "run", command_about(args, __version__)) as stage, mujoco_log(stage.path / MUJOCO_LOG):
         progress = Progress(quiet=args.quiet)
-        results = run_all(sc, robot, ref, engine=args.engine, progress=progress)
+        if args.engine != "python":
+            load_loops(sc, robot, ref, progress)
+        # the drawing and recording libraries are imported while the episodes run (GIL released)
+        with preloaded(figures=not args.no_figures, recording=not args.no_recording):
+            results = run_all(sc, robot, ref, engine=args.engine, progress=progress, loaded=True)
         doc = metrics_doc(sc, results)
         print(f"scenario {sc.name!r} ({sc.source}), plant {sc.plant}, seed {sc.seed}, fault at {sc.fault_time} s")
         print(run_table(doc["controllers"]))

@@ -51,6 +51,41 @@ def batch_jacobian(kin: dict[str, np.ndarray]) -> np.ndarray:
     return -np.linalg.solve(kin["s"], kin["sn"][:, :, None] * np.eye(3)[None])
 
 
+def _rows_dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise dot products over the last axis of `a` (..., 3, 3) with `b` (broadcast), through
+    the same 3-term einsum kernel as robot.py's per-point ``einsum("ij,ij->i")`` (bit-identical)."""
+    a2 = np.ascontiguousarray(a).reshape(-1, 3)
+    b2 = np.broadcast_to(b, a.shape).reshape(-1, 3)
+    return np.einsum("ij,ij->i", a2, b2).reshape(a.shape[:-1])
+
+
+def _diag(v: np.ndarray) -> np.ndarray:
+    """diag(v_k) for rows v (N, 3): (N, 3, 3)."""
+    out = np.zeros(v.shape + (3,))
+    out[:, [0, 1, 2], [0, 1, 2]] = v
+    return out
+
+
+def joint_reference(
+    robot: DeltaRobot, p: np.ndarray, pd: np.ndarray, pdd: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(q, qd, qdd) for task-space samples (N, 3): q = IK(p) (eqs 8, 13), qd = J^-1 pd (eq 11),
+    qdd = J^-1 (pdd - Jdot qd) (eq 16) -- robot.py's `inverse_kinematics`, `jacobian` and
+    `jacobian_dot` operation for operation on all samples at once, so the numbers are the
+    per-point ones bit for bit (tested).  The samples must be reachable (`batch_workspace`)."""
+    n = robot.n
+    d = p[:, None, :] + robot._d0[None]  # s_i = d_i + q_i n_i
+    dn = _rows_dot(d, n)
+    q = -dn - np.sqrt(dn * dn - _rows_dot(d, d) + robot.params.l**2)
+    s = d + q[:, :, None] * n[None]  # rod vectors, rows of J_p
+    J = -np.linalg.solve(s, _diag(_rows_dot(s, n)))
+    qd = np.linalg.solve(J, pd[:, :, None])[:, :, 0]
+    sd = np.matmul(J, qd[:, :, None])[:, None, :, 0] + qd[:, :, None] * n[None]
+    Jd = -np.linalg.solve(s, np.matmul(sd, J) + _diag(_rows_dot(sd, n)))
+    qdd = np.linalg.solve(J, (pdd - np.matmul(Jd, qd[:, :, None])[:, :, 0])[:, :, None])[:, :, 0]
+    return q, qd, qdd
+
+
 def reachable(robot: DeltaRobot, points: np.ndarray, cond_max: float = 20.0) -> np.ndarray:
     """Boolean mask of points (N,3) that are usable poses (same test as robot.workspace_violation)."""
     return batch_workspace(robot, np.atleast_2d(np.asarray(points, float)), cond_max)[0]

@@ -15,7 +15,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 from deltaftc.errors import WorkspaceError
-from deltaftc.model.kinematics import batch_workspace
+from deltaftc.model.kinematics import batch_workspace, joint_reference
 from deltaftc.model.robot import DeltaRobot
 
 
@@ -88,20 +88,12 @@ class Trajectory:
     def reference(self, robot: DeltaRobot, t: np.ndarray, cond_max: float = 20.0) -> Reference:
         """Joint-space reference on the grid t, checking every sample."""
         p, pd, pdd = self.sample(t)
-        n = len(t)
-        q = np.empty((n, 3))
-        qd = np.empty((n, 3))
-        qdd = np.empty((n, 3))
         clear = _clearly_inside(robot, p, cond_max)
-        for k in range(n):
-            why = None if clear[k] else robot.workspace_violation(p[k], cond_max)
+        for k in np.flatnonzero(~clear):  # the exact check (and its message) where the vectorised one has no margin
+            why = robot.workspace_violation(p[k], cond_max)
             if why is not None:
                 raise WorkspaceError(f"desired trajectory at t={t[k]:.3f} s: {why}")
-            q[k] = robot.inverse_kinematics(p[k])
-            J = robot.jacobian(q[k], p[k])
-            qd[k] = np.linalg.solve(J, pd[k])
-            Jd = robot.jacobian_dot(q[k], qd[k], p[k])
-            qdd[k] = np.linalg.solve(J, pdd[k] - Jd @ qd[k])
+        q, qd, qdd = joint_reference(robot, p, pd, pdd)
         return Reference(np.asarray(t, float), p, pd, pdd, q, qd, qdd)
 
 

@@ -94,13 +94,24 @@ def actuator_faults_doc(faults: Any) -> list[dict[str, Any]]:
 
 def write_data(out: Path, results: Mapping[str, EpisodeResult], doc: Mapping[str, Any]) -> None:
     """OUT/timeseries/<ctrl>.csv, OUT/episodes/<ctrl>.npz and OUT/metrics.json (`doc`)."""
+    for name, r in results.items():
+        write_episode_files(out, name, r)
+    write_metrics(out, doc)
+
+
+def write_episode_files(out: Path, name: str, r: EpisodeResult) -> None:
+    """One controller's OUT/timeseries/<name>.csv and OUT/episodes/<name>.npz."""
     out = Path(out)
     (out / "timeseries").mkdir(parents=True, exist_ok=True)
     (out / "episodes").mkdir(parents=True, exist_ok=True)
-    for name, r in results.items():
-        r.write_csv(out / "timeseries" / f"{name}.csv")
-        r.save(out / "episodes" / f"{name}.npz")
-    (out / "metrics.json").write_text(json.dumps(doc, indent=2) + "\n")
+    r.write_csv(out / "timeseries" / f"{name}.csv")
+    r.save(out / "episodes" / f"{name}.npz")
+
+
+def write_metrics(out: Path, doc: Mapping[str, Any]) -> None:
+    """OUT/metrics.json."""
+    Path(out).mkdir(parents=True, exist_ok=True)
+    (Path(out) / "metrics.json").write_text(json.dumps(doc, indent=2) + "\n")
 
 
 def write_figures(

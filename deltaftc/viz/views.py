@@ -1,75 +1,116 @@
-"""The outputs of a run written side by side: the figures drawn in worker processes while this
-process writes the data, the report and the recording.
+"""The outputs of a run written side by side: this process and forked helpers share the work.
 
+    with preloaded(figures=True, recording=True):     # the drawing and recording libraries are
+        results = run_all(sc, robot, ref)              # imported while the episodes run
     views = write_run(out, sc, results, doc, robot, figures=True, recording=True, video=False,
                       fmt="png", progress=Progress())
 
 What is written is exactly what `deltaftc.viz.outputs` writes one after the other (`write_data`,
-`write_figures`, `write_recording`, `render_results`), file for file; only the order in time
-changes.  The figures are split into groups of about equal cost, each drawn by a process forked
-from this one (it inherits the episodes and the figure context: nothing is pickled), which
-reports every figure it has written back through a pipe (the progress display counts them).
-Where processes cannot be forked (no ``fork`` start method) or ``workers`` is 1, the figures are
-drawn here, in order.  A figure that fails in a worker fails the run: its error (an OSError as
-an OSError, so a full disk reads as one) is raised here once this process's own work is done,
-and a Ctrl-C ends the workers with the run.
+`write_figures`, `write_recording`, `render_results`), file for file; only who writes it and when
+changes.  The work is a list of items -- each controller's data files (CSV and npz), each figure
+-- taken in order of their cost (largest first) by whichever process is free: the helpers, forked
+from this process once the episodes are done (they inherit the episodes and the figure context:
+nothing is pickled), and this process, once it has written the recording (which stays here, in
+the process that holds the rerun stream) and the report.  Each helper reports every item it has
+done through a pipe (the progress display counts them).  Where processes cannot be forked (no
+``fork`` start method) or ``workers`` is 1, every item is done here, in order.  An item that
+fails in a helper fails the run: its error (an OSError as an OSError, so a full disk reads as one)
+is raised here once this process's own work is done, and a Ctrl-C ends the helpers with the run.
 """
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing as mp
 import os
 import sys
 import threading
 import time
 import traceback
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from deltaftc.engine.progress import QUIET, Progress
 from deltaftc.record import EpisodeResult
-from deltaftc.viz.outputs import write_data
+from deltaftc.viz.outputs import write_episode_files, write_metrics
 from deltaftc.viz.recording import write_recording
 from deltaftc.viz.video import render_results
 
-# relative CPU cost of each figure (measured: `deltaftc bench`'s main job), to balance the groups
+# relative CPU cost of each item (measured: a figure of one axes grid of time series = 1), so
+# that the largest are taken first and the processes end together
 FIGURE_COST = {
-    "fig07_paths": 1.6,
-    "fig08_forces": 1.6,
-    "fig09_criteria": 1.8,
-    "fig10_velocity_estimates": 1.8,
+    "fig07_paths": 1.8,
+    "fig08_forces": 2.4,
+    "fig09_criteria": 1.6,
+    "fig10_velocity_estimates": 2.4,
+    "fig11_residuals": 1.4,
     "fig12_fault_estimate": 1.4,
+    "fig13_fault_transient": 1.8,
 }
+DATA_COST = 0.6  # one controller's CSV and npz
+
+
+@dataclass(frozen=True)
+class Item:
+    """One piece of work: a controller's data files (kind "data") or a figure (kind "figure")."""
+
+    kind: str
+    name: str  # controller name, or figure stem
+    cost: float
+
+
+def work_items(results: Mapping[str, EpisodeResult], stems: Sequence[str]) -> list[Item]:
+    """The items of a run, largest first (ties: data before figures, each in its own order)."""
+    items = [Item("data", n, DATA_COST) for n in results] + [Item("figure", s, FIGURE_COST.get(s, 1.0)) for s in stems]
+    return sorted(items, key=lambda it: -it.cost)  # stable: equal costs keep their order
 
 
 def default_workers() -> int:
-    """Figure workers: one per CPU this process may run on, at most 2 (with this process writing
-    the recording, two keep a 2-core machine busy), 1 where processes cannot be forked."""
+    """Processes sharing the work, this one included: one per CPU this process may run on, at
+    most 3; 1 where processes cannot be forked."""
     if "fork" not in mp.get_all_start_methods():
         return 1
     try:
         cpus = len(os.sched_getaffinity(0))
     except AttributeError:  # not on Linux
         cpus = os.cpu_count() or 1
-    return max(1, min(2, cpus))
+    return max(1, min(3, cpus))
 
 
-def groups(stems: Sequence[str], k: int) -> list[list[str]]:
-    """`stems` in k groups of about equal cost (`FIGURE_COST`, 1 otherwise), each in FIGURES order."""
-    k = max(1, min(k, len(stems)))
-    load = [0.0] * k
-    out: list[list[str]] = [[] for _ in range(k)]
-    for s in sorted(stems, key=lambda s: -FIGURE_COST.get(s, 1.0)):
-        i = load.index(min(load))
-        out[i].append(s)
-        load[i] += FIGURE_COST.get(s, 1.0)
-    order = {s: j for j, s in enumerate(stems)}
-    return [sorted(g, key=order.__getitem__) for g in out if g]
+@contextlib.contextmanager
+def preloaded(figures: bool = True, recording: bool = True) -> Iterator[None]:
+    """Import matplotlib (with the figure modules) and rerun in a thread while the block runs -- the
+    episodes' compiled loop releases the GIL, so ~1 s of imports overlaps them; joined at the end
+    of the block (before any process is forked).  A failed import is left for its real use to report."""
+
+    def load() -> None:
+        with contextlib.suppress(Exception):
+            if figures:
+                import deltaftc.viz.figures  # noqa: F401
+                import deltaftc.viz.report  # noqa: F401
+            if recording:
+                from deltaftc.viz.recording.columns import rerun_sdk
+
+                rerun_sdk()
+
+    thread = threading.Thread(target=load, name="deltaftc-preload", daemon=True)
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(2e-4)  # the episodes' thread takes the GIL back within 0.2 ms of each compiled chunk
+    thread.start()
+    try:
+        yield
+    finally:
+        thread.join()
+        sys.setswitchinterval(interval)
 
 
-class FigureWorkerError(RuntimeError):
-    """A figure worker failed (its traceback in the message)."""
+class WorkerError(RuntimeError):
+    """A helper process failed (its traceback in the message)."""
+
+
+FigureWorkerError = WorkerError  # the earlier name
 
 
 def write_run(
@@ -88,7 +129,8 @@ def write_run(
     workers: int | None = None,
 ) -> list[str]:
     """Write the outputs of a run into OUT (see the module docstring); what was written, relative
-    to OUT (data: metrics.json, timeseries/, episodes/ -- not listed)."""
+    to OUT (data: metrics.json, timeseries/, episodes/ -- not listed).  ``workers``: processes
+    sharing the items, this one included (default `default_workers`)."""
     out = Path(out)
     progress = progress or QUIET
     written: list[str] = []
@@ -97,62 +139,105 @@ def write_run(
         with progress.phase("video", "videos/") as _:
             video_dir = render_results(dict(results), sc, out / "videos")
         written.append("videos/")
-    pool = None
-    paths: list[Path] = []
+    stems: list[str] = []
+    ctx = None
     if figures:
-        # matplotlib and the figure context: made here once, inherited by every worker
+        # matplotlib and the figure context: made here once, inherited by every helper
         from deltaftc.viz import figures as fig_mod
-        from deltaftc.viz import report
 
         stems = fig_mod.figure_stems(dict(results))
-        paths = [fig_mod.figure_path(out, s, fmt) for s in stems]
         (out / "figures").mkdir(parents=True, exist_ok=True)
         ctx = fig_mod.make_context(dict(results), dict(doc), sc, robot)
-        k = default_workers() if workers is None else workers
-        pool = _FigurePool(ctx, out, fmt, groups(stems, k), progress) if k > 1 and len(stems) > 1 else None
         written += ["figures/", "report.md", "report.html"]
+    items = work_items(results if data else {}, stems)
+
+    def do(item: Item) -> None:
+        if item.kind == "data":
+            write_episode_files(out, item.name, results[item.name])
+        else:
+            fig_mod.draw_figure(ctx, item.name, fig_mod.figure_path(out, item.name, fmt), fmt)
+
+    k = default_workers() if workers is None else max(1, workers)
+    k = min(k, len(items)) if items else 1
+    phases = _Phases(progress, items, fmt, k)
+    pool = _Pool(items, do, k - 1, phases) if k > 1 else None
     try:
         if data:
-            with progress.phase("data", "metrics.json, timeseries/, episodes/"):
-                write_data(out, results, doc)
-        if figures:
-            if pool is None:
-                t0 = time.perf_counter()
-                for s, p in zip(stems, paths, strict=True):
-                    fig_mod.draw_figure(ctx, s, p, fmt)
-                progress.done("figures", f"{len(paths)} {fmt} figures", time.perf_counter() - t0)
-            with progress.phase("report", "report.md, report.html"):
-                report.write_report(dict(doc), sc, out, paths, results=dict(results))
+            write_metrics(out, doc)
         if recording:
             with progress.phase("recording", "recording.rrd"):
                 write_recording(results, sc, out / "recording.rrd", video_dir=video_dir)
             written.append("recording.rrd")
-        if pool is not None:
+        if figures:
+            from deltaftc.viz import report
+
+            with progress.phase("report", "report.md, report.html"):
+                paths = [fig_mod.figure_path(out, s, fmt) for s in stems]
+                report.write_report(dict(doc), sc, out, paths, results=dict(results))
+        if pool is None:
+            for item in items:
+                do(item)
+                phases.advance(item)
+        else:
+            pool.work_here()
             pool.join()
     finally:
         if pool is not None:
             pool.close()
+        phases.close()
     return written
 
 
-class _FigurePool:
-    """Forked processes drawing groups of figures; `join` waits for them and raises their error."""
+class _Phases:
+    """The data and figures phases of the progress display, advanced item by item (from any thread):
+    a phase's line is written when its last item is done."""
 
-    def __init__(self, ctx: Any, out: Path, fmt: str, work: list[list[str]], progress: Progress) -> None:
-        self.n = sum(len(g) for g in work)
-        what = f"{self.n} {fmt} figures in {len(work)} processes"
-        self._phase = progress.phase("figures", what, total=self.n, unit="figure")
-        self.advance = self._phase.__enter__()
-        self._open = True
-        self.errors: list[tuple[Any, ...]] = []
-        self.count = 0
+    def __init__(self, progress: Progress, items: Sequence[Item], fmt: str, processes: int) -> None:
+        self._lock = threading.Lock()
+        self.left: dict[str, int] = {}
+        self.open: dict[str, Any] = {}
+        self.advance_fn: dict[str, Callable[[int], None]] = {}
+        where = f" in {processes} processes" if processes > 1 else ""
+        what = {"data": "metrics.json, timeseries/, episodes/", "figure": f"{{n}} {fmt} figures{where}"}
+        for kind, phase, unit in (("data", "data", "file"), ("figure", "figures", "figure")):
+            n = sum(1 for it in items if it.kind == kind)
+            if n:
+                cm = progress.phase(phase, what[kind].format(n=n), total=n, unit=unit)
+                self.advance_fn[kind] = cm.__enter__()
+                self.open[kind], self.left[kind] = cm, n
+
+    def advance(self, item: Item) -> None:
+        with self._lock:
+            self.advance_fn[item.kind](1)
+            self.left[item.kind] -= 1
+            if self.left[item.kind] == 0:
+                self.open.pop(item.kind).__exit__(None, None, None)
+
+    def close(self) -> None:
+        """End the phases still open (after an error or a Ctrl-C) without their lines."""
+        with self._lock:
+            for cm in self.open.values():
+                cm.gen.close()
+            self.open.clear()
+
+
+class _Pool:
+    """Forked helpers taking items from a shared counter; `work_here` takes items in this process
+    too; `join` waits for the helpers and raises their error."""
+
+    def __init__(self, items: Sequence[Item], do: Callable[[Item], None], helpers: int, phases: _Phases) -> None:
+        self.items, self.do, self.phases = items, do, phases
         fork = mp.get_context("fork")
-        for stream in (sys.stdout, sys.stderr):  # a worker must not write this process's buffered output again
+        self.counter = fork.Value("i", 0)
+        self.errors: list[tuple[Any, ...]] = []
+        self.done = 0
+        self._lock = threading.Lock()
+        for stream in (sys.stdout, sys.stderr):  # a helper must not write this process's buffered output again
             stream.flush()
         self.procs, self.threads = [], []
-        for group in work:
+        for _ in range(helpers):
             recv, send = fork.Pipe(duplex=False)
-            p = fork.Process(target=_draw_group, args=(ctx, out, fmt, group, send), daemon=True)
+            p = fork.Process(target=_helper, args=(items, do, self.counter, send), daemon=True)
             p.start()
             send.close()
             t = threading.Thread(target=self._listen, args=(recv,), daemon=True)
@@ -160,19 +245,32 @@ class _FigurePool:
             self.procs.append(p)
             self.threads.append(t)
 
+    def _finished(self, i: int) -> None:
+        with self._lock:
+            self.done += 1
+        self.phases.advance(self.items[i])
+
+    def work_here(self) -> None:
+        """Take items in this process until none is left (or a helper failed)."""
+        while not self.errors:
+            i = _take(self.counter, len(self.items))
+            if i is None:
+                return
+            self.do(self.items[i])
+            self._finished(i)
+
     def _listen(self, conn: Any) -> None:
         try:
             while True:
                 msg = conn.recv()
-                if msg[0] == "figure":
-                    self.count += 1
-                    self.advance(1)
+                if msg[0] == "done":
+                    self._finished(msg[1])
                 elif msg[0] == "error":
                     self.errors.append(msg[1:])
                     return
                 elif msg[0] == "end":
                     return
-        except EOFError:  # the worker ended without a word: `join` reports its exit code
+        except EOFError:  # the helper ended without a word: `join` reports its exit code
             return
         finally:
             conn.close()
@@ -186,34 +284,37 @@ class _FigurePool:
             kind, message, tb, errno, filename = self.errors[0]
             if errno is not None:
                 raise OSError(errno, message, filename)
-            raise FigureWorkerError(f"drawing the figures failed: {kind}: {message}\n{tb}")
+            raise WorkerError(f"writing the outputs failed: {kind}: {message}\n{tb}")
         bad = [p.exitcode for p in self.procs if p.exitcode != 0]
-        if bad or self.count != self.n:
-            raise FigureWorkerError(
-                f"a figure worker ended with exit code {bad[0] if bad else 0} ({self.count} of {self.n} figures)"
+        if bad or self.done != len(self.items):
+            raise WorkerError(
+                f"a helper process ended with exit code {bad[0] if bad else 0} ({self.done} of {len(self.items)} items)"
             )
-        self._open = False
-        self._phase.__exit__(None, None, None)
 
     def close(self) -> None:
-        """End the workers that still run (after an error or a Ctrl-C here)."""
+        """End the helpers that still run (after an error or a Ctrl-C here)."""
         for p in self.procs:
             if p.is_alive():
                 p.terminate()
             p.join()
-        if self._open:  # the bar ends without the phase's line
-            self._open = False
-            self._phase.gen.close()  # type: ignore[attr-defined]
 
 
-def _draw_group(ctx: Any, out: Path, fmt: str, stems: list[str], conn: Any) -> None:
-    """A worker: draw `stems`, saying so after each; an error is sent, not raised."""
-    from deltaftc.viz import figures as fig_mod
+def _take(counter: Any, n: int) -> int | None:
+    """The next item's index from the shared counter, None when every item is taken."""
+    with counter.get_lock():
+        i = counter.value
+        if i >= n:
+            return None
+        counter.value = i + 1
+    return i
 
+
+def _helper(items: Sequence[Item], do: Callable[[Item], None], counter: Any, conn: Any) -> None:
+    """A helper process: take items until none is left, saying so after each; an error is sent, not raised."""
     try:
-        for s in stems:
-            fig_mod.draw_figure(ctx, s, fig_mod.figure_path(out, s, fmt), fmt)
-            conn.send(("figure", s))
+        while (i := _take(counter, len(items))) is not None:
+            do(items[i])
+            conn.send(("done", i))
         conn.send(("end",))
     except BaseException as exc:  # noqa: BLE001 - every failure goes back to the run
         errno = getattr(exc, "errno", None) if isinstance(exc, OSError) else None

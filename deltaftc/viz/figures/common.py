@@ -13,6 +13,7 @@ from matplotlib import rc_context
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
+from matplotlib.ticker import FixedFormatter, LogFormatterSciNotation
 
 from deltaftc.analysis.timeline import Timeline
 from deltaftc.viz import style
@@ -102,6 +103,13 @@ def _lines(text: str) -> int:
     return text.count("\n") + 1 if text else 0
 
 
+def _fixed_labels(axis: Any) -> list[str]:
+    """The tick labels an axis was given as text (`set_xticklabels`); numbers (every other
+    formatter) are one line each, and need not be formatted to know it."""
+    fmt = axis.get_major_formatter()
+    return [str(t) for t in fmt.seq] if isinstance(fmt, FixedFormatter) else []
+
+
 def arrange(fig: Figure) -> None:
     """Place the grid of axes (and the figure legend below it) at fixed pixel margins: no layout
     engine, no text measured but the legend's.  Called by `save`; idempotent."""
@@ -120,7 +128,7 @@ def arrange(fig: Figure) -> None:
     top = TOP_PX + (TITLE_PX * max(_lines(ax.get_title()) for ax in first_row) if first_row else 0)
     ylab = max(_lines(ax.get_ylabel()) for ax in axes)
     left = LEFT_PX + LINE_PX * max(ylab - 1, 0)
-    xtick = max((_lines(t.get_text()) for ax in axes for t in ax.get_xticklabels()), default=1)
+    xtick = max((_lines(t) for ax in axes for t in _fixed_labels(ax.xaxis)), default=1)
     bottom += LINE_PX * max(xtick - 1, 0)
     inner_labels = any(
         ax.xaxis.get_tick_params()["labelbottom"] for ax in axes if not ax.get_subplotspec().is_last_row()
@@ -139,6 +147,31 @@ def arrange(fig: Figure) -> None:
         hspace=hgap / cell_h,
         wspace=wgap / cell_w,
     )
+
+
+_SUPERSCRIPT = str.maketrans("0123456789-.", "⁰¹²³⁴⁵⁶⁷⁸⁹⁻·")
+
+
+class LogFormatter(LogFormatterSciNotation):
+    """matplotlib's log-axis labels (10^k at the decades, m×10^k where it labels more) as plain
+    text with Unicode superscripts: the same labels without the mathtext parser, which cost a
+    third of a figure with a log axis."""
+
+    def __call__(self, x: float, pos: int | None = None) -> str:
+        text = super().__call__(x, pos)
+        if not text.startswith("$"):
+            return text
+        body = text.strip("$").replace(r"\mathdefault", "").replace("{", "").replace("}", "")
+        body = body.replace(r"\times", "×").replace("\\", "")
+        mant, _, exp = body.partition("^")
+        return mant + exp.translate(_SUPERSCRIPT)
+
+
+def log_axis(ax: Any) -> None:
+    """A log y axis with `LogFormatter` labels."""
+    ax.set_yscale("log")
+    ax.yaxis.set_major_formatter(LogFormatter())
+    ax.yaxis.set_minor_formatter(LogFormatter(labelOnlyBase=False))
 
 
 def save(fig: Figure, path: Path, fmt: str = "png") -> Path:

@@ -16,6 +16,7 @@ from deltaftc.viz.figures.common import (
     legend,
     mark_divergence,
     mark_events,
+    log_axis,
     new_figure,
     robust_ylim,
     series,
@@ -103,7 +104,7 @@ def fig09_criteria(ctx: FigureContext) -> Figure:
             vals_all.extend(v[np.isfinite(v)])
         pos = [v for v in vals_all if v > 0]
         if pos:  # a log axis needs a positive value (not so for a one-step episode: every criterion is 0)
-            ax.set_yscale("log")
+            log_axis(ax)
             ax.set_ylim(min(pos) / 4, max(pos) * 12)
         ax.set_xticks(np.arange(len(CRITERIA)))
         ax.set_xticklabels([f"{c}{suffix}\n({metric(c + suffix).unit})" for c in CRITERIA])
