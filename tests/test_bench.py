@@ -33,6 +33,9 @@ def test_bench_pieces_table_and_json(tmp_path):
     assert rec["paper_run"]["controllers"] == ["ftc_hinf", "ftc_smc", "ftc_fl", "hinf", "smc", "fl"]
     assert rec["single_controller"]["controllers"] == ["ftc_hinf"]
     assert rec["value"] > 1.0 and rec["first_write_value"] >= rec["value"] and rec["paper_run"]["rrd_bytes"] > 0
+    split = rec["cost_split"]
+    assert 0.0 < split["rerun_share"] <= 1.0 and math.isclose(sum(split["shares"].values()), 1.0)
+    assert 1.0 < rec["rerun_floor_value"] <= rec["paper_run"]["value"]
     sen = bench_sensor_side(env, 1, lambda s: None)
     assert sen["engine"] == "compiled" and sen["episode"]["periods"] == 50
     assert sen["ratio"] == sen["sensor_faults_us_per_period"] / sen["actuator_only_us_per_period"] > 0
@@ -56,6 +59,7 @@ def test_bench_pieces_table_and_json(tmp_path):
     assert re.search(r"main_job_wall_s +n/a", table) and "main job: n/a (not measured)" in table
     assert "stage shares" in table and "render: n/a (skipped in the test)" in table
     assert "recording, paper_run (ftc_hinf, ftc_smc, ftc_fl, hinf, smc, fl)" in table
+    assert "the floor of recording_overhead" in table
     assert "sensor faults (sensor_faults, compiled)" in table
     doc = json.loads(json.dumps(res, default=json_default))
     assert keys <= set(doc) and doc["details"]["batch"]["batch_size"] == 3
@@ -100,6 +104,22 @@ def test_main_job_phases_and_physics_floor(tmp_path):
     assert floor["episodes"] == 2 and floor["periods"] == 600 and floor["cpu_s"] > 0
     m = {"value": 2.0, "controllers": ["a", "b"], "repetitions": 1, "wall_s": 2.0, "wall_s_each": [2.0], "cpu_s": 2.5,
          "phases_s": phases, "episodes_cpu_s": 0.04, "figures_share_of_wall": 0.75, "physics_floor": floor,
+         "wall_s_without_figures": 1.5, "figures_cost_of_wall": 0.25,
          "ratio_to_physics_floor": 2.0 / floor["cpu_s"], "closed_loop_over_floor": 0.04 / floor["cpu_s"]}  # fmt: skip
     text = "\n".join(format_main_job(m))
-    assert "2.00 s wall" in text and "figures 75 % of the wall" in text and "physics floor" in text
+    assert "2.00 s wall" in text and "spans 75 % of the wall" in text and "add 25 % of the wall" in text
+    assert "physics floor" in text
+
+
+def test_campaign_throughput_against_the_physics_floor():
+    """The floor's time for the campaign's periods over its fastest 1-worker wall time."""
+    from deltaftc.bench.suite import campaign_over_floor
+
+    camp = {"runs": [{"workers": 1, "wall_s": 2.0, "episodes": 4}, {"workers": 1, "wall_s": 1.0, "episodes": 4},
+                     {"workers": 2, "wall_s": 0.1, "episodes": 4}], "duration_s": 0.5, "dt_control_s": 0.001}  # fmt: skip
+    assert math.isclose(campaign_over_floor(camp, {"physics_floor": {"us_per_period": 25.0}}), 25e-6 * 2000 / 1.0)
+    assert camp["periods_1_worker"] == 2000
+    assert (
+        campaign_over_floor(camp, None) is None
+        and campaign_over_floor({}, {"physics_floor": {"us_per_period": 1}}) is None
+    )

@@ -10,6 +10,10 @@ not a terminal, so the run writes one line per phase with its seconds
 (`deltaftc.engine.progress`); the bench parses them.  Its wall time is measured around the
 process, its CPU time (the figure workers included) from the OS's account of waited-for children.
 
+Each repetition is followed by the same run with ``--no-figures``: ``figures_cost_of_wall`` = 1 -
+its median wall / the run's (what the figures add to the wall time; their phase overlaps the
+others, so its own length says little).
+
 The physics floor is MuJoCo alone replaying the episodes' inputs: each episode's saturated command
 and applied fault + disturbance force, per MuJoCo step, from its initial state, through
 `mujoco.rollout` (C++, one thread, no Python per step), CPU time, best of 3, measured in the same
@@ -120,10 +124,13 @@ def bench_main_job(
         warm = run_once(controllers, out)
         if warm["rc"] not in (0, 1):
             return {"value": None, "reason": f"deltaftc run exited {warm['rc']}: {warm['stderr_tail']}"}
-        runs = []
-        for i in range(reps):
+        runs, bare = [], []
+        for i in range(reps):  # interleaved with the same run without figures: what the figures add
             runs.append(run_once(controllers, out))
-            log(f"  main job {i + 1}/{reps}: {runs[-1]['wall_s']:.2f} s wall")
+            bare.append(run_once(controllers, Path(tmp) / "bare", ["--no-figures"]))
+            log(
+                f"  main job {i + 1}/{reps}: {runs[-1]['wall_s']:.2f} s wall ({bare[-1]['wall_s']:.2f} s without figures)"
+            )
         floor = physics_floor(out)
     wall = statistics.median(r["wall_s"] for r in runs)
     phases = {k: statistics.median(r["phases_s"].get(k, 0.0) for r in runs) for k in runs[-1]["phases_s"]}
@@ -138,6 +145,8 @@ def bench_main_job(
         "phases_s": phases,
         "episodes_cpu_s": ep_cpu,
         "figures_share_of_wall": phases.get("figures", 0.0) / wall if wall else None,
+        "wall_s_without_figures": statistics.median(r["wall_s"] for r in bare),
+        "figures_cost_of_wall": 1.0 - statistics.median(r["wall_s"] for r in bare) / wall if wall else None,
         "physics_floor": floor,
         "ratio_to_physics_floor": wall / floor["cpu_s"],
         "closed_loop_over_floor": ep_cpu / floor["cpu_s"] if ep_cpu else None,
@@ -154,7 +163,9 @@ def format_main_job(m: dict[str, Any]) -> list[str]:
     return [
         f"main job `deltaftc run paper` ({len(m['controllers']) if isinstance(m['controllers'], list) else 'default'} "
         f"controllers): {m['wall_s']:.2f} s wall (median of {m['repetitions']}: {m['wall_s_each']}), {m['cpu_s']:.2f} s CPU",
-        f"  phases (s, the figures beside data/report/recording): {ph}; figures {100 * m['figures_share_of_wall']:.0f} % of the wall",
+        f"  phases (s, overlapping: the figures and data files are shared by two processes beside the recording): {ph}",
+        f"  figures: their phase spans {100 * m['figures_share_of_wall']:.0f} % of the wall; the run without them takes "
+        f"{m['wall_s_without_figures']:.2f} s, so they add {100 * m['figures_cost_of_wall']:.0f} % of the wall",
         f"  physics floor (mujoco.rollout replay of the {f['episodes']} episodes' inputs): {f['cpu_s']:.3f} s CPU "
         f"({f['us_per_period']:.1f} us per period) -> main job {m['ratio_to_physics_floor']:.1f}x the floor; "
         f"episodes {m['episodes_cpu_s']:.2f} s CPU = {m['closed_loop_over_floor']:.2f}x the floor",

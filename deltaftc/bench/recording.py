@@ -67,11 +67,53 @@ def bench_recording(env: dict[str, Any], reps: int = 3) -> dict[str, Any]:
                 "first_write_value": (e + w + ti.cpu) / e,
                 "rrd_bytes": (Path(tmp) / f"{key}{reps - 1}.rrd").stat().st_size,
             }
+            if key == "paper_run":
+                res["cost_split"] = recording_cost_split(rec.write_recording, results, sc, Path(tmp) / "split.rrd")
+                split = res["cost_split"]
+                res["rerun_floor_value"] = (e + w * split["rerun_share"]) / e
     res["value"] = res["paper_run"]["value"]
     res["single_controller_value"] = res["single_controller"]["value"]
     res["first_write_value"] = res["paper_run"]["first_write_value"]
     res["periods"] = env["n"]
     return res
+
+
+def recording_cost_split(write: Callable[..., Any], results: Any, sc: Any, path: Path) -> dict[str, Any]:
+    """Who spends a recording's CPU: one profiled ``write(results, sc, path)`` (cProfile), its own
+    time split by where the code lives -- rerun (the SDK's Python and its native encoder and
+    file sink: the floor no change here can go below), MuJoCo (the body poses), numpy, deltaftc,
+    the rest.  Shares of the profiled run (the profiler's overhead inflates Python code, so the
+    rerun share is if anything an underestimate of its share unprofiled)."""
+    import cProfile
+    import pstats
+
+    prof = cProfile.Profile()
+    prof.enable()
+    write(results, sc, path)
+    prof.disable()
+    groups = {"rerun": 0.0, "rerun_native": 0.0, "mujoco": 0.0, "numpy": 0.0, "deltaftc": 0.0, "other": 0.0}
+    for (file, _line, func), (_cc, _nc, tt, _ct, _callers) in pstats.Stats(prof).stats.items():  # type: ignore[attr-defined]
+        where = f"{file} {func}"
+        if "rerun_bindings" in where:
+            groups["rerun_native"] += tt
+        elif "/rerun/" in file or "rerun_sdk" in file:
+            groups["rerun"] += tt
+        elif "mujoco" in where:
+            groups["mujoco"] += tt
+        elif "/numpy/" in file or "numpy" in func:
+            groups["numpy"] += tt
+        elif "/deltaftc/" in file:
+            groups["deltaftc"] += tt
+        else:
+            groups["other"] += tt
+    total = sum(groups.values()) or 1.0
+    shares = {k: v / total for k, v in groups.items()}
+    return {
+        "profiled_s": total,
+        "shares": shares,
+        "rerun_share": shares["rerun"] + shares["rerun_native"],
+        "how": "cProfile own time of one write_recording, by module; rerun = the SDK's Python + rerun_bindings",
+    }
 
 
 def bench_render(quick: bool) -> dict[str, Any]:

@@ -24,8 +24,10 @@ TARGETS: dict[str, tuple[str, float, str]] = {
     "recording_overhead": ("<=", 1.10, "(episodes + rerun recording) / episodes, as deltaftc run"),
     "render_fps": (">=", 30.0, "render + encode fps at 640x480"),
     "campaign_speedup_2_workers": (">=", 1.8, "campaign throughput, 2 workers / 1 worker"),
+    "campaign_1_worker_over_floor": (">=", 0.8, "campaign episodes/s with 1 worker / the physics floor's"),
     "batch_speedup": (">=", 5.0, "batch (B=64) / one-at-a-time episode throughput (same engine, wall)"),
     "main_job_wall_s": ("<=", 3.0, "`deltaftc run paper`, six controllers, warm: wall seconds (median)"),
+    "figures_cost_of_main_job": ("<=", 0.25, "share of the main job's wall the figures add (vs --no-figures)"),
 }
 
 
@@ -83,6 +85,8 @@ def assemble(
         "campaign_speedup_2_workers": camp.get("value"),
         "batch_speedup": bat["value"],
         "main_job_wall_s": (main or {}).get("value"),
+        "figures_cost_of_main_job": (main or {}).get("figures_cost_of_wall"),
+        "campaign_1_worker_over_floor": campaign_over_floor(camp, main),
     }
     out["targets"] = {k: verdict(k, out[k]) for k in TARGETS}
     out["stage_share"] = cl["stage_share"]
@@ -100,6 +104,21 @@ def assemble(
         "machine": info,
     }
     return out
+
+
+def campaign_over_floor(camp: dict[str, Any], main: dict[str, Any] | None) -> float | None:
+    """Campaign throughput with 1 worker against the physics floor: the floor's time for the
+    campaign's periods (the main job's `mujoco.rollout` replay, us per period, same plant model)
+    over the campaign's wall time (worker start-up, episodes, results and summary included)."""
+    floor = ((main or {}).get("physics_floor") or {}).get("us_per_period")
+    runs = [r for r in camp.get("runs", []) if r.get("workers") == 1 and r.get("episodes")]
+    dt = camp.get("dt_control_s")
+    if not floor or not runs or not dt or not camp.get("duration_s"):
+        return None
+    best = min(runs, key=lambda r: r["wall_s"])
+    periods = best["episodes"] * round(camp["duration_s"] / dt)
+    camp["periods_1_worker"] = periods
+    return floor * 1e-6 * periods / best["wall_s"]
 
 
 def verdict(key: str, value: float | None) -> dict[str, Any]:
@@ -120,8 +139,13 @@ def format_table(res: dict[str, Any]) -> str:
     for k in TARGETS:
         v = res[k]
         t = res["targets"][k]
-        unit = {"render_fps": "", "main_job_wall_s": " s"}.get(k, "x")
-        vs = "n/a" if v is None else (f"{v:.1f}{unit}" if unit != "x" else f"{v:.2f}x")
+        unit = {"render_fps": "", "main_job_wall_s": " s", "figures_cost_of_main_job": "%"}.get(k, "x")
+        if v is None:
+            vs = "n/a"
+        elif unit == "%":
+            vs = f"{100 * v:.0f} %"
+        else:
+            vs = f"{v:.1f}{unit}" if unit != "x" else f"{v:.2f}x"
         ps = t["pass"] if isinstance(t["pass"], str) else ("PASS" if t["pass"] else "FAIL")
         rows.append((k, vs, t["target"], ps))
     w = [max(len(r[i]) for r in rows) for i in range(4)]
@@ -169,6 +193,13 @@ def format_table(res: dict[str, Any]) -> str:
                 f"{x['episodes_cpu_s']:.2f} s of episodes -> {x['value']:.2f}x (wall {x['wall_value']:.2f}x); with a first import rerun "
                 f"({rec['import_rerun_cpu_s']:.2f} s): {x['first_write_value']:.2f}x"
             )
+    if rec.get("cost_split"):
+        sh = rec["cost_split"]["shares"]
+        lines.append(
+            "  recording CPU by module (profiled): "
+            + ", ".join(f"{k} {100 * v:.0f} %" for k, v in sh.items())
+            + f" -> rerun's own cost alone would give {rec['rerun_floor_value']:.2f}x (the floor of recording_overhead)"
+        )
     lines += format_main_job(d["main_job"])
     default = d["main_job"].get("scenario_default")
     if default:

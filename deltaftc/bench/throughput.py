@@ -17,6 +17,7 @@ from deltaftc.bench.timing import median, timed
 from deltaftc.engine.batch import default_threads, run_batch
 from deltaftc.engine.episode import run_episode
 from deltaftc.resources import SCENARIO_DIR
+from deltaftc.scenario.scenario import load_scenario
 from deltaftc.sim.faults import ActuatorFault, FaultSet
 from deltaftc.sim.plant import Plant
 
@@ -33,6 +34,7 @@ def bench_campaign(quick: bool) -> dict[str, Any]:
     out = campaign.measure_speedup(spec, n_episodes=n_ep, workers=(1, 2), repeats=1 if quick else 2)
     out = dict(out)
     out["value"] = out.get("speedup")
+    out["dt_control_s"] = load_scenario(spec.scenario_path).dt_control
     return out
 
 

@@ -303,6 +303,7 @@ def measure_speedup(
                     "workers": w,
                     "wall_s": wall,
                     "episode_wall_sum_s": float(sum(r.get("wall_time_s") or 0.0 for r in rows)),
+                    "episodes": len(rows),
                 }
             )
             tables.append(comparable(rows))
