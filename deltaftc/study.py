@@ -12,10 +12,10 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from deltaftc.engine import kernel
+from deltaftc.engine import forked, kernel
 from deltaftc.engine.episode import ENGINES, run_episode
 from deltaftc.engine.progress import Progress
 from deltaftc.errors import ConfigError
@@ -63,7 +63,8 @@ def run_all(
     engine: str = "auto",
     seed: int | None = None,
     progress: Progress | None = None,
-    loaded: bool = False,
+    workers: int = 1,
+    meanwhile: Callable[[], object] | None = None,
 ) -> dict[str, EpisodeResult]:
     """Run every controller of the scenario (`deltaftc.engine.episode.run_episode`) on the same
     robot, reference and set-up (built once: default the shipped robot and the scenario's
@@ -72,18 +73,26 @@ def run_all(
     ``engine``: as `run_episode`.  Progress on `progress` (default: a `Progress` on stderr,
     silent if `quiet`): first the compile phase -- the compiled loop of every controller that
     will use it compiled (once per machine, announced) or loaded, so that the episodes' bar
-    starts at once and its ETA holds from its first update (skipped when `loaded`: the caller ran
-    `load_loops` itself) -- then the episodes."""
+    starts at once and its ETA holds from its first update -- then the episodes.
+
+    ``workers`` > 1: the controllers run in that many forked processes (`deltaftc.engine.forked`:
+    each loads only its own compiled loops; the same numbers), while this process calls
+    ``meanwhile()`` (what it would do next, e.g. import the plotting libraries); where processes
+    cannot be forked, here as with 1, ``meanwhile`` first."""
     progress = progress or Progress(quiet=quiet)
     robot = robot or DeltaRobot.default()
     ref = ref if ref is not None else scenario_reference(sc, robot)
+    if workers > 1 and len(sc.controllers) > 1 and forked.available():
+        return forked.run_forked(sc, robot, ref, engine, seed, progress, workers, meanwhile)
+    if meanwhile is not None:
+        meanwhile()
     n = len(ref.t)
     results: dict[str, EpisodeResult] = {}
-    if engine != "python" and not loaded:
+    if engine != "python":
         load_loops(sc, robot, ref, progress)
     what = f"{len(sc.controllers)} x {n} periods"
     with progress.phase("episodes", what, total=n * len(sc.controllers), unit="period") as advance:
-        t_cpu = time.thread_time()  # this thread's: the episodes run here (a preloading thread may run beside)
+        t_cpu = time.thread_time()  # this thread's: the episodes run here
         for spec in sc.controllers:
             advance(0, desc=spec.name)
             r = run_episode(sc, spec, seed=seed, robot=robot, reference=ref, progress=advance, engine=engine)

@@ -66,3 +66,63 @@ def test_progress_is_one_line_per_phase_off_a_terminal_a_bar_on_one_and_nothing_
     shown = Progress(quiet=True, stream=quiet)
     run_all(sc, robot, ref, progress=shown)
     assert quiet.getvalue() == "" and set(shown.times) == {"compile", "episodes"}
+
+
+def test_controllers_in_forked_processes_give_the_numbers_of_this_process():
+    """deltaftc.engine.forked: two groups (controllers of one compiled loop together), the same
+    episodes bit for bit as run here, in the scenario's order; `meanwhile` runs here meanwhile;
+    one compile line, then the episodes' line."""
+    from deltaftc.engine import forked
+
+    robot = DeltaRobot.default()
+    names = ["ftc_hinf", "smc", "ftc_hinf_table1", "fl"]
+    sc = dataclasses.replace(load_scenario(None, robot), duration=0.6).with_controllers(names)
+    ref = scenario_reference(sc, robot)
+    groups = forked.groups(sc, 2)
+    assert sorted(s.name for g in groups for s in g) == sorted(names) and len(groups) == 2
+    together = next(g for g in groups if any(s.name == "ftc_hinf" for s in g))
+    assert "ftc_hinf_table1" in [s.name for s in together]  # one loop, one process
+    assert len(forked.groups(sc, 8)) == 3  # at most one process per loop
+    here = run_all(sc, robot, ref, quiet=True)
+    called = []
+    pipe = _Stream(tty=False)
+    there = run_all(sc, robot, ref, progress=Progress(stream=pipe), workers=2, meanwhile=lambda: called.append(1))
+    assert list(there) == names and called == [1]
+    for n in names:
+        _same(here[n], there[n])
+        assert here[n].t_detect == there[n].t_detect and here[n].extra["engine"] == there[n].extra["engine"]
+    lines = pipe.getvalue().splitlines()
+    assert [ln.split(":")[1].strip() for ln in lines] == ["compile", "episodes"]
+    assert "in 2 processes" in lines[0] and lines[1].startswith("deltaftc: episodes: 4 x 600 periods")
+
+
+def test_a_failure_in_a_forked_group_fails_the_run_as_itself(monkeypatch):
+    """An OSError inside a group's process is raised here as an OSError (a full disk reads as one);
+    another error as GroupError with the group's traceback."""
+    import errno
+
+    import pytest
+
+    from deltaftc.engine import forked
+
+    robot = DeltaRobot.default()
+    sc = dataclasses.replace(load_scenario(None, robot), duration=0.2).with_controllers(["ftc_hinf", "smc"])
+    ref = scenario_reference(sc, robot)
+    real = forked.run_episode
+
+    def failing(scenario, spec, **kw):
+        if spec.name == "smc" and scenario.duration > 0.1:
+            raise OSError(errno.ENOSPC, "No space left on device", "x.csv")
+        return real(scenario, spec, **kw)
+
+    monkeypatch.setattr(forked, "run_episode", failing)
+    with pytest.raises(OSError) as err:
+        run_all(sc, robot, ref, quiet=True, workers=2)
+    assert err.value.errno == errno.ENOSPC
+
+    def broken(scenario, spec, **kw):
+        raise ValueError("a bug")
+
+    monkeypatch.setattr(forked, "run_episode", broken)
+    with pytest.raises(forked.GroupError, match="ValueError: a bug"):
+        run_all(sc, robot, ref, quiet=True, workers=2)

@@ -29,8 +29,6 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
-from scipy.stats import binomtest
-
 DEGRADED = 2.0  # RMS after / RMS before the fault: "declined significantly" above, "maintained" at or below
 VELOCITY_ACCURACY = 0.10  # velocity RMSE / RMS true velocity: "high accuracy" at or below
 CHATTER_RATIO = 2.0  # TV(qd_hat) / TV(qd): "no chattering" at or below
@@ -149,6 +147,8 @@ def episode_claims(metrics: dict[str, dict[str, Any]]) -> list[Claim]:
 def _wilson(k: int, n: int) -> list[float] | None:
     if n <= 0:
         return None
+    from scipy.stats import binomtest  # scipy.stats costs 0.35 s to import: only where an interval is drawn
+
     ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
     return [float(ci.low), float(ci.high)]
 

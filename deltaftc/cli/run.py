@@ -20,16 +20,17 @@ bad input; 3 on an internal error (`deltaftc.cli`).
 from __future__ import annotations
 
 import argparse
+import functools
 import re
 from pathlib import Path
 
 from deltaftc import __version__
 from deltaftc.analysis.metrics import run_table
 from deltaftc.engine.progress import Progress
-from deltaftc.study import ENGINES, load_loops, prepare, run_all
+from deltaftc.study import ENGINES, prepare, run_all
 from deltaftc.viz.outdir import command_about, staged_output
 from deltaftc.viz.outputs import MUJOCO_LOG, metrics_doc, mujoco_log
-from deltaftc.viz.views import preloaded, write_run
+from deltaftc.viz.views import default_workers, preload, write_run
 
 FORMATS = ("png", "svg", "pdf")  # deltaftc.viz.figures.FORMATS (matplotlib is imported only to draw)
 
@@ -63,11 +64,10 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path("out") / safe_name(sc.name)
     with staged_output(out, "run", command_about(args, __version__)) as stage, mujoco_log(stage.path / MUJOCO_LOG):
         progress = Progress(quiet=args.quiet)
-        if args.engine != "python":
-            load_loops(sc, robot, ref, progress)
-        # the drawing and recording libraries are imported while the episodes run (GIL released)
-        with preloaded(figures=not args.no_figures, recording=not args.no_recording):
-            results = run_all(sc, robot, ref, engine=args.engine, progress=progress, loaded=True)
+        # the episodes in forked processes, while this one imports the drawing and recording libraries
+        libraries = functools.partial(preload, figures=not args.no_figures, recording=not args.no_recording)
+        results = run_all(sc, robot, ref, engine=args.engine, progress=progress, workers=default_workers(),
+                          meanwhile=libraries)  # fmt: skip
         doc = metrics_doc(sc, results)
         print(f"scenario {sc.name!r} ({sc.source}), plant {sc.plant}, seed {sc.seed}, fault at {sc.fault_time} s")
         print(run_table(doc["controllers"]))

@@ -48,6 +48,7 @@ import shutil
 import sys
 import time
 from collections.abc import Iterator, Mapping
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -294,15 +295,19 @@ def _previous(target: Path, shown: str) -> str:
 
 
 def _files(root: Path) -> list[dict[str, Any]]:
-    """Every file under `root` (but the manifest), sorted: relative path, size, sha256; each fsync'ed."""
-    out = []
-    for p in sorted(root.rglob("*")):
-        if not p.is_file() or p.is_symlink() or p == root / MANIFEST:
-            continue
+    """Every file under `root` (but the manifest), sorted: relative path, size, sha256; each fsync'ed
+    (on a few threads: hashing and syncing release the GIL, and a run writes tens of MB)."""
+    paths = [p for p in sorted(root.rglob("*")) if p.is_file() and not p.is_symlink() and p != root / MANIFEST]
+
+    def one(p: Path) -> dict[str, Any]:
         with open(p, "rb") as f:
             os.fsync(f.fileno())
-        out.append({"path": p.relative_to(root).as_posix(), "size": p.stat().st_size, "sha256": sha256_of(p)})
-    return out
+        return {"path": p.relative_to(root).as_posix(), "size": p.stat().st_size, "sha256": sha256_of(p)}
+
+    if len(paths) < 4:
+        return [one(p) for p in paths]
+    with ThreadPoolExecutor(max_workers=min(4, len(paths))) as pool:
+        return list(pool.map(one, paths))
 
 
 def _link_or_copy(src: str, dst: str) -> None:

@@ -1,7 +1,6 @@
 """The outputs of a run written side by side: this process and forked helpers share the work.
 
-    with preloaded(figures=True, recording=True):     # the drawing and recording libraries are
-        results = run_all(sc, robot, ref)              # imported while the episodes run
+    results = run_all(sc, robot, ref, workers=2, meanwhile=preload)   # the libraries imported meanwhile
     views = write_run(out, sc, results, doc, robot, figures=True, recording=True, video=False,
                       fmt="png", progress=Progress())
 
@@ -20,13 +19,12 @@ is raised here once this process's own work is done, and a Ctrl-C ends the helpe
 
 from __future__ import annotations
 
-import contextlib
 import multiprocessing as mp
 import os
 import sys
 import threading
 import traceback
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -78,31 +76,17 @@ def default_workers() -> int:
     return max(1, min(3, cpus))
 
 
-@contextlib.contextmanager
-def preloaded(figures: bool = True, recording: bool = True) -> Iterator[None]:
-    """Import matplotlib (with the figure modules) and rerun in a thread while the block runs -- the
-    episodes' compiled loop releases the GIL, so ~1 s of imports overlaps them; joined at the end
-    of the block (before any process is forked).  A failed import is left for its real use to report."""
+def preload(figures: bool = True, recording: bool = True) -> None:
+    """Import matplotlib with the figure modules and rerun (what `write_run` will need): for a
+    caller with a moment to spare (`deltaftc.study.run_all`'s ``meanwhile``, while the episodes
+    run in other processes)."""
+    if figures:
+        import deltaftc.viz.figures  # noqa: F401
+        import deltaftc.viz.report  # noqa: F401
+    if recording:
+        from deltaftc.viz.recording.columns import rerun_sdk
 
-    def load() -> None:
-        with contextlib.suppress(Exception):
-            if figures:
-                import deltaftc.viz.figures  # noqa: F401
-                import deltaftc.viz.report  # noqa: F401
-            if recording:
-                from deltaftc.viz.recording.columns import rerun_sdk
-
-                rerun_sdk()
-
-    thread = threading.Thread(target=load, name="deltaftc-preload", daemon=True)
-    interval = sys.getswitchinterval()
-    sys.setswitchinterval(2e-4)  # the episodes' thread takes the GIL back within 0.2 ms of each compiled chunk
-    thread.start()
-    try:
-        yield
-    finally:
-        thread.join()
-        sys.setswitchinterval(interval)
+        rerun_sdk()
 
 
 class WorkerError(RuntimeError):

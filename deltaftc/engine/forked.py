@@ -1,0 +1,204 @@
+"""Every controller of a study in a few forked processes: `deltaftc.study.run_all` with workers > 1.
+
+    results = run_forked(sc, robot, ref, "auto", None, progress, workers=2, meanwhile=preload)
+
+The controllers are split into ``workers`` groups of about equal size, the controllers whose
+compiled loops are the same (one law, one observer) in one group, so that each process loads
+(or, the first time on a machine, compiles) only its own loops and no two compile the same one.
+Each group runs in a process forked from this one -- it inherits the scenario, the robot, the
+reference and every module already imported; nothing is pickled on the way in -- which runs its
+episodes with `run_episode` (the same numbers as in this process: an episode depends only on its
+scenario, controller and seed) and sends back through a pipe: its loops ready, its progress
+every 100 periods, and each `EpisodeResult` (pickled, ~3 MB for a 4 s episode).  Meanwhile this
+process calls ``meanwhile()``.  One progress display: the compile line when every group has its
+loops, then the episodes' bar (its ETA from its first period, not from the forks).  A failure in a group is raised here (an OSError as an OSError)
+once every group has ended; a Ctrl-C ends them with the run.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import multiprocessing as mp
+import os
+import sys
+import threading
+import time
+import traceback
+from collections.abc import Callable
+from typing import Any
+
+from deltaftc.engine import kernel
+from deltaftc.engine.episode import run_episode
+from deltaftc.engine.progress import Progress
+from deltaftc.record import EpisodeResult
+
+
+class GroupError(RuntimeError):
+    """A group's process failed (its traceback in the message)."""
+
+
+def available() -> bool:
+    """Whether processes can be forked here."""
+    return "fork" in mp.get_all_start_methods()
+
+
+def loop_key(sc: Any, spec: Any) -> Any:
+    """What a controller's compiled loop is (controllers with equal keys share one), or its name
+    where it runs in Python."""
+    if kernel.unsupported_reason(sc, spec) is not None:
+        return ("python", spec.name)
+    from deltaftc.controllers import REGISTRY as CONTROLLERS
+    from deltaftc.observers import REGISTRY as OBSERVERS
+
+    c, o = CONTROLLERS[spec.type], OBSERVERS[sc.observer_type]
+    return (c.law, o.start, o.step)
+
+
+def groups(sc: Any, workers: int) -> list[list[Any]]:
+    """The scenario's controllers in at most `workers` groups: those of one loop together, the
+    loops dealt largest first to the smallest group; each group in the scenario's order."""
+    by_key: dict[Any, list[Any]] = {}
+    for spec in sc.controllers:
+        by_key.setdefault(loop_key(sc, spec), []).append(spec)
+    out: list[list[Any]] = [[] for _ in range(max(1, min(workers, len(by_key))))]
+    for specs in sorted(by_key.values(), key=len, reverse=True):
+        min(out, key=len).extend(specs)
+    order = {s.name: i for i, s in enumerate(sc.controllers)}
+    return [sorted(g, key=lambda s: order[s.name]) for g in out if g]
+
+
+def run_forked(
+    sc: Any,
+    robot: Any,
+    ref: Any,
+    engine: str,
+    seed: int | None,
+    progress: Progress,
+    workers: int,
+    meanwhile: Callable[[], object] | None = None,
+) -> dict[str, EpisodeResult]:
+    """{name: EpisodeResult} in the scenario's order (see the module docstring)."""
+    work = groups(sc, workers)
+    n = len(ref.t)
+    total = n * len(sc.controllers)
+    state: dict[str, Any] = {"loaded": 0, "cpu": 0.0, "errors": [], "results": {}, "early": 0}
+    lock = threading.Lock()
+    t0 = time.perf_counter()
+    compiled = [s.type for g in work for s in g if kernel.unsupported_reason(sc, s) is None]
+    bar: dict[str, Any] = {}  # the episodes' phase, opened once every group has its loops (its ETA from then)
+
+    def open_bar() -> None:
+        if compiled:
+            types = list(dict.fromkeys(compiled))
+            what = f"{len(types)} episode loop(s) ready ({', '.join(types)}) in {len(work)} processes"
+            progress.done("compile", what, time.perf_counter() - t0)
+        cm = progress.phase("episodes", f"{len(sc.controllers)} x {n} periods", total=total, unit="period")
+        bar["cm"], bar["advance"] = cm, cm.__enter__()
+        bar["advance"](state["early"])
+
+    def listen(conn: Any) -> None:
+        try:
+            while True:
+                msg = conn.recv()
+                with lock:
+                    if msg[0] == "advance":
+                        if bar:
+                            bar["advance"](msg[1])
+                        else:  # a group that had its loops first: counted when the bar opens
+                            state["early"] += msg[1]
+                    elif msg[0] == "loaded":
+                        state["loaded"] += 1
+                        if state["loaded"] == len(work):
+                            open_bar()
+                    elif msg[0] == "result":
+                        state["results"][msg[1]] = msg[2]
+                        state["cpu"] += msg[3]
+                    elif msg[0] == "error":
+                        state["errors"].append(msg[1:])
+                        return
+                    elif msg[0] == "end":
+                        return
+        except EOFError:
+            return
+        finally:
+            conn.close()
+
+    fork = mp.get_context("fork")
+    for stream in (sys.stdout, sys.stderr):
+        stream.flush()
+    procs, threads = [], []
+    try:
+        for g in work:
+            recv, send = fork.Pipe(duplex=False)
+            p = fork.Process(target=_group, args=(sc, g, robot, ref, engine, seed, send), daemon=True)
+            p.start()
+            send.close()
+            t = threading.Thread(target=listen, args=(recv,), daemon=True)
+            t.start()
+            procs.append(p)
+            threads.append(t)
+        if meanwhile is not None:
+            with contextlib.suppress(Exception):  # what it prepares is done again, and fails properly, where used
+                meanwhile()
+        for p in procs:
+            p.join()
+        for t in threads:
+            t.join()
+    finally:
+        for p in procs:
+            if p.is_alive():
+                p.terminate()
+            p.join()
+    if state["errors"] or len(state["results"]) < len(sc.controllers):
+        if bar:
+            bar["cm"].gen.close()  # the bar ends without the phase's line
+    if state["errors"]:
+        kind, message, tb, errno, filename = state["errors"][0]
+        if errno is not None:
+            raise OSError(errno, message, filename)
+        raise GroupError(f"an episode failed: {kind}: {message}\n{tb}")
+    missing = [s.name for s in sc.controllers if s.name not in state["results"]]
+    if missing:
+        codes = [p.exitcode for p in procs]
+        raise GroupError(f"the processes running {missing} ended without their results (exit codes {codes})")
+    bar["advance"].state["what"] += f", {state['cpu']:.2f} s CPU in {len(work)} processes"
+    bar["cm"].__exit__(None, None, None)
+    return {s.name: state["results"][s.name] for s in sc.controllers}
+
+
+def _group(sc: Any, specs: list[Any], robot: Any, ref: Any, engine: str, seed: int | None, conn: Any) -> None:
+    """A group's process: load its loops, run its episodes, send everything back; an error is sent, not raised."""
+    import dataclasses
+
+    try:
+        if engine != "python":
+            tiny = dataclasses.replace(sc, duration=2 * sc.dt_control)
+            seen = set()
+            for spec in specs:
+                key = loop_key(sc, spec)
+                if key not in seen and key[0] != "python":
+                    seen.add(key)
+                    run_episode(tiny, spec, robot=robot, reference=ref, engine="compiled")
+        conn.send(("loaded",))
+        n = len(ref.t)
+        for spec in specs:
+            sent = [0]
+
+            def step(k: int, sent: list[int] = sent) -> None:
+                sent[0] += k
+                conn.send(("advance", k))
+
+            cpu = time.thread_time()
+            r = run_episode(sc, spec, seed=seed, robot=robot, reference=ref, progress=step, engine=engine)
+            cpu = time.thread_time() - cpu
+            if n - sent[0] > 0:
+                conn.send(("advance", n - sent[0]))
+            conn.send(("result", spec.name, r, cpu))
+        conn.send(("end",))
+    except BaseException as exc:  # noqa: BLE001 - every failure goes back to the run
+        errno = getattr(exc, "errno", None) if isinstance(exc, OSError) else None
+        message = exc.strerror if errno is not None and exc.strerror else str(exc)
+        conn.send(("error", type(exc).__name__, message, traceback.format_exc(), errno, getattr(exc, "filename", None)))
+        conn.close()
+        os._exit(1)
+    conn.close()
