@@ -10,6 +10,7 @@ before anything runs.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import time
 from collections.abc import Callable, Sequence
@@ -78,14 +79,16 @@ def run_all(
     ``workers`` > 1: the controllers run in that many forked processes (`deltaftc.engine.forked`:
     each loads only its own compiled loops; the same numbers), while this process calls
     ``meanwhile()`` (what it would do next, e.g. import the plotting libraries); where processes
-    cannot be forked, here as with 1, ``meanwhile`` first."""
+    cannot be forked, here as with 1, ``meanwhile`` first (its failure is ignored: what it
+    prepares is done again where it is used)."""
     progress = progress or Progress(quiet=quiet)
     robot = robot or DeltaRobot.default()
     ref = ref if ref is not None else scenario_reference(sc, robot)
     if workers > 1 and len(sc.controllers) > 1 and forked.available():
         return forked.run_forked(sc, robot, ref, engine, seed, progress, workers, meanwhile)
     if meanwhile is not None:
-        meanwhile()
+        with contextlib.suppress(Exception):  # what it prepares is done again, and fails properly, where used
+            meanwhile()
     n = len(ref.t)
     results: dict[str, EpisodeResult] = {}
     if engine != "python":

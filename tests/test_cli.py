@@ -139,3 +139,30 @@ def test_a_scenario_name_never_leaves_out(tmp_path, monkeypatch, capsys):
     argv = ["run", str(path), "--controllers", "hinf", "--no-figures", "--no-recording", "--quiet"]
     assert cli.main(argv) == 0, capsys.readouterr().err
     assert (tmp_path / "out" / "escape" / "metrics.json").is_file() and not (tmp_path / "escape").exists()
+
+
+def test_a_reader_gone_from_the_pipe_is_exit_120_without_a_traceback():
+    """`deltaftc scenarios | head`: standard output cannot be flushed at exit (deltaftc.cli.entry)."""
+    p = subprocess.Popen(
+        [sys.executable, "-m", "deltaftc", "scenarios"], stdout=subprocess.PIPE, stderr=subprocess.PIPE
+    )
+    p.stdout.close()  # before the command has written anything (it is still importing)
+    err = p.stderr.read().decode()
+    assert p.wait(timeout=60) == cli.EXIT_STDOUT_FAILED and "Traceback" not in err, err
+
+
+@pytest.mark.slow
+def test_the_console_command_runs_the_exit_handlers(tmp_path):
+    """entry() skips only the interpreter's teardown: multiprocessing's exit handler still removes the
+    temporary folder of the campaign's forkserver."""
+    import os
+
+    env = dict(os.environ, TMPDIR=str(tmp_path / "tmp"), MUJOCO_GL="egl")
+    (tmp_path / "tmp").mkdir()
+    argv = ["campaign", "campaign_paper", "--episodes", "1", "--workers", "1", "--no-figures"]
+    p = subprocess.run(
+        [sys.executable, "-m", "deltaftc", *argv, "--out", str(tmp_path / "c")], env=env, capture_output=True, text=True
+    )
+    assert p.returncode == 0, p.stderr
+    assert (tmp_path / "c" / "summary.md").is_file()
+    assert [q.name for q in (tmp_path / "tmp").iterdir() if q.name.startswith("pymp-")] == []

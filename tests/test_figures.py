@@ -342,3 +342,25 @@ def test_work_items_cover_every_output_once_largest_first(run):
     assert sorted(it.name for it in items if it.kind == "figure") == sorted(stems)
     assert [it.name for it in items if it.kind == "data"] == list(run["results"])
     assert [it.cost for it in items] == sorted((it.cost for it in items), reverse=True)
+
+
+def test_a_helper_that_cannot_be_forked_leaves_no_process_behind(run, robot, tmp_path, monkeypatch):
+    """deltaftc.viz.views: the second helper's fork fails (EAGAIN); the first is ended, the error raised."""
+    import errno
+    import multiprocessing
+    from multiprocessing.context import ForkProcess
+
+    from deltaftc.viz import views
+
+    real, calls = ForkProcess.start, []
+
+    def start(self):
+        calls.append(1)
+        if len(calls) == 2:
+            raise OSError(errno.EAGAIN, "Resource temporarily unavailable")
+        return real(self)
+
+    monkeypatch.setattr(ForkProcess, "start", start)
+    with pytest.raises(OSError, match="Resource temporarily unavailable"):
+        views.write_run(tmp_path / "out", run["sc"], run["results"], run["doc"], robot, recording=False, workers=3)
+    assert len(calls) == 2 and multiprocessing.active_children() == []

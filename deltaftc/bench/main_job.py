@@ -8,7 +8,7 @@ its episodes.
 Each repetition is one ``python -m deltaftc run paper --controllers ... --out TMP`` with stderr
 not a terminal, so the run writes one line per phase with its seconds
 (`deltaftc.engine.progress`); the bench parses them.  Its wall time is measured around the
-process, its CPU time (the figure workers included) from the OS's account of waited-for children.
+process, its CPU time (its forked processes included) from the OS's account of waited-for children.
 
 Each repetition is followed by the same run with ``--no-figures``: ``figures_cost_of_wall`` = 1 -
 its median wall / the run's (what the figures add to the wall time; their phase overlaps the

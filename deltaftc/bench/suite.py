@@ -138,7 +138,9 @@ def format_table(res: dict[str, Any]) -> str:
     rows = [("metric", "value", "target", "pass")]
     for k in TARGETS:
         v = res[k]
-        t = res["targets"][k]
+        t = dict(res["targets"][k])
+        if k == "figures_cost_of_main_job":
+            t["target"] = t["target"].replace("0.25", "25 %")
         unit = {"render_fps": "", "main_job_wall_s": " s", "figures_cost_of_main_job": "%"}.get(k, "x")
         if v is None:
             vs = "n/a"

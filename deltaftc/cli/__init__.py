@@ -3,21 +3,27 @@
 
 Exit codes: 0 ok; 1 an episode diverged (the command says which); 2 bad input -- a `DeltaFTCError`,
 printed as one line of at most 300 characters with control characters escaped; 3 an internal error --
-one line naming the crash report file that holds the traceback.  Never a raw traceback on stderr.
+one line naming the crash report file that holds the traceback; 120 standard output could not be
+written (a pipe whose reader is gone: ``deltaftc scenarios | head -1``).  Never a raw traceback on
+stderr.
 """
 
 from __future__ import annotations
 
 import argparse
+import atexit
 import importlib
 import os
+import stat
 import sys
 import tempfile
+import threading
 import time
 import traceback
 from pathlib import Path
 
 from deltaftc import __version__
+from deltaftc.engine.forked import flush_standard_streams
 from deltaftc.errors import DeltaFTCError, EnvironmentFailure
 
 EXIT_OK, EXIT_DIVERGED, EXIT_BAD_INPUT, EXIT_INTERNAL = 0, 1, 2, 3
@@ -81,6 +87,24 @@ def crash_report(command: str, exc: BaseException) -> Path:
     return Path(name)
 
 
+EXIT_STDOUT_FAILED = 120  # Python's own exit status when flushing the standard streams fails at exit
+
+
+def _stdout_broken() -> bool:
+    """Whether standard output is a pipe (a broken pipe there is `deltaftc ... | head`: the reader
+    has what it wanted); if so it is pointed at the null device, so that nothing more fails on it."""
+    try:
+        fd = sys.stdout.fileno()
+        if not stat.S_ISFIFO(os.fstat(fd).st_mode):
+            return False
+        null = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(null, fd)
+        os.close(null)
+    except (OSError, AttributeError, ValueError):
+        return False
+    return True
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit code (0 ok, 1 diverged, 2 bad input, 3 internal error or a
     failed execution environment)."""
@@ -99,6 +123,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{prefix}: interrupted", file=sys.stderr)
         return 130
     except Exception as exc:  # an internal error: one line and a crash report, never a raw traceback
+        if isinstance(exc, BrokenPipeError) and _stdout_broken():  # `deltaftc ... | head`
+            return EXIT_STDOUT_FAILED
         try:
             where = f"crash report: {crash_report(args.command, exc)}"
         except OSError as io:
@@ -111,14 +137,19 @@ def main(argv: list[str] | None = None) -> int:
 def entry() -> None:
     """The console command (``deltaftc``, ``python -m deltaftc``): `main`, then the process ends at
     once.  Every output is complete (closed, or committed by `deltaftc.viz.outdir`) before `main`
-    returns and the standard streams are flushed here, so the interpreter's teardown -- 0.3-0.8 s of
-    freeing the modules of numba, scipy, matplotlib and rerun, and nothing else -- is skipped."""
+    returns; here the threads that are not daemons are waited for, the exit handlers run
+    (multiprocessing's clean-up of its temporary folder, logging's flush) and the standard streams
+    are flushed, and only the interpreter's teardown is skipped: 0.3-0.8 s of freeing the modules
+    of numba, scipy, matplotlib and rerun, one by one."""
     rc = main()
-    try:
-        sys.stdout.flush()
-        sys.stderr.flush()
-    except (OSError, ValueError):  # a closed or broken pipe: what was written is what is shown
-        rc = rc or 1
+    for t in threading.enumerate():
+        if t is not threading.main_thread() and not t.daemon:
+            t.join()
+    run_exit_handlers = getattr(atexit, "_run_exitfuncs", None)
+    if run_exit_handlers is not None:
+        run_exit_handlers()
+    if not flush_standard_streams() and rc == 0:
+        rc = EXIT_STDOUT_FAILED
     os._exit(rc)
 
 

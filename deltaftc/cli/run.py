@@ -26,11 +26,12 @@ from pathlib import Path
 
 from deltaftc import __version__
 from deltaftc.analysis.metrics import run_table
+from deltaftc.engine import forked
 from deltaftc.engine.progress import Progress
 from deltaftc.study import ENGINES, prepare, run_all
 from deltaftc.viz.outdir import command_about, staged_output
 from deltaftc.viz.outputs import MUJOCO_LOG, metrics_doc, mujoco_log
-from deltaftc.viz.views import default_workers, preload, write_run
+from deltaftc.viz.views import preload, write_run
 
 FORMATS = ("png", "svg", "pdf")  # deltaftc.viz.figures.FORMATS (matplotlib is imported only to draw)
 
@@ -66,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
         progress = Progress(quiet=args.quiet)
         # the episodes in forked processes, while this one imports the drawing and recording libraries
         libraries = functools.partial(preload, figures=not args.no_figures, recording=not args.no_recording)
-        results = run_all(sc, robot, ref, engine=args.engine, progress=progress, workers=default_workers(),
+        results = run_all(sc, robot, ref, engine=args.engine, progress=progress, workers=forked.default_workers(),
                           meanwhile=libraries)  # fmt: skip
         doc = metrics_doc(sc, results)
         print(f"scenario {sc.name!r} ({sc.source}), plant {sc.plant}, seed {sc.seed}, fault at {sc.fault_time} s")

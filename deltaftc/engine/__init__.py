@@ -8,4 +8,6 @@ Modules, each importing only those above it:
     kernel       the compiled engine (one numba kernel per controller law and observer)
     episode      `run_episode`: builds the episode, picks the engine, returns the `EpisodeResult`
     batch        many compiled episodes on threads
+    forked       the controllers of one study in a few forked processes (`deltaftc run`)
+    progress     the one progress display of a run
 """

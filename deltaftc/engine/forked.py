@@ -12,14 +12,18 @@ scenario, controller and seed) and sends back through a pipe: its loops ready, i
 every 100 periods, and each `EpisodeResult` (pickled, ~3 MB for a 4 s episode).  Meanwhile this
 process calls ``meanwhile()``.  One progress display: the compile line when every group has its
 loops, then the episodes' bar (its ETA from its first period, not from the forks).  A failure in a group is raised here (an OSError as an OSError)
-once every group has ended; a Ctrl-C ends them with the run.
+at once (the other groups are ended), as itself where it is an OSError or a user-facing error
+(`deltaftc.errors`); a Ctrl-C ends them with the run.  Processes are forked only on Linux (macOS
+lists ``fork`` but forking a process that has loaded its system frameworks is unsafe there).
 """
 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import multiprocessing as mp
 import os
+import pickle
 import sys
 import threading
 import time
@@ -30,16 +34,69 @@ from typing import Any
 from deltaftc.engine import kernel
 from deltaftc.engine.episode import run_episode
 from deltaftc.engine.progress import Progress
+from deltaftc.errors import DeltaFTCError, EnvironmentFailure
 from deltaftc.record import EpisodeResult
 
 
 class GroupError(RuntimeError):
-    """A group's process failed (its traceback in the message)."""
+    """A forked process failed (its traceback in the message)."""
 
 
 def available() -> bool:
-    """Whether processes can be forked here."""
-    return "fork" in mp.get_all_start_methods()
+    """Whether processes can be forked safely here (Linux, with the ``fork`` start method)."""
+    return sys.platform.startswith("linux") and "fork" in mp.get_all_start_methods()
+
+
+def cpus() -> int:
+    """The CPUs this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def default_workers() -> int:
+    """Processes for a study's episodes: one per CPU, at most 4 (a run has few loops); 1 where
+    processes cannot be forked."""
+    return max(1, min(4, cpus())) if available() else 1
+
+
+def flush_standard_streams() -> bool:
+    """Flush standard output and error where they exist (before a fork, so that a child does not
+    write this process's buffered output again, and before exiting); False where one could not be
+    written (closed, or a pipe whose reader is gone)."""
+    ok = True
+    for stream in (sys.stdout, sys.stderr):
+        if stream is None:
+            continue
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            ok = False
+    return ok
+
+
+def error_message(exc: BaseException) -> tuple[Any, ...]:
+    """What a child sends about its failure: ("error", type name, message, traceback, pickled
+    exception or None)."""
+    try:
+        raw = pickle.dumps(exc) if isinstance(exc, (OSError, DeltaFTCError, EnvironmentFailure)) else None
+    except Exception:  # noqa: BLE001 - an exception that does not pickle travels as text
+        raw = None
+    return ("error", type(exc).__name__, str(exc), traceback.format_exc(), raw)
+
+
+def raise_error(msg: tuple[Any, ...], wrapper: type[Exception], what: str) -> None:
+    """Raise a child's failure here: itself where it is an OSError (a full disk reads as one) or a
+    user-facing error, else `wrapper` with the child's traceback."""
+    kind, message, tb, raw = msg[1:5]
+    exc = None
+    if raw is not None:
+        with contextlib.suppress(Exception):
+            exc = pickle.loads(raw)
+    if isinstance(exc, BaseException):
+        raise exc
+    raise wrapper(f"{what}: {kind}: {message}\n{tb}")
 
 
 def loop_key(sc: Any, spec: Any) -> Any:
@@ -83,8 +140,11 @@ def run_forked(
     total = n * len(sc.controllers)
     state: dict[str, Any] = {"loaded": 0, "cpu": 0.0, "errors": [], "results": {}, "early": 0}
     lock = threading.Lock()
+    failed = threading.Event()
     t0 = time.perf_counter()
-    compiled = [s.type for g in work for s in g if kernel.unsupported_reason(sc, s) is None]
+    compiled = (
+        [] if engine == "python" else [s.type for s in sc.controllers if kernel.unsupported_reason(sc, s) is None]
+    )
     bar: dict[str, Any] = {}  # the episodes' phase, opened once every group has its loops (its ETA from then)
 
     def open_bar() -> None:
@@ -101,6 +161,8 @@ def run_forked(
             while True:
                 msg = conn.recv()
                 with lock:
+                    if failed.is_set() and msg[0] != "error":
+                        continue
                     if msg[0] == "advance":
                         if bar:
                             bar["advance"](msg[1])
@@ -114,49 +176,63 @@ def run_forked(
                         state["results"][msg[1]] = msg[2]
                         state["cpu"] += msg[3]
                     elif msg[0] == "error":
-                        state["errors"].append(msg[1:])
+                        state["errors"].append(msg)
+                        failed.set()
                         return
                     elif msg[0] == "end":
                         return
-        except EOFError:
+        except EOFError:  # the process ended without a word: its results are missing
             return
+        except Exception as exc:  # noqa: BLE001 - a message cut short (the process was killed mid-send)
+            with lock:
+                state["errors"].append(("error", type(exc).__name__, str(exc), traceback.format_exc(), None))
+            failed.set()
         finally:
             conn.close()
 
     fork = mp.get_context("fork")
-    for stream in (sys.stdout, sys.stderr):
-        stream.flush()
-    procs, threads = [], []
+    flush_standard_streams()
+    procs: list[Any] = []
+    threads: list[threading.Thread] = []
     try:
-        for g in work:
-            recv, send = fork.Pipe(duplex=False)
-            p = fork.Process(target=_group, args=(sc, g, robot, ref, engine, seed, send), daemon=True)
-            p.start()
-            send.close()
+        pipes = []
+        try:
+            for g in work:  # every process forked before any thread of this run starts
+                recv, send = fork.Pipe(duplex=False)
+                pipes.append(recv)
+                p = fork.Process(target=_group, args=(sc, g, robot, ref, engine, seed, send), daemon=True)
+                try:
+                    p.start()
+                finally:
+                    send.close()
+                procs.append(p)
+        except BaseException:
+            for recv in pipes:
+                recv.close()
+            raise
+        for recv in pipes:
             t = threading.Thread(target=listen, args=(recv,), daemon=True)
             t.start()
-            procs.append(p)
             threads.append(t)
         if meanwhile is not None:
             with contextlib.suppress(Exception):  # what it prepares is done again, and fails properly, where used
                 meanwhile()
-        for p in procs:
-            p.join()
+        while any(p.is_alive() for p in procs) and not failed.is_set():
+            failed.wait(0.02)
         for t in threads:
-            t.join()
+            t.join(timeout=None if not failed.is_set() else 1.0)
     finally:
         for p in procs:
             if p.is_alive():
                 p.terminate()
             p.join()
-    if state["errors"] or len(state["results"]) < len(sc.controllers):
-        if bar:
+        for t in threads:
+            t.join(timeout=1.0)
+        ok = not state["errors"] and len(state["results"]) == len(sc.controllers)
+        if bar and not ok:
             bar["cm"].gen.close()  # the bar ends without the phase's line
     if state["errors"]:
-        kind, message, tb, errno, filename = state["errors"][0]
-        if errno is not None:
-            raise OSError(errno, message, filename)
-        raise GroupError(f"an episode failed: {kind}: {message}\n{tb}")
+        raise_error(state["errors"][0], GroupError, "an episode failed")
     missing = [s.name for s in sc.controllers if s.name not in state["results"]]
     if missing:
         codes = [p.exitcode for p in procs]
@@ -168,8 +244,6 @@ def run_forked(
 
 def _group(sc: Any, specs: list[Any], robot: Any, ref: Any, engine: str, seed: int | None, conn: Any) -> None:
     """A group's process: load its loops, run its episodes, send everything back; an error is sent, not raised."""
-    import dataclasses
-
     try:
         if engine != "python":
             tiny = dataclasses.replace(sc, duration=2 * sc.dt_control)
@@ -196,9 +270,8 @@ def _group(sc: Any, specs: list[Any], robot: Any, ref: Any, engine: str, seed: i
             conn.send(("result", spec.name, r, cpu))
         conn.send(("end",))
     except BaseException as exc:  # noqa: BLE001 - every failure goes back to the run
-        errno = getattr(exc, "errno", None) if isinstance(exc, OSError) else None
-        message = exc.strerror if errno is not None and exc.strerror else str(exc)
-        conn.send(("error", type(exc).__name__, message, traceback.format_exc(), errno, getattr(exc, "filename", None)))
-        conn.close()
+        with contextlib.suppress(Exception):
+            conn.send(error_message(exc))
+            conn.close()
         os._exit(1)
     conn.close()

@@ -1,5 +1,5 @@
 """One progress display for a whole run: its phases one after the other (compile, episodes,
-figures, report, recording, video), on stderr.
+data, figures, report, recording, video), on stderr.
 
     progress = Progress(quiet=False)
     with progress.phase("episodes", total=24000, unit="step") as advance:
@@ -38,7 +38,14 @@ class Progress:
         """One line on the stream (not when quiet)."""
         with self._lock:
             self.lines.append(text)
-            if not self.quiet:
+            if self.quiet:
+                return
+            if self.tty:  # above the bars that are open, which are redrawn below it
+                from tqdm import tqdm
+
+                tqdm.write(text, file=self.stream)
+                self.stream.flush()
+            else:
                 print(text, file=self.stream, flush=True)
 
     def done(self, phase: str, what: str, seconds: float | None = None) -> None:
@@ -59,6 +66,7 @@ class Progress:
         if total is not None and self.tty and not self.quiet:
             from tqdm import tqdm
 
+            tqdm.monitor_interval = 0  # no monitor thread: a run forks processes while its bars are open
             # smoothing=0: the ETA is the average rate so far, meaningful from the first update
             bar = tqdm(
                 total=total, unit=unit, desc=phase, file=self.stream, smoothing=0.0, mininterval=0.1, leave=False

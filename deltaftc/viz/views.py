@@ -19,9 +19,9 @@ is raised here once this process's own work is done, and a Ctrl-C ends the helpe
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing as mp
 import os
-import sys
 import threading
 import traceback
 from collections.abc import Callable, Mapping, Sequence
@@ -29,6 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from deltaftc.engine import forked
 from deltaftc.engine.progress import QUIET, Progress
 from deltaftc.record import EpisodeResult
 from deltaftc.viz.outputs import write_episode_files, write_metrics
@@ -65,15 +66,9 @@ def work_items(results: Mapping[str, EpisodeResult], stems: Sequence[str]) -> li
 
 
 def default_workers() -> int:
-    """Processes sharing the work, this one included: one per CPU this process may run on, at
-    most 3; 1 where processes cannot be forked."""
-    if "fork" not in mp.get_all_start_methods():
-        return 1
-    try:
-        cpus = len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        cpus = os.cpu_count() or 1
-    return max(1, min(3, cpus))
+    """Processes sharing the items, this one included: one per CPU this process may run on, at
+    most 3; 1 where processes cannot be forked (`deltaftc.engine.forked.available`)."""
+    return max(1, min(3, forked.cpus())) if forked.available() else 1
 
 
 def preload(figures: bool = True, recording: bool = True) -> None:
@@ -141,10 +136,11 @@ def write_run(
             fig_mod.draw_figure(ctx, item.name, fig_mod.figure_path(out, item.name, fmt), fmt)
 
     k = default_workers() if workers is None else max(1, workers)
-    k = min(k, len(items)) if items else 1
+    k = min(k, len(items)) if items and forked.available() else 1
     phases = _Phases(progress, items, fmt, k)
-    pool = _Pool(items, do, k - 1, phases) if k > 1 else None
+    pool = None
     try:
+        pool = _Pool(items, do, k - 1, phases) if k > 1 else None
         if data:
             write_metrics(out, doc)
         if recording:
@@ -173,10 +169,11 @@ def write_run(
 
 class _Phases:
     """The data and figures phases of the progress display, advanced item by item (from any thread):
-    a phase's line is written when its last item is done."""
+    a phase's line is written when its last item is done; after `close`, nothing more."""
 
     def __init__(self, progress: Progress, items: Sequence[Item], fmt: str, processes: int) -> None:
         self._lock = threading.Lock()
+        self.closed = False
         self.left: dict[str, int] = {}
         self.open: dict[str, Any] = {}
         self.advance_fn: dict[str, Callable[[int], None]] = {}
@@ -191,14 +188,19 @@ class _Phases:
 
     def advance(self, item: Item) -> None:
         with self._lock:
+            if self.closed:
+                return
             self.advance_fn[item.kind](1)
             self.left[item.kind] -= 1
             if self.left[item.kind] == 0:
-                self.open.pop(item.kind).__exit__(None, None, None)
+                cm = self.open.pop(item.kind, None)
+                if cm is not None:
+                    cm.__exit__(None, None, None)
 
     def close(self) -> None:
         """End the phases still open (after an error or a Ctrl-C) without their lines."""
         with self._lock:
+            self.closed = True
             for cm in self.open.values():
                 cm.gen.close()
             self.open.clear()
@@ -206,7 +208,7 @@ class _Phases:
 
 class _Pool:
     """Forked helpers taking items from a shared counter; `work_here` takes items in this process
-    too; `join` waits for the helpers and raises their error."""
+    too; `join` waits for the helpers and raises their error; `close` ends them."""
 
     def __init__(self, items: Sequence[Item], do: Callable[[Item], None], helpers: int, phases: _Phases) -> None:
         self.items, self.do, self.phases = items, do, phases
@@ -215,17 +217,28 @@ class _Pool:
         self.errors: list[tuple[Any, ...]] = []
         self.done = 0
         self._lock = threading.Lock()
-        for stream in (sys.stdout, sys.stderr):  # a helper must not write this process's buffered output again
-            stream.flush()
-        self.procs, self.threads = [], []
-        for _ in range(helpers):
-            recv, send = fork.Pipe(duplex=False)
-            p = fork.Process(target=_helper, args=(items, do, self.counter, send), daemon=True)
-            p.start()
-            send.close()
+        forked.flush_standard_streams()
+        self.procs: list[Any] = []
+        self.threads: list[threading.Thread] = []
+        pipes = []
+        try:
+            for _ in range(helpers):  # every helper forked before any thread of the pool starts
+                recv, send = fork.Pipe(duplex=False)
+                pipes.append(recv)
+                p = fork.Process(target=_helper, args=(items, do, self.counter, send), daemon=True)
+                try:
+                    p.start()
+                finally:
+                    send.close()
+                self.procs.append(p)
+        except BaseException:
+            for recv in pipes:
+                recv.close()
+            self.close()
+            raise
+        for recv in pipes:
             t = threading.Thread(target=self._listen, args=(recv,), daemon=True)
             t.start()
-            self.procs.append(p)
             self.threads.append(t)
 
     def _finished(self, i: int) -> None:
@@ -249,12 +262,14 @@ class _Pool:
                 if msg[0] == "done":
                     self._finished(msg[1])
                 elif msg[0] == "error":
-                    self.errors.append(msg[1:])
+                    self.errors.append(msg)
                     return
                 elif msg[0] == "end":
                     return
         except EOFError:  # the helper ended without a word: `join` reports its exit code
             return
+        except Exception as exc:  # noqa: BLE001 - a message cut short (the helper was killed mid-send)
+            self.errors.append(("error", type(exc).__name__, str(exc), traceback.format_exc(), None))
         finally:
             conn.close()
 
@@ -264,10 +279,7 @@ class _Pool:
         for t in self.threads:
             t.join()
         if self.errors:
-            kind, message, tb, errno, filename = self.errors[0]
-            if errno is not None:
-                raise OSError(errno, message, filename)
-            raise WorkerError(f"writing the outputs failed: {kind}: {message}\n{tb}")
+            forked.raise_error(self.errors[0], WorkerError, "writing the outputs failed")
         bad = [p.exitcode for p in self.procs if p.exitcode != 0]
         if bad or self.done != len(self.items):
             raise WorkerError(
@@ -275,11 +287,13 @@ class _Pool:
             )
 
     def close(self) -> None:
-        """End the helpers that still run (after an error or a Ctrl-C here)."""
+        """End the helpers that still run (after an error or a Ctrl-C here) and their listeners."""
         for p in self.procs:
             if p.is_alive():
                 p.terminate()
             p.join()
+        for t in self.threads:
+            t.join(timeout=1.0)
 
 
 def _take(counter: Any, n: int) -> int | None:
@@ -300,10 +314,8 @@ def _helper(items: Sequence[Item], do: Callable[[Item], None], counter: Any, con
             conn.send(("done", i))
         conn.send(("end",))
     except BaseException as exc:  # noqa: BLE001 - every failure goes back to the run
-        errno = getattr(exc, "errno", None) if isinstance(exc, OSError) else None
-        message = exc.strerror if errno is not None and exc.strerror else str(exc)
-        filename = getattr(exc, "filename", None)
-        conn.send(("error", type(exc).__name__, message, traceback.format_exc(), errno, filename))
-        conn.close()
+        with contextlib.suppress(Exception):
+            conn.send(forked.error_message(exc))
+            conn.close()
         os._exit(1)
     conn.close()
