@@ -75,7 +75,12 @@ def target_bandwidth(Minv: np.ndarray) -> float:
 
 def matched_omega(p: HInfParams, Minv: np.ndarray) -> float:
     """Natural frequency w of a critically damped PD loop with the bandwidth of `hinf` at weights p."""
-    return _gm(hinf_bandwidths(p, Minv)) / PD_BANDWIDTH_RATIO
+    return _matched_omega(p, tuple(float(v) for v in np.asarray(Minv).ravel()))
+
+
+@functools.lru_cache(maxsize=8)
+def _matched_omega(p: HInfParams, minv: tuple[float, ...]) -> float:  # every episode asks the same
+    return _gm(hinf_bandwidths(p, np.array(minv).reshape(3, 3))) / PD_BANDWIDTH_RATIO
 
 
 def hinf_weights(w: float, Minv: np.ndarray, omega1: float = TABLE1.omega1) -> HInfParams:

@@ -8,13 +8,15 @@ before anything is written, and DIR before anything is simulated.  The outputs i
 of `deltaftc.viz.outputs` (metrics.json, timeseries/, episodes/, figures/, report.md/.html,
 recording.rrd, videos/, MuJoCo's MUJOCO_LOG.TXT where it warned), with a manifest.json; they are
 written into a staging folder and swapped in when complete (`deltaftc.viz.outdir`): a run that
-fails leaves a previous output as it was.  The data files and the figures are written by forked helpers and this process while it writes
-the recording and the report (`deltaftc.viz.views`); one progress display
-(`deltaftc.engine.progress`) covers the phases on stderr: compile, episodes, data, figures,
-report, recording, video (a bar on a terminal, one line per phase otherwise; none with --quiet).
+fails leaves a previous output as it was.  The controllers' episodes run in forked processes
+(`deltaftc.engine.forked`) while this one imports the plotting and recording libraries; the data
+files and the figures are then shared by this process and a forked helper while it writes the
+recording and the report (`deltaftc.viz.views`).  One progress display (`deltaftc.engine.progress`)
+covers the phases on stderr: compile, episodes, data, figures, report, recording, video (a bar on
+a terminal, one line per phase otherwise; none with --quiet).
 
 Exit status: 0; 1 when an episode diverged or is unrecoverable (its reason is in metrics.json); 2 on
-bad input; 3 on an internal error (`deltaftc.cli`).
+bad input; 3 on an internal error; 120 when standard output could not be written (`deltaftc.cli`).
 """
 
 from __future__ import annotations
