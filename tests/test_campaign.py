@@ -358,13 +358,16 @@ def _wait_parts(out: Path, n: int, proc: subprocess.Popen, timeout: float = 90.0
 @pytest.mark.slow
 def test_resume_after_ctrl_c_and_kill(spec_path, reference, tmp_path, capsys):
     out = tmp_path / "o"
-    slow = {"sleep": 0.5}  # keeps the interruptions between episodes predictable on a loaded machine
+    slow = {"sleep": 1.0}  # keeps the interruptions between episodes predictable on a loaded machine
     # 1. Ctrl-C (SIGINT to the whole process group, as a terminal sends it) after the first episode
     p = _cli_proc(spec_path, out, hook=slow)
     _wait_parts(out, 1, p)
     os.killpg(p.pid, signal.SIGINT)
     _, err = p.communicate(timeout=60)
-    assert p.returncode == 130, err
+    done = len(list((out / "parts").glob("episode-*.parquet")))
+    assert p.returncode == 130, (
+        f"exit {p.returncode} with {done} of {N_EP} episodes done (finished before the Ctrl-C?): {err}"
+    )
     assert "--resume" in err and "interrupted" in err
     first = {f.name: f.read_bytes() for f in (out / "parts").glob("episode-*.parquet")}
     assert 1 <= len(first) < N_EP
