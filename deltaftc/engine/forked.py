@@ -11,10 +11,11 @@ episodes with `run_episode` (the same numbers as in this process: an episode dep
 scenario, controller and seed) and sends back through a pipe: its loops ready, its progress
 every 100 periods, and each `EpisodeResult` (pickled, ~3 MB for a 4 s episode).  Meanwhile this
 process calls ``meanwhile()``.  One progress display: the compile line when every group has its
-loops, then the episodes' bar (its ETA from its first period, not from the forks).  A failure in a group is raised here (an OSError as an OSError)
-at once (the other groups are ended), as itself where it is an OSError or a user-facing error
-(`deltaftc.errors`); a Ctrl-C ends them with the run.  Processes are forked only on Linux (macOS
-lists ``fork`` but forking a process that has loaded its system frameworks is unsafe there).
+loops, then the episodes' bar (its ETA from its first period, not from the forks).  The first
+failure in a group ends the other groups and is raised here: as itself where it is an OSError (a
+full disk reads as one) or a user-facing error (`deltaftc.errors`), else as `GroupError` with the
+group's traceback; a Ctrl-C ends the groups with the run.  Processes are forked only on Linux
+(macOS lists ``fork``, but forking a process that has loaded its system frameworks is unsafe there).
 """
 
 from __future__ import annotations

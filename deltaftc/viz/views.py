@@ -12,9 +12,10 @@ from this process once the episodes are done (they inherit the episodes and the 
 nothing is pickled), and this process, once it has written the recording (which stays here, in
 the process that holds the rerun stream) and the report.  Each helper reports every item it has
 done through a pipe (the progress display counts them).  Where processes cannot be forked (no
-``fork`` start method) or ``workers`` is 1, every item is done here, in order.  An item that
-fails in a helper fails the run: its error (an OSError as an OSError, so a full disk reads as one)
-is raised here once this process's own work is done, and a Ctrl-C ends the helpers with the run.
+``fork`` start method, or not Linux) or ``workers`` is 1, every item is done here, in order.  An
+item that fails in a helper fails the run: its error (an OSError or a user-facing error as
+itself, so a full disk reads as one) is raised here once this process's own work is done, and a
+Ctrl-C ends the helpers with the run.
 """
 
 from __future__ import annotations
