@@ -66,23 +66,40 @@ def _diag(v: np.ndarray) -> np.ndarray:
     return out
 
 
-def joint_reference(
-    robot: DeltaRobot, p: np.ndarray, pd: np.ndarray, pdd: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(q, qd, qdd) for task-space samples (N, 3): q = IK(p) (eqs 8, 13), qd = J^-1 pd (eq 11),
-    qdd = J^-1 (pdd - Jdot qd) (eq 16) -- robot.py's `inverse_kinematics`, `jacobian` and
-    `jacobian_dot` operation for operation on all samples at once, so the numbers are the
-    per-point ones bit for bit (tested).  The samples must be reachable (`batch_workspace`)."""
+def _ik(robot: DeltaRobot, p: np.ndarray) -> np.ndarray:
+    """q = IK(p) for samples (N, 3), NaN where a limb cannot reach (eqs 8, 13): robot.py's
+    `inverse_kinematics` operation for operation."""
     n = robot.n
     d = p[:, None, :] + robot._d0[None]  # s_i = d_i + q_i n_i
     dn = _rows_dot(d, n)
-    q = -dn - np.sqrt(dn * dn - _rows_dot(d, d) + robot.params.l**2)
-    s = d + q[:, :, None] * n[None]  # rod vectors, rows of J_p
+    disc = dn * dn - _rows_dot(d, d) + robot.params.l**2
+    return -dn - np.sqrt(np.where(disc >= 0, disc, np.nan))
+
+
+def _motion(
+    robot: DeltaRobot, p: np.ndarray, q: np.ndarray, pd: np.ndarray, pdd: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(J, Jdot, qd, qdd) at reachable samples: qd = J^-1 pd (eq 11), qdd = J^-1 (pdd - Jdot qd)
+    (eq 16) -- robot.py's `jacobian` and `jacobian_dot` operation for operation."""
+    n = robot.n
+    s = p[:, None, :] + robot._d0[None] + q[:, :, None] * n[None]  # rod vectors, rows of J_p
     J = -np.linalg.solve(s, _diag(_rows_dot(s, n)))
     qd = np.linalg.solve(J, pd[:, :, None])[:, :, 0]
     sd = np.matmul(J, qd[:, :, None])[:, None, :, 0] + qd[:, :, None] * n[None]
     Jd = -np.linalg.solve(s, np.matmul(sd, J) + _diag(_rows_dot(sd, n)))
     qdd = np.linalg.solve(J, (pdd - np.matmul(Jd, qd[:, :, None])[:, :, 0])[:, :, None])[:, :, 0]
+    return J, Jd, qd, qdd
+
+
+def joint_reference(
+    robot: DeltaRobot, p: np.ndarray, pd: np.ndarray, pdd: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(q, qd, qdd) for task-space samples (N, 3): q = IK(p), qd = J^-1 pd, qdd = J^-1 (pdd - Jdot qd)
+    -- robot.py's `inverse_kinematics`, `jacobian` and `jacobian_dot` operation for operation on all
+    samples at once, so the numbers are the per-point ones bit for bit (tested).  The samples must
+    be reachable (`batch_workspace`)."""
+    q = _ik(robot, p)
+    _J, _Jd, qd, qdd = _motion(robot, p, q, pd, pdd)
     return q, qd, qdd
 
 
@@ -96,22 +113,18 @@ def inverse_dynamics(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Slider forces along Cartesian trajectories, vectorised over N samples (arrays (N,3)).
 
-    q = IK(p), qd = J^{-1} pd, qdd = J^{-1}(pdd - Jdot qd), tau = M(q) qdd + C(q,qd) qd + G(q)
-    with the analytical model of robot.py (M = m_q I + m_p J^T J, C = m_p J^T Jdot,
+    q = IK(p), qd = J^{-1} pd, qdd = J^{-1}(pdd - Jdot qd) (`joint_reference`'s), tau = M(q) qdd +
+    C(q,qd) qd + G(q) with the analytical model of robot.py (M = m_q I + m_p J^T J, C = m_p J^T Jdot,
     G = -m_q g sin(beta) 1 + m_p g J^T e_z).  Returns (tau, q, qd, qdd).
     """
     P = robot.params
-    kin = batch_kinematics(robot, p)
-    if not np.all(kin["reach"]):
-        k = int(np.argmin(kin["reach"]))
+    q = _ik(robot, p)
+    reach = np.all(np.isfinite(q), axis=1)
+    if not np.all(reach):
+        k = int(np.argmin(reach))
         raise WorkspaceError(robot.workspace_violation(p[k]) or f"point {p[k]} is unreachable")
-    S, q = kin["s"], kin["q"]
+    J, Jd, qd, qdd = _motion(robot, p, q, pd, pdd)
     eye = np.eye(3)[None]
-    J = batch_jacobian(kin)
-    qd = np.linalg.solve(J, pd[:, :, None])[:, :, 0]
-    sd = (J @ qd[:, :, None])[:, None, :, 0] + qd[:, :, None] * robot.n[None]
-    Jd = -np.linalg.solve(S, sd @ J + np.einsum("kij,ij->ki", sd, robot.n)[:, :, None] * eye)
-    qdd = np.linalg.solve(J, (pdd - (Jd @ qd[:, :, None])[:, :, 0])[:, :, None])[:, :, 0]
     JT = np.swapaxes(J, 1, 2)
     M = P.m_q * eye + P.m_p * JT @ J
     C = P.m_p * JT @ Jd
