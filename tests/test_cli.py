@@ -81,6 +81,18 @@ def test_only_the_chosen_command_is_imported():
     assert r.stdout.strip() == "[]"
 
 
+def test_the_command_line_starts_without_the_engine():
+    """`deltaftc --version` and a command's parser import neither numpy, MuJoCo, numba nor the engine."""
+    code = (
+        "import sys; from deltaftc import cli; cli.build_parser(['--version']); "
+        "print(sorted(m for m in sys.modules if m.split('.')[0] in ('numba', 'mujoco', 'numpy', 'scipy') "
+        "or m.startswith('deltaftc.engine')))"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "[]"
+
+
 def _paper_with(tmp_path: Path, name: str, old: str, new: str) -> Path:
     text = (SCENARIO_DIR / "paper.toml").read_text()
     assert old in text

@@ -39,6 +39,7 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
             "deltaftc.record",
             "deltaftc.resources",
             "deltaftc._jit",
+            "deltaftc.streams",
             "deltaftc.plugins",
             "deltaftc.models",
             "deltaftc.scenarios",

@@ -23,8 +23,8 @@ import traceback
 from pathlib import Path
 
 from deltaftc import __version__
-from deltaftc.engine.forked import flush_standard_streams
 from deltaftc.errors import DeltaFTCError, EnvironmentFailure
+from deltaftc.streams import flush_standard_streams
 
 EXIT_OK, EXIT_DIVERGED, EXIT_BAD_INPUT, EXIT_INTERNAL = 0, 1, 2, 3
 MAX_MESSAGE = 300  # characters of an error line

@@ -37,6 +37,7 @@ from deltaftc.engine.episode import run_episode
 from deltaftc.engine.progress import Progress
 from deltaftc.errors import DeltaFTCError, EnvironmentFailure
 from deltaftc.record import EpisodeResult
+from deltaftc.streams import flush_standard_streams
 
 
 class GroupError(RuntimeError):
@@ -60,21 +61,6 @@ def default_workers() -> int:
     """Processes for a study's episodes: one per CPU, at most 4 (a run has few loops); 1 where
     processes cannot be forked."""
     return max(1, min(4, cpus())) if available() else 1
-
-
-def flush_standard_streams() -> bool:
-    """Flush standard output and error where they exist (before a fork, so that a child does not
-    write this process's buffered output again, and before exiting); False where one could not be
-    written (closed, or a pipe whose reader is gone)."""
-    ok = True
-    for stream in (sys.stdout, sys.stderr):
-        if stream is None:
-            continue
-        try:
-            stream.flush()
-        except (OSError, ValueError):
-            ok = False
-    return ok
 
 
 def error_message(exc: BaseException) -> tuple[Any, ...]:

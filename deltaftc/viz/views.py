@@ -33,6 +33,7 @@ from typing import Any
 from deltaftc.engine import forked
 from deltaftc.engine.progress import QUIET, Progress
 from deltaftc.record import EpisodeResult
+from deltaftc.streams import flush_standard_streams
 from deltaftc.viz.outputs import write_episode_files, write_metrics
 from deltaftc.viz.recording import write_recording
 from deltaftc.viz.video import render_results
@@ -218,7 +219,7 @@ class _Pool:
         self.errors: list[tuple[Any, ...]] = []
         self.done = 0
         self._lock = threading.Lock()
-        forked.flush_standard_streams()
+        flush_standard_streams()
         self.procs: list[Any] = []
         self.threads: list[threading.Thread] = []
         pipes = []
