@@ -90,9 +90,6 @@ class WorkerError(RuntimeError):
     """A helper process failed (its traceback in the message)."""
 
 
-FigureWorkerError = WorkerError  # the earlier name
-
-
 def write_run(
     out: Path,
     sc: Any,
