@@ -358,10 +358,16 @@ def _wait_parts(out: Path, n: int, proc: subprocess.Popen, timeout: float = 90.0
 @pytest.mark.slow
 def test_resume_after_ctrl_c_and_kill(spec_path, reference, tmp_path, capsys):
     out = tmp_path / "o"
-    slow = {"sleep": 1.0}  # keeps the interruptions between episodes predictable on a loaded machine
-    # 1. Ctrl-C (SIGINT to the whole process group, as a terminal sends it) after the first episode
-    p = _cli_proc(spec_path, out, hook=slow)
+    slow = {"sleep": 0.5}  # keeps the interruptions between episodes predictable on a loaded machine
+    # 1. Ctrl-C (SIGINT to the whole process group, as a terminal sends it) after the first episode,
+    # while the worker holds the second one (stopped: the campaign cannot end before the signal)
+    marker = tmp_path / "markers"
+    marker.mkdir()
+    p = _cli_proc(spec_path, out, hook={**slow, "pause_once": [1], "marker_dir": str(marker)})
     _wait_parts(out, 1, p)
+    while not (marker / "paused-1").exists():
+        assert p.poll() is None, p.communicate()
+        time.sleep(0.05)
     os.killpg(p.pid, signal.SIGINT)
     _, err = p.communicate(timeout=60)
     done = len(list((out / "parts").glob("episode-*.parquet")))
