@@ -333,9 +333,25 @@ def test_killed_worker_costs_a_retry_not_a_result(spec_path, reference, tmp_path
     assert doc["controllers"]["hinf"]["crashed"] == 1
 
 
-def _cli_proc(spec_path: Path, out: Path, *extra: str, hook: dict | None = None) -> subprocess.Popen:
+# A terminal delivers Ctrl-C to its foreground job.  A job that a script starts in the background
+# (`cmd &`, nohup, some CI runners) inherits SIGINT *ignored*, and Python, as every program should,
+# keeps ignoring it: pytest run that way would start a campaign deaf to the test's Ctrl-C.  So the
+# campaign is started as from a terminal: SIGINT back at its default, then the real command.
+def _started_with_sigint(disposition: str) -> tuple[str, str]:
+    """Python arguments that set SIGINT to ``disposition`` ("SIG_DFL", "SIG_IGN"), then run the rest."""
+    code = "import os, signal, sys; signal.signal(signal.SIGINT, signal.{}); os.execv(sys.executable, [sys.executable, *sys.argv[1:]])"
+    return "-c", code.format(disposition)
+
+
+AS_FROM_A_TERMINAL = _started_with_sigint("SIG_DFL")
+IN_THE_BACKGROUND = _started_with_sigint("SIG_IGN")
+
+
+def _cli_proc(
+    spec_path: Path, out: Path, *extra: str, hook: dict | None = None, start: tuple[str, str] = AS_FROM_A_TERMINAL
+) -> subprocess.Popen:
     env = {**os.environ, **(hook_env(hook) if hook else {})}
-    cmd = [sys.executable, "-m", "deltaftc", "campaign", str(spec_path), "--out", str(out), "--workers", "1"]
+    cmd = [sys.executable, *start, "-m", "deltaftc", "campaign", str(spec_path), "--out", str(out), "--workers", "1"]
     return subprocess.Popen(
         cmd + ["--quiet", "--no-figures", *extra],
         env=env,
@@ -392,6 +408,25 @@ def test_resume_after_ctrl_c_and_kill(spec_path, reference, tmp_path, capsys):
     assert len(final) == N_EP and all(final[k] == v for k, v in second.items())
     assert not list((out / "parts").glob(".*"))  # no torn temporary files left
     assert by_episode(read_results(out)) == reference
+
+
+@pytest.mark.slow
+def test_background_campaign_stops_cleanly_on_sigterm(spec_path, tmp_path):
+    """Started in the background (SIGINT ignored, and so kept ignored), a campaign still stops on
+    SIGTERM as on Ctrl-C: the workers end and it says how to resume."""
+    out, marker = tmp_path / "o", tmp_path / "markers"
+    marker.mkdir()
+    hook = {"sleep": 0.5, "pause_once": [1], "marker_dir": str(marker)}
+    p = _cli_proc(spec_path, out, hook=hook, start=IN_THE_BACKGROUND)
+    while not (marker / "paused-1").exists():
+        assert p.poll() is None, p.communicate()
+        time.sleep(0.05)
+    os.kill(p.pid, signal.SIGINT)  # ignored
+    time.sleep(0.5)
+    assert p.poll() is None
+    os.kill(p.pid, signal.SIGTERM)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 130 and "--resume" in err and "interrupted" in err, err
 
 
 @pytest.mark.slow
