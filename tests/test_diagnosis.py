@@ -17,7 +17,7 @@ from deltaftc.analysis.timeline import Timeline
 from deltaftc.campaign.scorecard import poisson_rate, wilson
 from deltaftc.engine.episode import run_episode
 from deltaftc.fdi.detection import DetectionParams
-from deltaftc.fdi.threshold import Uncertainty, _running, fault_free_band, noise_margin
+from deltaftc.fdi.threshold import Uncertainty, fault_free_band, noise_margin, running
 from deltaftc.model.robot import DeltaRobot
 from deltaftc.resources import SCENARIO_DIR
 from deltaftc.scenario.scenario import load_scenario
@@ -58,7 +58,7 @@ def test_band_envelope_is_a_running_min_and_max():
     x = np.random.default_rng(0).normal(size=(200, 3))
     for w in (1, 2, 7, 50, 300):
         ref = np.array([x[max(0, k - w + 1) : k + 1].max(0) for k in range(200)])
-        np.testing.assert_array_equal(_running(x, w, np.maximum), ref)
+        np.testing.assert_array_equal(running(x, w, np.maximum), ref)
 
 
 def test_threshold_is_designed_from_the_false_alarm_rate():
@@ -205,3 +205,17 @@ def test_an_incipient_fault_is_isolated_exactly(tmp_path):
     assert f["isolation_exact"] is True and f["isolated_channels"] == [3]
     # detected before the worst-case detectable instant (this plant's residual sits nearer the limit)
     assert 1.0 < f["detected_at"] < t_dbl + 0.1
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 7, 8, 50, 199, 200])
+def test_held_level_is_the_sliding_window_min(n):
+    """The scorecard's held level (the full windows of `running`) is the plain sliding-window
+    minimum, NaN and ties included, for window lengths around the powers of two."""
+    from numpy.lib.stride_tricks import sliding_window_view
+
+    rng = np.random.default_rng(n)
+    x = np.round(rng.normal(size=200), 1)  # ties
+    x[rng.integers(0, 200, 3)] = np.nan
+    want = sliding_window_view(x, n).min(axis=1)
+    got = running(x, n, np.minimum)[n - 1 :]
+    assert np.array_equal(got, want, equal_nan=True)

@@ -1,6 +1,8 @@
 """The generated MJCF plant (menagerie-style checks): it loads, is up to date, has the expected
 structure, and stays assembled under random forces -- because of its loop closures."""
 
+import copy
+
 import mujoco
 import numpy as np
 import pytest
@@ -109,3 +111,52 @@ def test_loops_hold_the_platform(robot):
     assert viol_off > 0.5  # the mechanism came apart
     assert p_off[2] < robot.params.p0[2] - 1.0  # free fall: ~g t^2 / 2 = 1.2 m in 0.5 s
     assert tilt_off > 1.0  # and the torque spun it
+
+
+# sparse-Jacobian index arrays: unused with this model's dense Jacobian (nv = 21), they hold whatever
+# MuJoCo's stack last left in that part of its arena
+_SCRATCH = {"efc_J_rownnz", "efc_J_rowadr", "efc_J_rowsuper", "efc_J_colind", "efc_JT_rownnz", "efc_JT_rowadr",
+            "efc_JT_rowsuper", "efc_JT_colind"}  # fmt: skip
+
+
+def _arrays(d: mujoco.MjData) -> dict[str, bytes]:
+    """Every array of an MjData (but the unused scratch), as bytes."""
+    out = {}
+    for name in dir(d):
+        x = getattr(d, name, None) if not name.startswith("_") and name not in _SCRATCH else None
+        if isinstance(x, np.ndarray):
+            out[name] = x.tobytes()
+    return out
+
+
+@pytest.mark.parametrize("qd", [None, np.array([0.01, -0.02, 0.03])], ids=["at_rest", "moving"])
+def test_set_state_solved_once_per_model_and_state(qd):
+    """A second `set_state` of the same model and state reuses the loop closure (no Newton loop),
+    and leaves every MjData array as the solve did; a model edited in place solves again."""
+    from deltaftc.model.robot import DeltaRobot
+    from deltaftc.sim import plant as plant_mod
+
+    robot, model = DeltaRobot.default(), load_model("realistic")
+    q = robot.q0 + np.array([0.01, -0.005, 0.0])
+    plant_mod._CLOSED.clear()
+    first = Plant("realistic", model=model)
+    r1 = first.set_state(q, qd, robot)
+    solves = []
+    close = Plant._close_loops
+    try:
+        Plant._close_loops = lambda self, *a: solves.append(1) or close(self, *a)
+        again = Plant("realistic", model=model)
+        again.data.qpos[:] += 0.01  # whatever it held before
+        r2 = again.set_state(q, qd, robot)
+        assert solves == [] and r2 == r1
+        assert _arrays(again.data) == _arrays(first.data)
+        for p in (first, again):  # and so the same motion
+            for _ in range(20):
+                p.step(np.array([5.0, -3.0, 1.0]))
+        assert _arrays(again.data) == _arrays(first.data)
+        edited = Plant("realistic", model=copy.copy(model))
+        edited.model.site_pos[edited.loop_site_b[0]] += 1e-4  # a platform joint moved
+        edited.set_state(q, qd, robot)
+        assert solves == [1]
+    finally:
+        Plant._close_loops = close

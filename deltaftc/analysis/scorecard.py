@@ -31,6 +31,7 @@ import numpy as np
 
 from deltaftc.analysis.timeline import EPS, Decision, DeclaredFault
 from deltaftc.fdi.events import DETECTION_TYPES, NAMING_TYPES
+from deltaftc.fdi.threshold import running
 from deltaftc.record import EpisodeResult
 
 GRACE = 0.1  # s after a fault window closes during which its residual may still alarm
@@ -186,9 +187,7 @@ def _sustained(x: np.ndarray, n: int) -> float:
     """The largest value x stays at or above for n consecutive samples (max of the running min)."""
     if len(x) < n:
         return 0.0
-    from numpy.lib.stride_tricks import sliding_window_view
-
-    return float(sliding_window_view(x, n).min(axis=1).max())
+    return float(running(x, n, np.minimum)[n - 1 :].max())  # the windows of n that fit in x
 
 
 def time_to_recover(r: EpisodeResult, bound: float = RECOVER_BOUND) -> float | None:

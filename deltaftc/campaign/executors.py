@@ -7,6 +7,7 @@ dies mid-task costs that task a retry, and after ``max_attempts`` deaths it is g
 
 from __future__ import annotations
 
+import gc
 import logging
 import multiprocessing as mp
 import signal
@@ -28,6 +29,8 @@ OnCrash = Callable[[dict[str, Any], str, int], None]
 def _worker_main(conn: Any) -> None:
     """A worker process: run the tasks received on ``conn`` until it is closed or sends None."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the driver's to handle
+    gc.freeze()  # the imported modules and the loaded loops: never garbage, never scanned again
+    first = True
     while True:
         try:
             task = conn.recv()
@@ -36,6 +39,10 @@ def _worker_main(conn: Any) -> None:
         if task is None:
             return
         out = run_task(task)
+        if first:  # and what the first task loaded (caches of the model, the reference, the loops)
+            gc.collect()
+            gc.freeze()
+            first = False
         try:
             conn.send(out)
         except OSError:
@@ -145,19 +152,24 @@ def run_local(
         else:
             queue.appendleft(task)
 
+    def give(w: _Worker) -> None:
+        """Send idle worker ``w`` the next queued task, if any."""
+        if w.task is not None or not queue:
+            return
+        w.task = queue.popleft()
+        i = w.task["index"]
+        attempts[i] = attempts.get(i, 0) + 1
+        tries.setdefault(i, _Tries())
+        w.deadline = time.monotonic() + task_timeout(w.task, episode_timeout)
+        try:
+            w.conn.send(w.task)
+        except OSError:
+            pass  # the worker is dead: its sentinel says so below
+
     try:
         while queue or any(w.task is not None for w in pool):
             for w in pool:
-                if w.task is None and queue:
-                    w.task = queue.popleft()
-                    i = w.task["index"]
-                    attempts[i] = attempts.get(i, 0) + 1
-                    tries.setdefault(i, _Tries())
-                    w.deadline = time.monotonic() + task_timeout(w.task, episode_timeout)
-                    try:
-                        w.conn.send(w.task)
-                    except OSError:
-                        pass  # the worker is dead: its sentinel says so below
+                give(w)
             busy = [w for w in pool if w.task is not None]
             soonest = min(w.deadline for w in busy) - time.monotonic()
             ready = wait([w.conn for w in busy] + [w.proc.sentinel for w in busy], timeout=min(5.0, max(0.01, soonest)))
@@ -173,6 +185,7 @@ def run_local(
                         eof = True
                     if msg is not None:
                         w.task = None
+                        give(w)  # first: the worker runs its next task while this one is recorded
                         on_result(task, msg, attempts[task["index"]])
                         continue
                     if eof or w.proc.sentinel in ready:

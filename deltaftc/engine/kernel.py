@@ -83,6 +83,7 @@ from deltaftc.sim.sensors import camera_step, read_encoders
 # kernel return codes
 DONE, MODEL_FAILED, NON_FINITE, UNHEALTHY, FAULT_NON_FINITE = 0, 1, 2, 3, 4
 CHUNK = 250  # periods per kernel call (progress is reported between calls)
+CHUNK_QUIET = 2000  # without progress (a campaign's episodes): fewer calls, Ctrl-C still within ~50 ms
 
 # what the kernel reports besides its return code (one record, updated in place)
 STATUS = np.dtype(
@@ -346,8 +347,9 @@ def run_compiled(e: Episode) -> LoopOutcome:
     st = status[0]
     outcome, reason, last = "ok", None, n
     k = 0
+    size = CHUNK if e.progress is not None else CHUNK_QUIET
     while k < n:
-        k1 = min((k // CHUNK + 1) * CHUNK, n) - 1
+        k1 = min((k // size + 1) * size, n) - 1
         code, kk = run(k, k1, mj, lay, inputs, e.sensors, ctl, obs, det, dg, ft, log, w)
         if code == MODEL_FAILED:
             exc = terms_error(int(st["terms_error"]), tuple(float(x) for x in st["y_fail"]))

@@ -110,11 +110,11 @@ def fault_free_band(
     lo -= c
     hi += c
     if window_steps > 1:
-        lo, hi = _running(lo, window_steps, np.minimum), _running(hi, window_steps, np.maximum)
+        lo, hi = running(lo, window_steps, np.minimum), running(hi, window_steps, np.maximum)
     return lo, hi
 
 
-def _running(x: np.ndarray, w: int, op: np.ufunc) -> np.ndarray:
+def running(x: np.ndarray, w: int, op: np.ufunc) -> np.ndarray:
     """op (np.minimum / np.maximum) over the last w rows of x, row by row (the first rows: over what exists)."""
     out = x.copy()
     span = 1  # out[k] covers rows k - span + 1 .. k

@@ -22,6 +22,19 @@ from deltaftc.sim.mjcf import INVWEIGHT_SCALE, VARIANTS, model_path
 # Largest Newton update (rad or m per coordinate) in `Plant.set_state`; undamped steps from the
 # home pose failed on ~3 % of workspace points or converged to another assembly mode.
 _MAX_NEWTON_STEP = 0.5
+# Loop closures already solved (`Plant.set_state`): the episodes of a campaign or a study start the
+# same model at the same state, once per controller.  Keyed by the model's identity (it is held, so
+# the id cannot be reused), its kinematic parameters and the seed state; the closed (qpos, qvel)
+# and the residual are kept.
+_CLOSED: dict[tuple[int, bytes, bytes], tuple[mujoco.MjModel, np.ndarray, np.ndarray, float]] = {}
+_CLOSED_MAX = 8
+
+
+def _kinematics_bytes(m: mujoco.MjModel) -> bytes:
+    """What a loop closure depends on in the model (in the cache key: a model edited in place solves again)."""
+    return b"".join(
+        a.tobytes() for a in (m.qpos0, m.body_pos, m.body_quat, m.jnt_pos, m.jnt_axis, m.site_pos, m.site_quat)
+    )
 
 
 @jitable
@@ -269,6 +282,21 @@ class Plant:
         d.qpos[self.slider_qpos] = q
         if robot is not None:
             d.qpos[self.platform_qpos : self.platform_qpos + 3] = robot.forward_kinematics(q)
+        key = (id(m), _kinematics_bytes(m) + d.qpos.tobytes(), b"" if qd is None else np.asarray(qd, float).tobytes())
+        hit = _CLOSED.get(key)
+        if hit is not None and hit[0] is m:  # solved before: the same state, without the Newton loop
+            d.qpos[:], d.qvel[:] = hit[1], hit[2]
+            mujoco.mj_forward(m, d)
+            return hit[3]
+        res_norm = self._close_loops(q, qd)
+        if len(_CLOSED) >= _CLOSED_MAX:
+            _CLOSED.clear()
+        _CLOSED[key] = (m, d.qpos.copy(), d.qvel.copy(), res_norm)
+        return res_norm
+
+    def _close_loops(self, q: np.ndarray, qd: np.ndarray | None) -> float:
+        """`set_state`'s Newton loop from the seeded qpos; leaves the closed state, forwarded."""
+        m, d = self.model, self.data
         dq = np.zeros(m.nv)
         res_norm = np.inf
         for _ in range(50):
