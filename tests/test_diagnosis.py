@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 from helpers import assert_same_episode
 
+from deltaftc.analysis.intervals import poisson_rate, wilson
 from deltaftc.analysis.metrics import episode_metrics
 from deltaftc.analysis.scorecard import MIN_DETECTABLE_FAULT
 from deltaftc.analysis.timeline import Timeline
-from deltaftc.campaign.scorecard import poisson_rate, wilson
 from deltaftc.engine.episode import run_episode
 from deltaftc.fdi.detection import DetectionParams
 from deltaftc.fdi.threshold import Uncertainty, fault_free_band, noise_margin, running
@@ -77,6 +77,21 @@ def test_wilson_and_poisson_intervals_against_reference_values():
     assert (lo, hi) == pytest.approx((0.05523, 0.17437), abs=1e-5)
     p = poisson_rate(0, 0.5)
     assert p["rate"] == 0.0 and p["ci95"][1] == pytest.approx(3.6889 / 0.5, rel=1e-4)  # -ln(0.025) per 0.5 h
+
+
+def test_intervals_are_scipys_bit_for_bit():
+    """The one Wilson interval and the Poisson rate interval give scipy.stats' numbers exactly
+    (binomtest's Wilson interval, chi2 quantiles), without importing scipy.stats."""
+    from scipy.stats import binomtest, chi2
+
+    for n in (1, 2, 7, 40, 200):
+        for k in range(n + 1):
+            ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
+            assert wilson(k, n) == [float(ci.low), float(ci.high)], (k, n)
+    assert wilson(0, 200)[0] == 0.0 and wilson(200, 200)[1] == 1.0
+    for k in (0, 1, 5, 80):
+        lo = 0.0 if k == 0 else float(chi2.ppf(0.025, 2 * k)) / 2
+        assert poisson_rate(k, 2.0)["ci95"] == [lo / 2.0, float(chi2.ppf(0.975, 2 * k + 2)) / 2 / 2.0]
 
 
 # ------------------------------------------------------------------ episodes on the MuJoCo plant

@@ -29,6 +29,8 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
+from deltaftc.analysis.intervals import wilson
+
 DEGRADED = 2.0  # RMS after / RMS before the fault: "declined significantly" above, "maintained" at or below
 VELOCITY_ACCURACY = 0.10  # velocity RMSE / RMS true velocity: "high accuracy" at or below
 CHATTER_RATIO = 2.0  # TV(qd_hat) / TV(qd): "no chattering" at or below
@@ -144,15 +146,6 @@ def episode_claims(metrics: dict[str, dict[str, Any]]) -> list[Claim]:
 
 
 # -- a campaign: paired over the draws ---------------------------------------------------------
-def _wilson(k: int, n: int) -> list[float] | None:
-    if n <= 0:
-        return None
-    from scipy.stats import binomtest  # scipy.stats costs 0.35 s to import: only where an interval is drawn
-
-    ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
-    return [float(ci.low), float(ci.high)]
-
-
 def _interval_verdict(ci: list[float] | None) -> str:
     if ci is None:
         return UNTESTED
@@ -195,7 +188,7 @@ def win_rate(
         "ties": ties,
         "n": n,
         "rate": wins / n if n else None,
-        "ci95": _wilson(wins, n),
+        "ci95": wilson(wins, n),
     }
 
 
@@ -210,7 +203,7 @@ def _share(rows: list[dict[str, Any]], c: str, ran: tuple[str, ...], test: Calla
     vals = [test(r) for r in rows if r["controller"] == c and r["status"] in ran]
     vals = [v for v in vals if v is not None]
     k, n = sum(vals), len(vals)
-    return {"k": k, "n": n, "rate": k / n if n else None, "ci95": _wilson(k, n)}
+    return {"k": k, "n": n, "rate": k / n if n else None, "ci95": wilson(k, n)}
 
 
 def _fmt_share(name: str, s: dict[str, Any]) -> str:

@@ -16,34 +16,11 @@ pooled per controller, with 95 % intervals (Wilson for rates, exact Poisson for 
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
 
-Z95 = 1.959963984540054
-
-
-def wilson(k: int, n: int, z: float = Z95) -> list[float] | None:
-    """Wilson score interval of a proportion k/n (None for n = 0)."""
-    if n <= 0:
-        return None
-    p = k / n
-    den = 1 + z * z / n
-    mid = (p + z * z / (2 * n)) / den
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return [max(0.0, mid - half), min(1.0, mid + half)]
-
-
-def poisson_rate(k: int, exposure: float) -> dict[str, Any]:
-    """k events over `exposure` (hours): the rate and its exact (Garwood) 95 % interval."""
-    from scipy.stats import chi2
-
-    if exposure <= 0:
-        return {"rate": None, "ci95": None, "events": k, "hours": exposure}
-    lo = 0.0 if k == 0 else float(chi2.ppf(0.025, 2 * k)) / 2
-    hi = float(chi2.ppf(0.975, 2 * k + 2)) / 2
-    return {"rate": k / exposure, "ci95": [lo / exposure, hi / exposure], "events": k, "hours": exposure}
+from deltaftc.analysis.intervals import poisson_rate, wilson
 
 
 def _prop(k: int, n: int) -> dict[str, Any]:
