@@ -115,10 +115,13 @@ def test_campaign_throughput_against_the_physics_floor():
     """The floor's time for the campaign's periods over its fastest 1-worker wall time."""
     from deltaftc.bench.suite import campaign_over_floor
 
-    camp = {"runs": [{"workers": 1, "wall_s": 2.0, "episodes": 4}, {"workers": 1, "wall_s": 1.0, "episodes": 4},
-                     {"workers": 2, "wall_s": 0.1, "episodes": 4}], "duration_s": 0.5, "dt_control_s": 0.001}  # fmt: skip
+    camp = {"runs": [{"workers": 1, "wall_s": 2.0, "episodes": 4}, {"workers": 1, "wall_s": 1.0, "episodes": 4,
+                      "episode_wall_sum_s": 0.06}, {"workers": 2, "wall_s": 0.1, "episodes": 4}],
+            "duration_s": 0.5, "dt_control_s": 0.001}  # fmt: skip
     assert math.isclose(campaign_over_floor(camp, {"physics_floor": {"us_per_period": 25.0}}), 25e-6 * 2000 / 1.0)
     assert camp["periods_1_worker"] == 2000
+    assert math.isclose(camp["episode_us_per_period_1_worker"], 30.0)  # 0.06 s / 2000 periods
+    assert math.isclose(camp["episodes_share_of_wall_1_worker"], 0.06)
     assert (
         campaign_over_floor(camp, None) is None
         and campaign_over_floor({}, {"physics_floor": {"us_per_period": 1}}) is None

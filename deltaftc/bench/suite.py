@@ -118,6 +118,9 @@ def campaign_over_floor(camp: dict[str, Any], main: dict[str, Any] | None) -> fl
     best = min(runs, key=lambda r: r["wall_s"])
     periods = best["episodes"] * round(camp["duration_s"] / dt)
     camp["periods_1_worker"] = periods
+    if best.get("episode_wall_sum_s"):  # the ratio = (floor / episode per period) x (episodes' share of the wall)
+        camp["episode_us_per_period_1_worker"] = 1e6 * best["episode_wall_sum_s"] / periods
+        camp["episodes_share_of_wall_1_worker"] = best["episode_wall_sum_s"] / best["wall_s"]
     return floor * 1e-6 * periods / best["wall_s"]
 
 
@@ -182,6 +185,14 @@ def format_table(res: dict[str, Any]) -> str:
         f"{b['speedup_over_python_engine']:.1f}x), {b['episode_s']} s episodes, wall; identical results: "
         f"{b['identical_to_one_at_a_time']}"
     )
+    c = d.get("campaign") or {}
+    floor = ((d.get("main_job") or {}).get("physics_floor") or {}).get("us_per_period")
+    if c.get("episode_us_per_period_1_worker") and floor:
+        lines.append(
+            f"campaign, 1 worker: {c['workers_1_s']:.1f} s wall, its episodes {c['episode_us_per_period_1_worker']:.1f} us "
+            f"per period (set-up included; the floor {floor:.1f} us) and {100 * c['episodes_share_of_wall_1_worker']:.1f} % "
+            "of the wall (the rest: worker start, payloads, metrics, results, summary)"
+        )
     lines.append(
         "campaign-like batch, ms per episode (wall): "
         + ", ".join(f"B={k}: {v['ms_per_episode']:.1f}" for k, v in b["campaign_like_ms_per_episode"].items())
