@@ -30,7 +30,7 @@ def test_win_rate_counts_pairs_on_the_same_draw():
     rows = _rows({"a": [1.0, 2.0, 3.0, 4.0, 5.0], "b": [2.0, 1.0, 4.0, 4.0, 1.0]})
     w = win_rate(rows, "a", "b", "ITAE", RAN)
     assert (w["wins"], w["losses"], w["ties"], w["n"]) == (2, 2, 1, 4) and w["rate"] == 0.5
-    assert w["ci95"] == wilson(2, 4)  # the one Wilson interval (analysis.intervals)
+    assert w["ci95"] == wilson(2, 4)  # the Wilson interval (scipy's numbers: test_diagnosis)
     # an episode not ok loses to one that is; both not ok: left out; an error (did not run): left out
     rows = _rows(
         {"a": [1.0, 9.0, 9.0, 1.0], "b": [2.0, 1.0, 1.0, 0.5]},

@@ -132,7 +132,8 @@ def _arrays(d: mujoco.MjData) -> dict[str, bytes]:
 @pytest.mark.parametrize("qd", [None, np.array([0.01, -0.02, 0.03])], ids=["at_rest", "moving"])
 def test_set_state_solved_once_per_model_and_state(qd):
     """A second `set_state` of the same model and state reuses the loop closure (no Newton loop),
-    and leaves every MjData array as the solve did; a model edited in place solves again."""
+    and leaves every MjData array as the solve did; a model edited in place, or another model,
+    solves again."""
     from deltaftc.model.robot import DeltaRobot
     from deltaftc.sim import plant as plant_mod
 
@@ -154,9 +155,16 @@ def test_set_state_solved_once_per_model_and_state(qd):
             for _ in range(20):
                 p.step(np.array([5.0, -3.0, 1.0]))
         assert _arrays(again.data) == _arrays(first.data)
-        edited = Plant("realistic", model=copy.copy(model))
-        edited.model.site_pos[edited.loop_site_b[0]] += 1e-4  # a platform joint moved
-        edited.set_state(q, qd, robot)
-        assert solves == [1]
+        for field, index in (("site_pos", first.loop_site_b[0]), ("body_ipos", first.platform_body)):
+            kept = getattr(model, field)[index].copy()
+            getattr(model, field)[index] += 1e-4  # the same model, edited in place: a joint or a centre of mass moved
+            try:
+                Plant("realistic", model=model).set_state(q, qd, robot)
+            finally:
+                getattr(model, field)[index] = kept
+        assert solves == [1, 1]
+        gone = Plant("realistic", model=copy.copy(model))
+        gone.set_state(q, qd, robot)  # another model object: solved again
+        assert solves == [1, 1, 1]
     finally:
         Plant._close_loops = close

@@ -7,6 +7,7 @@ loop reads encoder *sensors* from it and writes actuator forces into it.
 from __future__ import annotations
 
 import math
+import weakref
 from dataclasses import dataclass
 from pathlib import Path
 from typing import NamedTuple
@@ -23,18 +24,20 @@ from deltaftc.sim.mjcf import INVWEIGHT_SCALE, VARIANTS, model_path
 # home pose failed on ~3 % of workspace points or converged to another assembly mode.
 _MAX_NEWTON_STEP = 0.5
 # Loop closures already solved (`Plant.set_state`): the episodes of a campaign or a study start the
-# same model at the same state, once per controller.  Keyed by the model's identity (it is held, so
-# the id cannot be reused), its kinematic parameters and the seed state; the closed (qpos, qvel)
-# and the residual are kept.
-_CLOSED: dict[tuple[int, bytes, bytes], tuple[mujoco.MjModel, np.ndarray, np.ndarray, float]] = {}
+# same model at the same state, once per controller.  Keyed by the model's identity (held weakly and
+# checked, so a reused id is a miss), the parameters the solve reads and the seed state; the closed
+# (qpos, qvel) and the residual are kept.
+_CLOSED: dict[tuple[int, bytes, bytes], tuple[weakref.ref, np.ndarray, np.ndarray, float]] = {}
 _CLOSED_MAX = 8
 
 
 def _kinematics_bytes(m: mujoco.MjModel) -> bytes:
-    """What a loop closure depends on in the model (in the cache key: a model edited in place solves again)."""
-    return b"".join(
-        a.tobytes() for a in (m.qpos0, m.body_pos, m.body_quat, m.jnt_pos, m.jnt_axis, m.site_pos, m.site_quat)
-    )
+    """What a loop closure reads from the model, bit for bit (in the cache key: a model edited in
+    place solves again): the kinematic tree and sites, and the mass properties that place the
+    centres of mass the site Jacobians are taken about (`mj_comPos`)."""
+    arrays = (m.qpos0, m.body_pos, m.body_quat, m.jnt_pos, m.jnt_axis, m.site_pos, m.site_quat,
+              m.body_mass, m.body_ipos, m.body_iquat, m.body_subtreemass)  # fmt: skip
+    return b"".join(a.tobytes() for a in arrays)
 
 
 @jitable
@@ -284,14 +287,14 @@ class Plant:
             d.qpos[self.platform_qpos : self.platform_qpos + 3] = robot.forward_kinematics(q)
         key = (id(m), _kinematics_bytes(m) + d.qpos.tobytes(), b"" if qd is None else np.asarray(qd, float).tobytes())
         hit = _CLOSED.get(key)
-        if hit is not None and hit[0] is m:  # solved before: the same state, without the Newton loop
+        if hit is not None and hit[0]() is m:  # solved before: the same state, without the Newton loop
             d.qpos[:], d.qvel[:] = hit[1], hit[2]
             mujoco.mj_forward(m, d)
             return hit[3]
         res_norm = self._close_loops(q, qd)
         if len(_CLOSED) >= _CLOSED_MAX:
             _CLOSED.clear()
-        _CLOSED[key] = (m, d.qpos.copy(), d.qvel.copy(), res_norm)
+        _CLOSED[key] = (weakref.ref(m), d.qpos.copy(), d.qvel.copy(), res_norm)
         return res_norm
 
     def _close_loops(self, q: np.ndarray, qd: np.ndarray | None) -> float:
