@@ -11,13 +11,12 @@ before anything runs.
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from deltaftc.engine import forked, kernel
-from deltaftc.engine.episode import ENGINES, run_episode
+from deltaftc.engine.episode import ENGINES, load_compiled, run_episode
 from deltaftc.engine.progress import Progress
 from deltaftc.errors import ConfigError
 from deltaftc.model.robot import DeltaRobot
@@ -106,13 +105,11 @@ def run_all(
 
 
 def load_loops(sc: Scenario, robot: DeltaRobot, ref: Reference, progress: Progress) -> None:
-    """Compile (first use of the code on this machine) or load the compiled loop of every
-    controller of the scenario that runs compiled, by running its first two periods."""
+    """The compile phase of `progress`: the compiled loop of every controller of the scenario that
+    runs compiled, compiled or loaded (`deltaftc.engine.episode.load_compiled`)."""
     specs = [s for s in sc.controllers if kernel.unsupported_reason(sc, s) is None]
     types = list(dict.fromkeys(s.type for s in specs))
     if not types:
         return
-    tiny = dataclasses.replace(sc, duration=2 * sc.dt_control)
     with progress.phase("compile", f"{len(types)} episode loop(s) ready ({', '.join(types)})"):
-        for spec in {s.type: s for s in specs}.values():
-            run_episode(tiny, spec, robot=robot, reference=ref, engine="compiled")
+        load_compiled(sc, specs, robot, ref)

@@ -201,14 +201,25 @@ def shared_band(
     return hit[2].copy(), hit[3].copy()
 
 
+def load_compiled(
+    sc: Scenario, specs: Any, robot: DeltaRobot | None = None, reference: Reference | None = None
+) -> None:
+    """Compile (first use of the code on this machine) or load the compiled loop of each of
+    `specs` that runs compiled, once per loop (`kernel.loop_key`), by running its first two periods."""
+    tiny = dataclasses.replace(sc, duration=2 * sc.dt_control)
+    seen = set()
+    for spec in specs:
+        key = kernel.loop_key(sc, spec)
+        if key is not None and key not in seen:
+            seen.add(key)
+            run_episode(tiny, spec, robot=robot, reference=reference, engine="compiled")
+
+
 def warm() -> None:
-    """Compile or load the compiled loop of every default controller by running ten periods of the
-    paper episode (a worker pool's forkserver calls this once, so that every forked worker inherits
-    the loaded code)."""
-    sc = dataclasses.replace(load_scenario(), duration=0.01)
-    for spec in sc.controllers:
-        if kernel.unsupported_reason(sc, spec) is None:
-            run_episode(sc, spec, engine="compiled")
+    """Compile or load the compiled loop of every default controller (a worker pool's forkserver
+    calls this once, so that every forked worker inherits the loaded code)."""
+    sc = load_scenario()
+    load_compiled(sc, sc.controllers)
 
 
 def declared_faults(scenario: Scenario) -> list[dict[str, Any]]:

@@ -21,7 +21,6 @@ group's traceback; a Ctrl-C ends the groups with the run.  Processes are forked 
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import multiprocessing as mp
 import os
 import pickle
@@ -33,7 +32,7 @@ from collections.abc import Callable
 from typing import Any
 
 from deltaftc.engine import kernel
-from deltaftc.engine.episode import run_episode
+from deltaftc.engine.episode import load_compiled, run_episode
 from deltaftc.engine.progress import Progress
 from deltaftc.errors import DeltaFTCError, EnvironmentFailure
 from deltaftc.record import EpisodeResult
@@ -86,16 +85,33 @@ def raise_error(msg: tuple[Any, ...], wrapper: type[Exception], what: str) -> No
     raise wrapper(f"{what}: {kind}: {message}\n{tb}")
 
 
-def loop_key(sc: Any, spec: Any) -> Any:
-    """What a controller's compiled loop is (controllers with equal keys share one), or its name
-    where it runs in Python."""
-    if kernel.unsupported_reason(sc, spec) is not None:
-        return ("python", spec.name)
-    from deltaftc.controllers import REGISTRY as CONTROLLERS
-    from deltaftc.observers import REGISTRY as OBSERVERS
-
-    c, o = CONTROLLERS[spec.type], OBSERVERS[sc.observer_type]
-    return (c.law, o.start, o.step)
+def fork_processes(target: Callable[..., None], args: list[tuple[Any, ...]]) -> tuple[list[Any], list[Any]]:
+    """One daemon process forked per argument tuple, running ``target(*a, send)`` with the sending
+    end of its own pipe; returns the processes and the receiving ends.  The standard streams are
+    flushed first (a child must not write this process's buffered output again); where a fork
+    fails, the processes already started are ended and the pipes closed before the error is raised."""
+    fork = mp.get_context("fork")
+    flush_standard_streams()
+    procs: list[Any] = []
+    pipes: list[Any] = []
+    try:
+        for a in args:
+            recv, send = fork.Pipe(duplex=False)
+            pipes.append(recv)
+            p = fork.Process(target=target, args=(*a, send), daemon=True)
+            try:
+                p.start()
+            finally:
+                send.close()
+            procs.append(p)
+    except BaseException:
+        for p in procs:
+            p.terminate()
+            p.join()
+        for recv in pipes:
+            recv.close()
+        raise
+    return procs, pipes
 
 
 def groups(sc: Any, workers: int) -> list[list[Any]]:
@@ -103,7 +119,7 @@ def groups(sc: Any, workers: int) -> list[list[Any]]:
     loops dealt largest first to the smallest group; each group in the scenario's order."""
     by_key: dict[Any, list[Any]] = {}
     for spec in sc.controllers:
-        by_key.setdefault(loop_key(sc, spec), []).append(spec)
+        by_key.setdefault(kernel.loop_key(sc, spec) or ("python", spec.name), []).append(spec)
     out: list[list[Any]] = [[] for _ in range(max(1, min(workers, len(by_key))))]
     for specs in sorted(by_key.values(), key=len, reverse=True):
         min(out, key=len).extend(specs)
@@ -177,26 +193,11 @@ def run_forked(
         finally:
             conn.close()
 
-    fork = mp.get_context("fork")
-    flush_standard_streams()
     procs: list[Any] = []
     threads: list[threading.Thread] = []
     try:
-        pipes = []
-        try:
-            for g in work:  # every process forked before any thread of this run starts
-                recv, send = fork.Pipe(duplex=False)
-                pipes.append(recv)
-                p = fork.Process(target=_group, args=(sc, g, robot, ref, engine, seed, send), daemon=True)
-                try:
-                    p.start()
-                finally:
-                    send.close()
-                procs.append(p)
-        except BaseException:
-            for recv in pipes:
-                recv.close()
-            raise
+        # every process forked before any thread of this run starts
+        procs, pipes = fork_processes(_group, [(sc, g, robot, ref, engine, seed) for g in work])
         for recv in pipes:
             t = threading.Thread(target=listen, args=(recv,), daemon=True)
             t.start()
@@ -233,13 +234,7 @@ def _group(sc: Any, specs: list[Any], robot: Any, ref: Any, engine: str, seed: i
     """A group's process: load its loops, run its episodes, send everything back; an error is sent, not raised."""
     try:
         if engine != "python":
-            tiny = dataclasses.replace(sc, duration=2 * sc.dt_control)
-            seen = set()
-            for spec in specs:
-                key = loop_key(sc, spec)
-                if key not in seen and key[0] != "python":
-                    seen.add(key)
-                    run_episode(tiny, spec, robot=robot, reference=ref, engine="compiled")
+            load_compiled(sc, specs, robot, ref)
         conn.send(("loaded",))
         n = len(ref.t)
         for spec in specs:

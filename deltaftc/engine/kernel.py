@@ -279,9 +279,18 @@ def kernel(controller_type: str = "ftc_hinf", observer_type: str = "stw_tosm") -
     return kernel_for(CONTROLLERS[controller_type], OBSERVERS[observer_type])
 
 
+def loop_key(sc: Any, spec: Any) -> tuple[Any, ...] | None:
+    """The compiled loop a controller runs in a scenario -- controllers with equal keys share one
+    (`kernel_for`) -- or None where it runs in Python (`unsupported_reason`)."""
+    if unsupported_reason(sc, spec) is not None:
+        return None
+    c, o = CONTROLLERS[spec.type], OBSERVERS[sc.observer_type]
+    return (c.law, o.start, o.step)
+
+
 def kernel_for(controller: type[Controller], observer: type[Observer]) -> Any:
     """The compiled chunk function for a controller class and an observer class."""
-    key = (controller.law, observer.start, observer.step)
+    key = (controller.law, observer.start, observer.step)  # as `loop_key`
     if None in key:
         raise EngineUnavailable(f"{controller.name!r} / {observer.name!r}: no compiled law or observer step")
     with _BUILD_LOCK:

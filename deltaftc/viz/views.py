@@ -33,7 +33,6 @@ from typing import Any
 from deltaftc.engine import forked
 from deltaftc.engine.progress import QUIET, Progress
 from deltaftc.record import EpisodeResult
-from deltaftc.streams import flush_standard_streams
 from deltaftc.viz.outputs import write_episode_files, write_metrics
 from deltaftc.viz.recording import write_recording
 from deltaftc.viz.video import render_results
@@ -216,25 +215,9 @@ class _Pool:
         self.errors: list[tuple[Any, ...]] = []
         self.done = 0
         self._lock = threading.Lock()
-        flush_standard_streams()
-        self.procs: list[Any] = []
         self.threads: list[threading.Thread] = []
-        pipes = []
-        try:
-            for _ in range(helpers):  # every helper forked before any thread of the pool starts
-                recv, send = fork.Pipe(duplex=False)
-                pipes.append(recv)
-                p = fork.Process(target=_helper, args=(items, do, self.counter, send), daemon=True)
-                try:
-                    p.start()
-                finally:
-                    send.close()
-                self.procs.append(p)
-        except BaseException:
-            for recv in pipes:
-                recv.close()
-            self.close()
-            raise
+        # every helper forked before any thread of the pool starts
+        self.procs, pipes = forked.fork_processes(_helper, [(items, do, self.counter)] * helpers)
         for recv in pipes:
             t = threading.Thread(target=self._listen, args=(recv,), daemon=True)
             t.start()
