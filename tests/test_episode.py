@@ -411,3 +411,61 @@ def _val(v):
     if isinstance(v, list):
         return "[" + ", ".join(_val(x) for x in v) + "]"
     return repr(v)
+
+
+# ---------------------------------------------------------------- the README's results tables are what a run gives
+README_COLUMNS = {  # README column -> (metric, scale to the printed unit)
+    "ITAE": ("ITAE", 1.0),
+    "ITASE": ("ITASE", 1.0),
+    "IASE": ("IASE", 1.0),
+    "RMS before fault": ("rms_error_before_fault", 1e3),
+    "RMS after fault": ("rms_error_after_fault", 1e3),
+    "max error": ("max_error", 1e3),
+    "TV(τ)": ("control_tv", 1.0),
+    "detection delay": ("detection_delay", 1e3),
+}
+
+
+def _readme_tables() -> list[dict[str, dict[str, str]]]:
+    """The README's results tables (those with an ITAE column): per table, controller -> column -> cell."""
+    tables, header = [], None
+    for line in (DEFAULT_SCENARIO.parents[1] / "README.md").read_text().splitlines():
+        if not line.startswith("|"):
+            header = None
+            continue
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if header is None:
+            header = cells
+            if "ITAE" in cells:
+                tables.append({})
+        elif "ITAE" in header and cells[0].startswith("`"):
+            tables[-1][cells[0].split("`")[1]] = dict(zip(header, cells, strict=False))  # a row may hold fewer cells
+    return tables
+
+
+def _printed(cell: str) -> tuple[float, float]:
+    """A README cell's number ("**0.187 mm**", "1.29e-3", "30 ms") and half a unit of its last printed digit."""
+    text = cell.replace("*", "").split()[0]
+    mant, _, exp = text.partition("e")
+    decimals = len(mant.partition(".")[2])
+    return float(text), 0.5 * 10.0 ** (int(exp or 0) - decimals)
+
+
+def test_the_readme_results_tables_are_what_the_run_gives(paper_results):
+    tables = _readme_tables()
+    assert [sorted(t) for t in tables] == [sorted(paper_results), ["ftc_hinf_table1", "hinf_table1"]]
+    sc = load_scenario()
+    table1 = {s.name: run_episode(sc, s) for s in sc.with_controllers(["ftc_hinf_table1", "hinf_table1"]).controllers}
+    checked = 0
+    for table, results in zip(tables, (paper_results, table1), strict=True):
+        for name, row in table.items():
+            m = episode_metrics(results[name])
+            for column, cell in row.items():
+                if column in README_COLUMNS:
+                    key, scale = README_COLUMNS[column]
+                    value, half = _printed(cell)
+                    assert abs(m[key] * scale - value) <= half * (1 + 1e-9), (name, column, cell, m[key] * scale)
+                    checked += 1
+                elif column == "isolated":
+                    assert cell == "actuator " + ", ".join(map(str, m["isolated_channels"])), (name, cell)
+    assert checked == 6 * 8 + 2 * 7

@@ -4,6 +4,7 @@ with faults injected into the writers, an unwritable --out, and a MuJoCo warning
 from __future__ import annotations
 
 import errno
+import importlib.util
 import json
 import os
 from pathlib import Path
@@ -276,3 +277,27 @@ def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
     return mask
+
+
+def test_results_diff_names_what_moved_and_not_where_or_how_fast_a_run_ran(tmp_path):
+    spec = importlib.util.spec_from_file_location("results_diff", SCENARIO_DIR.parent / "tools" / "results_diff.py")
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    assert "paper" in tool.episode_scenarios() and "campaign_paper" not in tool.episode_scenarios()
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    old_src, new_src = _scenario(tmp_path / "a"), _scenario(tmp_path / "b")
+    for root, src, seed in (("old", old_src, "0"), ("new", new_src, "0"), ("other", new_src, "1")):
+        argv = ["run", str(src), "--out", str(tmp_path / root / "short"), "--seed", seed, "--no-figures", *FAST]
+        assert cli.main(argv) == 0
+    # another file and another wall time, the same results
+    assert tool.diff(tmp_path / "old", tmp_path / "new") == []
+    assert tool.main(["diff", str(tmp_path / "old"), str(tmp_path / "new")]) == 0
+    moved = tool.diff(tmp_path / "old", tmp_path / "other")  # another noise seed
+    assert "short/metrics.json/seed: 0 -> 1" in moved
+    assert (
+        "short/episodes/hinf.npz:q_meas: arrays differ" in moved and "short/timeseries/hinf.csv: bytes differ" in moved
+    )
+    assert not any("source" in d or "wall_time" in d for d in moved)
+    (tmp_path / "new" / "short" / "timeseries" / "hinf.csv").unlink()
+    assert tool.diff(tmp_path / "old", tmp_path / "new") == ["short/timeseries/hinf.csv: only in old"]
