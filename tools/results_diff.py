@@ -3,12 +3,13 @@
     python tools/results_diff.py run OUT                 # every built-in episode scenario -> OUT/<name>/
     python tools/results_diff.py diff OLD NEW            # exit 1 and name every difference
 
-`run` calls ``python -m deltaftc run NAME --no-figures --no-recording --quiet`` with the interpreter
-that runs it, so a checkout's own venv runs that checkout (``/tmp/old/.venv/bin/python
-tools/results_diff.py run /tmp/before``).  `diff` compares what a run's results are, not where or
-how fast it ran: metrics.json without its ``source`` path, every CSV byte for byte, every array of
-the episodes' .npz files value for value (NaN equal to NaN) and their metadata without
-``wall_time``.  A dependency upgrade is checked the same way: one checkout, two venvs.
+`run` calls ``python -m deltaftc run NAME`` (results only: no figures, recording or progress)
+with the interpreter that runs it, so a checkout's own venv runs that checkout
+(``/tmp/old/.venv/bin/python tools/results_diff.py run /tmp/before``).  `diff` compares what a
+run's results are, not where or how fast it ran: metrics.json without its ``source`` path, every
+CSV byte for byte, every array of the episodes' .npz files value for value (NaN equal to NaN) and
+their metadata without ``wall_time`` -- read as stored, not through `EpisodeResult.load`, so an
+older layout still compares.  A dependency upgrade is checked the same way: one checkout, two venvs.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from deltaftc.cli.scenarios import describe
 from deltaftc.resources import builtin_scenarios
 
 IGNORED = {"source", "wall_time"}  # where the scenario file was, how long the episode took
+RUN_FLAGS = ("--no-figures", "--no-recording", "--quiet")  # the results only
 
 
 def episode_scenarios() -> list[str]:
@@ -37,10 +39,8 @@ def run(out: Path) -> int:
     """Run every built-in episode scenario into OUT/<name>; the first failure's exit code, else 0."""
     rc = 0
     for name in episode_scenarios():
-        cmd = [sys.executable, "-m", "deltaftc", "run", name, "--out", str(out / name)]
-        done = subprocess.run(
-            [*cmd, "--no-figures", "--no-recording", "--quiet"], stdout=subprocess.DEVNULL, check=False
-        )
+        cmd = [sys.executable, "-m", "deltaftc", "run", name, "--out", str(out / name), *RUN_FLAGS]
+        done = subprocess.run(cmd, stdout=subprocess.DEVNULL, check=False)
         print(f"{name}: exit {done.returncode}")
         rc = rc or done.returncode
     return rc
