@@ -290,7 +290,8 @@ def test_results_diff_names_what_moved_and_not_where_or_how_fast_a_run_ran(tmp_p
     for root, src, seed in (("old", old_src, "0"), ("new", new_src, "0"), ("other", new_src, "1")):
         argv = ["run", str(src), "--out", str(tmp_path / root / "short"), "--seed", seed, "--no-figures", *FAST]
         assert cli.main(argv) == 0
-    # another file and another wall time, the same results
+    # another file and another wall time, the same results; a view of them (a report naming its file) not compared
+    (tmp_path / "new" / "short" / "report.md").write_text(f"source: {new_src}\n")
     assert tool.diff(tmp_path / "old", tmp_path / "new") == []
     assert tool.main(["diff", str(tmp_path / "old"), str(tmp_path / "new")]) == 0
     moved = tool.diff(tmp_path / "old", tmp_path / "other")  # another noise seed

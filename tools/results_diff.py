@@ -9,7 +9,8 @@ with the interpreter that runs it, so a checkout's own venv runs that checkout
 run's results are, not where or how fast it ran: metrics.json without its ``source`` path, every
 CSV byte for byte, every array of the episodes' .npz files value for value (NaN equal to NaN) and
 their metadata without ``wall_time`` -- read as stored, not through `EpisodeResult.load`, so an
-older layout still compares.  A dependency upgrade is checked the same way: one checkout, two venvs.
+older layout still compares.  The other files of a full run (manifest, figures, report,
+recording) are views of these and are not compared.  A dependency upgrade is checked the same way: one checkout, two venvs.
 """
 
 from __future__ import annotations
@@ -77,6 +78,12 @@ def _npz_diffs(a: Path, b: Path, where: str) -> list[str]:
         return out
 
 
+def _is_result(rel: Path) -> bool:
+    """metrics.json, the CSVs and the episodes' .npz: what a run found.  The manifest, figures,
+    report and recording are views of them that also hold paths and recording times."""
+    return rel.name == "metrics.json" or rel.suffix in (".csv", ".npz")
+
+
 def diff(old: Path, new: Path) -> list[str]:
     """Every difference between two run roots' results (empty: the same results)."""
     out = []
@@ -87,7 +94,7 @@ def diff(old: Path, new: Path) -> list[str]:
         files = {p.relative_to(a) for p in a.rglob("*") if p.is_file()} | {
             p.relative_to(b) for p in b.rglob("*") if p.is_file()
         }
-        for rel in sorted(files - {Path("manifest.json")}):  # the manifest hashes what is compared here
+        for rel in sorted(r for r in files if _is_result(r)):
             where = f"{scenario}/{rel}"
             if not (a / rel).exists() or not (b / rel).exists():
                 out.append(f"{where}: only in {'new' if not (a / rel).exists() else 'old'}")
