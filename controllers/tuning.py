@@ -27,13 +27,14 @@ slowly).  A parameter left at 0 in a scenario means "from this protocol"
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 from typing import Any
 
 import numpy as np
 from deltaftc.controllers.hinf import HINF_WEIGHTS, TABLE1, HInfParams
 from scipy.optimize import brentq
+
+from deltaftc.memo import memo
 
 
 def _bandwidth(num: np.ndarray, den: np.ndarray) -> float:
@@ -78,7 +79,7 @@ def matched_omega(p: HInfParams, Minv: np.ndarray) -> float:
     return _matched_omega(p, tuple(float(v) for v in np.asarray(Minv).ravel()))
 
 
-@functools.lru_cache(maxsize=8)
+@memo(maxsize=8)
 def _matched_omega(p: HInfParams, minv: tuple[float, ...]) -> float:  # every episode asks the same
     return _gm(hinf_bandwidths(p, np.array(minv).reshape(3, 3))) / PD_BANDWIDTH_RATIO
 
@@ -89,7 +90,7 @@ def hinf_weights(w: float, Minv: np.ndarray, omega1: float = TABLE1.omega1) -> H
     return HInfParams(omega1, omega1 * w * math.sqrt(2.0), omega1 * w * w, math.sqrt(lam_gm / w))
 
 
-@functools.lru_cache(maxsize=8)
+@memo(maxsize=8)
 def _protocol_hinf(minv: tuple[float, ...]) -> HInfParams:
     Minv = np.array(minv).reshape(3, 3)
     B = target_bandwidth(Minv)

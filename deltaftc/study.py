@@ -100,7 +100,7 @@ def run_all(
             r = run_episode(sc, spec, seed=seed, robot=robot, reference=ref, progress=advance, engine=engine)
             results[spec.name] = r
             advance(n - (r.n // 100) * 100)
-        advance.state["what"] = what + f", {time.thread_time() - t_cpu:.2f} s CPU"  # type: ignore[attr-defined]
+        advance.state["what"] = what + f", {time.thread_time() - t_cpu:.2f} s CPU"
     return results
 
 

@@ -287,7 +287,7 @@ def test_fixed_layout_keeps_every_trace_and_every_label_inside_the_figure(run, r
             mine = [ln for ln in lines if ln[0] == style.controller_colors(CONTROLLERS)[name]]
             assert len(mine) == 1 and np.array_equal(mine[0][1], r.t) and np.allclose(mine[0][2], e, equal_nan=True)
     for stem, _ in figures.FIGURES[:-1]:
-        fig = figures._DRAW[stem](ctx)
+        fig = figures.BY_STEM[stem].draw(ctx)
         common.arrange(fig)
         FigureCanvasAgg(fig).draw()
         renderer = fig.canvas.get_renderer()

@@ -4,7 +4,8 @@ modules of a readable size, and text that speaks of the product only.
 Imports are read with `ast` from every module of the package (controllers/ and observers/ as
 deltaftc.controllers and deltaftc.observers), at module level and inside functions alike;
 ``importlib.import_module("deltaftc....")`` with a literal name counts as an import, imports
-under ``if TYPE_CHECKING:`` do not (they never run).
+under ``if TYPE_CHECKING:`` do not (they never run) -- except for circles: no circle either
+where they are counted (a type one module names of another is a concept they share).
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
         "foundations",
         (
             "deltaftc.errors",
+            "deltaftc.memo",
             "deltaftc.config",
             "deltaftc.record",
             "deltaftc.resources",
@@ -95,6 +97,7 @@ class Import:
     target: str  # imported project module
     line: int
     in_function: bool
+    type_only: bool = False  # under ``if TYPE_CHECKING:``
 
 
 def _modules() -> dict[str, Path]:
@@ -134,14 +137,20 @@ def _is_type_checking(node: ast.If) -> bool:
 def _imports_of(module: str, path: Path) -> list[Import]:
     tree = ast.parse(path.read_text(), str(path))
     found: list[Import] = []
+    type_only = False
 
     def add(name: str, node: ast.AST, in_fn: bool) -> None:
         target = _resolve(name)
         if target is not None and target != module:
-            found.append(Import(module, target, node.lineno, in_fn))
+            found.append(Import(module, target, node.lineno, in_fn, type_only))
 
     def visit(node: ast.AST, in_fn: bool) -> None:
-        if isinstance(node, ast.If) and _is_type_checking(node):
+        nonlocal type_only
+        if isinstance(node, ast.If) and _is_type_checking(node) and not type_only:
+            type_only = True
+            for child in node.body:
+                visit(child, in_fn)
+            type_only = False
             for child in node.orelse:
                 visit(child, in_fn)
             return
@@ -170,12 +179,14 @@ def _imports_of(module: str, path: Path) -> list[Import]:
     return found
 
 
-IMPORTS = list(dict.fromkeys(imp for m, p in MODULES.items() for imp in _imports_of(m, p)))
+TYPED_IMPORTS = list(dict.fromkeys(imp for m, p in MODULES.items() for imp in _imports_of(m, p)))
+IMPORTS = [i for i in TYPED_IMPORTS if not i.type_only]  # the imports that run
 
 
 def _where(imp: Import) -> str:
     rel = MODULES[imp.source].relative_to(ROOT)
-    return f"{rel}:{imp.line} {imp.source} -> {imp.target}" + (" (inside a function)" if imp.in_function else "")
+    where = " (inside a function)" if imp.in_function else ""
+    return f"{rel}:{imp.line} {imp.source} -> {imp.target}" + where + (" (TYPE_CHECKING)" if imp.type_only else "")
 
 
 def _cycles(edges: dict[str, set[str]]) -> list[list[str]]:
@@ -236,17 +247,30 @@ def test_the_scanner_sees_the_package():
     assert layer_of("deltaftc.record") == 0 and layer_of("deltaftc") == len(LAYERS) - 1
 
 
-def test_no_import_circles():
+def _circles(imports: list[Import]) -> list[str]:
+    """The import circles among `imports`, each with the imports that make it (empty: none)."""
     edges: dict[str, set[str]] = {}
-    for imp in IMPORTS:
+    for imp in imports:
         edges.setdefault(imp.source, set()).add(imp.target)
-    cycles = _cycles(edges)
     lines = []
-    for comp in cycles:
+    for comp in _cycles(edges):
         members = set(comp)
         lines.append("circle: " + ", ".join(comp))
-        lines += [f"    {_where(i)}" for i in IMPORTS if i.source in members and i.target in members]
-    assert not cycles, "import circles among the project's modules:\n" + "\n".join(lines)
+        lines += [f"    {_where(i)}" for i in imports if i.source in members and i.target in members]
+    return lines
+
+
+def test_no_import_circles():
+    lines = _circles(IMPORTS)
+    assert not lines, "import circles among the project's modules:\n" + "\n".join(lines)
+
+
+def test_no_import_circles_counting_type_only_imports():
+    """Imports under ``if TYPE_CHECKING:`` counted too: a type two modules share lives in a module
+    both import (e.g. `deltaftc.viz.video.viewstate`), not in one of them."""
+    assert any(i.type_only for i in TYPED_IMPORTS)  # the scanner sees them
+    lines = _circles(TYPED_IMPORTS)
+    assert not lines, "import circles among the project's modules (with TYPE_CHECKING imports):\n" + "\n".join(lines)
 
 
 def test_imports_only_go_down_the_data_flow():

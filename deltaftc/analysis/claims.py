@@ -4,6 +4,11 @@ Each claim is quoted from the paper (§8, Figures 3-11, and its conclusion), wit
 tests it and a verdict: *holds*, *does not hold on this plant*, or *undecided* (a campaign whose 95 %
 interval straddles the bound), or *not tested* (a controller it needs did not run).
 
+Who is compared is the scenario's (or campaign's) ``[claims]`` table, a `Roles` record
+(`deltaftc.scenario.roles`): the proposed controller, its FTC rivals (the same diagnosis and
+accommodation) and the baselines without accommodation -- by default the paper's, ftc_hinf against
+ftc_smc, ftc_fl and smc, fl.
+
 One run: the comparison itself.  A campaign: **paired** over the episodes, each a plant and fault
 draw that every controller ran -- the win rate of A over B is the share of the draws on which A's
 criterion is lower than B's (an episode that did not end ``ok`` loses to one that did; draws where
@@ -30,6 +35,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from deltaftc.analysis.intervals import wilson
+from deltaftc.scenario.roles import PAPER, Roles
 
 DEGRADED = 2.0  # RMS after / RMS before the fault: "declined significantly" above, "maintained" at or below
 VELOCITY_ACCURACY = 0.10  # velocity RMSE / RMS true velocity: "high accuracy" at or below
@@ -37,9 +43,6 @@ CHATTER_RATIO = 2.0  # TV(qd_hat) / TV(qd): "no chattering" at or below
 PROMPT = 0.1  # s from the onset: "as the fault occurs"
 REASONABLE = 1.1  # effort of the proposed / effort of a baseline: "reasonable" at or below
 CRITERIA = ("ITAE", "ITASE", "IASE")  # eq 62
-PROPOSED = "ftc_hinf"
-FTC_BASELINES = ("ftc_smc", "ftc_fl")  # the conclusion's "SMC- and FL-based FTC schemes"
-BASELINES = ("smc", "fl")  # Figures 3-9: the baselines as the paper simulates them
 HOLDS, FAILS, UNDECIDED, UNTESTED = "holds", "does not hold on this plant", "undecided", "not tested"
 
 
@@ -70,37 +73,47 @@ def _ratio(m: dict[str, Any]) -> float | None:
     return None if a is None or not b else a / b
 
 
-def _claim_texts() -> list[Claim]:
+def _and(names: Iterable[str]) -> str:
+    """``a``, ``a and b``, ``a, b and c`` (``none``: no name)."""
+    v = list(names)
+    return "none" if not v else v[0] if len(v) == 1 else f"{', '.join(v[:-1])} and {v[-1]}"
+
+
+def _claim_texts(roles: Roles = PAPER) -> list[Claim]:
+    """The claims, their tests naming the controllers of ``roles``."""
+    p, ftc, base = roles.proposed, _and(roles.ftc_rivals), _and(roles.baselines)
+    ftc_s, base_s = (_and(f"{n}'s" for n in v) for v in (roles.ftc_rivals, roles.baselines))
     return [
         Claim("lowest_criteria_vs_ftc", "the proposed FTC ... compared to conventional SMC- and FL-based FTC schemes "
               "(lowest ITAE, ITASE, IASE)", "§9 conclusion; Figure 9",
-              "ftc_hinf's ITAE, ITASE and IASE against ftc_smc and ftc_fl (the same diagnosis and accommodation)"),
+              f"{p}'s ITAE, ITASE and IASE against {ftc} (the same diagnosis and accommodation)"),
         Claim("lowest_criteria_vs_baselines", "FTC on the basis of H∞ has the minimum value for the three criteria",
-              "§8, Figure 9", "ftc_hinf's ITAE, ITASE and IASE against smc and fl (no accommodation)"),
+              "§8, Figure 9", f"{p}'s ITAE, ITASE and IASE against {base} (no accommodation)"),
         Claim("baselines_degrade", "under the influence of actuator faults the tracking performance of the SM and "
               "FL controllers is declined significantly", "§8, Figures 3-6",
-              f"smc's and fl's RMS error after the fault > {DEGRADED:g}x before it"),
+              f"{base_s} RMS error after the fault > {DEGRADED:g}x before it"),
         Claim("proposed_maintains", "upon occurring fault at 1.5 sec, it has maintained its high performance",
-              "§8, Figures 3-4", f"ftc_hinf's RMS error after the fault <= {DEGRADED:g}x before it"),
+              "§8, Figures 3-4", f"{p}'s RMS error after the fault <= {DEGRADED:g}x before it"),
         Claim("reasonable_effort", "for reasonable control effort compared to conventional SMC- and FL-based FTC "
               "schemes", "§9 conclusion; Figure 8",
-              f"ftc_hinf's control effort (int |tau|^2 dt) and total variation <= {REASONABLE:g}x ftc_smc's and "
-              "ftc_fl's"),
+              f"{p}'s control effort (int |tau|^2 dt) and total variation <= {REASONABLE:g}x {ftc_s}"),
         Claim("velocity_no_chattering", "this observer is able to estimate the velocities with high accuracy and "
               "no chattering", "§8, Figure 10",
-              f"ftc_hinf's velocity RMSE <= {100 * VELOCITY_ACCURACY:g} % of the RMS true velocity and "
+              f"{p}'s velocity RMSE <= {100 * VELOCITY_ACCURACY:g} % of the RMS true velocity and "
               f"TV(qd_hat) <= {CHATTER_RATIO:g}x TV(qd)"),
         Claim("residuals_cross", "as the fault occurs, the residuals cross the predefined threshold", "§8, Figure 11",
-              f"ftc_hinf: detected within {1e3 * PROMPT:g} ms of the onset, no false alarm"),
+              f"{p}: detected within {1e3 * PROMPT:g} ms of the onset, no false alarm"),
     ]  # fmt: skip
 
 
 # -- one run -----------------------------------------------------------------------------------
-def episode_claims(metrics: dict[str, dict[str, Any]]) -> list[Claim]:
-    """The claims tested on one run: ``metrics`` maps controller -> `episode_metrics`."""
-    out = _claim_texts()
+def episode_claims(metrics: dict[str, dict[str, Any]], roles: Roles | None = None) -> list[Claim]:
+    """The claims tested on one run: ``metrics`` maps controller -> `episode_metrics`; ``roles``:
+    who is compared (the scenario's ``[claims]``; default the paper's)."""
+    roles = roles or PAPER
+    out = _claim_texts(roles)
     by = {c.key: c for c in out}
-    p = metrics.get(PROPOSED)
+    p = metrics.get(roles.proposed)
     if p is None:
         return out
 
@@ -119,11 +132,14 @@ def episode_claims(metrics: dict[str, dict[str, Any]]) -> list[Claim]:
                 vals.append(f"{k} {a:.3g} vs {o} {b:.3g}" if ok is not None else f"{k}: -")
         return _all(oks), vals
 
-    for key, others in (("lowest_criteria_vs_ftc", FTC_BASELINES), ("lowest_criteria_vs_baselines", BASELINES)):
+    for key, others in (
+        ("lowest_criteria_vs_ftc", roles.ftc_rivals),
+        ("lowest_criteria_vs_baselines", roles.baselines),
+    ):
         ok, vals = beats(others, CRITERIA)
         by[key].verdict, by[key].value = _verdict(ok), "; ".join(vals)
     oks, vals = [], []
-    for o in BASELINES:
+    for o in roles.baselines:
         r = _ratio(metrics[o]) if o in metrics else None
         oks.append(None if r is None else r > DEGRADED)
         vals.append(f"{o} {r:.2f}x" if r is not None else f"{o}: -")
@@ -131,7 +147,7 @@ def episode_claims(metrics: dict[str, dict[str, Any]]) -> list[Claim]:
     r = _ratio(p)
     c = by["proposed_maintains"]
     c.verdict, c.value = _verdict(None if r is None else r <= DEGRADED), "-" if r is None else f"{r:.2f}x"
-    ok, vals = beats(FTC_BASELINES, ("control_effort", "control_tv"), REASONABLE)
+    ok, vals = beats(roles.ftc_rivals, ("control_effort", "control_tv"), REASONABLE)
     c = by["reasonable_effort"]
     c.verdict, c.value = _verdict(ok), "; ".join(vals)
     c = by["velocity_no_chattering"]
@@ -221,14 +237,17 @@ def _combine(verdicts: list[str]) -> str:
     return UNDECIDED if UNDECIDED in verdicts else HOLDS
 
 
-def campaign_claims(rows: list[dict[str, Any]], ran: tuple[str, ...]) -> list[Claim]:
+def campaign_claims(rows: list[dict[str, Any]], ran: tuple[str, ...], roles: Roles | None = None) -> list[Claim]:
     """The claims tested over a campaign's rows (one per controller and episode) -- over the episodes
-    with an actuator fault (the paper's claims are about one): none, and every claim is not tested."""
+    with an actuator fault (the paper's claims are about one): none, and every claim is not tested.
+    ``roles``: who is compared (the campaign's ``[claims]``; default the paper's)."""
+    roles = roles or PAPER
+    proposed = roles.proposed
     rows = [r for r in rows if r.get("fault_type") is not None]
-    out = _claim_texts()
+    out = _claim_texts(roles)
     by = {c.key: c for c in out}
     have = {r["controller"] for r in rows}
-    if PROPOSED not in have:
+    if proposed not in have:
         return out
 
     def paired(key: str, others: tuple[str, ...], metrics: tuple[str, ...], factor: float = 0.0) -> None:
@@ -238,7 +257,7 @@ def campaign_claims(rows: list[dict[str, Any]], ran: tuple[str, ...]) -> list[Cl
                 verdicts.append(UNTESTED)
                 continue
             for k in metrics:
-                w = win_rate(rows, PROPOSED, o, k, ran, factor)
+                w = win_rate(rows, proposed, o, k, ran, factor)
                 det[f"{o}/{k}"] = w
                 verdicts.append(_interval_verdict(w["ci95"]))
                 if w["n"]:
@@ -249,9 +268,9 @@ def campaign_claims(rows: list[dict[str, Any]], ran: tuple[str, ...]) -> list[Cl
         c.verdict, c.value, c.details = _combine(verdicts), "; ".join(vals), det
         c.test += " -- paired win rate over the draws"
 
-    paired("lowest_criteria_vs_ftc", FTC_BASELINES, CRITERIA)
-    paired("lowest_criteria_vs_baselines", BASELINES, CRITERIA)
-    paired("reasonable_effort", FTC_BASELINES, ("control_effort", "control_tv"), REASONABLE)
+    paired("lowest_criteria_vs_ftc", roles.ftc_rivals, CRITERIA)
+    paired("lowest_criteria_vs_baselines", roles.baselines, CRITERIA)
+    paired("reasonable_effort", roles.ftc_rivals, ("control_effort", "control_tv"), REASONABLE)
 
     def shares(key: str, ctrls: tuple[str, ...], test: Callable[[dict], bool | None]) -> None:
         verdicts, vals, det = [], [], {}
@@ -282,10 +301,10 @@ def campaign_claims(rows: list[dict[str, Any]], ran: tuple[str, ...]) -> list[Cl
         d = r.get("detection_delay")
         return r.get("false_alarms") == 0 and d is not None and d <= PROMPT
 
-    shares("baselines_degrade", BASELINES, ratio_above)
-    shares("proposed_maintains", (PROPOSED,), ratio_within)
-    shares("velocity_no_chattering", (PROPOSED,), accurate)
-    shares("residuals_cross", (PROPOSED,), prompt)
+    shares("baselines_degrade", roles.baselines, ratio_above)
+    shares("proposed_maintains", (proposed,), ratio_within)
+    shares("velocity_no_chattering", (proposed,), accurate)
+    shares("residuals_cross", (proposed,), prompt)
     return out
 
 

@@ -69,7 +69,7 @@ class SensorStory:
         for f in tl.faults:
             if f.cls != "sensor":
                 continue
-            ch = int(f.channels[0])  # type: ignore[arg-type]
+            ch = int(f.channels[0])
             hits = [i for i, d in enumerate(ev) if d.matches(f)]
             matched |= set(hits)
             t_det = ev[hits[0]].t if hits else None

@@ -313,7 +313,7 @@ class Timeline:
                 pending = max(0, pending - 1)
                 d = self.decisions[i]
                 if d.component == "encoder":
-                    enc.append(int(d.channel))  # type: ignore[arg-type]
+                    enc.append(int(d.channel))
                 else:
                     cam = True
             parts = []

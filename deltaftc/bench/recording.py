@@ -92,7 +92,7 @@ def recording_cost_split(write: Callable[..., Any], results: Any, sc: Any, path:
     write(results, sc, path)
     prof.disable()
     groups = {"rerun": 0.0, "rerun_native": 0.0, "mujoco": 0.0, "numpy": 0.0, "deltaftc": 0.0, "other": 0.0}
-    for (file, _line, func), (_cc, _nc, tt, _ct, _callers) in pstats.Stats(prof).stats.items():  # type: ignore[attr-defined]
+    for (file, _line, func), (_cc, _nc, tt, _ct, _callers) in pstats.Stats(prof).stats.items():
         where = f"{file} {func}"
         if "rerun_bindings" in where:
             groups["rerun_native"] += tt

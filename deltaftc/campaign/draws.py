@@ -20,6 +20,7 @@ from deltaftc.campaign.spec import CampaignSpec
 from deltaftc.errors import ConfigError
 from deltaftc.model.robot import DeltaRobot
 from deltaftc.scenario.scenario import parse_scenario
+from deltaftc.sim.fault_kinds import EXPRESSION, FAULT_KINDS
 from deltaftc.sim.plant_params import PARAMETERS, PlantParams
 
 
@@ -98,7 +99,7 @@ def _single_actuator_fault(spec: CampaignSpec, index: int, raw: dict[str, Any]) 
             "fault_channel": f0.get("channel"),
             "fault_onset": f0.get("onset"),
             "fault_nu": None if nu is None else (math.inf if nu == "inf" else float(nu)),
-            "fault_magnitude": f0.get("value", f0.get("k", 1.0 if f0.get("type") == "expression" else None)),
+            "fault_magnitude": _kept_magnitude(f0),
         }
     present = _present(spec, index, "fault.", spec.fault)
     fd, rec = _draw_actuator(spec, index, "fault.", None) if present else (None, None)
@@ -144,7 +145,8 @@ def _draw_actuator(
     channel: int | None = None
     if ftype == "expression":
         assert spec.fault_template is not None
-        mag = float(_draw(spec, index, f"{prefix}scale", F["scale"]))
+        key = FAULT_KINDS[ftype].draws[0].key  # the scale
+        mag = float(_draw(spec, index, f"{prefix}{key}", F[key]))
         tmpl = spec.fault_template
         fd["label"] = f"{tmpl.get('label', 'expression')} x{mag:.3g}"
         fd["expr"] = scaled_expressions(tmpl["expr"], mag)
@@ -157,32 +159,34 @@ def _draw_actuator(
     return fd, rec
 
 
-# [draw.fault] key of each actuator fault type's magnitude, and its [[faults.actuator]] key
-_MAGNITUDE = {
-    "bias": ("bias", "value"),
-    "loss_of_effectiveness": ("k", "k"),
-    "stuck": ("stuck", "value"),
-    "gain_drift": ("rate", "rate"),
-    "dropout": ("dropout_duration", "duration"),
-    "intermittent": ("intermittent", "value"),
-}
-
-
 def _draw_magnitude(spec: CampaignSpec, index: int, prefix: str, ftype: str, fd: dict[str, Any]) -> float | None:
-    """Draw a non-expression fault's magnitude (none for a lock) into ``fd``; an intermittent fault
-    also gets its on/off pattern (mean durations and the pattern's seed)."""
+    """Draw a non-expression fault's magnitude (none for a lock) into ``fd``, then its other draws
+    (an intermittent fault's on/off pattern: its mean durations and the pattern's seed); each
+    [draw.fault] key and the [[faults.actuator]] key it writes are its kind's (`FAULT_KINDS`)."""
     F = spec.fault
     assert F is not None
-    if ftype == "locked":
+    kind = FAULT_KINDS[ftype]
+    if not kind.draws:
         return None
-    key, target = _MAGNITUDE[ftype]
-    mag = float(_draw(spec, index, f"{prefix}{key}", F[key]))
-    fd[target] = mag
-    if ftype == "intermittent":
-        for k in ("mean_on", "mean_off"):
-            fd[k] = float(_draw(spec, index, f"{prefix}{k}", F[k]))
-        fd["seed"] = int(_rng(spec.seed, index, f"{prefix}pattern_seed").integers(0, 2**32 - 1))
+    mag = float(_draw(spec, index, f"{prefix}{kind.draws[0].key}", F[kind.draws[0].key]))
+    fd[kind.draws[0].target] = mag
+    for d in kind.draws[1:]:
+        fd[d.target] = float(_draw(spec, index, f"{prefix}{d.key}", F[d.key]))
+    if "seed" in kind.keys:  # a seeded pattern: its seed, drawn per episode
+        p = kind.param("seed")
+        fd[p.key] = int(_rng(spec.seed, index, f"{prefix}pattern_seed").integers(int(p.lo), int(p.hi)))
     return mag
+
+
+def _kept_magnitude(fd: dict[str, Any]) -> float | None:
+    """The magnitude of a fault the episode keeps from its scenario: the value of its kind's
+    magnitude key (`FAULT_KINDS`), 1.0 for an expression (at scale 1), None without one."""
+    kind = FAULT_KINDS.get(fd.get("type", ""))
+    if kind is None:
+        return None
+    if kind.code == EXPRESSION:
+        return 1.0
+    return None if kind.magnitude is None else fd.get(kind.magnitude)
 
 
 def _draw_sensor(
@@ -242,7 +246,7 @@ def _scenario_record(cls: str, fd: dict[str, Any]) -> dict[str, Any]:
             None, math.inf if dur is None else float(dur),
         )  # fmt: skip
     nu = fd.get("nu", "inf")
-    mag = fd.get("value", fd.get("k", 1.0 if fd["type"] == "expression" else None))
+    mag = _kept_magnitude(fd)
     ch = fd.get("channel")
     return _record(
         "actuator", None, fd["type"], None if ch is None else int(ch), fd["onset"], mag,

@@ -66,10 +66,19 @@ from deltaftc.campaign.worker import fail_row, run_task
 from deltaftc.errors import ConfigError
 from deltaftc.resources import DEFAULT_SCENARIO
 from deltaftc.scenario.scenario import Scenario, load_scenario
+from deltaftc.sim.fault_kinds import FAULT_KINDS
 
-FAMILIES = ("bias", "loe", "expression")
-FAULT_TYPE = {"bias": "bias", "loe": "loss_of_effectiveness", "expression": "expression"}
-UNITS = {"bias": "N", "loe": "", "expression": "x eq", "nu": "1/s"}
+# family (the kind's `FaultKind.family`: "loe" for loss_of_effectiveness) -> the fault kind it searches
+FAULT_TYPE = {FAULT_KINDS[n].family: n for n in ("bias", "loss_of_effectiveness", "expression")}
+FAMILIES = tuple(FAULT_TYPE)
+# the searched quantity's unit: a kind's magnitude key's; the expression's scale factor; the growth rate's
+UNITS = {
+    **{f: p.unit for f, n in FAULT_TYPE.items() if (p := FAULT_KINDS[n].magnitude_param) is not None},
+    "expression": "x eq",
+    "nu": "1/s",
+}
+_LOE = FAULT_KINDS[FAULT_TYPE["loe"]].magnitude_param  # k, searched over its whole range
+assert _LOE is not None
 EXPRESSION_MAX_SCALE = 6.0  # top of the expression scale's range
 NU_MIN, NU_MAX = 1.0, 1000.0  # 1/s: the growth search's range (then abrupt)
 DEFAULT_ONSETS = (1.0, 1.5, 2.0)  # s
@@ -191,11 +200,10 @@ def _fault(plan: EnvelopePlan, cell: Cell, value: float) -> dict[str, Any]:
     nu_t: float | str = "inf" if math.isinf(nu) else float(nu)
     if mag == 0.0:
         return {"type": "bias", "channel": 1, "value": 0.0, "onset": cell.onset, "nu": nu_t, "label": "none"}
-    fd: dict[str, Any] = {"type": FAULT_TYPE[cell.family], "onset": cell.onset, "nu": nu_t}
-    if cell.family == "bias":
-        fd.update(channel=cell.channel, value=cell.sign * float(mag), label="bias")
-    elif cell.family == "loe":
-        fd.update(channel=cell.channel, k=float(mag), label="loss_of_effectiveness")
+    kind = FAULT_KINDS[FAULT_TYPE[cell.family]]
+    fd: dict[str, Any] = {"type": kind.name, "onset": cell.onset, "nu": nu_t}
+    if kind.magnitude is not None:  # bias (signed), loss of effectiveness
+        fd.update({"channel": cell.channel, kind.magnitude: cell.sign * float(mag), "label": kind.name})
     else:
         assert plan.template is not None
         exprs = list(plan.template["expr"])
@@ -220,7 +228,7 @@ def _parse_list(text: str | Sequence[Any] | None, what: str, conv: Callable[[str
 
 
 def _family(name: str) -> str:
-    n = {"loss_of_effectiveness": "loe"}.get(name, name)
+    n = FAULT_KINDS[name].family if name in FAULT_KINDS else name
     if n not in FAMILIES:
         raise ConfigError(f"--fault: unknown fault family {name!r} (expected one of {', '.join(FAMILIES)})")
     return n
@@ -294,13 +302,14 @@ def plan_envelope(
         )
 
     chans = {f: ((channel,) if channel is not None else ((0,) if f == "expression" else (1, 2, 3))) for f in fams}
-    tops = {"bias": float(sc.saturation), "loe": 1.0, "expression": EXPRESSION_MAX_SCALE, "nu": NU_MAX}
+    tops = {"bias": float(sc.saturation), "loe": _LOE.hi, "expression": EXPRESSION_MAX_SCALE, "nu": NU_MAX}
     g = None
     if growth and first is not None and first.get("nu", "inf") != "inf":
-        fam = {"expression": "expression", "bias": "bias", "loss_of_effectiveness": "loe"}.get(first["type"])
+        kind = FAULT_KINDS[first["type"]]
+        fam = kind.family if kind.name in FAULT_TYPE.values() else None
         if fam in fams:
-            at = 1.0 if fam == "expression" else abs(float(first["value" if fam == "bias" else "k"]))
-            sign = 1 if fam != "bias" or float(first["value"]) >= 0 else -1
+            at = 1.0 if kind.magnitude is None else abs(float(first[kind.magnitude]))  # the expression at scale 1
+            sign = 1 if fam != "bias" or float(first[kind.magnitude]) >= 0 else -1
             g = {"family": fam, "at": at, "sign": sign, "channels": chans[fam]}
     cells: list[Cell] = []
     for c in names:
@@ -320,9 +329,24 @@ def plan_envelope(
     base.setdefault("faults", {})["actuator"] = []
     base["scenario"]["seed"] = int(seed) if seed is not None else sc.seed
     plan = EnvelopePlan(
-        sc, base, tuple(names), fams, chans, ons, nu_v, success, source, base["scenario"]["seed"], sc_dur,
-        scan, steps, copy.deepcopy(template), g, cells, tops,
-    )  # fmt: skip
+        scenario=sc,
+        base=base,
+        controllers=tuple(names),
+        families=fams,
+        channels=chans,
+        onsets=ons,
+        nu=nu_v,
+        success=success,
+        success_source=source,
+        seed=base["scenario"]["seed"],
+        duration=sc_dur,
+        scan=scan,
+        steps=steps,
+        template=copy.deepcopy(template),
+        growth=g,
+        cells=cells,
+        tops=tops,
+    )
     # every kind of fault this search writes is valid for the scenario (checked here, not in a worker)
     from deltaftc.scenario.scenario import parse_scenario
 
@@ -533,7 +557,7 @@ def envelope_doc(
             "nu": _num(plan.nu),
             "ranges": {
                 "bias": [0.0, plan.tops["bias"]],
-                "loe": [0.0, 1.0],
+                "loe": [_LOE.lo, _LOE.hi],
                 "expression": [0.0, plan.tops["expression"]],
                 "nu": [NU_MIN, NU_MAX, "inf"],
             },

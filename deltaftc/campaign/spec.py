@@ -19,8 +19,9 @@ from deltaftc.campaign.distributions import DIST_FORMS, Checker, Dist, num_range
 from deltaftc.config import Table, is_number, read_toml
 from deltaftc.errors import ConfigError
 from deltaftc.resources import DEFAULT_SCENARIO, SCENARIO_DIR, scenario_path
+from deltaftc.scenario.roles import Roles, parse_roles
 from deltaftc.scenario.scenario import load_scenario
-from deltaftc.sim.faults import FAULT_TYPES
+from deltaftc.sim.fault_kinds import FAULT_KINDS, FAULT_TYPES, Draw
 from deltaftc.sim.mjcf import VARIANTS
 from deltaftc.sim.plant_params import PARAMETERS, SCALE_RANGE
 from deltaftc.sim.sensors import SENSOR_FAULT_TYPES, SENSORS
@@ -70,6 +71,7 @@ class CampaignSpec:
     # the scenario's trajectory as resolved once (a planned one becomes its sampled points, so an
     # episode does not re-plan: the episode loop only uses the times and points)
     trajectory: dict[str, Any] | None = None
+    roles: Roles = dataclasses.field(default_factory=Roles)  # [claims], else the scenario's: who the claims compare
 
     def with_episodes(self, n: int) -> CampaignSpec:
         """The same campaign with its first ``n`` episodes."""
@@ -108,7 +110,7 @@ class CampaignSpec:
         the variant, "params": the plant parameters), and the sensor-fault and sequence draws
         appear only when drawn, so that such a campaign keeps its digest and can be resumed."""
         doc = {
-            "scenario": self.scenario_raw,
+            "scenario": {k: v for k, v in self.scenario_raw.items() if k != "claims"},  # roles decide no outcome
             "seed": self.seed,
             "controllers": list(self.controllers),
             "duration": self.duration,
@@ -213,6 +215,7 @@ def parse_campaign(
     max_attempts = c.integer("max_attempts", 3, 1, 100)
     episode_timeout = c.num("episode_timeout", None, *TIMEOUT_RANGE, "s")
     c.finish()
+    roles = parse_roles(top.sub("claims"), ctrls, sc.roles, "the campaign's")
 
     success = _success_bounds(top.sub("success"))
     dr = top.sub("draw")
@@ -283,6 +286,7 @@ def parse_campaign(
         plant=plant,
         sensor_fault=sensor_fault,
         sequence=sequence,
+        roles=roles,
         trajectory=None
         if sc.raw.get("trajectory", {}).get("mode", "points") == "points"
         else {"mode": "points", "times": sc.traj_times.tolist(), "points": sc.traj_points.tolist()},
@@ -381,34 +385,28 @@ def _fault_draws(
         ft.get("channel", [1, 2, 3]),
         Checker("a channel 1, 2 or 3", lambda x: x in (1, 2, 3) and not isinstance(x, bool), integer=True),
     )
-    magnitude = {
-        "expression": ("scale", num_range(-100.0, 100.0, "(factor on the scenario's expression)"), 1.0),
-        "bias": ("bias", num_range(-1e4, 1e4, "N"), None),
-        "loss_of_effectiveness": ("k", num_range(0.0, 1.0), None),
-        "stuck": ("stuck", num_range(-1e4, 1e4, "N"), None),
-        "gain_drift": ("rate", num_range(1e-6, 1e3, "1/s"), None),
-        "dropout": ("dropout_duration", num_range(1e-3, 1e4, "s"), None),
-        "intermittent": ("intermittent", num_range(-1e4, 1e4, "N"), None),
-    }
-    pattern = {"mean_on": num_range(1e-3, 1e4, "s"), "mean_off": num_range(1e-3, 1e4, "s")}
-    for key, chk in pattern.items():  # the on/off pattern of an intermittent fault
-        if "intermittent" in types:
-            if key not in ft:
-                raise ConfigError(f"{ft.where(key)} is missing: fault type 'intermittent' needs it ({chk.expect})")
-            fault[key] = parse_dist(ft.where(key), ft.get(key), chk)
-        elif key in ft:
-            raise ConfigError(f"{ft.where(key)} is given but fault type 'intermittent' is never drawn")
-    for ftype, (key, chk, default) in magnitude.items():
+    # each kind's draws (`deltaftc.sim.fault_kinds`): first the others (an intermittent fault's
+    # on/off pattern), then the magnitudes
+    draws = [(k.name, d, False) for k in FAULT_KINDS.values() for d in k.draws[1:]]
+    draws += [(k.name, k.draws[0], True) for k in FAULT_KINDS.values() if k.draws]
+    for ftype, d, magnitude in draws:
+        chk = _draw_checker(d)
         if ftype in types:
-            v = ft.get(key, default)
+            v = ft.get(d.key, d.default)
             if v is None:
-                raise ConfigError(f"{ft.where(key)} is missing: fault type '{ftype}' needs it ({chk.expect})")
-            fault[key] = parse_dist(ft.where(key), v, chk)
-        elif key in ft:
-            raise ConfigError(f"{ft.where(key)} is given but fault type '{ftype}' is never drawn ({ft.where('type')})")
+                raise ConfigError(f"{ft.where(d.key)} is missing: fault type '{ftype}' needs it ({chk.expect})")
+            fault[d.key] = parse_dist(ft.where(d.key), v, chk)
+        elif d.key in ft:
+            also = f" ({ft.where('type')})" if magnitude else ""
+            raise ConfigError(f"{ft.where(d.key)} is given but fault type '{ftype}' is never drawn{also}")
     _probability(ft, fault, in_seq)
     ft.finish()
     return fault
+
+
+def _draw_checker(d: Draw) -> Checker:
+    """What the [draw.fault] key ``d`` of a fault kind may draw: numbers in its range and unit."""
+    return num_range(d.lo, d.hi, d.unit)
 
 
 # [draw.sensor_fault]: the magnitude key of each sensor-fault type ([[faults.sensor]] 'value')

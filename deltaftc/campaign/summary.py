@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from deltaftc.analysis.claims import UNTESTED, Claim, campaign_claims, claims_markdown, win_rate_markdown, win_rates
+from deltaftc.analysis.timeline import is_ftc
 from deltaftc.campaign.scorecard import diagnosis_scorecard, mdf_summary, scorecard_markdown
 from deltaftc.campaign.spec import CampaignSpec
 
@@ -18,7 +19,7 @@ STATUSES = ("ok", "diverged", "error", "crashed", "unrecoverable")
 RAN = ("ok", "diverged", "unrecoverable")  # the episodes that ran (an error or crash did not)
 CRITERIA = ("ITAE", "ITASE", "IASE")
 WIN_RATE_METRICS = (*CRITERIA, "rms_error_after_fault", "control_tv")  # the paired win-rate tables
-WIN_RATE_ROWS = ("ftc_hinf", "ftc_hinf_table1", "ftc_smc", "ftc_fl")  # their rows (the FTC schemes)
+LEGACY_ROWS = ("ftc_hinf", "ftc_hinf_table1", "ftc_smc", "ftc_fl")  # the rows of a summary.json without "roles"
 # summary groupings: key -> (what it groups by, in words; the group of a row, None for none)
 GROUPINGS: dict[str, tuple[str, Callable[[dict[str, Any]], Any]]] = {
     "by_fault_type": ("actuator fault type", lambda r: r.get("fault_type")),
@@ -156,7 +157,7 @@ def summarize(rows: list[dict[str, Any]], spec: CampaignSpec) -> dict[str, Any]:
         "min_detectable_fault": mdf_summary(rows, RAN),
     }
     doc["scorecard"] = {c: s.pop("scorecard") for c, s in doc["controllers"].items()}
-    doc["claims"] = [dataclasses.asdict(c) for c in campaign_claims(rows, RAN)]
+    doc["claims"] = [dataclasses.asdict(c) for c in campaign_claims(rows, RAN, spec.roles)]
     doc["win_rates"] = win_rates(rows, ctrls, RAN, WIN_RATE_METRICS)
     for key, (_, group) in GROUPINGS.items():
         values = sorted({group(r) for r in rows} - {None}, key=str)
@@ -164,7 +165,23 @@ def summarize(rows: list[dict[str, Any]], spec: CampaignSpec) -> dict[str, Any]:
             doc[key] = {
                 c: {str(v): _group_summary([r for r in rs if group(r) == v]) for v in values} for c, rs in by_c.items()
             }
+    r = spec.roles  # [claims]: who the claims compare, and the win-rate tables' rows
+    doc["roles"] = {"proposed": r.proposed, "ftc_rivals": list(r.ftc_rivals), "baselines": list(r.baselines),
+                    "win_rate_rows": list(win_rate_rows(spec))}  # fmt: skip
     return doc
+
+
+def win_rate_rows(spec: CampaignSpec) -> tuple[str, ...]:
+    """The rows of the win-rate tables: the proposed controller ([claims]), the campaign's other FTC
+    schemes (`is_ftc`: ftc_hinf_table1 with the paper's), then the proposed's FTC rivals."""
+    roles, tables = spec.roles, spec.scenario_raw.get("controller") or {}
+
+    def ftc(name: str) -> bool:  # by its name or its [controller.X] table's type
+        t = tables.get(name)
+        return is_ftc(name, t.get("type") if isinstance(t, dict) and isinstance(t.get("type"), str) else None)
+
+    others = [c for c in spec.controllers if ftc(c) and c not in roles.ftc_rivals]
+    return tuple(dict.fromkeys([roles.proposed, *others, *roles.ftc_rivals]))
 
 
 def _f(v: Any, fmt: str) -> str:
@@ -290,7 +307,7 @@ def summary_markdown(doc: dict[str, Any], figures: list[Path] | None = None) -> 
                 "the win rate (or of the share) lies above 50 %, does not hold when it lies below, and is undecided "
                 "otherwise."]  # fmt: skip
     if doc.get("win_rates"):
-        rows_of = tuple(c for c in WIN_RATE_ROWS if c in doc["win_rates"])
+        rows_of = tuple(c for c in (doc.get("roles") or {}).get("win_rate_rows", LEGACY_ROWS) if c in doc["win_rates"])
         out += ["", "## Paired win rates", ""]
         out += [f"Row over column on the same draw (plant, fault, noise), per criterion; rows: {', '.join(rows_of)}."]
         out += win_rate_markdown(doc["win_rates"], rows_of, WIN_RATE_METRICS)

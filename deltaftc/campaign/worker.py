@@ -24,14 +24,13 @@ from typing import Any
 from deltaftc.analysis.metrics import episode_metrics
 from deltaftc.engine.batch import BatchUnsupportedError, check_supported, default_threads, run_batch
 from deltaftc.engine.episode import run_episode
+from deltaftc.memo import Memo
 from deltaftc.model.robot import DeltaRobot
 from deltaftc.record import EpisodeResult
 from deltaftc.scenario.scenario import ControllerSpec, Scenario, parse_scenario
-from deltaftc.scenario.trajectory import Reference, scenario_reference
+from deltaftc.scenario.trajectory import Reference, shared_reference
 from deltaftc.sim import mjcf
 from deltaftc.sim.plant import Plant
-
-_REFS: dict[str, Reference] = {}  # per process: episodes of one trajectory share its reference
 
 
 def _robot() -> DeltaRobot:
@@ -39,17 +38,7 @@ def _robot() -> DeltaRobot:
     return DeltaRobot.default()
 
 
-def _reference(sc: Scenario, robot: DeltaRobot) -> Reference:
-    """The sampled reference of a scenario's trajectory (`scenario_reference`, cached per process)."""
-    key = json.dumps([sc.traj_times.tolist(), sc.traj_points.tolist(), sc.duration, sc.dt_control])
-    if key not in _REFS:
-        if len(_REFS) > 8:
-            _REFS.clear()
-        _REFS[key] = scenario_reference(sc, robot)
-    return _REFS[key]
-
-
-_TRAJECTORIES: dict[str, tuple[Any, Any]] = {}  # per process: points trajectories validated already
+_TRAJECTORIES: Memo[tuple[Any, Any]] = Memo(maxsize=8)  # per process: points trajectories validated already
 
 
 def _parse(p: dict[str, Any], robot: DeltaRobot) -> Scenario:
@@ -65,9 +54,7 @@ def _parse(p: dict[str, Any], robot: DeltaRobot) -> Scenario:
     known = _TRAJECTORIES.get(key)
     if known is None:
         sc = parse_scenario(raw, p["source"], robot)
-        if len(_TRAJECTORIES) > 8:
-            _TRAJECTORIES.clear()
-        _TRAJECTORIES[key] = (sc.traj_times, sc.traj_points)
+        _TRAJECTORIES.put(key, (sc.traj_times, sc.traj_points))
         return sc
     ends = {**tr, "times": [tr["times"][0], tr["times"][-1]], "points": [tr["points"][0], tr["points"][-1]]}
     sc = parse_scenario({**raw, "trajectory": ends}, p["source"], robot)
@@ -79,7 +66,7 @@ def _setup_episode(p: dict[str, Any], robot: DeltaRobot) -> tuple[Scenario, Refe
     variant and [plant] parameters); may raise."""
     sc = _parse(p, robot)
     sc = dataclasses.replace(sc.with_controllers(p["controllers"]), duration=float(p["duration"]))
-    return sc, _reference(sc, robot), mjcf.build_model(sc.plant, sc.plant_params)
+    return sc, shared_reference(sc, robot), mjcf.build_model(sc.plant, sc.plant_params)
 
 
 def _setup_failed(p: dict[str, Any], exc: Exception) -> list[dict[str, Any]]:

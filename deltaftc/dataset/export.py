@@ -20,7 +20,6 @@ goes on.
 from __future__ import annotations
 
 import dataclasses
-import json
 import os
 import shutil
 import socket
@@ -45,24 +44,15 @@ from deltaftc.engine.episode import run_episode
 from deltaftc.errors import ConfigError
 from deltaftc.model.robot import DeltaRobot
 from deltaftc.scenario.scenario import parse_scenario
-from deltaftc.scenario.trajectory import Reference, scenario_reference
+from deltaftc.scenario.trajectory import shared_reference
 from deltaftc.sim import mjcf
 from deltaftc.sim.plant import Plant
 
 TASK = "deltaftc.dataset.export:export_task"  # what a campaign worker calls (`deltaftc.campaign.worker.run_task`)
-_REFS: dict[str, Reference] = {}
 
 
 def run_id(episode: int, controller: str) -> str:
     return f"e{episode:06d}-{controller}"
-
-
-def _reference(sc: Any, robot: DeltaRobot) -> Reference:
-    key = json.dumps([sc.traj_times.tolist(), sc.traj_points.tolist(), sc.duration, sc.dt_control])
-    if key not in _REFS:
-        _REFS.clear()
-        _REFS[key] = scenario_reference(sc, robot)
-    return _REFS[key]
 
 
 def export_task(p: dict[str, Any]) -> dict[str, Any]:
@@ -74,7 +64,7 @@ def export_task(p: dict[str, Any]) -> dict[str, Any]:
         robot = DeltaRobot.default()
         sc = parse_scenario(p["scenario"], p["source"], robot)
         sc = dataclasses.replace(sc.with_controllers(p["controllers"]), duration=float(p["duration"]))
-        ref, model = _reference(sc, robot), mjcf.build_model(sc.plant, sc.plant_params)
+        ref, model = shared_reference(sc, robot), mjcf.build_model(sc.plant, sc.plant_params)
     except Exception as exc:  # noqa: BLE001 - recorded, the export goes on
         why = f"episode set-up failed: {type(exc).__name__}: {exc}"
         tb = traceback.format_exc()

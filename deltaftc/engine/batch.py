@@ -109,7 +109,7 @@ def run_batch(
 
     def tick(k: int) -> None:
         with lock:
-            progress(k)  # type: ignore[misc]
+            progress(k)
 
     def one(b: int) -> EpisodeResult:
         s, ref = jobs[b]

@@ -70,7 +70,7 @@ def content_key(modules: list[types.ModuleType]) -> str:
     """Hash of the modules' names and sources."""
     h = hashlib.sha256()
     for m in modules:
-        h.update(m.__name__.encode() + b"\0" + Path(m.__file__).read_bytes() + b"\0")  # type: ignore[arg-type]
+        h.update(m.__name__.encode() + b"\0" + Path(m.__file__).read_bytes() + b"\0")
     return h.hexdigest()[:16]
 
 
@@ -115,10 +115,10 @@ def _register() -> None:
 try:
     from numba.core.caching import _CacheLocator as _Base
 except ImportError:  # pragma: no cover - numba is a dependency
-    _Base = object  # type: ignore[assignment,misc]
+    _Base = object
 
 
-class ContentCacheLocator(_Base):  # type: ignore[misc,valid-type]
+class ContentCacheLocator(_Base):
     """numba cache locator for functions compiled by `cached_jit`: the cache folder and the source
     stamp come from the content hash, not from the source file's path and modification time."""
 

@@ -14,7 +14,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-import weakref
 from collections.abc import Callable
 from typing import Any
 
@@ -30,6 +29,7 @@ from deltaftc.fdi.detection import DETECTORS
 from deltaftc.fdi.diagnosis import Diagnoser
 from deltaftc.fdi.threshold import fault_free_band
 from deltaftc.interface import Controller
+from deltaftc.memo import Identity, Memo
 from deltaftc.model.robot import DeltaRobot
 from deltaftc.observers import REGISTRY as OBSERVERS
 from deltaftc.record import SERIES, EpisodeResult
@@ -180,8 +180,7 @@ def prepare_episode(
 # (the model, the plant variant's MjModel and the reference itself are shared by their callers:
 # `deltaftc.study`, the campaign worker, `build_model`'s cache).  Keyed by the reference object
 # (held weakly, as the robot: a new reference, even an equal one, makes its own band) and the band's inputs.
-_BANDS: dict[tuple[Any, ...], tuple[weakref.ref, weakref.ref, np.ndarray, np.ndarray]] = {}
-_BANDS_MAX = 16
+_BANDS: Memo[tuple[np.ndarray, np.ndarray]] = Memo(maxsize=16)
 
 
 def shared_band(
@@ -189,16 +188,12 @@ def shared_band(
 ) -> tuple[np.ndarray, np.ndarray]:
     """`fault_free_band` along the first n samples of `reference`, computed once per (robot,
     reference, n, uncertainty, window) and returned as fresh copies (an episode may keep them)."""
-    key = (id(robot), id(reference), n, uncertainty, window_steps)
-    hit = _BANDS.get(key)
-    if hit is None or hit[0]() is not reference or hit[1]() is not robot:
-        if len(_BANDS) >= _BANDS_MAX:
-            _BANDS.clear()
-        r = reference
-        lo, hi = fault_free_band(robot, r.p[:n], r.pdd[:n], r.qd[:n], r.qdd[:n], uncertainty, window_steps)
-        hit = (weakref.ref(reference), weakref.ref(robot), lo, hi)
-        _BANDS[key] = hit
-    return hit[2].copy(), hit[3].copy()
+    r = reference
+    lo, hi = _BANDS.get_or_make(
+        (Identity(robot), Identity(reference), n, uncertainty, window_steps),
+        lambda: fault_free_band(robot, r.p[:n], r.pdd[:n], r.qd[:n], r.qdd[:n], uncertainty, window_steps),
+    )
+    return lo.copy(), hi.copy()
 
 
 def load_compiled(

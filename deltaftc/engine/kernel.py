@@ -10,17 +10,17 @@ results (tests/test_kernel.py holds them equal):
   one jitted function that runs a chunk of periods per call.  A period costs about what the bare
   MuJoCo step costs from Python, against ~5x in the Python engine (`deltaftc bench`).
 
-Nothing here re-implements the science or the glue: every stage is a jitable function the Python
-engine calls too (`deltaftc.engine.stages`, `sim.sensors.read_encoders` and `camera_step`,
-`fdi.diagnosis.diagnose_reading`, `newly_faulty` and `diagnose_actuator`, `fdi.detection.detect`,
-`sim.faults.fault_env` / `fault_forces` / `lock_targets`, `sim.plant.apply_locks`,
-`model.robot.terms_core`), and the controller's law and the observer's step are the components'
-own (`Controller.law`, `Observer.start` / `Observer.step`, see `deltaftc.interface`).  The kernel
-is built per (law, observer) pair, as a
-closure over the two, and reads its inputs as named records: `Mj` (MjData views and the MuJoCo
-step functions), `PlantLayout`, `Inputs`, the episode's `SensorStreams` (every random number of
-both sensors drawn up front, `sim.sensors.sensor_streams`), `ControllerInputs`, `ObserverInputs`,
-`DetectorInputs`, `DiagnosisInputs`, the scenario's `FaultTable`, `Log` and `Scratch`.
+Nothing here re-implements the science or the glue: the period itself is `deltaftc.engine.period`
+(``sense``, the law, ``act``: the stages every engine runs, each a jitable function the Python
+engine calls too), and the controller's law and the observer's step are the components' own
+(`Controller.law`, `Observer.start` / `Observer.step`, see `deltaftc.interface`).  The kernel is
+built per (law, observer) pair, as a closure over the two, and reads its inputs as named records
+(`Records`, built by `loop_records`): `Mj` (MjData views and the MuJoCo step functions),
+`PlantLayout`, `Inputs`, the episode's `SensorStreams` (every random number of both sensors drawn
+up front, `sim.sensors.sensor_streams`), `ControllerInputs`, `ObserverInputs`, `DetectorInputs`,
+`DiagnosisInputs`, the scenario's `FaultTable`, `Log` and `Scratch`.  `stop_reason` maps a return
+code to the episode's outcome; the Gymnasium environment's compiled step (`deltaftc.gym.compiled`)
+uses the same records, period and mapping.
 
 Supported (else `unsupported_reason` names why and the Python engine runs): an observer and a
 controller that declare their jitable functions, a plant with three motors, actuator faults of
@@ -38,7 +38,6 @@ Compiled code is cached on disk by the content of the compiled sources (`deltaft
 from __future__ import annotations
 
 import ctypes
-import math
 import sys
 import threading
 from collections.abc import Callable
@@ -50,38 +49,25 @@ import mujoco
 import numpy as np
 
 from deltaftc.controllers import REGISTRY as CONTROLLERS
-from deltaftc.engine import cache
+from deltaftc.engine import cache, period
+from deltaftc.engine.period import DONE, FAULT_NON_FINITE, MODEL_FAILED, NON_FINITE, UNHEALTHY, act, law_input, sense
 from deltaftc.engine.setup import Episode, LoopOutcome
 from deltaftc.engine.stages import (
-    LogRow,
-    all_finite,
     expression_error_reason,
     graded,
-    health_due,
     health_reason,
-    lock_forces,
-    log_row,
     model_failure_reason,
     non_finite_reason,
-    plant_health,
     row3,
-    saturate,
-    vec3,
 )
 from deltaftc.errors import DeltaFTCError
-from deltaftc.fdi.actuator import check_authority, diagnose_actuator
-from deltaftc.fdi.detection import detect, injection_force
-from deltaftc.fdi.diagnosis import diagnose_reading, newly_faulty
-from deltaftc.interface import Controller, LawInput, LawTerms, Observer, ObserverState, RefSample
-from deltaftc.model.robot import model_constants, mv, terms_core, terms_error
+from deltaftc.interface import Controller, Observer, ObserverState, RefSample
+from deltaftc.model.robot import model_constants, terms_error
 from deltaftc.observers import REGISTRY as OBSERVERS
 from deltaftc.sim.expr import VARIABLES
-from deltaftc.sim.faults import FAULT_TYPES, FaultTable, fault_env, fault_forces, lock_targets
-from deltaftc.sim.plant import PlantLayout, apply_locks
-from deltaftc.sim.sensors import camera_step, read_encoders
+from deltaftc.sim.faults import FAULT_TYPES, FaultTable, fault_arrays
+from deltaftc.sim.plant import PlantLayout
 
-# kernel return codes
-DONE, MODEL_FAILED, NON_FINITE, UNHEALTHY, FAULT_NON_FINITE = 0, 1, 2, 3, 4
 CHUNK = 250  # periods per kernel call (progress is reported between calls)
 CHUNK_QUIET = 2000  # without progress (a campaign's episodes): fewer calls, Ctrl-C still within ~50 ms
 
@@ -220,7 +206,7 @@ def unsupported_reason(sc: Any, spec: Any, plant: Any = None) -> str | None:
 
 
 @lru_cache(maxsize=1)
-def _mujoco_steps() -> tuple[int, int]:
+def mujoco_steps() -> tuple[int, int]:
     """Addresses of mj_step1 / mj_step2 in the MuJoCo library the Python bindings loaded."""
     lib_dir = Path(mujoco.__file__).parent
     libs = sorted(lib_dir.glob("libmujoco.so*")) + sorted(lib_dir.glob("libmujoco*.dylib"))
@@ -236,14 +222,14 @@ def _mujoco_steps() -> tuple[int, int]:
 # -- building the kernels ----------------------------------------------------------------------
 _KERNELS: dict[tuple[Any, ...], Any] = {}  # (law, observer start, observer step) -> numba dispatcher
 _BARE: list[Any] = []
-_call_mj = None  # the numba intrinsic calling a MuJoCo step function (made by `_intrinsic`)
 _BUILD_LOCK = threading.Lock()
 
 
-def _intrinsic() -> None:
-    """Make `_call_mj`: ``void fn(const mjModel*, mjData*)`` called at an address."""
-    global _call_mj
-    if _call_mj is not None:
+def install_mj_call() -> None:
+    """Bind `period.mj_call` (once): a numba intrinsic calling ``void fn(const mjModel*, mjData*)``
+    at an address -- how compiled code calls MuJoCo's mj_step1 / mj_step2.  A module global, not a
+    closure variable, so the compiled code that calls it is cached on disk."""
+    if period.mj_call is not None:
         return
     from llvmlite import ir
     from numba.core import types
@@ -260,17 +246,20 @@ def _intrinsic() -> None:
 
         return types.void(types.intp, types.intp, types.intp), codegen
 
-    _call_mj = call_mj
+    period.mj_call = call_mj
 
 
-def _jit(fn: Callable[..., Any]) -> Any:
+def compile_loop(fn: Callable[..., Any], what: str = "the episode loop", **options: Any) -> Any:
+    """``fn`` compiled for the compiled engine (nogil, numpy's error model, cached on disk by the
+    content of its sources), announcing a first compile on stderr."""
+    install_mj_call()
     if not cache.is_cached(fn):
         print(
-            f"deltaftc: compiling the episode loop (first use of this code, ~10 s; cached in {cache.cache_dir(fn)})",
+            f"deltaftc: compiling {what} (first use of this code; cached in {cache.cache_dir(fn)})",
             file=sys.stderr,
             flush=True,
         )
-    return cache.cached_jit(fn, nogil=True, error_model="numpy")
+    return cache.cached_jit(fn, nogil=True, error_model="numpy", **options)
 
 
 def kernel(controller_type: str = "ftc_hinf", observer_type: str = "stw_tosm") -> Any:
@@ -295,8 +284,7 @@ def kernel_for(controller: type[Controller], observer: type[Observer]) -> Any:
         raise EngineUnavailable(f"{controller.name!r} / {observer.name!r}: no compiled law or observer step")
     with _BUILD_LOCK:
         if key not in _KERNELS:
-            _intrinsic()
-            _KERNELS[key] = _jit(_make_chunk(*key))
+            _KERNELS[key] = compile_loop(_make_chunk(*key))
         return _KERNELS[key]
 
 
@@ -311,9 +299,8 @@ def bare_steps(plant: Any, tau: np.ndarray, force: np.ndarray) -> None:
     motor commands ``tau[k]`` and slider forces ``force[k]``, then the MuJoCo sub-steps; nothing else."""
     with _BUILD_LOCK:
         if not _BARE:
-            _intrinsic()
-            _BARE.append(_jit(_bare))
-    fn1, fn2 = _mujoco_steps()
+            _BARE.append(compile_loop(_bare, "the bare plant loop"))
+    fn1, fn2 = mujoco_steps()
     d = plant.data
     _BARE[0](fn1, fn2, *plant.addresses(), d.ctrl, d.qfrc_applied, np.asarray(plant.slider_dof, np.int64),
              np.ascontiguousarray(tau, float), np.ascontiguousarray(force, float), plant.substeps)  # fmt: skip
@@ -325,74 +312,149 @@ def _bare(fn1, fn2, m_ptr, d_ptr, ctrl, qfrc, dof, tau, force, substeps):
             ctrl[i] = tau[k, i]
             qfrc[dof[i]] = force[k, i]
         for _ in range(substeps):
-            _call_mj(fn2, m_ptr, d_ptr)
-            _call_mj(fn1, m_ptr, d_ptr)
+            period.mj_call(fn2, m_ptr, d_ptr)
+            period.mj_call(fn1, m_ptr, d_ptr)
 
 
 # -- running an episode ------------------------------------------------------------------------
+class Records(NamedTuple):
+    """The compiled period's input records of one prepared episode, in the order the compiled
+    functions take them (`loop_records`)."""
+
+    mj: Mj
+    lay: PlantLayout
+    inp: Inputs
+    sen: Any  # the episode's SensorStreams
+    ctl: ControllerInputs
+    obs: ObserverInputs
+    det: DetectorInputs
+    dg: DiagnosisInputs
+    ft: FaultTable
+    log: Log
+    w: Scratch
+
+
+def loop_records(e: Episode) -> Records:
+    """The compiled engine's records of a prepared episode (`deltaftc.engine.setup.Episode`): views
+    onto its MjData, arrays, state and record (the compiled code writes into e.series, e.qpos,
+    the observer's, detector's and diagnosis' states)."""
+    sc, plant, n = e.scenario, e.plant, e.n
+    d = plant.data
+    fn1, fn2 = mujoco_steps()
+    m_ptr, d_ptr = plant.addresses()
+    ref = e.reference
+    inputs = Inputs(
+        t=e.t,
+        platform_adr=int(plant.platform_pos_adr),
+        ref_q=np.ascontiguousarray(ref.q, float),
+        ref_qd=np.ascontiguousarray(ref.qd, float),
+        ref_qdd=np.ascontiguousarray(ref.qdd, float),
+        ref_p=np.ascontiguousarray(ref.p, float),
+        dt=float(sc.dt_control),
+        saturation=float(sc.saturation),
+        model=np.array(model_constants(e.robot)),
+        n=e.robot.n.ravel().copy(),
+    )
+    mj = Mj(
+        step1=fn1,
+        step2=fn2,
+        model=m_ptr,
+        data=d_ptr,
+        qpos=d.qpos,
+        qvel=d.qvel,
+        xpos=d.xpos,
+        ctrl=d.ctrl,
+        qfrc_applied=d.qfrc_applied,
+        sensordata=d.sensordata,
+        site_xpos=d.site_xpos,
+        warnings=d.warning.number,
+    )
+    ft = fault_arrays(sc.faults.table)
+    log = Log(series=e.series, qpos=e.qpos, alarms=np.zeros((3 * n + 3, 2), np.int64), status=np.zeros(1, STATUS))
+    w = Scratch(
+        y_raw=np.zeros(3),
+        y=np.zeros(3),
+        tau_prev=np.zeros(3),
+        env=np.zeros(len(VARIABLES)),
+        stack=np.zeros(len(ft.ops) + 1),
+        o=np.zeros(3),
+        delta=np.zeros(3),
+        dist=np.zeros(3),
+        active=np.zeros(3),
+        held=np.full(3, np.nan),
+        base=np.zeros(3),
+    )
+    return Records(
+        mj=mj,
+        lay=plant.layout(),
+        inp=inputs,
+        sen=e.sensors,
+        ctl=ControllerInputs(params=e.controller.law_params(), state=e.controller.state),
+        obs=ObserverInputs(params=e.observer.step_params(), state=e.observer.state()),
+        det=DetectorInputs(params=e.detector.law, state=e.detector.state),
+        dg=DiagnosisInputs(params=e.diag.law, state=e.diag.state),
+        ft=ft,
+        log=log,
+        w=w,
+    )
+
+
+def stop_reason(code: int, kk: int, e: Episode, r: Records) -> tuple[str, str | None, int]:
+    """(outcome, reason, periods run) of a compiled period's return code ``code`` in period kk."""
+    st = r.log.status[0]
+    if code == MODEL_FAILED:
+        exc = terms_error(int(st["terms_error"]), tuple(float(x) for x in st["y_fail"]))
+        return "diverged", model_failure_reason(e.t[kk], exc), kk
+    if code == NON_FINITE:
+        return "diverged", non_finite_reason(e.t[kk]), kk + 1
+    if code == FAULT_NON_FINITE:
+        return "error", expression_error_reason(e.t[kk], e.scenario.faults, r.w.env), kk + 1
+    if code == UNHEALTHY:
+        t_end = e.t[kk] + e.scenario.dt_control
+        return (
+            "diverged",
+            health_reason(int(st["health"]), e.plant, float(st["violation"]), float(st["tilt"]), t_end),
+            kk + 1,
+        )
+    assert code == DONE, code
+    return "ok", None, e.n
+
+
+def graded_outcome(e: Episode, r: Records, outcome: str, reason: str | None, last: int) -> LoopOutcome:
+    """The episode's `LoopOutcome` after ``last`` periods, graded (`stages.graded`)."""
+    st = r.log.status[0]
+    done = LoopOutcome(outcome, reason, last, float(st["max_violation"]), float(st["max_tilt"]))
+    return graded(done, e.scenario.faults, float(e.t[last - 1]) + e.scenario.dt_control if last else 0.0, e.diag)
+
+
+def alarms_of(e: Episode, r: Records, last: int | None = None) -> list[tuple[float, int]]:
+    """The detector's alarms (time, 1-based channel) the compiled code logged (before period ``last``)."""
+    rows = r.log.alarms[: int(r.log.status[0]["n_alarms"])]
+    return [(float(e.t[int(kk)]), int(c)) for kk, c in rows if last is None or kk < last]
+
+
 def run_compiled(e: Episode) -> LoopOutcome:
     """Run the episode's loop compiled; fills e.series and e.qpos and leaves the decisions in
     e.detector and e.diag, as the Python engine does."""
-    sc, plant, n = e.scenario, e.plant, e.n
-    d = plant.data
-    fn1, fn2 = _mujoco_steps()
-    ref = e.reference
-    rows = (np.ascontiguousarray(x, float) for x in (ref.q, ref.qd, ref.qdd, ref.p))
-    inputs = Inputs(e.t, int(plant.platform_pos_adr), *rows, float(sc.dt_control),
-                    float(sc.saturation), np.array(model_constants(e.robot)), e.robot.n.ravel().copy())  # fmt: skip
-    mj = Mj(fn1, fn2, *plant.addresses(), d.qpos, d.qvel, d.xpos, d.ctrl, d.qfrc_applied, d.sensordata,
-            d.site_xpos, d.warning.number)  # fmt: skip
-    lay: PlantLayout = plant.layout()
-    ctl = ControllerInputs(e.controller.law_params(), e.controller.state)
-    obs = ObserverInputs(e.observer.step_params(), e.observer.state())
-    det = DetectorInputs(e.detector.law, e.detector.state)
-    dg = DiagnosisInputs(e.diag.law, e.diag.state)
-    ft = _arrays(sc.faults.table)
-    status = np.zeros(1, STATUS)
-    log = Log(e.series, e.qpos, np.zeros((3 * n + 3, 2), np.int64), status)
-    w = Scratch(np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(len(VARIABLES)), np.zeros(len(ft.ops) + 1),
-                np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3), np.full(3, np.nan), np.zeros(3))  # fmt: skip
+    n = e.n
+    r = loop_records(e)
     run = kernel_for(type(e.controller), type(e.observer))
-    st = status[0]
     outcome, reason, last = "ok", None, n
     k = 0
     size = CHUNK if e.progress is not None else CHUNK_QUIET
     while k < n:
         k1 = min((k // size + 1) * size, n) - 1
-        code, kk = run(k, k1, mj, lay, inputs, e.sensors, ctl, obs, det, dg, ft, log, w)
-        if code == MODEL_FAILED:
-            exc = terms_error(int(st["terms_error"]), tuple(float(x) for x in st["y_fail"]))
-            outcome, reason, last = "diverged", model_failure_reason(e.t[kk], exc), kk
-            break
-        if code == NON_FINITE:
-            outcome, reason, last = "diverged", non_finite_reason(e.t[kk]), kk + 1
-            break
-        if code == FAULT_NON_FINITE:
-            outcome, reason, last = "error", expression_error_reason(e.t[kk], sc.faults, w.env), kk + 1
-            break
-        if code == UNHEALTHY:
-            t_end = e.t[kk] + sc.dt_control
-            reason = health_reason(int(st["health"]), plant, float(st["violation"]), float(st["tilt"]), t_end)
-            outcome, last = "diverged", kk + 1
+        code, kk = run(k, k1, *r)
+        if code != DONE:
+            outcome, reason, last = stop_reason(code, int(kk), e, r)
             break
         hundreds = (k1 + 1) // 100 - k // 100  # reported as the Python engine does: per 100 periods done
         if e.progress is not None and hundreds:
             e.progress(100 * hundreds)
         k = k1 + 1
     # the decisions, as the Python engine's objects hold them
-    e.detector.alarms = [(e.t[int(kk)], int(c)) for kk, c in log.alarms[: int(st["n_alarms"])]]
-    done = LoopOutcome(outcome, reason, last, float(st["max_violation"]), float(st["max_tilt"]))
-    return graded(done, sc.faults, float(e.t[last - 1]) + sc.dt_control if last else 0.0, e.diag)
-
-
-def _arrays(ft: FaultTable) -> FaultTable:
-    """A fault table as arrays (the kernel's types)."""
-    i, f = np.int64, np.float64
-    return FaultTable(
-        np.array(ft.kind, i), np.array(ft.onset, f), np.array(ft.nu, f), np.array(ft.channel, i),
-        np.array(ft.value, f), np.array(ft.start, i), np.array(ft.end, i), np.array(ft.ops, i), np.array(ft.args, i),
-        np.array(ft.consts, f), bool(ft.disturbance), np.array(ft.stop, f), np.array(ft.mask, f), bool(ft.model_terms),
-    )  # fmt: skip
+    e.detector.alarms = [(e.t[int(kk)], int(c)) for kk, c in r.log.alarms[: int(r.log.status[0]["n_alarms"])]]
+    return graded_outcome(e, r, outcome, reason, last)
 
 
 def _make_chunk(law: Callable[..., Any], observer_start: Callable[..., Any], observer_step: Callable[..., Any]):
@@ -400,102 +462,15 @@ def _make_chunk(law: Callable[..., Any], observer_start: Callable[..., Any], obs
 
     def chunk(k0, k1, mj, lay, inp, sen, ctl, obs, det, dg, ft, log, w):
         """Periods k0..k1 (inclusive) of the episode loop (`python_loop.run_python`); returns (code, k)."""
-        n = inp.t.shape[0]
-        qpos, qvel, sens, st, x = mj.qpos, mj.qvel, mj.sensordata, log.status[0], obs.state
-        sq, sd, ea, pa = lay.slider_qpos, lay.slider_dof, lay.encoder_adr, inp.platform_adr
-        nan3 = (math.nan, math.nan, math.nan)
         for k in range(k0, k1 + 1):
-            tk = inp.t[k]
-            q_true = (qpos[sq[0]], qpos[sq[1]], qpos[sq[2]])
-            qd_true = (qvel[sd[0]], qvel[sd[1]], qvel[sd[2]])
-            # encoders (MuJoCo jointpos sensors), camera (framepos of the platform), diagnosis
-            read_encoders(sen, k, tk, (sens[ea[0]], sens[ea[1]], sens[ea[2]]), w.y_raw)
-            j0, j1 = 0, 0
-            if sen.camera_on:
-                j0, j1 = camera_step(sen, k, tk, (sens[pa], sens[pa + 1], sens[pa + 2]))
-            diagnose_reading(dg.params, dg.state, k, tk, w.y_raw, x.qd, sen.samples, j0, j1, w.y)
-            y = vec3(w.y)
-            code, flat = terms_core(inp.model, y[0], y[1], y[2])
-            if code != 0:
-                st["terms_error"] = code
-                for i in range(3):
-                    st["y_fail"][i] = y[i]
-                return MODEL_FAILED, k
-            _p, _sinv, J, M, Minv, G, L, K = flat
-            m = LawTerms(J, inp.n, L, K, M, Minv, G)
-            switched = newly_faulty(dg.state)
-            if k == 0:
-                observer_start(obs.params, x, y)
-            else:
-                for i in range(3):
-                    if switched[i]:  # bumpless change of source: faulty reading -> reconstruction
-                        x.q[i], x.qd[i] = y[i], dg.state.cam_velocity[i]
-                observer_step(obs.params, x, y, (w.tau_prev[0], w.tau_prev[1], w.tau_prev[2]), m, inp.dt)
-            qd_hat, z_hat = vec3(x.qd), vec3(x.z)
-            fe = mv(M, z_hat[0], z_hat[1], z_hat[2])
-            inj = injection_force(k, inp.dt, M, L, J, inp.n, G, vec3(w.tau_prev), det.state.prev_qd, qd_hat)
-            rose = detect(k, tk, fe, inj, qd_hat, det.params, det.state)
-            for i in range(3):
-                if rose[i]:
-                    na = st["n_alarms"]
-                    if na < log.alarms.shape[0]:
-                        log.alarms[na, 0], log.alarms[na, 1] = k, i + 1
-                    st["n_alarms"] = na + 1
-            res = vec3(det.state.residual)
-            diagnose_actuator(tk, k, dg.params.decision, det.params, det.state, dg.state)
-            a = dg.state.act[0]
-            lin = LawInput(
-                y,
-                qd_hat,
-                z_hat,
-                vec3(det.state.estimate),
-                fe,
-                a["detected"],
-                a["t_on"],
-                a["t_off"],
-                qd_true,
-                a["t_unrecoverable"],
-            )
+            code, s = sense(k, mj, lay, inp, sen, obs, det, dg, log, w, observer_start, observer_step)
+            if code != DONE:
+                return code, k
             r = RefSample(row3(inp.ref_q, k), row3(inp.ref_qd, k), row3(inp.ref_qdd, k))
-            tau = law(ctl.params, ctl.state, tk, lin, r, m)
-            check_authority(tk, tau, inp.saturation, dg.params.decision, dg.state)
-            ts = saturate(tau, inp.saturation)
-            pp = (mj.xpos[lay.platform_body, 0], mj.xpos[lay.platform_body, 1], mj.xpos[lay.platform_body, 2])
-            fault_env(w.env, tk, q_true, qd_true, ts, pp, ft, inp.model)
-            fault_forces(tk, w.env, ts, ft, w.stack, w.o, w.delta, w.dist, w.active)
-            lock_targets(tk, ft, q_true, w.held)
-            dl, ds = vec3(w.delta), vec3(w.dist)
-            pc = (sen.samples.p[j1 - 1, 0], sen.samples.p[j1 - 1, 1], sen.samples.p[j1 - 1, 2]) if j1 > j0 else nan3
-            pv = (qvel[lay.platform_dof], qvel[lay.platform_dof + 1], qvel[lay.platform_dof + 2])
-            row = LogRow(q_true, qd_true, vec3(w.y_raw), y, pc, vec3(dg.state.kin_residual), r.q, r.qd, qd_hat,
-                         z_hat, fe, res, tau, ts, dl, ds, pp, row3(inp.ref_p, k), pv, vec3(w.active),
-                         lock_forces(q_true, qd_true, w.held, lay))  # fmt: skip
-            log_row(log.series, k, row, J)
-            log.qpos[k, :] = qpos
-            if not all_finite(tau, qd_hat):
-                return NON_FINITE, k
-            if not all_finite(dl, ds):  # a fault or disturbance expression is undefined here
-                return FAULT_NON_FINITE, k
-            # Plant.step: motor commands, extra slider forces, mj_step2 then mj_step1 per sub-step
-            for i in range(3):
-                mj.ctrl[i] = ts[i]
-                w.base[i] = dl[i] + ds[i]
-                mj.qfrc_applied[sd[i]] = w.base[i]
-            for _ in range(lay.substeps):
-                apply_locks(qpos, qvel, mj.qfrc_applied, sq, sd, w.base, w.held, lay.lock_stiffness, lay.lock_damping)
-                _call_mj(mj.step2, mj.model, mj.data)
-                _call_mj(mj.step1, mj.model, mj.data)
-            for i in range(3):
-                w.tau_prev[i] = ts[i]
-            if health_due(k, n):
-                hc, viol, tilt = plant_health(qpos, mj.site_xpos, mj.warnings, lay)
-                if viol > st["max_violation"]:
-                    st["max_violation"] = viol
-                if tilt > st["max_tilt"]:
-                    st["max_tilt"] = tilt
-                if hc != 0:
-                    st["health"], st["violation"], st["tilt"] = hc, viol, tilt
-                    return UNHEALTHY, k
+            tau = law(ctl.params, ctl.state, inp.t[k], law_input(s, det, dg), r, s.m)
+            code = act(k, tau, s, mj, lay, inp, sen, dg, ft, log, w)
+            if code != DONE:
+                return code, k
         return DONE, k1
 
     return chunk

@@ -81,7 +81,7 @@ class Progress:
                         bar.set_description(desc, refresh=False)
                     bar.update(n)
 
-        advance.state = state  # type: ignore[attr-defined]
+        advance.state = state
         try:
             yield advance
         finally:

@@ -133,7 +133,7 @@ class Detector:
             _gain(self.dt, p.filter_time), _gain(self.dt, p.estimate_filter_time),
             tuple(float(x) for x in p.margin), float(p.hold_time), float(p.release_ratio), float(p.mismatch_hold),
             float(self.dt),
-        )  # type: ignore[arg-type]  # fmt: skip
+        )  # fmt: skip
 
     @property
     def estimate(self) -> np.ndarray:
@@ -150,7 +150,7 @@ class Detector:
     ) -> np.ndarray:
         """Feed period k: M z_hat (fe, N), the observer velocity after its step, the previous
         command and the model terms at the reading (`ModelTerms`); returns the residual."""
-        inj = injection_force(k, self.law.dt, terms.f_M, terms.f_L, terms.f_J, terms.f_n, terms.f_G,  # type: ignore[attr-defined]
+        inj = injection_force(k, self.law.dt, terms.f_M, terms.f_L, terms.f_J, terms.f_n, terms.f_G,
                               tau_prev.tolist(), self.state.prev_qd, qd.tolist())  # fmt: skip
         rose = detect(k, t, fe, inj, qd.tolist(), self.law, self.state)
         for i in range(3):

@@ -51,7 +51,6 @@ record itself (an `EpisodeResult`).
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 from pathlib import Path
 from typing import Any
@@ -68,11 +67,12 @@ from deltaftc.engine import kernel
 from deltaftc.engine.episode import ENGINES, prepare_episode
 from deltaftc.errors import ConfigError
 from deltaftc.gym.compiled import CompiledStepper
-from deltaftc.gym.loop import Stepper, View
+from deltaftc.gym.loop import Stepper
+from deltaftc.gym.rows import LAYOUT, OBS_END
 from deltaftc.model.robot import DeltaRobot
-from deltaftc.record import SERIES, EpisodeResult
+from deltaftc.record import EpisodeResult
 from deltaftc.scenario.scenario import ControllerSpec, Scenario, load_scenario, parse_scenario
-from deltaftc.scenario.trajectory import Reference, scenario_reference
+from deltaftc.scenario.trajectory import shared_reference
 from deltaftc.sim.mjcf import build_model
 from deltaftc.sim.plant import Plant
 
@@ -138,10 +138,11 @@ class DeltaFTCEnv(gym.Env):
         sat = float(base_sc.saturation)
         limit = sat if mode == "direct" or residual_limit is None else float(residual_limit)
         self.action_space = spaces.Box(-limit, limit, (3,), np.float64)
+        travel = (self.robot.params.q_min, self.robot.params.q_max)
         obs: dict[str, spaces.Space] = {
             "t": _box(0.0, base_sc.duration, 1),
-            "q": _box(),
-            "q_ref": _box(),
+            "q": _box(),  # a faulty encoder may read anything
+            "q_ref": _box(*travel),  # the reference lies in the sliders' travel (its inverse kinematics checks it)
             "qd_ref": _box(),
             "qdd_ref": _box(),
             "tau_prev": _box(-sat, sat),
@@ -151,11 +152,13 @@ class DeltaFTCEnv(gym.Env):
         if self.observe_estimates:
             obs.update({k: _box() for k in ESTIMATES})
         self.observation_space = spaces.Dict(obs)
-        self._refs: dict[str, Reference] = {}
-        self._models: dict[str, Any] = {}
+        self._obs_slices = [(key, LAYOUT[key]) for key in self.observation_space.spaces]
+        # the worst reward of a step: the error at its cap, the command at the saturation
+        self.error_cap = self.max_error if self.max_error is not None else ERROR_CAP
+        self.worst_step_reward = -self.error_cap / self.error_scale - self.effort_weight
         self._stepper: Stepper | CompiledStepper | None = None
-        self._v: View | None = None
-        self._camera = "p_cam" in self.observation_space.spaces
+        self._ended = True
+        self._truth_k = np.zeros(LAYOUT["unrecoverable"].stop - LAYOUT["q_true"].start)
         self.engine_used: str | None = None
         self._renderer: Any = None
         self._render_model: Any = None
@@ -175,21 +178,6 @@ class DeltaFTCEnv(gym.Env):
                 f"registry, plug-ins included, has {sorted(CONTROLLERS)})"
             )
         return sc.with_controllers([name]).controllers[0]
-
-    def _reference(self, sc: Scenario) -> Reference:
-        key = json.dumps([sc.traj_times.tolist(), sc.traj_points.tolist(), sc.duration, sc.dt_control])
-        if key not in self._refs:
-            self._refs.clear()
-            self._refs[key] = scenario_reference(sc, self.robot)
-        return self._refs[key]
-
-    def _model(self, sc: Scenario) -> Any:
-        key = json.dumps([sc.plant, dataclasses.asdict(sc.plant_params)], default=str)
-        if key not in self._models:
-            if len(self._models) > 8:
-                self._models.clear()
-            self._models[key] = build_model(sc.plant, sc.plant_params)
-        return self._models[key]
 
     def _episode_scenario(self, seed: int | None, options: dict[str, Any]) -> Scenario:
         """The scenario of the episode reset() starts (module docstring, "Episodes")."""
@@ -219,71 +207,85 @@ class DeltaFTCEnv(gym.Env):
     # -- the Gymnasium API -----------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
-        sc = self._episode_scenario(seed, options or {})
+        self.start(seed, options or {})
+        return self._observation(), self._info(None)
+
+    def start(self, seed: int | None, options: dict[str, Any], row: np.ndarray | None = None,
+              action: np.ndarray | None = None, batch: bool = False) -> None:  # fmt: skip
+        """Set up and begin the episode of a reset (its first period's first half).  ``row`` /
+        ``action``: the buffers the stepper writes and reads (`deltaftc.gym.vector` passes rows of
+        its batched arrays); ``batch``: compile the batched step too."""
+        sc = self._episode_scenario(seed, options)
         base = self.base if self.spec_c is None else sc.controllers[0]
-        plant = Plant(sc.plant, substeps=1, model=self._model(sc))
-        e = prepare_episode(sc, base, robot=self.robot, reference=self._reference(sc), plant=plant)
+        plant = Plant(sc.plant, substeps=1, model=build_model(sc.plant, sc.plant_params))
+        e = prepare_episode(sc, base, robot=self.robot, reference=shared_reference(sc, self.robot), plant=plant)
         label = "policy" if self.mode == "direct" else f"{base.name}+policy"
         why = kernel.unsupported_reason(sc, base, plant) if self.engine != "python" else "engine='python'"
-        if why is None:
-            self._stepper = CompiledStepper(e, label, self.mode == "residual")
-        elif self.engine == "compiled":
+        if why is not None and self.engine == "compiled":
             raise kernel.EngineUnavailable(f"DeltaFTCEnv(engine='compiled'): {why}")
-        else:
-            self._stepper = Stepper(e, label, self.mode == "residual")
+        make = CompiledStepper if why is None else Stepper
+        self._stepper = make(e, label, self.mode == "residual", row=row, action=action, batch=batch)
         self.engine_used = "compiled" if why is None else "python"
         self._k = 0
-        self._q_obs = np.full(3, np.nan)
-        self._p_cam = np.full(3, np.nan)
-        self._locks = sorted(f.onset for f in sc.faults.locked())
-        self._sq = plant.slider_qpos
+        locks = sorted(f.onset for f in sc.faults.locked())
+        self.lock_onset = locks[0] if locks else math.inf
         self._truth = [(f.active_windows, "actuator", [f"actuator {c}" for c in f.channels()], f.label or f.type, None)
                        for f in sc.faults.actuator]  # fmt: skip
         self._truth += [(((f.onset, f.onset + f.duration),), "sensor", [f"{f.sensor} {f.channel}"], f.label or f.type,
                          f.channel if f.sensor == "encoder" else None) for f in sc.sensor_faults]  # fmt: skip
         if not self._stepper.begin():  # the first reading is outside the model: nothing to control
             raise ConfigError(f"{sc.source}: the episode's first reading is outside the model ({self._stepper.reason})")
-        self._v = self._stepper.view()
-        return self._observation(self._v), self._info(self._v, False)
+        self._ended = False
+        spec = getattr(self, "spec", None)
+        limit = getattr(spec, "max_episode_steps", None)
+        if limit is not None and limit < e.n and not getattr(self, "_warned_limit", False):
+            self._warned_limit = True
+            gym.logger.warn(
+                f"{sc.source}: the episode has {e.n} periods but the id's max_episode_steps is {limit}: the "
+                f"TimeLimit wrapper truncates it there (gym.make(..., max_episode_steps={e.n}) runs it whole)"
+            )
 
     def step(self, action: Any):
-        st, v = self._stepper, self._v
-        if st is None or v is None:
+        st = self._stepper
+        if st is None or self._ended:
             raise RuntimeError("DeltaFTCEnv.step: call reset() first (or again: the episode has ended)")
         a = _check_action(action)
-        e = st.e
+        k = st.k
+        truth = self._truth_k
+        truth[:] = st.row[_TRUTH]  # period k's ground truth, before the step overwrites the row
         st.advance(a)
-        k1 = v.k + 1
         if st.traceback is not None:  # the base controller raised: the period did not run
-            self._v = None
-            info = self._info(v, False)
+            self._ended = True
+            penalty = (st.e.n - k) * self.worst_step_reward
+            info = self._info(k, stepped=False, penalty=penalty)
             info["traceback"] = st.traceback
             info["episode"] = self._episode_info()
-            return self._observation(v), 0.0, True, False, info
-        sensed = not st.done and k1 < e.n  # the next period's first half ran: its view is the observation
-        q = e.plant.data.qpos[self._sq]
-        err = _norm(q - e.reference.q[min(k1, e.n - 1)])
+            return self._observation(), float(penalty), True, False, info
+        terminated, truncated, reward, penalty = self.conclude(k)
+        info = self._info(k, penalty=penalty)
+        self._k = k + 1
+        if terminated or truncated:
+            self._ended = True
+            info["episode"] = self._episode_info()
+        return self._observation(), reward, terminated, truncated, info
+
+    def conclude(self, k: int) -> tuple[bool, bool, float, float]:
+        """After the step from period k: (terminated, truncated, reward, its termination penalty)."""
+        st = self._stepper
+        e, row = st.e, st.row
+        err = float(row[_E_AFTER])
+        k1 = k + 1
         if not st.done and self.max_error is not None and err > self.max_error:
-            st.stop(v.k, "diverged", f"t={v.t + e.scenario.dt_control:.3f} s: joint error {err * 1e3:.1f} mm > "
+            st.stop(k, "diverged", f"t={e.t[k] + e.scenario.dt_control:.3f} s: joint error {err * 1e3:.1f} mm > "
                     f"max_error {self.max_error * 1e3:.1f} mm")  # fmt: skip
-        locked = bool(self._locks) and v.t >= self._locks[0] - 1e-12  # the lock held the slider this period
-        declared = e.diag.t_unrecoverable is not None  # the diagnosis declared a fault beyond an actuator's authority
+        locked = e.t[k] >= self.lock_onset - 1e-12  # the lock held the slider this period
+        declared = row[_UNREC] != 0.0  # the diagnosis declared a fault beyond an actuator's authority
         terminated = st.done or locked or declared
         truncated = not terminated and k1 >= e.n
-        sat = e.scenario.saturation
-        tau_sat = e.series[_TAU_SAT, v.k]
-        if math.isfinite(err):
-            reward = -err / self.error_scale - self.effort_weight * float(tau_sat @ tau_sat) / (3 * sat * sat)
-        else:
-            reward = -1e6
-        info = self._info(v, True)
-        self._k = k1
-        nxt = st.view() if sensed else v
-        obs = self._observation(nxt)
-        self._v = None if terminated or truncated else nxt
-        if terminated or truncated:
-            info["episode"] = self._episode_info()
-        return obs, float(reward), bool(terminated), bool(truncated), info
+        reward = step_reward(err, float(row[_SHARE]), self.error_scale, self.effort_weight, e.scenario.saturation,
+                             self.worst_step_reward)  # fmt: skip
+        penalty = (e.n - k1) * self.worst_step_reward if terminated else 0.0
+        return bool(terminated), bool(truncated), reward + penalty, penalty
 
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array" or self._stepper is None:
@@ -305,36 +307,12 @@ class DeltaFTCEnv(gym.Env):
             self._renderer = None
 
     # -- what the policy and the caller see --------------------------------------------------------
-    def _observation(self, v: View) -> dict[str, np.ndarray]:
-        e = self._stepper.e  # type: ignore[union-attr]
-        y = v.y_raw
-        if np.isfinite(y).all():
-            self._q_obs = y.copy()
-        else:  # a missing sample holds the previous reading (at the first period: the reading used)
-            self._q_obs = np.where(np.isfinite(y), y, np.where(np.isfinite(self._q_obs), self._q_obs, v.y))
-        r, k = e.reference, v.k
-        o = {
-            "t": np.array([v.t]),
-            "q": self._q_obs.copy(),
-            "q_ref": r.q[k].copy(),
-            "qd_ref": r.qd[k].copy(),
-            "qdd_ref": r.qdd[k].copy(),
-            "tau_prev": np.array(self._stepper.tau_prev, float),  # type: ignore[union-attr]
-        }
-        if self._camera:
-            if v.j1 > v.j0:
-                self._p_cam = e.sensors.samples.p[v.j1 - 1].copy()
-            o["p_cam"] = np.where(np.isfinite(self._p_cam), self._p_cam, r.p[0])
-        if self.observe_estimates:
-            o.update(qd_hat=np.array(v.qd_hat, float), z_hat=np.array(v.z_hat, float),
-                     residual=np.array(v.residual, float), f_hat=np.array(v.f_hat, float))  # fmt: skip
-        return o
+    def _observation(self) -> dict[str, np.ndarray]:
+        o = self._stepper.row[:OBS_END].copy()
+        return {key: o[sl] for key, sl in self._obs_slices}
 
-    def _info(self, v: View, stepped: bool) -> dict[str, Any]:
-        """Ground truth and per-step metrics of period v.k (after its step when `stepped`)."""
-        e = self._stepper.e  # type: ignore[union-attr]
-        k, t = v.k, v.t
-        sc = e.scenario
+    def truth_at(self, t: float) -> tuple[list[str], list[str], list[str], np.ndarray]:
+        """The fault classes, components and labels active at time t, and the faulty encoders (0/1)."""
         classes, comps, labels, enc = [], [], [], np.zeros(3)
         for windows, cls, comp, label, channel in self._truth:
             if any(a - 1e-12 <= t < b for a, b in windows):
@@ -344,30 +322,38 @@ class DeltaFTCEnv(gym.Env):
                 labels.append(label)
                 if channel is not None:
                     enc[channel - 1] = 1.0
-        ser = e.series
+        return classes, comps, labels, enc
+
+    def _info(self, k: int | None, stepped: bool = True, penalty: float = 0.0) -> dict[str, Any]:
+        """Ground truth and per-step metrics of period k (after its step when `stepped`); k None: the
+        reset's, with the step's keys at zero (nothing applied yet)."""
+        st = self._stepper
+        row = st.row
+        if k is None:
+            k, truth, stepped = 0, row[_TRUTH], False
+        else:
+            truth = self._truth_k
+        t = float(st.e.t[k])
+        classes, comps, labels, enc = self.truth_at(t)
         info: dict[str, Any] = {
             "t": t,
             "fault_active": bool(classes),
             "fault_class": "+".join(sorted(classes)) if classes else "none",
             "fault_components": comps,
             "fault_labels": labels,
-            "actuator_fault_channels": ser[_ACTIVE, k].copy() if stepped else np.zeros(3),
             "sensor_fault_channels": enc,
-            "q_true": np.array(v.q_true, float),
-            "error_norm": _norm(v.q_true - e.reference.q[k]),
-            "detected": v.detected,
+            "q_true": truth[0:3].copy(),
+            "error_norm": float(truth[3]),
+            "detected": bool(truth[4]),
         }
         if stepped:
-            ts = ser[_TAU_SAT, k]
-            info.update(
-                fault_force=ser[_FAULT, k].copy(),
-                disturbance=ser[_DIST, k].copy(),
-                tau_cmd=ser[_TAU_CMD, k].copy(),
-                tau_sat=ts.copy(),
-                tau_applied=ser[_TAU_APPLIED, k].copy(),
-                task_error_norm=_norm(ser[_P, k] - ser[_P_D, k]),
-                effort=float(ts @ ts) * sc.dt_control,
-            )
+            for key, sl in _STEP_SLICES:
+                info[key] = row[sl].copy()
+            info["task_error_norm"], info["effort"] = float(row[_TASK_ERR]), float(row[_EFFORT])
+        else:
+            info.update({key: np.zeros(3) for key, _ in _STEP_SLICES})
+            info["task_error_norm"], info["effort"] = 0.0, 0.0
+        info["termination_penalty"] = penalty
         if self.episode_index is not None:
             info["campaign_episode"] = self.episode_index
         return info
@@ -377,34 +363,42 @@ class DeltaFTCEnv(gym.Env):
         return {"status": r.status, "reason": r.reason, "periods": r.n, "metrics": episode_metrics(r)}
 
     def episode_result(self) -> EpisodeResult:
-        """The record of the current (or just ended) episode, as `run_episode` returns one."""
+        """The record of the current (or just ended) episode, as `run_episode` returns it."""
         if self._stepper is None:
             raise RuntimeError("DeltaFTCEnv.episode_result: no episode yet (call reset())")
         st = self._stepper
         return st.result(None if st.done else max(1, self._k))
 
 
-_NAMES = list(SERIES)
-_TAU_SAT, _TAU_CMD, _TAU_APPLIED, _FAULT, _DIST, _ACTIVE, _P, _P_D = (
-    _NAMES.index(x) for x in ("tau_sat", "tau_cmd", "tau_applied", "fault", "dist", "fault_active", "p", "p_d")
-)
+def step_reward(err: Any, share: Any, scale: float, weight: float, saturation: float, worst: float) -> Any:
+    """A step's reward (docs/gym.md): -err / scale - weight * share / (3 saturation^2), never below
+    ``worst`` (a non-finite or capped error gives ``worst``).  Scalars or arrays alike (the vector
+    env computes its members' with the same operations)."""
+    r = -err / scale - weight * share / (3 * saturation * saturation)
+    return np.where(r >= worst, r, worst) if isinstance(r, np.ndarray) else (r if r >= worst else worst)
 
 
-def _norm(x: np.ndarray) -> float:
-    return math.sqrt(float(x @ x))
+ERROR_CAP = 0.6  # m, the joint error a step is charged at most when max_error is None (sqrt(3) x the 0.34 m travel)
+_TRUTH = slice(LAYOUT["q_true"].start, LAYOUT["unrecoverable"].stop)
+_STEP_SLICES = [(key, LAYOUT[key]) for key in ("actuator_fault_channels", "fault_force", "disturbance", "tau_cmd",
+                                                "tau_sat", "tau_applied")]  # fmt: skip
+_E_AFTER, _SHARE = LAYOUT["error_after"].start, LAYOUT["effort_share"].start
+_TASK_ERR, _EFFORT, _UNREC = LAYOUT["task_error_norm"].start, LAYOUT["effort"].start, LAYOUT["unrecoverable"].start
 
 
 def _check_action(action: Any) -> np.ndarray:
     """The action as a float (3,) array; ValueError naming what is wrong with it."""
-    try:
-        a = np.asarray(action, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(
-            f"action must be 3 slider forces in N (a sequence of 3 numbers), got {action!r}: {exc}"
-        ) from None
+    a = action
+    if type(a) is not np.ndarray or a.dtype != np.float64:
+        try:
+            a = np.asarray(action, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(
+                f"action must be 3 slider forces in N (a sequence of 3 numbers), got {action!r}: {exc}"
+            ) from None
     if a.shape != (3,):
         raise ValueError(f"action must have shape (3,) (slider forces in N), got shape {a.shape}")
-    if not np.isfinite(a).all():
+    if not (math.isfinite(a[0]) and math.isfinite(a[1]) and math.isfinite(a[2])):
         bad = ", ".join(f"{i + 1}: {a[i]}" for i in range(3) if not math.isfinite(a[i]))
         raise ValueError(f"action must be finite (N), got non-finite slider forces on channel {bad}")
     return a

@@ -19,7 +19,6 @@ All units SI; angles in radians.
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
@@ -29,6 +28,7 @@ import numpy as np
 from deltaftc._jit import jitable
 from deltaftc.config import REQUIRED, Table, read_toml
 from deltaftc.errors import ConfigError, WorkspaceError
+from deltaftc.memo import memo
 from deltaftc.resources import PARAMS_FILE
 
 
@@ -90,23 +90,23 @@ def load_params(path: str | Path = PARAMS_FILE) -> RobotParams:
         vals[f"realistic.{k}"] = rl.num(k, REQUIRED, 0.0)
     for t in (geo, mass, env, home, slider, rl, top):
         t.finish()
-    if vals["slider.q_max"] <= vals["slider.q_min"]:  # type: ignore[operator]
+    if vals["slider.q_max"] <= vals["slider.q_min"]:
         raise ConfigError(f"{path}: key 'slider.q_max' must be > slider.q_min")
-    real = RealisticParams(**{f.name: vals[f"realistic.{f.name}"] for f in fields(RealisticParams)})  # type: ignore[arg-type]
+    real = RealisticParams(**{f.name: vals[f"realistic.{f.name}"] for f in fields(RealisticParams)})
     return RobotParams(
-        R=vals["geometry.R"],  # type: ignore[arg-type]
-        r=vals["geometry.r"],  # type: ignore[arg-type]
-        l=vals["geometry.l"],  # type: ignore[arg-type]
-        beta=math.radians(vals["geometry.beta_deg"]),  # type: ignore[arg-type]
-        alpha=np.radians(vals["geometry.alpha_deg"]),  # type: ignore[arg-type]
-        w=vals["geometry.w"],  # type: ignore[arg-type]
-        m_a=vals["mass.m_a"],  # type: ignore[arg-type]
-        m_II=vals["mass.m_II"],  # type: ignore[arg-type]
-        m_e=vals["mass.m_e"],  # type: ignore[arg-type]
-        g=vals["environment.g"],  # type: ignore[arg-type]
-        p0=vals["home.p0"],  # type: ignore[arg-type]
-        q_min=vals["slider.q_min"],  # type: ignore[arg-type]
-        q_max=vals["slider.q_max"],  # type: ignore[arg-type]
+        R=vals["geometry.R"],
+        r=vals["geometry.r"],
+        l=vals["geometry.l"],
+        beta=math.radians(vals["geometry.beta_deg"]),
+        alpha=np.radians(vals["geometry.alpha_deg"]),
+        w=vals["geometry.w"],
+        m_a=vals["mass.m_a"],
+        m_II=vals["mass.m_II"],
+        m_e=vals["mass.m_e"],
+        g=vals["environment.g"],
+        p0=vals["home.p0"],
+        q_min=vals["slider.q_min"],
+        q_max=vals["slider.q_max"],
         realistic=real,
     )
 
@@ -148,7 +148,7 @@ class DeltaRobot:
         return cls(load_params(path), source=Path(path))
 
     def with_params(self, **changes: object) -> DeltaRobot:
-        return DeltaRobot(replace(self.params, **changes), source=self.source)  # type: ignore[arg-type]
+        return DeltaRobot(replace(self.params, **changes), source=self.source)
 
     # -- kinematics (eqs 8-16) --------------------------------------------------------
     def slider_points(self, q: np.ndarray) -> np.ndarray:
@@ -635,6 +635,6 @@ def _fmt(v: np.ndarray) -> str:
     return "(" + ", ".join(f"{x:.4f}" for x in np.asarray(v, float).ravel()) + ")"
 
 
-@functools.cache
+@memo(maxsize=1)
 def _default_robot() -> DeltaRobot:
     return DeltaRobot.from_file(PARAMS_FILE)

@@ -24,8 +24,10 @@ from deltaftc.observers import REGISTRY as OBSERVERS
 from deltaftc.plugins import broken
 from deltaftc.resources import DEFAULT_SCENARIO, scenario_path
 from deltaftc.scenario.planning import trajectory_from_config
+from deltaftc.scenario.roles import Roles, parse_roles
 from deltaftc.sim.expr import compile_expr
-from deltaftc.sim.faults import FAULT_TYPES, ActuatorFault, Disturbance, FaultSet, intermittent_windows
+from deltaftc.sim.fault_kinds import FAULT_KINDS, FAULT_TYPES, Param
+from deltaftc.sim.faults import ActuatorFault, Disturbance, FaultSet, intermittent_windows
 from deltaftc.sim.mjcf import TIMESTEP, VARIANTS
 from deltaftc.sim.plant_params import PlantParams, parse_plant_table, payload_capacity, static_forces
 from deltaftc.sim.sensors import SENSOR_FAULT_TYPES, SENSORS, CameraParams, SensorFault
@@ -69,6 +71,7 @@ class Scenario:
     plant_params: PlantParams = field(default_factory=PlantParams.nominal)  # the MuJoCo plant's ([plant])
     detector_type: str = "band"  # [detection] type: the registry name (deltaftc.fdi.detection.DETECTORS)
     detector_options: Any = None  # [detection.options] of a plug-in detector (its Params, or the table)
+    roles: Roles = field(default_factory=Roles)  # [claims]: the proposed controller, its rivals, the baselines
 
     @property
     def fault_time(self) -> float | None:
@@ -167,6 +170,7 @@ def parse_scenario(data: dict[str, Any], src: str, robot: DeltaRobot | None = No
     declared = {c: _controller_spec(src, c, ctab.data[c]) for c in ctab.data}
     if len(set(ctrl_names)) != len(ctrl_names):
         raise ConfigError(f"{sc.where('controllers')} lists a controller twice: {ctrl_names}")
+    roles = parse_roles(top.sub("claims"), [*ctrl_names, *declared])  # the listed and the declared
 
     # trajectory
     tr = top.sub("trajectory", required=True)
@@ -288,6 +292,7 @@ def parse_scenario(data: dict[str, Any], src: str, robot: DeltaRobot | None = No
         plant_params=plant_params,
         detector_type=dtype,
         detector_options=dopts,
+        roles=roles,
     )
 
 
@@ -410,6 +415,7 @@ def _actuator_fault(src: str, i: int, fd: Any, episode: float, seed: int) -> Act
     default of an intermittent pattern's)."""
     t = Table(src, f"faults.actuator[{i}]", fd)
     ftype = t.choice("type", FAULT_TYPES, REQUIRED)
+    kind = FAULT_KINDS[ftype]  # its keys, ranges and units
     windows: tuple[tuple[float, float], ...] = ()
     if ftype == "intermittent" and "windows" in t:
         windows = _windows(t, episode)
@@ -420,9 +426,10 @@ def _actuator_fault(src: str, i: int, fd: Any, episode: float, seed: int) -> Act
     if not duration > 0:
         raise ConfigError(f"{t.where('duration')} must be a duration > 0 s (absent: the fault stays), got {duration!r}")
     if ftype == "intermittent" and not windows:
-        mean_on = t.num("mean_on", REQUIRED, 1e-3, 1e4, "s")
-        mean_off = t.num("mean_off", REQUIRED, 1e-3, 1e4, "s")
-        pattern_seed = t.integer("seed", seed, 0, 2**32 - 1)
+        mean_on = _param(t, kind.param("mean_on"))
+        mean_off = _param(t, kind.param("mean_off"))
+        p = kind.param("seed")
+        pattern_seed = t.integer(p.key, seed, int(p.lo), int(p.hi))
         windows = intermittent_windows(pattern_seed, onset, min(onset + duration, episode), mean_on, mean_off)
         if not windows:
             raise ConfigError(f"{t.where('onset')}: the intermittent pattern has no window inside the episode")
@@ -443,16 +450,15 @@ def _actuator_fault(src: str, i: int, fd: Any, episode: float, seed: int) -> Act
     ch = t.num("channel", REQUIRED, 1, 3)
     if not float(ch).is_integer():
         raise ConfigError(f"{t.where('channel')} must be 1, 2 or 3, got {ch!r}")
-    if ftype == "loss_of_effectiveness":
-        val = t.num("k", REQUIRED, 0.0, 1.0)
-    elif ftype == "gain_drift":
-        val = t.num("rate", REQUIRED, 1e-6, 1e3, "1/s")
-    elif ftype in ("locked", "dropout"):
-        val = 0.0
-    else:
-        val = t.num("value", REQUIRED, -1e4, 1e4, "N")
+    mag = kind.magnitude_param  # None: the kind has no magnitude (locked, dropout)
+    val = 0.0 if mag is None else _param(t, mag)
     t.finish()
     return ActuatorFault(ftype, onset, nu, int(ch), val, label=label, duration=duration, windows=windows)
+
+
+def _param(t: Table, p: Param) -> float:
+    """The required numeric fault key ``p`` (`deltaftc.sim.fault_kinds`) in its valid range and unit."""
+    return t.num(p.key, REQUIRED, p.lo, p.hi, p.unit)
 
 
 def _windows(t: Table, episode: float) -> tuple[tuple[float, float], ...]:

@@ -8,6 +8,7 @@ singularity bound; a violation names the time and the point.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from typing import Any
 
@@ -15,6 +16,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 from deltaftc.errors import WorkspaceError
+from deltaftc.memo import Identity, Memo
 from deltaftc.model.kinematics import batch_workspace, joint_reference
 from deltaftc.model.robot import DeltaRobot
 
@@ -113,3 +115,18 @@ def scenario_reference(scenario: Any, robot: DeltaRobot) -> Reference:
     n = int(round(scenario.duration / scenario.dt_control))
     t = np.arange(n) * scenario.dt_control
     return Trajectory(scenario.traj_times, scenario.traj_points).reference(robot, t)
+
+
+_REFERENCES: Memo[Reference] = Memo(maxsize=8)  # per process: the episodes of one trajectory share its reference
+
+
+def shared_reference(scenario: Any, robot: DeltaRobot) -> Reference:
+    """`scenario_reference`, made once per process for each trajectory (times, points), duration,
+    control period and robot (held weakly) and shared by every caller: do not modify it."""
+    key = (
+        Identity(robot),
+        json.dumps(
+            [scenario.traj_times.tolist(), scenario.traj_points.tolist(), scenario.duration, scenario.dt_control]
+        ),
+    )
+    return _REFERENCES.get_or_make(key, lambda: scenario_reference(scenario, robot))

@@ -27,8 +27,11 @@ saturated command, `value` the fault's magnitude):
   inertia, `sim.plant.lock_gains`): a dead-beat discrete spring-damper that holds within
   0.02 mm against the 100 N saturation; f_lock is the ``lock_force`` series (at each period's start).
 
+Each kind's name, code, keys, ranges, units and description are in one table,
+`deltaftc.sim.fault_kinds.FAULT_KINDS`; its force law is its branch of `fault_forces` below.
 A `FaultSet` compiles into a `FaultTable` (one row per fault window, the expression programs
-concatenated); `fault_forces` (jitable) evaluates it, and `lock_targets` the lock, in both engines.
+concatenated; `fault_arrays`: the same as the compiled engine's arrays); `fault_forces` (jitable)
+evaluates it, and `lock_targets` the lock, in both engines.
 """
 
 from __future__ import annotations
@@ -43,11 +46,19 @@ import numpy as np
 from deltaftc._jit import jitable
 from deltaftc.model.robot import terms_core
 from deltaftc.sim.expr import MODEL_VARIABLES, VARIABLES, Fn, compile_expr, eval_program
+from deltaftc.sim.fault_kinds import (
+    BIAS,
+    DROPOUT,
+    EXPRESSION,
+    FAULT_KINDS,
+    GAIN_DRIFT,
+    INTERMITTENT,
+    LOCKED,
+    LOSS_OF_EFFECTIVENESS,
+    STUCK,
+)
+from deltaftc.sim.fault_kinds import FAULT_TYPES as FAULT_TYPES  # (the engines import it from here)
 
-FAULT_TYPES = (
-    "expression", "bias", "loss_of_effectiveness", "stuck", "locked", "gain_drift", "dropout", "intermittent",
-)  # fmt: skip
-LOCKED = FAULT_TYPES.index("locked")
 Window = tuple[float, float]
 
 
@@ -122,7 +133,7 @@ class Disturbance:
 class FaultTable(NamedTuple):
     """A `FaultSet` as `fault_forces` reads it (tuples in the Python engine, arrays in the compiled one)."""
 
-    kind: Any  # per fault window: its fault's index in FAULT_TYPES
+    kind: Any  # per fault window: its fault kind's code (`FAULT_KINDS`, e.g. `BIAS`)
     onset: Any  # s, the window's start
     nu: Any  # 1/s
     channel: Any  # 0-based
@@ -183,20 +194,20 @@ class FaultSet:
             add(self.disturbance.texts)
         mask = [float(c in f.channels()) for f, _ in rows for c in (1, 2, 3)]
         return FaultTable(
-            tuple(FAULT_TYPES.index(f.type) for f, _ in rows),
-            tuple(float(w[0]) for _, w in rows),
-            tuple(float(f.nu) for f, _ in rows),
-            tuple(max(f.channel - 1, 0) for f, _ in rows),
-            tuple(float(f.value) for f, _ in rows),
-            tuple(start),
-            tuple(end),
-            tuple(ops),
-            tuple(args),
-            tuple(consts),
-            dist,
-            tuple(float(w[1]) for _, w in rows),
-            tuple(mask),
-            bool(names & set(MODEL_VARIABLES)),
+            kind=tuple(FAULT_KINDS[f.type].code for f, _ in rows),
+            onset=tuple(float(w[0]) for _, w in rows),
+            nu=tuple(float(f.nu) for f, _ in rows),
+            channel=tuple(max(f.channel - 1, 0) for f, _ in rows),
+            value=tuple(float(f.value) for f, _ in rows),
+            start=tuple(start),
+            end=tuple(end),
+            ops=tuple(ops),
+            args=tuple(args),
+            consts=tuple(consts),
+            disturbance=dist,
+            stop=tuple(float(w[1]) for _, w in rows),
+            mask=tuple(mask),
+            model_terms=bool(names & set(MODEL_VARIABLES)),
         )
 
     def forces(self, t: float, env: list[float]) -> tuple[np.ndarray, np.ndarray]:
@@ -249,6 +260,28 @@ class FaultSet:
         return out
 
 
+def fault_arrays(ft: FaultTable) -> FaultTable:
+    """The fault table as the compiled engine reads it: numpy arrays, int64 for the kinds, channels
+    and programs, float64 for the times, rates, values, constants and masks, bools for the flags."""
+    i, f = np.int64, np.float64
+    return FaultTable(
+        kind=np.array(ft.kind, i),
+        onset=np.array(ft.onset, f),
+        nu=np.array(ft.nu, f),
+        channel=np.array(ft.channel, i),
+        value=np.array(ft.value, f),
+        start=np.array(ft.start, i),
+        end=np.array(ft.end, i),
+        ops=np.array(ft.ops, i),
+        args=np.array(ft.args, i),
+        consts=np.array(ft.consts, f),
+        disturbance=bool(ft.disturbance),
+        stop=np.array(ft.stop, f),
+        mask=np.array(ft.mask, f),
+        model_terms=bool(ft.model_terms),
+    )
+
+
 @jitable
 def fault_env(env, t, q, qd, tau, p, ft, model) -> None:
     """Fill the expression variables env (expr.VARIABLES order) from the true state: time, slider
@@ -289,20 +322,20 @@ def fault_forces(t, env, tau, ft, stack, o, delta, dist, active):
             continue
         kind, c = ft.kind[j], ft.channel[j]
         o[0] = o[1] = o[2] = 0.0
-        if kind == 0:  # expression
+        if kind == EXPRESSION:
             for i in range(3):
                 o[i] = eval_program(ft.ops, ft.args, ft.consts, ft.start[3 * j + i], ft.end[3 * j + i], env, stack)
-        elif kind == 1 or kind == 7:  # bias, intermittent
+        elif kind == BIAS or kind == INTERMITTENT:
             o[c] = ft.value[j]
-        elif kind == 2:  # loss_of_effectiveness
+        elif kind == LOSS_OF_EFFECTIVENESS:
             o[c] = -ft.value[j] * tau[c]
-        elif kind == 3:  # stuck
+        elif kind == STUCK:
             o[c] = ft.value[j] - tau[c]
-        elif kind == 5:  # gain_drift
+        elif kind == GAIN_DRIFT:
             o[c] = -min(ft.value[j] * (t - ft.onset[j]), 1.0) * tau[c]
-        elif kind == 6:  # dropout
+        elif kind == DROPOUT:
             o[c] = -tau[c]
-        # locked (4): no force here; the plant's lock holds the slider (`lock_targets`)
+        # LOCKED: no force here; the plant's lock holds the slider (`lock_targets`)
         for i in range(3):
             delta[i] += b * o[i]
     if ft.disturbance:

@@ -27,6 +27,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from deltaftc.memo import Memo
 from deltaftc.model.robot import DeltaRobot, load_params
 from deltaftc.resources import MODEL_DIR, PARAMS_FILE
 from deltaftc.sim.plant_params import PlantParams
@@ -273,8 +274,7 @@ def stale_files(out_dir: Path = MODEL_DIR) -> list[Path]:
     return [p for p, data in generate(out_dir).items() if not p.exists() or p.read_bytes() != data]
 
 
-_MODELS: dict[tuple[str, tuple[float, ...]], mujoco.MjModel] = {}  # per process, see build_model
-_MODEL_CACHE_SIZE = 8
+_MODELS: Memo[mujoco.MjModel] = Memo(maxsize=8)  # per process, see build_model
 
 
 def build_model(variant: str, params: PlantParams | None = None) -> mujoco.MjModel:
@@ -288,12 +288,11 @@ def build_model(variant: str, params: PlantParams | None = None) -> mujoco.MjMod
     if variant not in VARIANTS:
         raise ValueError(f"unknown plant variant {variant!r}; expected one of {VARIANTS}")
     params = params or PlantParams.nominal()
-    key = (variant, tuple(params.as_dict().values()))
-    model = _MODELS.get(key)
-    if model is not None:
-        return model
-    if len(_MODELS) >= _MODEL_CACHE_SIZE:
-        _MODELS.clear()
+    return _MODELS.get_or_make((variant, tuple(params.as_dict().values())), lambda: _make_model(variant, params))
+
+
+def _make_model(variant: str, params: PlantParams) -> mujoco.MjModel:
+    """`build_model`'s model, made anew."""
     if not params.changed():
         model = mujoco.MjModel.from_xml_path(str(model_path(variant)))
     else:
@@ -304,5 +303,4 @@ def build_model(variant: str, params: PlantParams | None = None) -> mujoco.MjMod
             (d / f"scene_{variant}.xml").write_text(build_scene_xml(robot, variant))
             model = mujoco.MjModel.from_xml_path(str(d / f"scene_{variant}.xml"))
     model.body_invweight0[:] *= INVWEIGHT_SCALE  # stiffer loop closure, see INVWEIGHT_SCALE
-    _MODELS[key] = model
     return model

@@ -7,7 +7,6 @@ loop reads encoder *sensors* from it and writes actuator forces into it.
 from __future__ import annotations
 
 import math
-import weakref
 from dataclasses import dataclass
 from pathlib import Path
 from typing import NamedTuple
@@ -17,6 +16,7 @@ import numpy as np
 
 from deltaftc._jit import jitable
 from deltaftc.errors import WorkspaceError
+from deltaftc.memo import Identity, Memo
 from deltaftc.model.robot import DeltaRobot
 from deltaftc.sim.mjcf import INVWEIGHT_SCALE, VARIANTS, model_path
 
@@ -24,11 +24,10 @@ from deltaftc.sim.mjcf import INVWEIGHT_SCALE, VARIANTS, model_path
 # home pose failed on ~3 % of workspace points or converged to another assembly mode.
 _MAX_NEWTON_STEP = 0.5
 # Loop closures already solved (`Plant.set_state`): the episodes of a campaign or a study start the
-# same model at the same state, once per controller.  Keyed by the model's identity (held weakly and
-# checked, so a reused id is a miss), the parameters the solve reads and the seed state; the closed
-# (qpos, qvel) and the residual are kept.
-_CLOSED: dict[tuple[int, bytes, bytes], tuple[weakref.ref, np.ndarray, np.ndarray, float]] = {}
-_CLOSED_MAX = 8
+# same model at the same state, once per controller.  Keyed by the model's identity (held weakly:
+# a new model at a dead one's id is a miss), the parameters the solve reads and the seed state; the
+# closed (qpos, qvel) and the residual are kept.
+_CLOSED: Memo[tuple[np.ndarray, np.ndarray, float]] = Memo(maxsize=8)
 
 
 def _kinematics_bytes(m: mujoco.MjModel) -> bytes:
@@ -285,16 +284,18 @@ class Plant:
         d.qpos[self.slider_qpos] = q
         if robot is not None:
             d.qpos[self.platform_qpos : self.platform_qpos + 3] = robot.forward_kinematics(q)
-        key = (id(m), _kinematics_bytes(m) + d.qpos.tobytes(), b"" if qd is None else np.asarray(qd, float).tobytes())
+        key = (
+            Identity(m),
+            _kinematics_bytes(m) + d.qpos.tobytes(),
+            b"" if qd is None else np.asarray(qd, float).tobytes(),
+        )
         hit = _CLOSED.get(key)
-        if hit is not None and hit[0]() is m:  # solved before: the same state, without the Newton loop
-            d.qpos[:], d.qvel[:] = hit[1], hit[2]
+        if hit is not None:  # solved before: the same state, without the Newton loop
+            d.qpos[:], d.qvel[:] = hit[0], hit[1]
             mujoco.mj_forward(m, d)
-            return hit[3]
+            return hit[2]
         res_norm = self._close_loops(q, qd)
-        if len(_CLOSED) >= _CLOSED_MAX:
-            _CLOSED.clear()
-        _CLOSED[key] = (weakref.ref(m), d.qpos.copy(), d.qvel.copy(), res_norm)
+        _CLOSED.put(key, (d.qpos.copy(), d.qvel.copy(), res_norm))
         return res_norm
 
     def _close_loops(self, q: np.ndarray, qd: np.ndarray | None) -> float:

@@ -23,7 +23,6 @@ and the payload is a point mass at the platform centre.  The payload is static-f
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -32,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from deltaftc.errors import ConfigError
+from deltaftc.memo import memo
 from deltaftc.model.robot import DeltaRobot, RobotParams, load_params
 from deltaftc.resources import PARAMS_FILE
 
@@ -109,7 +109,7 @@ class PlantParams:
         return dataclasses.replace(base, **mass, realistic=dataclasses.replace(base.realistic, **real))
 
 
-@functools.cache
+@memo(maxsize=1)
 def _nominal() -> PlantParams:
     P = load_params(PARAMS_FILE)
     return PlantParams(

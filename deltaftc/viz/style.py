@@ -1,7 +1,9 @@
 """The palette shared by the figures, the recording and the videos.
 
-Controllers: a fixed colour for each known controller (the same in every figure, recording
-and video), and for any other the next unused fallback colour, in the order given.
+Controllers: a fixed colour for each of the paper's controllers (the same in every figure,
+recording and video, whatever the order or the company), and for any other -- a plug-in, a
+declared variant, the proposed controller of a ``[claims]`` table -- the next unused fallback
+colour, in the order given (distinct from every fixed one, reused only past the last).
 
 Fault states and events, the same meaning everywhere:
 
@@ -25,13 +27,18 @@ from collections.abc import Sequence
 RGB = tuple[int, int, int]
 
 CONTROLLER_COLORS: dict[str, str] = {
-    "ftc_hinf": "#1f77b4",  # blue: the proposed FTC
+    "ftc_hinf": "#1f77b4",  # blue: the paper's proposed FTC
     "hinf": "#ff7f0e",  # orange
     "smc": "#2ca02c",  # green
     "fl": "#9467bd",  # purple
     "hinf_truevel": "#8c564b",  # brown
+    # the colours these took as the first fallbacks of the shipped scenarios' lists
+    "ftc_smc": "#17becf",  # cyan
+    "ftc_fl": "#e377c2",  # pink
+    "ftc_hinf_table1": "#bcbd22",  # olive
+    "hinf_table1": "#7f7f7f",  # grey
 }
-FALLBACK_COLORS = ["#17becf", "#e377c2", "#bcbd22", "#7f7f7f", "#393b79", "#843c39", "#637939", "#7b4173"]
+FALLBACK_COLORS = ["#393b79", "#843c39", "#637939", "#7b4173", "#e7ba52"]
 
 # fault states and events, (r, g, b) in 0..1
 FAULT_ACTIVE = (1.0, 0.9, 0.0)  # yellow: apart from the orange platform

@@ -37,17 +37,9 @@ from deltaftc.viz.outputs import write_episode_files, write_metrics
 from deltaftc.viz.recording import write_recording
 from deltaftc.viz.video import render_results
 
-# relative CPU cost of each item (measured: a figure of one axes grid of time series = 1), so
-# that the largest are taken first and the processes end together
-FIGURE_COST = {
-    "fig07_paths": 1.8,
-    "fig08_forces": 2.4,
-    "fig09_criteria": 1.6,
-    "fig10_velocity_estimates": 2.4,
-    "fig11_residuals": 1.4,
-    "fig12_fault_estimate": 1.4,
-    "fig13_fault_transient": 1.8,
-}
+# relative CPU cost of an item (measured: a figure of one axes grid of time series = 1; each
+# figure's is `deltaftc.viz.figures.Figure.cost`), so that the largest are taken first and the
+# processes end together
 DATA_COST = 0.6  # one controller's CSV and npz
 
 
@@ -62,7 +54,11 @@ class Item:
 
 def work_items(results: Mapping[str, EpisodeResult], stems: Sequence[str]) -> list[Item]:
     """The items of a run, largest first (ties: data before figures, each in its own order)."""
-    items = [Item("data", n, DATA_COST) for n in results] + [Item("figure", s, FIGURE_COST.get(s, 1.0)) for s in stems]
+    items = [Item("data", n, DATA_COST) for n in results]
+    if stems:
+        from deltaftc.viz.figures import BY_STEM  # matplotlib: only where figures are drawn
+
+        items += [Item("figure", s, BY_STEM[s].cost) for s in stems]
     return sorted(items, key=lambda it: -it.cost)  # stable: equal costs keep their order
 
 

@@ -19,6 +19,7 @@ Families: `tracking` (Figs. 3-6), `paths` (Fig. 7), `forces` (Figs. 8, 9), `esti
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -41,60 +42,114 @@ from deltaftc.viz.figures.tracking import (
     fig06_task_errors,
 )
 
-# (file stem, caption) in the order of the paper's figures; the report uses the captions.
-FIGURES: list[tuple[str, str]] = [
-    ("fig03_actuator_motion", "Actuator motion: slider positions q_i against the desired q_d,i (Fig. 3)."),
-    ("fig04_joint_errors", "Joint tracking errors q_i - q_d,i (Fig. 4)."),
-    ("fig05_workspace_trajectories", "End-effector position x, y, z against the desired trajectory (Fig. 5)."),
-    ("fig06_task_errors", "Task-space tracking error components p - p_d (Fig. 6)."),
-    ("fig07_paths", "End-effector paths in the working plane with the accuracy points (Fig. 7)."),
-    ("fig08_forces", "Actuator forces: command sent to the motors and total force on the sliders (Fig. 8)."),
-    ("fig09_criteria", "Error criteria ITAE, ITASE and IASE of eq 62 per controller, log scale (Fig. 9)."),
-    ("fig10_velocity_estimates", "Observer velocity estimates against the true velocities (Fig. 10)."),
-    ("fig11_residuals", "Fault-detection residuals against the threshold (Fig. 11)."),
-    ("fig12_fault_estimate", "True actuator fault + disturbance against the observer's force-domain estimate."),
-    ("fig13_fault_transient", "Zoom on the fault transient: joint errors and fault estimate."),
-    ("fig14_sensor_faults", "Sensor-fault story: measured and reconstructed positions, kinematic residual, decisions."),
-]
-
-_DRAW = {
-    "fig03_actuator_motion": fig03_actuator_motion,
-    "fig04_joint_errors": fig04_joint_errors,
-    "fig05_workspace_trajectories": fig05_workspace_trajectories,
-    "fig06_task_errors": fig06_task_errors,
-    "fig07_paths": fig07_paths,
-    "fig08_forces": fig08_forces,
-    "fig09_criteria": fig09_criteria,
-    "fig10_velocity_estimates": fig10_velocity_estimates,
-    "fig11_residuals": fig11_residuals,
-    "fig12_fault_estimate": fig12_fault_estimate,
-    "fig13_fault_transient": fig13_fault_transient,
-    "fig14_sensor_faults": fig14_sensor_faults,
-}
-
 
 def _any_sensor_story(results: dict[str, Any]) -> bool:
     """Sensor faults, sensor decisions or a redundant camera's samples: otherwise fig14 has nothing to show."""
     return any(has_sensor_story(r) for r in results.values())
 
 
-# figures drawn only where the episodes have something for them (unless asked for with ``only``)
-_ONLY_WHEN: dict[str, Callable[[dict[str, Any]], bool]] = {"fig14_sensor_faults": _any_sensor_story}
+@dataclass(frozen=True)
+class Figure:
+    """One figure of a run.
+
+    Parameters
+    ----------
+    stem
+        Its file stem (OUT/figures/<stem>.<fmt>).
+    caption
+        Its caption in the report.
+    draw
+        Draws it: `FigureContext` -> matplotlib Figure.
+    cost
+        Its relative CPU cost (measured: a figure of one axes grid of time series = 1), so that
+        `deltaftc.viz.views` takes the largest first and its processes end together.
+    only_when
+        Drawn only where this holds of the episodes (unless asked for with ``only``); None: always.
+    """
+
+    stem: str
+    caption: str
+    draw: Callable[[FigureContext], Any]
+    cost: float = 1.0
+    only_when: Callable[[dict[str, Any]], bool] | None = None
+
+
+# in the order of the paper's figures
+FIGURE_TABLE: tuple[Figure, ...] = (
+    Figure(
+        "fig03_actuator_motion",
+        "Actuator motion: slider positions q_i against the desired q_d,i (Fig. 3).",
+        fig03_actuator_motion,
+    ),
+    Figure("fig04_joint_errors", "Joint tracking errors q_i - q_d,i (Fig. 4).", fig04_joint_errors),
+    Figure(
+        "fig05_workspace_trajectories",
+        "End-effector position x, y, z against the desired trajectory (Fig. 5).",
+        fig05_workspace_trajectories,
+    ),
+    Figure("fig06_task_errors", "Task-space tracking error components p - p_d (Fig. 6).", fig06_task_errors),
+    Figure(
+        "fig07_paths",
+        "End-effector paths in the working plane with the accuracy points (Fig. 7).",
+        fig07_paths,
+        cost=1.8,
+    ),
+    Figure(
+        "fig08_forces",
+        "Actuator forces: command sent to the motors and total force on the sliders (Fig. 8).",
+        fig08_forces,
+        cost=2.4,
+    ),
+    Figure(
+        "fig09_criteria",
+        "Error criteria ITAE, ITASE and IASE of eq 62 per controller, log scale (Fig. 9).",
+        fig09_criteria,
+        cost=1.6,
+    ),
+    Figure(
+        "fig10_velocity_estimates",
+        "Observer velocity estimates against the true velocities (Fig. 10).",
+        fig10_velocity_estimates,
+        cost=2.4,
+    ),
+    Figure("fig11_residuals", "Fault-detection residuals against the threshold (Fig. 11).", fig11_residuals, cost=1.4),
+    Figure(
+        "fig12_fault_estimate",
+        "True actuator fault + disturbance against the observer's force-domain estimate.",
+        fig12_fault_estimate,
+        cost=1.4,
+    ),
+    Figure(
+        "fig13_fault_transient",
+        "Zoom on the fault transient: joint errors and fault estimate.",
+        fig13_fault_transient,
+        cost=1.8,
+    ),
+    Figure(
+        "fig14_sensor_faults",
+        "Sensor-fault story: measured and reconstructed positions, kinematic residual, decisions.",
+        fig14_sensor_faults,
+        only_when=_any_sensor_story,
+    ),
+)
+BY_STEM: dict[str, Figure] = {f.stem: f for f in FIGURE_TABLE}
+# (file stem, caption) of FIGURE_TABLE, in its order; the report uses the captions
+FIGURES: list[tuple[str, str]] = [(f.stem, f.caption) for f in FIGURE_TABLE]
 
 
 FORMATS = ("png", "svg", "pdf")
 
 
 def figure_stems(results: dict[str, Any], only: Sequence[str] | None = None) -> list[str]:
-    """The figures `write_all` draws, in FIGURES order: ``only`` (file stems of FIGURES; ValueError
-    for an unknown one), or every figure but those with nothing to show (`_ONLY_WHEN`)."""
-    stems = [stem for stem, _ in FIGURES]
+    """The figures `write_all` draws, in FIGURE_TABLE order: ``only`` (file stems of FIGURE_TABLE;
+    ValueError for an unknown one), or every figure but those with nothing to show (`Figure.only_when`)."""
+    stems = [f.stem for f in FIGURE_TABLE]
     unknown = sorted(set(only or ()) - set(stems))
     if unknown:
         raise ValueError(f"unknown figure(s) {unknown}; known: {stems}")
     if only is not None:
         return [s for s in stems if s in only]
-    return [s for s in stems if s not in _ONLY_WHEN or _ONLY_WHEN[s](results)]
+    return [f.stem for f in FIGURE_TABLE if f.only_when is None or f.only_when(results)]
 
 
 def figure_path(out: Path, stem: str, fmt: str = "png") -> Path:
@@ -103,8 +158,8 @@ def figure_path(out: Path, stem: str, fmt: str = "png") -> Path:
 
 
 def draw_figure(ctx: FigureContext, stem: str, path: Path, fmt: str = "png") -> Path:
-    """Draw one figure (a file stem of FIGURES) and write it to `path`."""
-    return save(_DRAW[stem](ctx), path, fmt)
+    """Draw one figure (a file stem of FIGURE_TABLE) and write it to `path`."""
+    return save(BY_STEM[stem].draw(ctx), path, fmt)
 
 
 def write_all(
@@ -118,7 +173,7 @@ def write_all(
 ) -> list[Path]:
     """Write every figure to OUT/figures/<stem>.<fmt> (fmt: png, svg or pdf); returns their paths
     (deltaftc.viz.report writes the report around them).  ``only``: draw just these figures (file
-    stems of FIGURES); without it, the sensor-fault figure only where an episode has a sensor story."""
+    stems of FIGURE_TABLE); without it, the sensor-fault figure only where an episode has a sensor story."""
     if fmt not in FORMATS:
         raise ValueError(f"figure format must be one of {FORMATS}, got {fmt!r}")
     stems = figure_stems(results, only)
@@ -128,10 +183,13 @@ def write_all(
 
 
 __all__ = [
+    "BY_STEM",
     "DPI",
     "FIGSIZE_PX",
     "FIGURES",
+    "FIGURE_TABLE",
     "FORMATS",
+    "Figure",
     "FigureContext",
     "fig03_actuator_motion",
     "fig04_joint_errors",

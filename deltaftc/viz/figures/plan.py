@@ -5,27 +5,26 @@ from __future__ import annotations
 
 import numpy as np
 
+from deltaftc.memo import Identity, Memo
 from deltaftc.model.kinematics import reachable
 from deltaftc.model.robot import DeltaRobot
 from deltaftc.scenario.obstacles import Circle, Obstacle, grow
 from deltaftc.scenario.shortest_path import PlannedPath
 from deltaftc.scenario.trajectory import Trajectory
 
-_SLICE_CACHE: dict[tuple[int, float, float], tuple[DeltaRobot, tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
+_SLICES: Memo[tuple[np.ndarray, np.ndarray, np.ndarray]] = Memo(maxsize=1)
 
 
 def _workspace_slice(robot: DeltaRobot, z0: float, cond_max: float, n: int = 241):
     """Grid (X, Y) over +-0.32 m and the usable-pose mask in the plane z0 (cached per robot)."""
-    key = (id(robot), float(z0), float(cond_max))
-    hit = _SLICE_CACHE.get(key)
-    if hit is not None and hit[0] is robot:
-        return hit[1]
-    g = np.linspace(-0.32, 0.32, n)
-    X, Y = np.meshgrid(g, g)
-    ok = reachable(robot, np.column_stack([X.ravel(), Y.ravel(), np.full(X.size, z0)]), cond_max).reshape(X.shape)
-    _SLICE_CACHE.clear()
-    _SLICE_CACHE[key] = (robot, (X, Y, ok))
-    return X, Y, ok
+
+    def make() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        g = np.linspace(-0.32, 0.32, n)
+        X, Y = np.meshgrid(g, g)
+        ok = reachable(robot, np.column_stack([X.ravel(), Y.ravel(), np.full(X.size, z0)]), cond_max)
+        return X, Y, ok.reshape(X.shape)
+
+    return _SLICES.get_or_make((Identity(robot), float(z0), float(cond_max), n), make)
 
 
 def plot_plan(

@@ -3,13 +3,13 @@ of every recorded step (one column per body)."""
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 from pathlib import Path
 
 import mujoco
 import numpy as np
 
+from deltaftc.memo import memo
 from deltaftc.record import EpisodeResult
 from deltaftc.sim.mjcf import model_path
 from deltaftc.sim.plant import load_model
@@ -45,7 +45,7 @@ def load_stl_triangles(path: Path) -> np.ndarray:
     return np.asarray(tm.vertices, float)[np.asarray(tm.faces)]
 
 
-@functools.lru_cache(maxsize=4)
+@memo(maxsize=4)
 def robot_visuals(variant: str) -> tuple[GeomVisual, ...]:
     """The mesh geoms of ``delta_<variant>.xml``: STL files through trimesh, poses as authored (MjSpec)."""
     xml = model_path(variant, scene=False)
@@ -71,13 +71,13 @@ def robot_visuals(variant: str) -> tuple[GeomVisual, ...]:
                 normals=np.repeat(fn, 3, axis=0).astype(np.float32),
                 pos=np.array(g.pos, float),
                 quat=np.array(g.quat, float),
-                rgba=rgba,  # type: ignore[arg-type]
+                rgba=rgba,
             )
         )
     return tuple(out)
 
 
-@functools.lru_cache(maxsize=4)
+@memo(maxsize=4)
 def _model(variant: str) -> mujoco.MjModel:
     return load_model(variant)
 

@@ -75,7 +75,7 @@ def build_markdown(
 
     L += ["## Summary", "", "As printed by `deltaftc run` (errors in mm, delays in ms):", ""]
     L += ["```", run_table(doc.get("controllers", {})), "```", ""]
-    claims = episode_claims(doc.get("controllers", {}))
+    claims = episode_claims(doc.get("controllers", {}), getattr(sc, "roles", None))  # the scenario's [claims]
     if any(c.verdict != UNTESTED for c in claims):
         L += claims_markdown(claims) + ["", "Bounds and method: `deltaftc/analysis/claims.py`.  One run decides "
                                         "nothing about a plant set: the campaign summary pairs the controllers over "

@@ -7,6 +7,7 @@ import math
 from typing import Any
 
 from deltaftc.analysis.metrics import obstacle_clearances
+from deltaftc.sim.fault_kinds import FAULT_KINDS
 from deltaftc.viz.report.tables import asdict, fmt_param, params_rows, table
 
 
@@ -35,10 +36,8 @@ def scenario_section(sc: Any, doc: dict[str, Any]) -> list[str]:
         nu = "abrupt (inf)" if math.isinf(f.nu) else f"{f.nu:g} 1/s"
         if f.type == "expression":
             what = "; ".join(f"delta_tau{j + 1} = `{t}`" for j, t in enumerate(f.texts))
-        elif f.type == "loss_of_effectiveness":
-            what = f"channel {f.channel}: k = {f.value:g}"
         else:
-            what = f"channel {f.channel}: {f.value:g} N"
+            what = _fault_definition(f)
         rows.append([str(i + 1), f.type, f.label or "-", f"{f.onset:g} s", nu, what])
     if rows:
         L += table(["#", "type", "label", "onset", "growth nu", "definition"], rows, ["l"] * 6) + [""]
@@ -58,6 +57,17 @@ def scenario_section(sc: Any, doc: dict[str, Any]) -> list[str]:
     L += table(["parameter", "value"], params_rows(asdict(getattr(sc, "detection", {}))), ["l", "l"]) + [""]
     L += trajectory_section(sc)
     return L
+
+
+def _fault_definition(f: Any) -> str:
+    """A one-channel actuator fault in words: its channel and its magnitude key with the key's
+    unit (`deltaftc.sim.fault_kinds`: ``rate = 0.5 1/s``, ``value = 20 N``; none for a lock or a
+    dropout), then what the kind does."""
+    kind = FAULT_KINDS.get(f.type)
+    if kind is None:
+        return f"channel {f.channel}: value = {f.value:g}"
+    p = kind.magnitude_param
+    return f"channel {f.channel}" + (f": {p.shown(f.value)}" if p is not None else "") + f" ({kind.description})"
 
 
 def trajectory_section(sc: Any) -> list[str]:

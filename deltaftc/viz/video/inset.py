@@ -11,7 +11,7 @@ from deltaftc.viz import style
 from deltaftc.viz.video.text import TextLayer
 
 if TYPE_CHECKING:
-    from deltaftc.viz.video.view import EpisodeView
+    from deltaftc.viz.video.viewstate import ViewState
 
 
 class TopViewInset:
@@ -24,7 +24,7 @@ class TopViewInset:
     SS = 2  # supersampling
     BOX_ALPHA = 0.45  # the translucent dark box behind the drawing
 
-    def __init__(self, view: EpisodeView, text: TextLayer):
+    def __init__(self, view: ViewState, text: TextLayer):
         self._Image, self._Draw = Image, ImageDraw
         self.v = v = view
         self.label = text

@@ -17,7 +17,7 @@ from deltaftc.viz.video.inset import TopViewInset
 from deltaftc.viz.video.text import TextLayer
 
 if TYPE_CHECKING:
-    from deltaftc.viz.video.view import EpisodeView
+    from deltaftc.viz.video.viewstate import ViewState
 
 Line = tuple[str, tuple[int, int, int], bool]  # text, rgb, bold
 
@@ -74,7 +74,7 @@ def sensor_lines(story: SensorStory, k: int, t: float) -> list[Line]:
 class Overlay:
     """The overlay of one EpisodeView's frames (its text layers are cached per frame size)."""
 
-    def __init__(self, view: EpisodeView):
+    def __init__(self, view: ViewState):
         self.v = view
         s = view.s
         self.text = TextLayer(s.height)

@@ -3,12 +3,13 @@ once per size) composed with numpy, so the per-frame cost is a few small array c
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
+
+from deltaftc.memo import Memo, memo
 
 EXTRA_GLYPHS = "\u25a0\u25a1\u2014\u00d7"  # black and white squares, em dash, multiplication sign
 
@@ -38,7 +39,7 @@ class Font:
         return np.hstack([g.get(c, self._blank) for c in text]) if text else self._blank[:, :0]
 
 
-@functools.lru_cache(maxsize=16)
+@memo(maxsize=16)
 def _font(px: int, bold: bool) -> Font:
     return Font(px, bold)
 
@@ -51,7 +52,7 @@ class TextLayer:
         self.regular, self.bold = _font(px, False), _font(px, True)
         self.pad = max(2, px // 3)
         self.gap = max(1, px // 6)
-        self._cache: dict[tuple, tuple[int, int, np.ndarray, np.ndarray]] = {}
+        self._layers: Memo[tuple[int, int, np.ndarray, np.ndarray]] = Memo(maxsize=64)
 
     def draw(
         self,
@@ -86,9 +87,10 @@ class TextLayer:
     def _layer(self, lines: tuple[tuple[str, tuple[int, int, int], bool], ...]):
         """(W, H, 1 - coverage (H, W, 1), coverage * colour (H, W, 3)) of a text box, float32;
         cached, so a static box (legend, controller name) costs two array operations a frame."""
-        hit = self._cache.get(lines)
-        if hit is not None:
-            return hit
+        return self._layers.get_or_make(lines, lambda: self._make_layer(lines))
+
+    def _make_layer(self, lines: tuple[tuple[str, tuple[int, int, int], bool], ...]):
+        """`_layer`'s box, made anew."""
         masks = [((self.bold if b else self.regular).mask(t), rgb) for t, rgb, b in lines]
         lh = self.regular.h + self.gap
         W = max(m.shape[1] for m, _ in masks) + 2 * self.pad
@@ -101,7 +103,4 @@ class TextLayer:
             A[ty : ty + m.shape[0], tx : tx + m.shape[1]] = a
             AC[ty : ty + m.shape[0], tx : tx + m.shape[1]] = a * np.asarray(rgb, np.float32)
         A = 1.0 - A
-        if len(self._cache) >= 64:
-            self._cache.clear()
-        self._cache[lines] = out = (W, H, A, AC)
-        return out
+        return W, H, A, AC
