@@ -35,12 +35,12 @@ def _check(env) -> None:
 
 def test_the_registered_envs_pass_the_gymnasium_checker():
     ids = deltaftc.gym.env_ids()
-    assert {"deltaftc/DeltaFTC-v0", "deltaftc/DeltaFTC-SensorFaults-v0", "deltaftc/DeltaFTC-CampaignPaper-v0"} <= set(
+    assert {"deltaftc/DeltaFTC-v1", "deltaftc/DeltaFTC-SensorFaults-v1", "deltaftc/DeltaFTC-CampaignPaper-v1"} <= set(
         ids
     )
-    _check(gym.make("deltaftc/DeltaFTC-v0", duration=0.03))
+    _check(gym.make("deltaftc/DeltaFTC-v1", duration=0.03))
     # a camera, the observer's estimates, a campaign's drawn episodes, residual mode
-    env = gym.make("deltaftc/DeltaFTC-CampaignSensor-v0", duration=0.03, observe_estimates=True,
+    env = gym.make("deltaftc/DeltaFTC-CampaignSensor-v1", duration=0.03, observe_estimates=True,
                    mode="residual", base_controller="hinf")  # fmt: skip
     assert {"p_cam", "qd_hat", "z_hat", "residual", "f_hat"} <= set(env.observation_space.spaces)
     _check(env)
@@ -175,7 +175,7 @@ def test_a_base_controller_that_raises_ends_its_episode_as_error_with_the_traceb
 
 
 def test_the_vector_form_steps_many_envs_at_once():
-    venv = gym.make_vec("deltaftc/DeltaFTC-v0", num_envs=2, vectorization_mode="sync", duration=0.05,
+    venv = gym.make_vec("deltaftc/DeltaFTC-v1", num_envs=2, vectorization_mode="sync", duration=0.05,
                         mode="residual", base_controller="hinf")  # fmt: skip
     obs, _ = venv.reset(seed=[0, 1])
     assert obs["q"].shape == (2, 3)

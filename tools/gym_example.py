@@ -2,7 +2,7 @@
 
 Trains nothing: a random policy and a joint-space PD policy (gravity from the robot's model,
 velocity by differencing the encoder readings) each run the paper's fault episode through
-``deltaftc/DeltaFTC-v0``; the script prints their criteria and diagnosis scorecard (the same
+``deltaftc/DeltaFTC-v1``; the script prints their criteria and diagnosis scorecard (the same
 `episode_metrics` as `deltaftc run` writes to metrics.json) beside the built-in ``ftc_hinf`` run
 through the same environment in residual mode with a zero correction.
 
@@ -16,7 +16,7 @@ import argparse
 import gymnasium as gym
 import numpy as np
 
-import deltaftc.gym  # noqa: F401 - registers deltaftc/DeltaFTC-v0
+import deltaftc.gym  # noqa: F401 - registers deltaftc/DeltaFTC-v1
 
 
 class PD:
@@ -49,14 +49,14 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=4.0)
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args()
-    env = gym.make("deltaftc/DeltaFTC-v0", duration=a.duration)
+    env = gym.make("deltaftc/DeltaFTC-v1", duration=a.duration)
     u = env.unwrapped
     rng = np.random.default_rng(a.seed)
     rows = {
         "random": run(env, lambda obs: rng.uniform(-100.0, 100.0, 3), a.seed),
         "pd": run(env, PD(u.robot, u.scenario.dt_control), a.seed),
     }
-    builtin = gym.make("deltaftc/DeltaFTC-v0", duration=a.duration, mode="residual", base_controller="ftc_hinf")
+    builtin = gym.make("deltaftc/DeltaFTC-v1", duration=a.duration, mode="residual", base_controller="ftc_hinf")
     rows["ftc_hinf (built-in)"] = run(builtin, lambda obs: np.zeros(3), a.seed)
     cols = ("status", "periods", "return", "ITAE", "rms_error_after_fault", "max_error", "control_tv",
             "detection_delay", "false_alarms", "isolated_channels")  # fmt: skip

@@ -73,7 +73,7 @@ def bench_gym(quick: bool = False, log: Callable[[str], None] = lambda s: None) 
     steps = 200 if quick else 1000
     vec: dict[str, Any] = {}
     for mode, n_envs in (("sync", 1), ("async", 2)):
-        venv = gym.make_vec("deltaftc/DeltaFTC-v0", num_envs=n_envs, vectorization_mode=mode, duration=2.0,
+        venv = gym.make_vec("deltaftc/DeltaFTC-v1", num_envs=n_envs, vectorization_mode=mode, duration=2.0,
                             mode="residual", base_controller="ftc_hinf")  # fmt: skip
         venv.reset(seed=list(range(n_envs)))
         zero = np.zeros((n_envs, 3))

@@ -78,11 +78,11 @@ def _sense(k, r, g, residual, law, observer_start, observer_step):
 
 
 @jitable
-def _step_one(rb, sb, k, residual, law, observer_start, observer_step):
+def _step_one(r, g, sb, j, k, residual, law, observer_start, observer_step):
     """Second half of period k with the action g.a (+ the base law's command in residual mode), then
-    the first half of period k + 1; returns (code, the period it stopped in)."""
-    r, g = rb[0]
-    s = sb[0]
+    the first half of period k + 1, its `Sensed` record kept in sb[j]; returns (code, the period it
+    stopped in)."""
+    s = sb[j]
     a, base = g.a, g.base
     if residual:
         tau = (base[0] + a[0], base[1] + a[1], base[2] + a[2])
@@ -97,7 +97,7 @@ def _step_one(rb, sb, k, residual, law, observer_start, observer_step):
     if k >= r.inp.t.shape[0]:
         return DONE, k
     code, s1 = _sense(k, r, g, residual, law, observer_start, observer_step)
-    sb[0] = s1
+    sb[j] = s1
     return code, k
 
 
@@ -116,13 +116,16 @@ def _make(law: Any, observer_start: Any, observer_step: Any) -> tuple[Any, Any, 
         return code, rb, sb
 
     def step(rb, sb, k, residual):
-        return _step_one(rb, sb, k, residual, law, observer_start, observer_step)
+        r, g = rb[0]
+        return _step_one(r, g, sb, 0, k, residual, law, observer_start, observer_step)
 
     def step_many(rbs, sbs, ks, live, residual, codes):
         """`step` of every live member i (live[i]): codes[i] and ks[i] updated."""
         for i in prange(len(ks)):
             if live[i]:
-                codes[i], ks[i] = _step_one(rbs[i], sbs[i], ks[i], residual, law, observer_start, observer_step)
+                j = int(i)  # prange's index is unsigned; the typed lists take a signed one
+                r, g = rbs[j]
+                codes[j], ks[j] = _step_one(r, g, sbs, j, ks[j], residual, law, observer_start, observer_step)
 
     return begin, step, step_many
 

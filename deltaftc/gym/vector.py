@@ -1,0 +1,255 @@
+"""`DeltaFTCVectorEnv`: N fault episodes stepped in one compiled call (docs/gym.md, "Many environments").
+
+``gymnasium.make_vec("deltaftc/DeltaFTC-v1", num_envs=N)`` builds this class (each id's
+``vector_entry_point``).  Its members are `deltaftc.gym.env.DeltaFTCEnv` instances -- their set-up,
+seeding, spaces, reward and termination are theirs -- but a step runs every member's period in
+one call of a compiled function that loops over the members in numba threads
+(`deltaftc.gym.compiled.CompiledBatch`), and the batched observation, reward and info are slices
+of one (N, ROW) array the members' steps wrote (`deltaftc.gym.rows`).  Member i of
+``reset(seed=[s0, s1, ...])`` is the episode a single env runs after ``reset(seed=si)``, step for
+step (tests/test_gym.py); ``reset(seed=s)`` seeds member i with s + i, as Gymnasium's own vector
+envs do.  A member that ended is reset by the next `step` (``AutoresetMode.NEXT_STEP``: that step
+ignores its action and returns its first observation with reward 0), from its own random
+generator, as a single env's ``reset()`` without a seed would.  Where a member's episode cannot run
+compiled (a plug-in controller without a compiled law, a plug-in observer or detector), every
+member is stepped by its own `DeltaFTCEnv.step` instead: the same numbers, without the batch's speed.
+
+``max_episode_steps`` (Gymnasium passes the id's): a member is truncated after that many steps, as
+the ``TimeLimit`` wrapper truncates a single env.  ``threads``: numba threads for the batched call
+(default: numba's, the machine's cores).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from deltaftc.errors import ConfigError
+from deltaftc.gym.compiled import CompiledBatch, CompiledStepper
+from deltaftc.gym.env import _E_AFTER, _SHARE, _STEP_SLICES, _TRUTH, _UNREC, DeltaFTCEnv, step_reward
+from deltaftc.gym.rows import LAYOUT, OBS_END, ROW
+
+__all__ = ["DeltaFTCVectorEnv"]
+
+
+class DeltaFTCVectorEnv(VectorEnv):
+    """N `DeltaFTCEnv` members stepped together (module docstring); keywords as `DeltaFTCEnv`'s."""
+
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": ["rgb_array"], "render_fps": 30}
+
+    def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None, threads: int | None = None,
+                 **kwargs: Any):  # fmt: skip
+        if not isinstance(num_envs, int | np.integer) or isinstance(num_envs, bool) or num_envs < 1:
+            raise ConfigError(f"num_envs must be a whole number >= 1, got {num_envs!r}")
+        if max_episode_steps is not None and (
+            not isinstance(max_episode_steps, int | np.integer) or max_episode_steps < 1
+        ):
+            raise ConfigError(f"max_episode_steps must be None or a whole number >= 1, got {max_episode_steps!r}")
+        self.num_envs = int(num_envs)
+        self.envs = [DeltaFTCEnv(**kwargs) for _ in range(self.num_envs)]
+        e0 = self.envs[0]
+        self.render_mode = e0.render_mode
+        self.single_observation_space = e0.observation_space
+        self.single_action_space = e0.action_space
+        self.observation_space = batch_space(e0.observation_space, self.num_envs)
+        self.action_space = batch_space(e0.action_space, self.num_envs)
+        self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
+        self.threads = threads
+        n = self.num_envs
+        self.rows = np.zeros((n, ROW))
+        self.actions = np.zeros((n, 3))
+        self._batch: CompiledBatch | None = None
+        self._ended = np.zeros(n, bool)
+        self._steps = np.zeros(n, np.int64)
+        self._n = np.zeros(n, np.int64)  # periods of each member's episode
+        self._lock_k = np.zeros(n, np.int64)  # first period a slider lock holds (n: none)
+        self._obs_slices = e0._obs_slices
+        self._started = False
+
+    # -- members ---------------------------------------------------------------------------------
+    def _start(self, i: int, seed: int | None, options: dict[str, Any]) -> None:
+        env = self.envs[i]
+        gym.Env.reset(env, seed=seed)  # the member's random generator, as its own reset() seeds it
+        env.start(seed, options, row=self.rows[i], action=self.actions[i], batch=True)
+        e = env._stepper.e
+        self._n[i] = e.n
+        self._lock_k[i] = int(np.searchsorted(e.t, env.lock_onset - 1e-12)) if np.isfinite(env.lock_onset) else e.n
+        self._steps[i] = 0
+        self._ended[i] = False
+
+    def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
+        n = self.num_envs
+        if seed is None:
+            seeds: list[int | None] = [None] * n
+        elif isinstance(seed, int | np.integer):
+            seeds = [int(seed) + i for i in range(n)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != n:
+                raise ValueError(f"reset(seed=...): {len(seeds)} seeds for {n} environments")
+        for i in range(n):
+            self._start(i, seeds[i], options or {})
+        steppers = [env._stepper for env in self.envs]
+        same = all(isinstance(s, CompiledStepper) for s in steppers) and len({s.fns[2] for s in steppers}) == 1
+        self._batch = CompiledBatch(steppers) if same else None
+        self._started = True
+        everyone = np.ones(n, bool)
+        return self._observation(), self._infos(everyone, None, np.zeros(n), stepped=False)
+
+    # -- a step ----------------------------------------------------------------------------------
+    def step(self, actions: Any):
+        if not self._started:
+            raise RuntimeError("DeltaFTCVectorEnv.step: call reset() first")
+        n = self.num_envs
+        a = np.asarray(actions, dtype=float)
+        if a.shape != (n, 3):
+            raise ValueError(f"actions must have shape ({n}, 3) (slider forces in N per environment), got {a.shape}")
+        if not np.isfinite(a).all():
+            i, c = np.argwhere(~np.isfinite(a))[0]
+            raise ValueError(f"actions must be finite (N), got {a[i, c]} for environment {i}, channel {c + 1}")
+        restart = self._ended.copy()
+        live = ~restart
+        self.actions[:] = a
+        truth = self.rows[:, _TRUTH].copy()  # each live member's period k, before the step overwrites it
+        ks = np.array([env._stepper.k for env in self.envs], np.int64)
+        rewards = np.zeros(n)
+        terminated, truncated = np.zeros(n, bool), np.zeros(n, bool)
+        penalties = np.zeros(n)
+        extra: dict[int, dict[str, Any]] = {}
+        if self._batch is not None:
+            self._batch.advance(live) if self.threads is None else self._advance_threads(live)
+            terminated, truncated, rewards, penalties = self._conclude(ks, live)
+        else:  # a member that runs in Python: each member's own step
+            for i in np.flatnonzero(live):
+                env = self.envs[i]
+                _, r, te, tr, info = env.step(a[i])
+                rewards[i], terminated[i], truncated[i] = r, te, tr
+                penalties[i] = info["termination_penalty"]
+                extra[i] = {k: info[k] for k in ("traceback", "episode") if k in info}
+        self._steps[live] += 1
+        if self.max_episode_steps is not None:
+            truncated |= live & ~terminated & (self._steps >= self.max_episode_steps)
+        ended = terminated | truncated
+        for i in np.flatnonzero(live & ended):
+            env = self.envs[i]
+            env._k = int(ks[i]) + 1
+            env._ended = True
+            extra.setdefault(i, {}).setdefault("episode", None)
+            if extra[i]["episode"] is None:
+                extra[i]["episode"] = env._episode_info()
+        self._ended = ended
+        for i in np.flatnonzero(restart):  # autoreset (NEXT_STEP): the member's next episode
+            self._start(i, None, {})
+            if self._batch is not None:
+                self._batch.replace(i, self.envs[i]._stepper)
+        for i in np.flatnonzero(live & ~ended):
+            self.envs[i]._k = int(ks[i]) + 1
+        infos = self._infos(live, ks, penalties, stepped=True, truth=truth, restart=restart, extra=extra)
+        return self._observation(), rewards, terminated, truncated, infos
+
+    def _advance_threads(self, live: np.ndarray) -> None:
+        import numba
+
+        old = numba.get_num_threads()
+        numba.set_num_threads(max(1, min(int(self.threads), numba.config.NUMBA_NUM_THREADS)))
+        try:
+            self._batch.advance(live)
+        finally:
+            numba.set_num_threads(old)
+
+    def _conclude(self, ks: np.ndarray, live: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """`DeltaFTCEnv.conclude` of every live member, as arrays (the same operations)."""
+        e0, rows = self.envs[0], self.rows
+        err, share = rows[:, _E_AFTER], rows[:, _SHARE]
+        done = np.array([env._stepper.done for env in self.envs])
+        if e0.max_error is not None:
+            over = live & ~done & (err > e0.max_error)
+            for i in np.flatnonzero(over):
+                env, k = self.envs[i], int(ks[i])
+                e = env._stepper.e
+                env._stepper.stop(k, "diverged", f"t={e.t[k] + e.scenario.dt_control:.3f} s: joint error "
+                                  f"{err[i] * 1e3:.1f} mm > max_error {e0.max_error * 1e3:.1f} mm")  # fmt: skip
+            done = done | over
+        k1 = ks + 1
+        locked = ks >= self._lock_k
+        declared = rows[:, _UNREC] != 0.0
+        terminated = live & (done | locked | declared)
+        truncated = live & ~terminated & (k1 >= self._n)
+        sat = e0.scenario.saturation
+        reward = step_reward(err, share, e0.error_scale, e0.effort_weight, sat, e0.worst_step_reward)
+        penalty = np.where(terminated, (self._n - k1) * e0.worst_step_reward, 0.0)
+        return terminated, truncated, np.where(live, reward + penalty, 0.0), penalty
+
+    # -- what the caller sees --------------------------------------------------------------------
+    def _observation(self) -> dict[str, np.ndarray]:
+        o = self.rows[:, :OBS_END].copy()
+        return {key: o[:, sl] for key, sl in self._obs_slices}
+
+    def _infos(self, live: np.ndarray, ks: np.ndarray | None, penalties: np.ndarray, stepped: bool,
+               truth: np.ndarray | None = None, restart: np.ndarray | None = None,
+               extra: dict[int, dict[str, Any]] | None = None) -> dict[str, Any]:  # fmt: skip
+        """Gymnasium's batched info: each key an array over the members with its ``_key`` mask (a
+        member reset by this step shows its reset's info, as `DeltaFTCEnv.reset` gives it)."""
+        n = self.num_envs
+        rows = self.rows
+        if truth is None:
+            truth = rows[:, _TRUTH]
+        if restart is not None and restart.any():
+            truth = truth.copy()
+            truth[restart] = rows[restart][:, _TRUTH]
+        ks = np.zeros(n, np.int64) if ks is None else ks.copy()
+        if restart is not None:
+            ks[restart] = 0
+        t = np.array([float(env._stepper.e.t[k]) for env, k in zip(self.envs, ks, strict=True)])
+        mask = np.ones(n, bool)
+        info: dict[str, Any] = {"t": t}
+        classes = np.full(n, "none", dtype=object)
+        active = np.zeros(n, bool)
+        enc = np.zeros((n, 3))
+        for i, env in enumerate(self.envs):
+            if env._truth:
+                cl, _comps, _labels, enc[i] = env.truth_at(t[i])
+                active[i] = bool(cl)
+                classes[i] = "+".join(sorted(cl)) if cl else "none"
+        info.update(fault_active=active, fault_class=classes, sensor_fault_channels=enc)
+        info.update(q_true=truth[:, 0:3].copy(), error_norm=truth[:, 3].copy(), detected=truth[:, 4] != 0.0)
+        fresh = ~live if stepped else np.ones(n, bool)
+        for key, sl in _STEP_SLICES:
+            v = rows[:, sl].copy()
+            v[fresh] = 0.0
+            info[key] = v
+        for key in ("task_error_norm", "effort"):
+            v = rows[:, LAYOUT[key].start].copy()
+            v[fresh] = 0.0
+            info[key] = v
+        info["termination_penalty"] = penalties.copy()
+        for key in list(info):
+            info["_" + key] = mask
+        for i, more in (extra or {}).items():
+            for key, value in more.items():
+                if key not in info:
+                    info[key] = np.full(n, None, dtype=object)
+                    info["_" + key] = np.zeros(n, bool)
+                info[key][i] = value
+                info["_" + key][i] = True
+        if self.envs[0].spec_c is not None:
+            info["campaign_episode"] = np.array([env.episode_index for env in self.envs])
+            info["_campaign_episode"] = mask
+        return info
+
+    def episode_result(self, i: int) -> Any:
+        """Member i's record of its current (or just ended) episode (`DeltaFTCEnv.episode_result`)."""
+        return self.envs[i].episode_result()
+
+    def render(self) -> tuple[np.ndarray, ...] | None:
+        if self.render_mode != "rgb_array":
+            return None
+        return tuple(env.render() for env in self.envs)
+
+    def close_extras(self, **kwargs: Any) -> None:
+        for env in self.envs:
+            env.close()
