@@ -1,11 +1,17 @@
 """The Gymnasium environment's cost (deltaftc.gym): env.step against the bare MuJoCo plant step, and
-the throughput of the vectorised form (gymnasium.make_vec, one and two processes).
+the throughput of the vector env against Gymnasium's own sync vectoriser.
 
 The bare step is the plant alone replaying the commands of the same episode from Python (ctrl,
 applied force, the MuJoCo sub-steps: `deltaftc.bench.closed_loop.bare_plant`); env.step is the
 same episode through `DeltaFTCEnv` in direct mode (compiled stepper), the recorded saturated
 commands as actions: readings, sensor diagnosis, observer, detector, the observation and the
-ground truth in info.
+ground truth in info.  Repetitions of the two alternate, so a slow moment of the machine falls on
+both.
+
+Throughput: residual mode on ftc_hinf with zero actions, ``gymnasium.make_vec(id, N)`` (this
+package's `DeltaFTCVectorEnv`, one compiled call per step, numba threads) for N = 1, 2, 8 against
+``make_vec(id, N, vectorization_mode="sync")`` (N `DeltaFTCEnv` stepped one after another) for
+N = 1, 8, alternating, medians of the repetitions.
 """
 
 from __future__ import annotations
@@ -37,9 +43,6 @@ def _env_replay(env_: Any, actions: np.ndarray, seed: int) -> tuple[float, float
 
 def bench_gym(quick: bool = False, log: Callable[[str], None] = lambda s: None) -> dict[str, Any]:
     """env.step / bare plant step (CPU, median of interleaved repetitions) and vector throughput."""
-    import gymnasium as gym
-
-    import deltaftc.gym  # noqa: F401 - registers the ids
     from deltaftc.gym.env import DeltaFTCEnv
 
     env = setup(0.5 if quick else 2.0)
@@ -70,24 +73,59 @@ def bench_gym(quick: bool = False, log: Callable[[str], None] = lambda s: None) 
         "mode": "direct, replaying ftc_hinf's saturated commands",
         "engine": genv.engine_used,
     }
-    steps = 200 if quick else 1000
-    vec: dict[str, Any] = {}
-    for mode, n_envs in (("sync", 1), ("async", 2)):
-        venv = gym.make_vec("deltaftc/DeltaFTC-v1", num_envs=n_envs, vectorization_mode=mode, duration=2.0,
-                            mode="residual", base_controller="ftc_hinf")  # fmt: skip
-        venv.reset(seed=list(range(n_envs)))
-        zero = np.zeros((n_envs, 3))
-        with timed() as tm:
-            for _ in range(steps):
-                venv.step(zero)
-        venv.close()
-        vec[f"{mode}_{n_envs}"] = {"envs": n_envs, "env_steps_per_s": n_envs * steps / tm.wall}
-    vec["speedup_2_over_1"] = vec["async_2"]["env_steps_per_s"] / vec["sync_1"]["env_steps_per_s"]
-    vec["cpu_count"] = os.cpu_count()
-    log(f"  vector: {vec['sync_1']['env_steps_per_s']:.0f} env-steps/s (1 env) -> "
-        f"{vec['async_2']['env_steps_per_s']:.0f} (2 processes)")  # fmt: skip
-    res["vector"] = vec
+    res["vector"] = bench_vector(quick, log)
     return res
+
+
+TARGET_VEC8_OVER_SYNC8 = 3.0  # make_vec(id, 8) / make_vec(id, 8, vectorization_mode="sync"), env-steps/s
+TARGET_VEC2_OVER_VEC1 = 1.7  # make_vec(id, 2) / make_vec(id, 1), on 2 cores or more
+
+
+def bench_vector(quick: bool = False, log: Callable[[str], None] = lambda s: None) -> dict[str, Any]:
+    """env-steps/s of make_vec's default (this package's vector env) and of its sync mode."""
+    import gymnasium as gym
+
+    import deltaftc.gym  # noqa: F401 - registers the ids
+
+    steps = 200 if quick else 1000
+    cases = [("vector", 1), ("vector", 2), ("vector", 8), ("sync", 1), ("sync", 8)]
+    envs = {}
+    for mode, n in cases:
+        kw = {} if mode == "vector" else {"vectorization_mode": "sync"}
+        envs[(mode, n)] = gym.make_vec("deltaftc/DeltaFTC-v1", num_envs=n, duration=2.0, mode="residual",
+                                       base_controller="ftc_hinf", **kw)  # fmt: skip
+    rates: dict[tuple[str, int], list[float]] = {c: [] for c in cases}
+    for _ in range(2 if quick else 3):
+        for (mode, n), venv in envs.items():
+            venv.reset(seed=list(range(n)))
+            zero = np.zeros((n, 3))
+            venv.step(zero)  # compiled (or loaded from the cache) before timing
+            with timed() as tm:
+                for _ in range(steps):
+                    venv.step(zero)
+            rates[(mode, n)].append(n * steps / tm.wall)
+    for venv in envs.values():
+        venv.close()
+    vec: dict[str, Any] = {f"{mode}_{n}": {"envs": n, "env_steps_per_s": median(r)} for (mode, n), r in rates.items()}
+    v8 = vec["vector_8"]["env_steps_per_s"] / vec["sync_8"]["env_steps_per_s"]
+    v2 = vec["vector_2"]["env_steps_per_s"] / vec["vector_1"]["env_steps_per_s"]
+    cpus = os.cpu_count() or 1
+    vec.update(
+        vec8_over_sync8=v8,
+        vec8_target=f">= {TARGET_VEC8_OVER_SYNC8:g}",
+        vec8_pass=bool(v8 >= TARGET_VEC8_OVER_SYNC8),
+        vec2_over_vec1=v2,
+        vec2_target=f">= {TARGET_VEC2_OVER_VEC1:g} (2 cores or more)",
+        vec2_pass=bool(v2 >= TARGET_VEC2_OVER_VEC1) if cpus >= 2 else None,
+        cpu_count=cpus,
+        steps=steps,
+        mode="residual on ftc_hinf, zero actions, 2 s episodes",
+    )
+    log(f"  vector env: {vec['vector_1']['env_steps_per_s']:.0f} / {vec['vector_2']['env_steps_per_s']:.0f} / "
+        f"{vec['vector_8']['env_steps_per_s']:.0f} env-steps/s with 1 / 2 / 8 envs; sync "
+        f"{vec['sync_1']['env_steps_per_s']:.0f} / {vec['sync_8']['env_steps_per_s']:.0f} with 1 / 8 -> "
+        f"8 envs {v8:.2f}x sync, 2 envs {v2:.2f}x 1")  # fmt: skip
+    return vec
 
 
 def gym_lines(g: dict[str, Any] | None) -> list[str]:
@@ -97,9 +135,16 @@ def gym_lines(g: dict[str, Any] | None) -> list[str]:
     if g.get("value") is None:
         return [f"gym: n/a ({g.get('reason')})"]
     v = g["vector"]
+
+    def verdict(ok: bool | None) -> str:
+        return "n/a" if ok is None else ("PASS" if ok else "FAIL")
+
     return [
         f"gym env.step {g['env_step_us']:.0f} us vs bare plant step {g['bare_step_us']:.0f} us (CPU) -> "
-        f"{g['value']:.2f}x (target {g['target']}: {'PASS' if g['pass'] else 'FAIL'}); vector: "
-        f"{v['sync_1']['env_steps_per_s']:.0f} env-steps/s with 1 env, {v['async_2']['env_steps_per_s']:.0f} with 2 "
-        f"processes ({v['speedup_2_over_1']:.2f}x, {v['cpu_count']} CPUs)"
+        f"{g['value']:.2f}x (target {g['target']}: {verdict(g['pass'])})",
+        f"gym vector env {v['vector_1']['env_steps_per_s']:.0f} / {v['vector_2']['env_steps_per_s']:.0f} / "
+        f"{v['vector_8']['env_steps_per_s']:.0f} env-steps/s with 1 / 2 / 8 envs, make_vec sync "
+        f"{v['sync_1']['env_steps_per_s']:.0f} / {v['sync_8']['env_steps_per_s']:.0f} with 1 / 8: 8 envs "
+        f"{v['vec8_over_sync8']:.2f}x sync (target {v['vec8_target']}: {verdict(v['vec8_pass'])}), 2 envs "
+        f"{v['vec2_over_vec1']:.2f}x 1 (target {v['vec2_target']}: {verdict(v['vec2_pass'])}; {v['cpu_count']} CPUs)",
     ]

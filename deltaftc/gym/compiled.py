@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import threading
 import time
+import warnings
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -55,48 +56,44 @@ _LOCK = threading.Lock()
 
 
 @jitable
-def _base_law(k, s, r, law, base):
-    """The episode's controller's command of sensed period k into ``base`` (residual mode)."""
-    ref = RefSample(row3(r.inp.ref_q, k), row3(r.inp.ref_qd, k), row3(r.inp.ref_qdd, k))
-    tau = law(r.ctl.params, r.ctl.state, r.inp.t[k], law_input(s, r.det, r.dg), ref, s.m)
-    for i in range(3):
-        base[i] = tau[i]
+def _sensed(k, s, inp, sen, ctl, det, dg, w, g, residual, law):
+    """After the first half of period k (`sense` gave s): the row's view blocks and, in residual
+    mode, the base law's command into g.base."""
+    a = dg.state.act[0]
+    write_view(g.row, k, inp.t[k], w.y_raw, w.y, g.held, inp.ref_q, inp.ref_qd, inp.ref_qdd, w.tau_prev,
+               sen.samples.p, s.j0, s.j1, g.p_hold, inp.ref_p[0], s.qd_hat, s.z_hat, s.res, det.state.estimate,
+               s.q_true, a["detected"], a["t_unrecoverable"])  # fmt: skip
+    if residual:
+        ref = RefSample(row3(inp.ref_q, k), row3(inp.ref_qd, k), row3(inp.ref_qdd, k))
+        tau = law(ctl.params, ctl.state, inp.t[k], law_input(s, det, dg), ref, s.m)
+        for i in range(3):
+            g.base[i] = tau[i]
 
 
 @jitable
-def _sense(k, r, g, residual, law, observer_start, observer_step):
-    """The first half of period k, its row's view blocks and (residual mode) the base law."""
-    code, s = sense(k, r.mj, r.lay, r.inp, r.sen, r.obs, r.det, r.dg, r.log, r.w, observer_start, observer_step)
-    if code == DONE:
-        a = r.dg.state.act[0]
-        write_view(g.row, k, r.inp.t[k], r.w.y_raw, r.w.y, g.held, r.inp.ref_q, r.inp.ref_qd, r.inp.ref_qdd,
-                   r.w.tau_prev, r.sen.samples.p, s.j0, s.j1, g.p_hold, r.inp.ref_p[0], s.qd_hat, s.z_hat, s.res,
-                   r.det.state.estimate, s.q_true, a["detected"], a["t_unrecoverable"])  # fmt: skip
-        if residual:
-            _base_law(k, s, r, law, g.base)
-    return code, s
-
-
-@jitable
-def _step_one(r, g, sb, j, k, residual, law, observer_start, observer_step):
+def _step_one(mj, lay, inp, sen, ctl, obs, det, dg, ft, log, w, g, sb, j, k, residual, law, observer_start,
+              observer_step):  # fmt: skip
     """Second half of period k with the action g.a (+ the base law's command in residual mode), then
     the first half of period k + 1, its `Sensed` record kept in sb[j]; returns (code, the period it
-    stopped in)."""
+    stopped in).  The records come unpacked: the callers take them out of their box once per call
+    (numba increfs each of the records' ~100 arrays at every unpacking, ~1.7 us each time)."""
     s = sb[j]
     a, base = g.a, g.base
     if residual:
         tau = (base[0] + a[0], base[1] + a[1], base[2] + a[2])
     else:
         tau = (a[0], a[1], a[2])
-    code = act(k, tau, s, r.mj, r.lay, r.inp, r.sen, r.dg, r.ft, r.log, r.w)
-    qpos, sq = r.mj.qpos, r.lay.slider_qpos
-    write_step(g.row, k, r.log.series, r.inp.dt, (qpos[sq[0]], qpos[sq[1]], qpos[sq[2]]), r.inp.ref_q)
+    code = act(k, tau, s, mj, lay, inp, sen, dg, ft, log, w)
+    qpos, sq = mj.qpos, lay.slider_qpos
+    write_step(g.row, k, log.series, inp.dt, (qpos[sq[0]], qpos[sq[1]], qpos[sq[2]]), inp.ref_q)
     if code != DONE:
         return code, k
     k = k + 1
-    if k >= r.inp.t.shape[0]:
+    if k >= inp.t.shape[0]:
         return DONE, k
-    code, s1 = _sense(k, r, g, residual, law, observer_start, observer_step)
+    code, s1 = sense(k, mj, lay, inp, sen, obs, det, dg, log, w, observer_start, observer_step)
+    if code == DONE:
+        _sensed(k, s1, inp, sen, ctl, det, dg, w, g, residual, law)
     sb[j] = s1
     return code, k
 
@@ -108,7 +105,10 @@ def _make(law: Any, observer_start: Any, observer_step: Any) -> tuple[Any, Any, 
 
     def begin(r, g, residual):
         """The first half of period 0; returns (code, the records' box, the sensed period's box)."""
-        code, s = _sense(0, r, g, residual, law, observer_start, observer_step)
+        mj, lay, inp, sen, ctl, obs, det, dg, _ft, log, w = r
+        code, s = sense(0, mj, lay, inp, sen, obs, det, dg, log, w, observer_start, observer_step)
+        if code == DONE:
+            _sensed(0, s, inp, sen, ctl, det, dg, w, g, residual, law)
         rb = List()
         rb.append((r, g))
         sb = List()
@@ -117,15 +117,19 @@ def _make(law: Any, observer_start: Any, observer_step: Any) -> tuple[Any, Any, 
 
     def step(rb, sb, k, residual):
         r, g = rb[0]
-        return _step_one(r, g, sb, 0, k, residual, law, observer_start, observer_step)
+        mj, lay, inp, sen, ctl, obs, det, dg, ft, log, w = r
+        return _step_one(mj, lay, inp, sen, ctl, obs, det, dg, ft, log, w, g, sb, 0, k, residual, law,
+                         observer_start, observer_step)  # fmt: skip
 
     def step_many(rbs, sbs, ks, live, residual, codes):
         """`step` of every live member i (live[i]): codes[i] and ks[i] updated."""
         for i in prange(len(ks)):
             if live[i]:
-                j = int(i)  # prange's index is unsigned; the typed lists take a signed one
+                j = int(i)  # prange's index is unsigned; the typed lists take a signed one (CompiledBatch)
                 r, g = rbs[j]
-                codes[j], ks[j] = _step_one(r, g, sbs, j, ks[j], residual, law, observer_start, observer_step)
+                mj, lay, inp, sen, ctl, obs, det, dg, ft, log, w = r
+                codes[j], ks[j] = _step_one(mj, lay, inp, sen, ctl, obs, det, dg, ft, log, w, g, sbs, j, ks[j],
+                                            residual, law, observer_start, observer_step)  # fmt: skip
 
     return begin, step, step_many
 
@@ -192,20 +196,25 @@ class CompiledStepper:
         code, self.rb, self.sb = self.fns[0](self.records, self.g, self.residual)
         return self.finish(int(code), 0) == DONE
 
-    def advance(self, a: np.ndarray | None = None) -> None:
+    def advance(self, a: np.ndarray | None = None) -> int:
         """The second half of the current period with the policy's action a (None: the one already
-        in the action buffer), then the next period's first half."""
+        in the action buffer), then the next period's first half; returns the period's code (DONE:
+        it went on)."""
         if a is not None:
             self.g.a[:] = a
-        args = (self.rb, self.sb, self.k, self.residual)
-        if self._entry is None:
+        entry = self._entry
+        if entry is None:  # the first step: numba's dispatch, then its compiled entry point from now on
             fn = self.fns[1]
+            args = (self.rb, self.sb, self.k, self.residual)
             code, kk = fn(*args)
             ov = fn.overloads.get(tuple(fn.typeof_pyval(x) for x in args))
-            self._entry = ov.entry_point if ov is not None else fn  # skip the type dispatch from now on
+            self._entry = ov.entry_point if ov is not None else fn
         else:
-            code, kk = self._entry(*args)
-        self.finish(int(code), int(kk))
+            code, kk = entry(self.rb, self.sb, self.k, self.residual)
+        self.k = kk
+        if code != DONE:
+            self.finish(code, kk)
+        return code
 
     def stop(self, k: int, status: str, reason: str) -> None:
         self.status, self.reason, self.last = status, reason, k + 1
@@ -239,6 +248,7 @@ class CompiledBatch:
         self.residual = members[0].residual
         self.ks = np.array([m.k for m in members], np.int64)
         self.codes = np.zeros(len(members), np.int64)
+        self._first = True
 
     def replace(self, i: int, m: CompiledStepper) -> None:
         """Member i is now the stepper m (a new episode of that slot, already begun)."""
@@ -248,7 +258,19 @@ class CompiledBatch:
         self.ks[i] = m.k
 
     def advance(self, live: np.ndarray) -> None:
+        if len(self.members) == 1:  # one member: its own step, without the threads' start-up
+            if live[0]:
+                m = self.members[0]
+                self.codes[0] = m.advance()
+                self.ks[0] = m.k
+            return
         self.codes[:] = DONE
-        self.many(self.rbs, self.sbs, self.ks, live, self.residual, self.codes)
+        if self._first:  # numba compiles prange's unsigned index into the typed lists' signed one: say nothing
+            self._first = False
+            with warnings.catch_warnings():
+                warnings.filterwarnings("ignore", "unsafe cast from uint64 to int64")
+                self.many(self.rbs, self.sbs, self.ks, live, self.residual, self.codes)
+        else:
+            self.many(self.rbs, self.sbs, self.ks, live, self.residual, self.codes)
         for i in np.flatnonzero(live):
             self.members[i].finish(int(self.codes[i]), int(self.ks[i]))

@@ -50,6 +50,7 @@ record itself (an `EpisodeResult`).
 
 from __future__ import annotations
 
+import bisect
 import dataclasses
 import math
 from pathlib import Path
@@ -158,7 +159,10 @@ class DeltaFTCEnv(gym.Env):
         self.worst_step_reward = -self.error_cap / self.error_scale - self.effort_weight
         self._stepper: Stepper | CompiledStepper | None = None
         self._ended = True
-        self._truth_k = np.zeros(LAYOUT["unrecoverable"].stop - LAYOUT["q_true"].start)
+        self._truth_k = np.zeros(_TRUTH.stop - _TRUTH.start)
+        self._truth: list[Any] = []
+        self._truth_edges: list[float] = []
+        self._truth_cache = None
         self.engine_used: str | None = None
         self._renderer: Any = None
         self._render_model: Any = None
@@ -233,6 +237,9 @@ class DeltaFTCEnv(gym.Env):
                        for f in sc.faults.actuator]  # fmt: skip
         self._truth += [(((f.onset, f.onset + f.duration),), "sensor", [f"{f.sensor} {f.channel}"], f.label or f.type,
                          f.channel if f.sensor == "encoder" else None) for f in sc.sensor_faults]  # fmt: skip
+        # membership of the truth windows changes only at these times (truth_at caches between them)
+        self._truth_edges = sorted({x for windows, *_ in self._truth for a, b in windows for x in (a - 1e-12, b)})
+        self._truth_cache: tuple[int, Any] | None = None
         if not self._stepper.begin():  # the first reading is outside the model: nothing to control
             raise ConfigError(f"{sc.source}: the episode's first reading is outside the model ({self._stepper.reason})")
         self._ended = False
@@ -251,8 +258,7 @@ class DeltaFTCEnv(gym.Env):
             raise RuntimeError("DeltaFTCEnv.step: call reset() first (or again: the episode has ended)")
         a = _check_action(action)
         k = st.k
-        truth = self._truth_k
-        truth[:] = st.row[_TRUTH]  # period k's ground truth, before the step overwrites the row
+        self._truth_k = st.row[_TRUTH].copy()  # period k's ground truth, before the step overwrites the row
         st.advance(a)
         if st.traceback is not None:  # the base controller raised: the period did not run
             self._ended = True
@@ -313,6 +319,13 @@ class DeltaFTCEnv(gym.Env):
 
     def truth_at(self, t: float) -> tuple[list[str], list[str], list[str], np.ndarray]:
         """The fault classes, components and labels active at time t, and the faulty encoders (0/1)."""
+        seg = bisect.bisect_right(self._truth_edges, t)
+        if self._truth_cache is None or self._truth_cache[0] != seg:
+            self._truth_cache = (seg, self._truth_of(t))
+        classes, comps, labels, enc = self._truth_cache[1]
+        return list(classes), list(comps), list(labels), enc.copy()
+
+    def _truth_of(self, t: float) -> tuple[list[str], list[str], list[str], np.ndarray]:
         classes, comps, labels, enc = [], [], [], np.zeros(3)
         for windows, cls, comp, label, channel in self._truth:
             if any(a - 1e-12 <= t < b for a, b in windows):
@@ -330,9 +343,9 @@ class DeltaFTCEnv(gym.Env):
         st = self._stepper
         row = st.row
         if k is None:
-            k, truth, stepped = 0, row[_TRUTH], False
+            k, truth, stepped = 0, row[_TRUTH].copy(), False
         else:
-            truth = self._truth_k
+            truth = self._truth_k  # a fresh copy (step): its views go out in info
         t = float(st.e.t[k])
         classes, comps, labels, enc = self.truth_at(t)
         info: dict[str, Any] = {
@@ -342,16 +355,19 @@ class DeltaFTCEnv(gym.Env):
             "fault_components": comps,
             "fault_labels": labels,
             "sensor_fault_channels": enc,
-            "q_true": truth[0:3].copy(),
+            "q_true": truth[0:3],
             "error_norm": float(truth[3]),
             "detected": bool(truth[4]),
         }
         if stepped:
-            for key, sl in _STEP_SLICES:
-                info[key] = row[sl].copy()
+            block = row[_STEP_BLOCK].copy()
+            for key, sl in _STEP_IN_BLOCK:
+                info[key] = block[sl]
             info["task_error_norm"], info["effort"] = float(row[_TASK_ERR]), float(row[_EFFORT])
         else:
-            info.update({key: np.zeros(3) for key, _ in _STEP_SLICES})
+            block = np.zeros(_STEP_BLOCK.stop - _STEP_BLOCK.start)
+            for key, sl in _STEP_IN_BLOCK:
+                info[key] = block[sl]
             info["task_error_norm"], info["effort"] = 0.0, 0.0
         info["termination_penalty"] = penalty
         if self.episode_index is not None:
@@ -382,6 +398,8 @@ ERROR_CAP = 0.6  # m, the joint error a step is charged at most when max_error i
 _TRUTH = slice(LAYOUT["q_true"].start, LAYOUT["unrecoverable"].stop)
 _STEP_SLICES = [(key, LAYOUT[key]) for key in ("actuator_fault_channels", "fault_force", "disturbance", "tau_cmd",
                                                 "tau_sat", "tau_applied")]  # fmt: skip
+_STEP_BLOCK = slice(_STEP_SLICES[0][1].start, _STEP_SLICES[-1][1].stop)  # contiguous (gym/rows.py)
+_STEP_IN_BLOCK = [(key, slice(sl.start - _STEP_BLOCK.start, sl.stop - _STEP_BLOCK.start)) for key, sl in _STEP_SLICES]
 _E_AFTER, _SHARE = LAYOUT["error_after"].start, LAYOUT["effort_share"].start
 _TASK_ERR, _EFFORT, _UNREC = LAYOUT["task_error_norm"].start, LAYOUT["effort"].start, LAYOUT["unrecoverable"].start
 

@@ -29,6 +29,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from deltaftc.errors import ConfigError
+from deltaftc.engine.period import DONE
 from deltaftc.gym.compiled import CompiledBatch, CompiledStepper
 from deltaftc.gym.env import _E_AFTER, _SHARE, _STEP_SLICES, _TRUTH, _UNREC, DeltaFTCEnv, step_reward
 from deltaftc.gym.rows import LAYOUT, OBS_END, ROW
@@ -69,6 +70,7 @@ class DeltaFTCVectorEnv(VectorEnv):
         self._lock_k = np.zeros(n, np.int64)  # first period a slider lock holds (n: none)
         self._obs_slices = e0._obs_slices
         self._started = False
+        self._with_truth: list[int] = []  # members whose episode has faults (ground truth to show)
 
     # -- members ---------------------------------------------------------------------------------
     def _start(self, i: int, seed: int | None, options: dict[str, Any]) -> None:
@@ -80,6 +82,7 @@ class DeltaFTCVectorEnv(VectorEnv):
         self._lock_k[i] = int(np.searchsorted(e.t, env.lock_onset - 1e-12)) if np.isfinite(env.lock_onset) else e.n
         self._steps[i] = 0
         self._ended[i] = False
+        self._with_truth = [j for j, member in enumerate(self.envs) if getattr(member, "_truth", None)]
 
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
         n = self.num_envs
@@ -115,7 +118,7 @@ class DeltaFTCVectorEnv(VectorEnv):
         live = ~restart
         self.actions[:] = a
         truth = self.rows[:, _TRUTH].copy()  # each live member's period k, before the step overwrites it
-        ks = np.array([env._stepper.k for env in self.envs], np.int64)
+        ks = self._batch.ks.copy() if self._batch is not None else np.array([env._stepper.k for env in self.envs])
         rewards = np.zeros(n)
         terminated, truncated = np.zeros(n, bool), np.zeros(n, bool)
         penalties = np.zeros(n)
@@ -165,7 +168,7 @@ class DeltaFTCVectorEnv(VectorEnv):
         """`DeltaFTCEnv.conclude` of every live member, as arrays (the same operations)."""
         e0, rows = self.envs[0], self.rows
         err, share = rows[:, _E_AFTER], rows[:, _SHARE]
-        done = np.array([env._stepper.done for env in self.envs])
+        done = live & (self._batch.codes != DONE)  # a member whose period stopped (its status says why)
         if e0.max_error is not None:
             over = live & ~done & (err > e0.max_error)
             for i in np.flatnonzero(over):
@@ -204,13 +207,14 @@ class DeltaFTCVectorEnv(VectorEnv):
         ks = np.zeros(n, np.int64) if ks is None else ks.copy()
         if restart is not None:
             ks[restart] = 0
-        t = np.array([float(env._stepper.e.t[k]) for env, k in zip(self.envs, ks, strict=True)])
+        t = np.array([env._stepper.e.t[k] for env, k in zip(self.envs, ks.tolist(), strict=True)])
         mask = np.ones(n, bool)
         info: dict[str, Any] = {"t": t}
         classes = np.full(n, "none", dtype=object)
         active = np.zeros(n, bool)
         enc = np.zeros((n, 3))
-        for i, env in enumerate(self.envs):
+        for i in self._with_truth:
+            env = self.envs[i]
             if env._truth:
                 cl, _comps, _labels, enc[i] = env.truth_at(t[i])
                 active[i] = bool(cl)
