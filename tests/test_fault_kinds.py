@@ -247,11 +247,11 @@ def test_the_envelope_names_its_families_from_the_table():
     with pytest.raises(ConfigError, match="unknown fault family 'stuck'"):
         envelope._family("stuck")
     cell = envelope.Cell("hinf", "loe", "magnitude", 2, 1.0, nu=math.inf)
-    assert envelope._fault(None, cell, 0.3) == {  # type: ignore[arg-type]
+    assert envelope._fault(None, cell, 0.3) == {
         "type": "loss_of_effectiveness", "onset": 1.0, "nu": "inf", "channel": 2, "k": 0.3,
         "label": "loss_of_effectiveness",
     }  # fmt: skip
     cell = envelope.Cell("hinf", "bias", "magnitude", 1, 1.0, sign=-1, nu=30.0)
-    assert envelope._fault(None, cell, 4.0) == {  # type: ignore[arg-type]
+    assert envelope._fault(None, cell, 4.0) == {
         "type": "bias", "onset": 1.0, "nu": 30.0, "channel": 1, "value": -4.0, "label": "bias",
     }  # fmt: skip

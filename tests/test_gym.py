@@ -214,3 +214,103 @@ def test_sensor_faults_and_the_camera_step_alike_in_both_engines():
     assert ic["fault_class"] == "sensor" and ic["fault_components"] == ["encoder 2"]
     assert any(e["class"] == "sensor" and e["channel"] == 2 for e in rc.events)  # the diagnosis saw it
     assert "p_cam" in oc[-1] and np.all(np.isfinite(oc[-1]["p_cam"]))
+
+
+def _single_run(seed, actions, **kw):
+    """One DeltaFTCEnv's episode(s) under the actions, reset as a NEXT_STEP vector member is."""
+    env = DeltaFTCEnv(**kw)
+    obs, _ = env.reset(seed=seed)
+    out, ended = [], False
+    for a in actions:
+        if ended:  # the vector env's NEXT_STEP autoreset: this step returns the new episode's start
+            gym.Env.reset(env, seed=None)
+            obs, info = env.reset()
+            out.append((obs, 0.0, False, False, info))
+            ended = False
+            continue
+        obs, r, te, tr, info = env.step(a)
+        out.append((obs, r, te, tr, info))
+        ended = te or tr
+    return out
+
+
+@pytest.mark.parametrize("kw", [
+    {"mode": "residual", "base_controller": "ftc_hinf", "duration": 0.08},
+    {"mode": "direct", "duration": 0.3, "scenario": "sensor_faults"},  # falls: terminates with the penalty
+])  # fmt: skip
+def test_the_vector_env_is_n_single_envs_with_the_same_seeds(kw):
+    from deltaftc.gym.vector import DeltaFTCVectorEnv
+
+    n, steps = 3, 200
+    rng = np.random.default_rng(7)
+    acts = rng.uniform(-3.0, 3.0, (steps, n, 3)) if kw["mode"] == "residual" else np.zeros((steps, n, 3))
+    venv = gym.make_vec("deltaftc/DeltaFTC-v1", num_envs=n, **kw)
+    assert isinstance(venv, DeltaFTCVectorEnv)
+    venv.reset(seed=[11, 12, 13])
+    got = [venv.step(acts[j]) for j in range(steps)]
+    venv.close()
+    ends = 0
+    for i in range(n):
+        want = _single_run(11 + i, acts[:, i], **kw)
+        # the same random generator for the autoreset's seed as the member's
+        for j, (obs, r, te, tr, info) in enumerate(want):
+            gobs, gr, gte, gtr, ginfo = got[j]
+            for key in obs:
+                np.testing.assert_array_equal(gobs[key][i], obs[key], err_msg=f"member {i} step {j} {key}")
+            assert (gr[i], gte[i], gtr[i]) == (r, te, tr), f"member {i} step {j}"
+            for key in ("t", "error_norm", "tau_sat", "fault_force", "termination_penalty", "detected"):
+                np.testing.assert_array_equal(ginfo[key][i], info[key], err_msg=f"member {i} step {j} {key}")
+            ends += te or tr
+    assert ends >= n  # every member ended at least once and was reset by the vector env
+
+
+def test_ending_early_never_scores_better_than_finishing():
+    """A falling zero-force episode (terminated) against a PD policy that finishes: the return of
+    the early end carries the worst possible continuation (docs/gym.md, "Reward")."""
+    duration = 0.5
+    env = DeltaFTCEnv("paper", duration=duration)
+    obs, _ = env.reset(seed=0)
+    total, k = 0.0, 0
+    while True:
+        obs, r, te, tr, info = env.step(np.zeros(3))
+        total, k = total + r, k + 1
+        if te or tr:
+            break
+    n = env._stepper.e.n
+    assert te and info["termination_penalty"] == pytest.approx((n - k) * env.worst_step_reward)
+    assert total < n * -40.0  # worse than an episode that tracks within 40 mm all the way
+
+    pd = DeltaFTCEnv("paper", duration=duration)  # a joint PD with the model's gravity (tools/gym_example.py)
+    obs, _ = pd.reset(seed=0)
+    total_pd, prev = 0.0, None
+    while True:
+        q = obs["q"]
+        qd = np.zeros(3) if prev is None else (q - prev) / 1e-3
+        prev = q.copy()
+        a = np.asarray(pd.robot.model_terms(q).G, float) + 4000.0 * (obs["q_ref"] - q) + 120.0 * (obs["qd_ref"] - qd)
+        obs, r, te, tr, _ = pd.step(a)
+        total_pd += r
+        if te or tr:
+            break
+    assert tr and not te, "the PD policy finishes the episode"
+    assert total < total_pd, (total, total_pd)
+
+
+def test_ids_are_versioned_with_max_episode_steps_and_the_vector_entry_point():
+    spec = gym.spec("deltaftc/DeltaFTC-v1")
+    assert spec.max_episode_steps == int(round(load_scenario("paper").duration / 1e-3))
+    assert spec.vector_entry_point is not None
+    with pytest.raises(gym.error.Error, match="v1"):  # Gymnasium names the registered version
+        gym.make("deltaftc/DeltaFTC-v0")
+
+
+def test_reset_info_has_the_keys_of_a_step_and_observations_lie_in_their_bounds():
+    env = DeltaFTCEnv("sensor_faults", duration=0.05, observe_estimates=True)
+    obs, info0 = env.reset(seed=3)
+    assert env.observation_space.contains(obs)
+    obs, _, _, _, info1 = env.step(np.zeros(3))
+    assert set(info0) == set(info1)
+    assert env.observation_space.contains(obs)
+    box = env.observation_space["tau_prev"]
+    assert np.all(np.isfinite(box.low)) and np.all(box.high == env.scenario.saturation)
+    assert np.all(np.isfinite(env.observation_space["q_ref"].low))

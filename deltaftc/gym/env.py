@@ -26,10 +26,18 @@ Action: ``Box(-limit, limit, (3,))``, slider forces in N.  ``mode="direct"``: th
 saturation).  Either way the sum is saturated at +-saturation, as in every episode.  An action of
 another shape, or with NaN or inf, raises ValueError naming it.
 
-Reward of the step from period k: ``-|q(k+1) - q_d(k+1)| / error_scale - effort_weight *
-|tau_sat(k)|^2 / (3 saturation^2)`` (joint error norm of the true state after the step, in units of
-``error_scale`` = 1 mm; the effort term is the saturated command's mean squared fraction of the
-saturation, weight 0.01 by default).
+Reward of the step from period k: ``max(-|q(k+1) - q_d(k+1)| / error_scale - effort_weight *
+|tau_sat(k)|^2 / (3 saturation^2), worst_step_reward)`` (joint error norm of the true state after
+the step, in units of ``error_scale`` = 1 mm; the effort term is the saturated command's mean
+squared fraction of the saturation, weight 0.01 by default; ``worst_step_reward`` = the reward at
+the error cap, ``max_error`` or 0.6 m, with the command at the saturation).  A step that ends
+the episode early (``terminated``) adds the worst continuation's return, ``(n - k1) *
+worst_step_reward`` for the periods not run (``info["termination_penalty"]``): failing fast never
+scores better than finishing.
+
+Observation bounds: ``t`` in [0, duration], ``q_ref`` in the sliders' travel, ``tau_prev`` in
++-saturation; the rest unbounded.  ``reset()``'s info has a step's keys (the step's at zero).
+Version v1 of the ids (docs/gym.md, "Changelog").
 
 ``terminated``: the plant diverged (loop-closure violation, tilt, a MuJoCo warning, a reading
 outside the model), the joint error exceeded ``max_error`` (default 50 mm), a fault or

@@ -28,8 +28,8 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from deltaftc.errors import ConfigError
 from deltaftc.engine.period import DONE
+from deltaftc.errors import ConfigError
 from deltaftc.gym.compiled import CompiledBatch, CompiledStepper
 from deltaftc.gym.env import _E_AFTER, _SHARE, _STEP_SLICES, _TRUTH, _UNREC, DeltaFTCEnv, step_reward
 from deltaftc.gym.rows import LAYOUT, OBS_END, ROW

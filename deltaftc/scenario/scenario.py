@@ -252,7 +252,7 @@ def parse_scenario(data: dict[str, Any], src: str, robot: DeltaRobot | None = No
     dist_t = top.sub("disturbance")
     if "expr" in dist_t:
         texts, fns = _exprs(dist_t, "expr", "disturbance")
-        dist = Disturbance(fns, texts)  # type: ignore[arg-type]
+        dist = Disturbance(fns, texts)
     else:
         dist = Disturbance()
     dist_t.finish()
@@ -324,7 +324,7 @@ def _detection(de: Table) -> tuple[DetectionParams, str, Any]:
         vals = [thr_raw] * 3 if scalar else de.numbers("threshold", 3)  # one for every channel
         if not all(is_number(x) and math.isfinite(x) and x > 0 for x in vals):
             raise ConfigError(f"{de.where('threshold')} must be finite numbers > 0 N, got {thr_raw}")
-        thr = tuple(float(x) for x in vals)  # type: ignore[assignment]
+        thr = tuple(float(x) for x in vals)
     kw: dict[str, Any] = {}
     for key, lo, hi, unit in (
         ("noise_std", 0.0, 1e3, "N"), ("unmodelled", 0.0, 1e3, "N"), ("filter_time", 0.0, 1.0, "s"),
@@ -446,7 +446,7 @@ def _actuator_fault(src: str, i: int, fd: Any, episode: float, seed: int) -> Act
     if ftype == "expression":
         texts, fns = _exprs(t, "expr", f"actuator fault {i}")
         t.finish()
-        return ActuatorFault(ftype, onset, nu, exprs=fns, texts=texts, label=label, duration=duration)  # type: ignore[arg-type]
+        return ActuatorFault(ftype, onset, nu, exprs=fns, texts=texts, label=label, duration=duration)
     ch = t.num("channel", REQUIRED, 1, 3)
     if not float(ch).is_integer():
         raise ConfigError(f"{t.where('channel')} must be 1, 2 or 3, got {ch!r}")
