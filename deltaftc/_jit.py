@@ -22,10 +22,3 @@ except ImportError:  # pragma: no cover - numba is a dependency; this keeps the 
 def jitable(fn: F) -> F:
     return fn if _register is None else _register(fn)
 
-
-def jitable_inline(fn: F) -> F:
-    """`jitable`, and inlined into its compiled callers at numba's IR level: for the compiled
-    period's halves (`deltaftc.engine.period`), whose call would otherwise pass the episode's ~100
-    record arrays as ~700 scalar arguments twice a period (measured: the kernel's loop ~1.5 us a
-    period slower than with the halves' bodies written in it)."""
-    return fn if _register is None else _register(inline="always")(fn)

@@ -300,7 +300,8 @@ def test_ids_are_versioned_with_max_episode_steps_and_the_vector_entry_point():
     spec = gym.spec("deltaftc/DeltaFTC-v1")
     assert spec.max_episode_steps == int(round(load_scenario("paper").duration / 1e-3))
     assert spec.vector_entry_point is not None
-    with pytest.raises(gym.error.Error, match="v1"):  # Gymnasium names the registered version
+    # Gymnasium names the registered version, in its warning and its error
+    with pytest.warns(DeprecationWarning, match="v1"), pytest.raises(gym.error.Error, match="v1"):
         gym.make("deltaftc/DeltaFTC-v0")
 
 

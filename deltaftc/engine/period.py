@@ -25,7 +25,7 @@ from __future__ import annotations
 import math
 from typing import Any, NamedTuple
 
-from deltaftc._jit import jitable, jitable_inline
+from deltaftc._jit import jitable
 from deltaftc.engine.stages import (
     LogRow,
     all_finite,
@@ -69,7 +69,7 @@ class Sensed(NamedTuple):
     j1: int
 
 
-@jitable_inline
+@jitable
 def sense(k, mj, lay, inp, sen, obs, det, dg, log, w, observer_start, observer_step):
     """The first half of period k; returns (code, Sensed): DONE, or MODEL_FAILED (the reading is
     outside the model: the status record holds the model's error code and the reading)."""
@@ -117,7 +117,7 @@ def sense(k, mj, lay, inp, sen, obs, det, dg, log, w, observer_start, observer_s
     return DONE, Sensed(q_true, qd_true, y, m, qd_hat, z_hat, fe, res, j0, j1)
 
 
-@jitable_inline
+@jitable
 def law_input(s, det, dg):
     """The controller's input of a sensed period (`deltaftc.interface.LawInput`)."""
     a = dg.state.act[0]
@@ -135,7 +135,7 @@ def law_input(s, det, dg):
     )
 
 
-@jitable_inline
+@jitable
 def act(k, tau, s, mj, lay, inp, sen, dg, ft, log, w):
     """The second half of period k with the command tau; returns DONE, NON_FINITE (command or
     estimate), FAULT_NON_FINITE (a fault or disturbance expression) or UNHEALTHY (the status
