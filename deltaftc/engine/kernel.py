@@ -225,14 +225,23 @@ _BARE: list[Any] = []
 _BUILD_LOCK = threading.Lock()
 
 
-def install_mj_call() -> None:
-    """Bind `period.mj_call` (once): a numba intrinsic calling ``void fn(const mjModel*, mjData*)``
-    at an address -- how compiled code calls MuJoCo's mj_step1 / mj_step2.  A module global, not a
-    closure variable, so the compiled code that calls it is cached on disk."""
+def install_intrinsics() -> None:
+    """Bind `period.mj_call` and `period.borrowed` (once), the two numba intrinsics of the compiled
+    period.  Module globals, not closure variables, so the compiled code that calls them is cached
+    on disk.
+
+    * ``mj_call(fn, m, d)`` calls ``void fn(const mjModel*, mjData*)`` at an address: how compiled
+      code calls MuJoCo's mj_step1 / mj_step2.
+    * ``borrowed(records)`` is the records with every array's reference count switched off (its
+      meminfo pointer null): views that the caller's own references keep alive for the call.
+      numba increfs and decrefs every array argument of every compiled call (an atomic operation
+      each); the period's two halves take ~90 arrays each, which cost ~3 us a period until the
+      chunk loop and the gym step passed them borrowed.  A borrowed array must not outlive the
+      call that borrowed it (none is returned or stored beyond the episode's own records)."""
     if period.mj_call is not None:
         return
     from llvmlite import ir
-    from numba.core import types
+    from numba.core import cgutils, types
     from numba.extending import intrinsic
 
     @intrinsic
@@ -246,13 +255,31 @@ def install_mj_call() -> None:
 
         return types.void(types.intp, types.intp, types.intp), codegen
 
+    def strip(context, builder, ty, val):
+        if isinstance(ty, types.Array):
+            ary = context.make_array(ty)(context, builder, value=val)
+            ary.meminfo = cgutils.get_null_value(ary.meminfo.type)
+            return ary._getvalue()
+        if isinstance(ty, types.BaseTuple):
+            for i, t in enumerate(ty.types):
+                val = builder.insert_value(val, strip(context, builder, t, builder.extract_value(val, i)), i)
+        return val
+
+    @intrinsic
+    def borrowed(typingctx, x):  # numba intrinsic signature
+        def codegen(context, builder, signature, args):
+            return strip(context, builder, signature.args[0], args[0])
+
+        return x(x), codegen
+
+    period.borrowed = borrowed
     period.mj_call = call_mj
 
 
 def compile_loop(fn: Callable[..., Any], what: str = "the episode loop", **options: Any) -> Any:
     """``fn`` compiled for the compiled engine (nogil, numpy's error model, cached on disk by the
     content of its sources), announcing a first compile on stderr."""
-    install_mj_call()
+    install_intrinsics()
     if not cache.is_cached(fn):
         print(
             f"deltaftc: compiling {what} (first use of this code; cached in {cache.cache_dir(fn)})",
@@ -462,6 +489,8 @@ def _make_chunk(law: Callable[..., Any], observer_start: Callable[..., Any], obs
 
     def chunk(k0, k1, mj, lay, inp, sen, ctl, obs, det, dg, ft, log, w):
         """Periods k0..k1 (inclusive) of the episode loop (`python_loop.run_python`); returns (code, k)."""
+        mj, lay, inp, sen, ctl, obs, det, dg, ft, log, w = period.borrowed((mj, lay, inp, sen, ctl, obs, det, dg, ft,
+                                                                             log, w))  # fmt: skip
         for k in range(k0, k1 + 1):
             code, s = sense(k, mj, lay, inp, sen, obs, det, dg, log, w, observer_start, observer_step)
             if code != DONE:

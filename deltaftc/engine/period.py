@@ -16,7 +16,7 @@ with the policy's command, then the next period's sense).  A new stage is added 
 
 The observer's two functions are arguments (numba compiles one specialisation per observer), so
 this module holds no closure and the on-disk cache keys it by its source like every other stage.
-MuJoCo is called through `mj_call`, the intrinsic `kernel.install_mj_call` binds into this
+MuJoCo is called through `mj_call`, the intrinsic `kernel.install_intrinsics` binds into this
 module's globals before anything here is compiled.
 """
 
@@ -51,7 +51,8 @@ __all__ = ["DONE", "FAULT_NON_FINITE", "MODEL_FAILED", "NON_FINITE", "UNHEALTHY"
 # return codes of a compiled period (and of the kernel's chunk)
 DONE, MODEL_FAILED, NON_FINITE, UNHEALTHY, FAULT_NON_FINITE = 0, 1, 2, 3, 4
 
-mj_call: Any = None  # ``void fn(const mjModel*, mjData*)`` at an address: set by kernel.install_mj_call
+mj_call: Any = None  # ``void fn(const mjModel*, mjData*)`` at an address: set by kernel.install_intrinsics
+borrowed: Any = None  # records -> the same records, their arrays not reference-counted: kernel.install_intrinsics
 
 
 class Sensed(NamedTuple):

@@ -28,7 +28,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from deltaftc._jit import jitable
-from deltaftc.engine import kernel
+from deltaftc.engine import kernel, period
 from deltaftc.engine.episode import episode_record
 from deltaftc.engine.kernel import Records, alarms_of, graded_outcome, loop_records, stop_reason
 from deltaftc.engine.period import DONE, act, law_input, sense
@@ -75,8 +75,9 @@ def _step_one(mj, lay, inp, sen, ctl, obs, det, dg, ft, log, w, g, sb, j, k, res
               observer_step):  # fmt: skip
     """Second half of period k with the action g.a (+ the base law's command in residual mode), then
     the first half of period k + 1, its `Sensed` record kept in sb[j]; returns (code, the period it
-    stopped in).  The records come unpacked: the callers take them out of their box once per call
-    (numba increfs each of the records' ~100 arrays at every unpacking, ~1.7 us each time)."""
+    stopped in).  The records come unpacked and borrowed (`kernel.install_intrinsics`): the callers
+    take them out of their box once per call (numba increfs each of the records' ~100 arrays at
+    every unpacking, ~1.7 us each time) and pass them on without reference counts."""
     s = sb[j]
     a, base = g.a, g.base
     if residual:
@@ -105,7 +106,7 @@ def _make(law: Any, observer_start: Any, observer_step: Any) -> tuple[Any, Any, 
 
     def begin(r, g, residual):
         """The first half of period 0; returns (code, the records' box, the sensed period's box)."""
-        mj, lay, inp, sen, ctl, obs, det, dg, _ft, log, w = r
+        mj, lay, inp, sen, ctl, obs, det, dg, _ft, log, w = period.borrowed(r)
         code, s = sense(0, mj, lay, inp, sen, obs, det, dg, log, w, observer_start, observer_step)
         if code == DONE:
             _sensed(0, s, inp, sen, ctl, det, dg, w, g, residual, law)
@@ -117,7 +118,7 @@ def _make(law: Any, observer_start: Any, observer_step: Any) -> tuple[Any, Any, 
 
     def step(rb, sb, k, residual):
         r, g = rb[0]
-        mj, lay, inp, sen, ctl, obs, det, dg, ft, log, w = r
+        mj, lay, inp, sen, ctl, obs, det, dg, ft, log, w = period.borrowed(r)
         return _step_one(mj, lay, inp, sen, ctl, obs, det, dg, ft, log, w, g, sb, 0, k, residual, law,
                          observer_start, observer_step)  # fmt: skip
 
@@ -127,7 +128,7 @@ def _make(law: Any, observer_start: Any, observer_step: Any) -> tuple[Any, Any, 
             if live[i]:
                 j = int(i)  # prange's index is unsigned; the typed lists take a signed one (CompiledBatch)
                 r, g = rbs[j]
-                mj, lay, inp, sen, ctl, obs, det, dg, ft, log, w = r
+                mj, lay, inp, sen, ctl, obs, det, dg, ft, log, w = period.borrowed(r)
                 codes[j], ks[j] = _step_one(mj, lay, inp, sen, ctl, obs, det, dg, ft, log, w, g, sbs, j, ks[j],
                                             residual, law, observer_start, observer_step)  # fmt: skip
 
