@@ -21,4 +21,3 @@ except ImportError:  # pragma: no cover - numba is a dependency; this keeps the 
 
 def jitable(fn: F) -> F:
     return fn if _register is None else _register(fn)
-
