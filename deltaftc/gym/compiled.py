@@ -234,8 +234,8 @@ class CompiledBatch:
 
     Each member is a `CompiledStepper` made with ``batch=True`` that has begun; `advance(live)`
     steps the live members with the actions already in their buffers and leaves each member's
-    period, status and outcome as its own `advance` would (the same compiled period, records and
-    rows)."""
+    status and outcome as its own `advance` would (the same compiled period, records and rows);
+    the members' periods are in `ks` (a member's own ``k`` is set only when its episode stops)."""
 
     def __init__(self, members: list[CompiledStepper]):
         from numba.typed import List
@@ -273,5 +273,6 @@ class CompiledBatch:
                 self.many(self.rbs, self.sbs, self.ks, live, self.residual, self.codes)
         else:
             self.many(self.rbs, self.sbs, self.ks, live, self.residual, self.codes)
-        for i in np.flatnonzero(live):
+        # a member's period stays in ks (the vector env reads it there); the ones that stopped take their outcome
+        for i in np.flatnonzero(self.codes != DONE) if (self.codes != DONE).any() else ():
             self.members[i].finish(int(self.codes[i]), int(self.ks[i]))

@@ -327,11 +327,16 @@ class DeltaFTCEnv(gym.Env):
 
     def truth_at(self, t: float) -> tuple[list[str], list[str], list[str], np.ndarray]:
         """The fault classes, components and labels active at time t, and the faulty encoders (0/1)."""
+        classes, comps, labels, enc = self.truth_of_segment(t)
+        return list(classes), list(comps), list(labels), enc.copy()
+
+    def truth_of_segment(self, t: float) -> tuple[list[str], list[str], list[str], np.ndarray]:
+        """`truth_at`'s values as cached for the truth windows' segment holding t (shared: copy
+        before keeping or changing them)."""
         seg = bisect.bisect_right(self._truth_edges, t)
         if self._truth_cache is None or self._truth_cache[0] != seg:
             self._truth_cache = (seg, self._truth_of(t))
-        classes, comps, labels, enc = self._truth_cache[1]
-        return list(classes), list(comps), list(labels), enc.copy()
+        return self._truth_cache[1]
 
     def _truth_of(self, t: float) -> tuple[list[str], list[str], list[str], np.ndarray]:
         classes, comps, labels, enc = [], [], [], np.zeros(3)

@@ -36,6 +36,10 @@ from deltaftc.gym.rows import LAYOUT, OBS_END, ROW
 
 __all__ = ["DeltaFTCVectorEnv"]
 
+# the step's keys in info: one contiguous block of the row, actuator_fault_channels .. effort (gym/rows.py)
+_BLOCK = slice(_STEP_SLICES[0][1].start, LAYOUT["effort"].stop)
+_IN_BLOCK = [(key, slice(sl.start - _BLOCK.start, sl.stop - _BLOCK.start)) for key, sl in _STEP_SLICES]
+
 
 class DeltaFTCVectorEnv(VectorEnv):
     """N `DeltaFTCEnv` members stepped together (module docstring); keywords as `DeltaFTCEnv`'s."""
@@ -119,25 +123,24 @@ class DeltaFTCVectorEnv(VectorEnv):
         self.actions[:] = a
         truth = self.rows[:, _TRUTH].copy()  # each live member's period k, before the step overwrites it
         ks = self._batch.ks.copy() if self._batch is not None else np.array([env._stepper.k for env in self.envs])
-        rewards = np.zeros(n)
-        terminated, truncated = np.zeros(n, bool), np.zeros(n, bool)
-        penalties = np.zeros(n)
         extra: dict[int, dict[str, Any]] = {}
         if self._batch is not None:
             self._batch.advance(live) if self.threads is None else self._advance_threads(live)
             terminated, truncated, rewards, penalties = self._conclude(ks, live)
         else:  # a member that runs in Python: each member's own step
+            rewards, penalties = np.zeros(n), np.zeros(n)
+            terminated, truncated = np.zeros(n, bool), np.zeros(n, bool)
             for i in np.flatnonzero(live):
                 env = self.envs[i]
                 _, r, te, tr, info = env.step(a[i])
                 rewards[i], terminated[i], truncated[i] = r, te, tr
                 penalties[i] = info["termination_penalty"]
                 extra[i] = {k: info[k] for k in ("traceback", "episode") if k in info}
-        self._steps[live] += 1
+        self._steps += live
         if self.max_episode_steps is not None:
             truncated |= live & ~terminated & (self._steps >= self.max_episode_steps)
         ended = terminated | truncated
-        for i in np.flatnonzero(live & ended):
+        for i in np.flatnonzero(live & ended) if ended.any() else ():
             env = self.envs[i]
             env._k = int(ks[i]) + 1
             env._ended = True
@@ -145,12 +148,10 @@ class DeltaFTCVectorEnv(VectorEnv):
             if extra[i]["episode"] is None:
                 extra[i]["episode"] = env._episode_info()
         self._ended = ended
-        for i in np.flatnonzero(restart):  # autoreset (NEXT_STEP): the member's next episode
+        for i in np.flatnonzero(restart) if restart.any() else ():  # autoreset (NEXT_STEP): the next episode
             self._start(i, None, {})
             if self._batch is not None:
                 self._batch.replace(i, self.envs[i]._stepper)
-        for i in np.flatnonzero(live & ~ended):
-            self.envs[i]._k = int(ks[i]) + 1
         infos = self._infos(live, ks, penalties, stepped=True, truth=truth, restart=restart, extra=extra)
         return self._observation(), rewards, terminated, truncated, infos
 
@@ -214,22 +215,19 @@ class DeltaFTCVectorEnv(VectorEnv):
         active = np.zeros(n, bool)
         enc = np.zeros((n, 3))
         for i in self._with_truth:
-            env = self.envs[i]
-            if env._truth:
-                cl, _comps, _labels, enc[i] = env.truth_at(t[i])
-                active[i] = bool(cl)
-                classes[i] = "+".join(sorted(cl)) if cl else "none"
+            cl, _comps, _labels, enc_i = self.envs[i].truth_of_segment(t[i])  # cached: read, not kept
+            enc[i] = enc_i
+            active[i] = bool(cl)
+            classes[i] = "+".join(sorted(cl)) if cl else "none"
         info.update(fault_active=active, fault_class=classes, sensor_fault_channels=enc)
         info.update(q_true=truth[:, 0:3].copy(), error_norm=truth[:, 3].copy(), detected=truth[:, 4] != 0.0)
         fresh = ~live if stepped else np.ones(n, bool)
-        for key, sl in _STEP_SLICES:
-            v = rows[:, sl].copy()
-            v[fresh] = 0.0
-            info[key] = v
+        block = rows[:, _BLOCK].copy()  # the step's keys, one copy (views of it go out)
+        block[fresh] = 0.0
+        for key, sl in _IN_BLOCK:
+            info[key] = block[:, sl]
         for key in ("task_error_norm", "effort"):
-            v = rows[:, LAYOUT[key].start].copy()
-            v[fresh] = 0.0
-            info[key] = v
+            info[key] = block[:, LAYOUT[key].start - _BLOCK.start]
         info["termination_penalty"] = penalties.copy()
         for key in list(info):
             info["_" + key] = mask
@@ -247,7 +245,10 @@ class DeltaFTCVectorEnv(VectorEnv):
 
     def episode_result(self, i: int) -> Any:
         """Member i's record of its current (or just ended) episode (`DeltaFTCEnv.episode_result`)."""
-        return self.envs[i].episode_result()
+        env = self.envs[i]
+        if not env._ended:  # a live member's period count: the batch keeps it (or the member's stepper)
+            env._k = int(self._batch.ks[i]) if self._batch is not None else env._stepper.k
+        return env.episode_result()
 
     def render(self) -> tuple[np.ndarray, ...] | None:
         if self.render_mode != "rgb_array":
