@@ -77,7 +77,7 @@ from deltaftc.engine.episode import ENGINES, prepare_episode
 from deltaftc.errors import ConfigError
 from deltaftc.gym.compiled import CompiledStepper
 from deltaftc.gym.loop import Stepper
-from deltaftc.gym.rows import LAYOUT, OBS_END
+from deltaftc.gym.rows import E_AFTER, INFO, INFO_ARRAYS, INFO_SCALARS, LAYOUT, OBS_END, SHARE, TRUTH, UNRECOVERABLE
 from deltaftc.model.robot import DeltaRobot
 from deltaftc.record import EpisodeResult
 from deltaftc.scenario.scenario import ControllerSpec, Scenario, load_scenario, parse_scenario
@@ -167,7 +167,6 @@ class DeltaFTCEnv(gym.Env):
         self.worst_step_reward = -self.error_cap / self.error_scale - self.effort_weight
         self._stepper: Stepper | CompiledStepper | None = None
         self._ended = True
-        self._truth_k = np.zeros(_TRUTH.stop - _TRUTH.start)
         self._truth: list[Any] = []
         self._truth_edges: list[float] = []
         self._truth_cache = None
@@ -220,7 +219,7 @@ class DeltaFTCEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         self.start(seed, options or {})
-        return self._observation(), self._info(None)
+        return self._observation(), self._info(0, self._stepper.row[TRUTH].copy(), stepped=False)
 
     def start(self, seed: int | None, options: dict[str, Any], row: np.ndarray | None = None,
               action: np.ndarray | None = None, batch: bool = False) -> None:  # fmt: skip
@@ -266,17 +265,17 @@ class DeltaFTCEnv(gym.Env):
             raise RuntimeError("DeltaFTCEnv.step: call reset() first (or again: the episode has ended)")
         a = _check_action(action)
         k = st.k
-        self._truth_k = st.row[_TRUTH].copy()  # period k's ground truth, before the step overwrites the row
+        truth = st.row[TRUTH].copy()  # period k's ground truth, before the step overwrites the row
         st.advance(a)
         if st.traceback is not None:  # the base controller raised: the period did not run
             self._ended = True
             penalty = (st.e.n - k) * self.worst_step_reward
-            info = self._info(k, stepped=False, penalty=penalty)
+            info = self._info(k, truth, stepped=False, penalty=penalty)
             info["traceback"] = st.traceback
             info["episode"] = self._episode_info()
             return self._observation(), float(penalty), True, False, info
         terminated, truncated, reward, penalty = self.conclude(k)
-        info = self._info(k, penalty=penalty)
+        info = self._info(k, truth, penalty=penalty)
         self._k = k + 1
         if terminated or truncated:
             self._ended = True
@@ -287,16 +286,16 @@ class DeltaFTCEnv(gym.Env):
         """After the step from period k: (terminated, truncated, reward, its termination penalty)."""
         st = self._stepper
         e, row = st.e, st.row
-        err = float(row[_E_AFTER])
+        err = float(row[E_AFTER])
         k1 = k + 1
         if not st.done and self.max_error is not None and err > self.max_error:
             st.stop(k, "diverged", f"t={e.t[k] + e.scenario.dt_control:.3f} s: joint error {err * 1e3:.1f} mm > "
                     f"max_error {self.max_error * 1e3:.1f} mm")  # fmt: skip
         locked = e.t[k] >= self.lock_onset - 1e-12  # the lock held the slider this period
-        declared = row[_UNREC] != 0.0  # the diagnosis declared a fault beyond an actuator's authority
+        declared = row[UNRECOVERABLE] != 0.0  # the diagnosis declared a fault beyond an actuator's authority
         terminated = st.done or locked or declared
         truncated = not terminated and k1 >= e.n
-        reward = step_reward(err, float(row[_SHARE]), self.error_scale, self.effort_weight, e.scenario.saturation,
+        reward = step_reward(err, float(row[SHARE]), self.error_scale, self.effort_weight, e.scenario.saturation,
                              self.worst_step_reward)  # fmt: skip
         penalty = (e.n - k1) * self.worst_step_reward if terminated else 0.0
         return bool(terminated), bool(truncated), reward + penalty, penalty
@@ -350,15 +349,11 @@ class DeltaFTCEnv(gym.Env):
                     enc[channel - 1] = 1.0
         return classes, comps, labels, enc
 
-    def _info(self, k: int | None, stepped: bool = True, penalty: float = 0.0) -> dict[str, Any]:
-        """Ground truth and per-step metrics of period k (after its step when `stepped`); k None: the
-        reset's, with the step's keys at zero (nothing applied yet)."""
+    def _info(self, k: int, truth: np.ndarray, stepped: bool = True, penalty: float = 0.0) -> dict[str, Any]:
+        """Ground truth (``truth``: a copy of period k's TRUTH block of the row) and per-step metrics of
+        period k (after its step when `stepped`; else the step's keys at zero, as at a reset)."""
         st = self._stepper
         row = st.row
-        if k is None:
-            k, truth, stepped = 0, row[_TRUTH].copy(), False
-        else:
-            truth = self._truth_k  # a fresh copy (step): its views go out in info
         t = float(st.e.t[k])
         classes, comps, labels, enc = self.truth_at(t)
         info: dict[str, Any] = {
@@ -372,16 +367,11 @@ class DeltaFTCEnv(gym.Env):
             "error_norm": float(truth[3]),
             "detected": bool(truth[4]),
         }
-        if stepped:
-            block = row[_STEP_BLOCK].copy()
-            for key, sl in _STEP_IN_BLOCK:
-                info[key] = block[sl]
-            info["task_error_norm"], info["effort"] = float(row[_TASK_ERR]), float(row[_EFFORT])
-        else:
-            block = np.zeros(_STEP_BLOCK.stop - _STEP_BLOCK.start)
-            for key, sl in _STEP_IN_BLOCK:
-                info[key] = block[sl]
-            info["task_error_norm"], info["effort"] = 0.0, 0.0
+        block = row[INFO].copy() if stepped else np.zeros(INFO.stop - INFO.start)  # views of it go out
+        for key, sl in INFO_ARRAYS:
+            info[key] = block[sl]
+        for key, i in INFO_SCALARS:
+            info[key] = float(block[i])
         info["termination_penalty"] = penalty
         if self.episode_index is not None:
             info["campaign_episode"] = self.episode_index
@@ -408,13 +398,6 @@ def step_reward(err: Any, share: Any, scale: float, weight: float, saturation: f
 
 
 ERROR_CAP = 0.6  # m, the joint error a step is charged at most when max_error is None (sqrt(3) x the 0.34 m travel)
-_TRUTH = slice(LAYOUT["q_true"].start, LAYOUT["unrecoverable"].stop)
-_STEP_SLICES = [(key, LAYOUT[key]) for key in ("actuator_fault_channels", "fault_force", "disturbance", "tau_cmd",
-                                                "tau_sat", "tau_applied")]  # fmt: skip
-_STEP_BLOCK = slice(_STEP_SLICES[0][1].start, _STEP_SLICES[-1][1].stop)  # contiguous (gym/rows.py)
-_STEP_IN_BLOCK = [(key, slice(sl.start - _STEP_BLOCK.start, sl.stop - _STEP_BLOCK.start)) for key, sl in _STEP_SLICES]
-_E_AFTER, _SHARE = LAYOUT["error_after"].start, LAYOUT["effort_share"].start
-_TASK_ERR, _EFFORT, _UNREC = LAYOUT["task_error_norm"].start, LAYOUT["effort"].start, LAYOUT["unrecoverable"].start
 
 
 def _check_action(action: Any) -> np.ndarray:

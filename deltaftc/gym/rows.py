@@ -22,7 +22,23 @@ import math
 from deltaftc._jit import jitable
 from deltaftc.record import SERIES
 
-__all__ = ["LAYOUT", "OBS_KEYS", "ROW", "STEP_KEYS", "TRUTH_KEYS", "write_step", "write_view"]
+__all__ = [
+    "E_AFTER",
+    "INFO",
+    "INFO_ARRAYS",
+    "INFO_SCALARS",
+    "LAYOUT",
+    "OBS_END",
+    "OBS_KEYS",
+    "ROW",
+    "SHARE",
+    "STEP_KEYS",
+    "TRUTH",
+    "TRUTH_KEYS",
+    "UNRECOVERABLE",
+    "write_step",
+    "write_view",
+]
 
 OBS_KEYS = (
     ("t", 1),
@@ -63,6 +79,14 @@ def _layout() -> dict[str, slice]:
 LAYOUT = _layout()
 ROW = max(s.stop for s in LAYOUT.values())
 OBS_END = LAYOUT["f_hat"].stop
+TRUTH = slice(LAYOUT["q_true"].start, LAYOUT["unrecoverable"].stop)  # the sensed period's ground truth
+# the stepped period's keys of a step's info: one contiguous block, its (3,) keys and its scalars
+INFO = slice(LAYOUT["actuator_fault_channels"].start, LAYOUT["effort"].stop)
+INFO_ARRAYS = [(key, slice(LAYOUT[key].start - INFO.start, LAYOUT[key].stop - INFO.start)) for key, size in STEP_KEYS
+               if size == 3]  # fmt: skip
+INFO_SCALARS = [(key, LAYOUT[key].start - INFO.start) for key in ("task_error_norm", "effort")]
+# what the reward and the termination rule read
+E_AFTER, SHARE, UNRECOVERABLE = (LAYOUT[k].start for k in ("error_after", "effort_share", "unrecoverable"))
 # start offsets, as plain ints for compiled code
 _Q, _QREF, _QDREF, _QDDREF, _TAU, _PCAM = (
     LAYOUT[k].start for k in ("q", "q_ref", "qd_ref", "qdd_ref", "tau_prev", "p_cam")

@@ -31,14 +31,10 @@ from gymnasium.vector.utils import batch_space
 from deltaftc.engine.period import DONE
 from deltaftc.errors import ConfigError
 from deltaftc.gym.compiled import CompiledBatch, CompiledStepper
-from deltaftc.gym.env import _E_AFTER, _SHARE, _STEP_SLICES, _TRUTH, _UNREC, DeltaFTCEnv, step_reward
-from deltaftc.gym.rows import LAYOUT, OBS_END, ROW
+from deltaftc.gym.env import DeltaFTCEnv, step_reward
+from deltaftc.gym.rows import E_AFTER, INFO, INFO_ARRAYS, INFO_SCALARS, OBS_END, ROW, SHARE, TRUTH, UNRECOVERABLE
 
 __all__ = ["DeltaFTCVectorEnv"]
-
-# the step's keys in info: one contiguous block of the row, actuator_fault_channels .. effort (gym/rows.py)
-_BLOCK = slice(_STEP_SLICES[0][1].start, LAYOUT["effort"].stop)
-_IN_BLOCK = [(key, slice(sl.start - _BLOCK.start, sl.stop - _BLOCK.start)) for key, sl in _STEP_SLICES]
 
 
 class DeltaFTCVectorEnv(VectorEnv):
@@ -74,7 +70,7 @@ class DeltaFTCVectorEnv(VectorEnv):
         self._lock_k = np.zeros(n, np.int64)  # first period a slider lock holds (n: none)
         self._obs_slices = e0._obs_slices
         self._started = False
-        self._with_truth: list[int] = []  # members whose episode has faults (ground truth to show)
+        self._has_truth = np.zeros(n, bool)  # members whose episode has faults (ground truth to show)
 
     # -- members ---------------------------------------------------------------------------------
     def _start(self, i: int, seed: int | None, options: dict[str, Any]) -> None:
@@ -86,7 +82,7 @@ class DeltaFTCVectorEnv(VectorEnv):
         self._lock_k[i] = int(np.searchsorted(e.t, env.lock_onset - 1e-12)) if np.isfinite(env.lock_onset) else e.n
         self._steps[i] = 0
         self._ended[i] = False
-        self._with_truth = [j for j, member in enumerate(self.envs) if getattr(member, "_truth", None)]
+        self._has_truth[i] = bool(env._truth)
 
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
         n = self.num_envs
@@ -121,7 +117,7 @@ class DeltaFTCVectorEnv(VectorEnv):
         restart = self._ended.copy()
         live = ~restart
         self.actions[:] = a
-        truth = self.rows[:, _TRUTH].copy()  # each live member's period k, before the step overwrites it
+        truth = self.rows[:, TRUTH].copy()  # each live member's period k, before the step overwrites it
         ks = self._batch.ks.copy() if self._batch is not None else np.array([env._stepper.k for env in self.envs])
         extra: dict[int, dict[str, Any]] = {}
         if self._batch is not None:
@@ -168,7 +164,7 @@ class DeltaFTCVectorEnv(VectorEnv):
     def _conclude(self, ks: np.ndarray, live: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """`DeltaFTCEnv.conclude` of every live member, as arrays (the same operations)."""
         e0, rows = self.envs[0], self.rows
-        err, share = rows[:, _E_AFTER], rows[:, _SHARE]
+        err, share = rows[:, E_AFTER], rows[:, SHARE]
         done = live & (self._batch.codes != DONE)  # a member whose period stopped (its status says why)
         if e0.max_error is not None:
             over = live & ~done & (err > e0.max_error)
@@ -180,7 +176,7 @@ class DeltaFTCVectorEnv(VectorEnv):
             done = done | over
         k1 = ks + 1
         locked = ks >= self._lock_k
-        declared = rows[:, _UNREC] != 0.0
+        declared = rows[:, UNRECOVERABLE] != 0.0
         terminated = live & (done | locked | declared)
         truncated = live & ~terminated & (k1 >= self._n)
         sat = e0.scenario.saturation
@@ -201,10 +197,10 @@ class DeltaFTCVectorEnv(VectorEnv):
         n = self.num_envs
         rows = self.rows
         if truth is None:
-            truth = rows[:, _TRUTH]
+            truth = rows[:, TRUTH]
         if restart is not None and restart.any():
             truth = truth.copy()
-            truth[restart] = rows[restart][:, _TRUTH]
+            truth[restart] = rows[restart][:, TRUTH]
         ks = np.zeros(n, np.int64) if ks is None else ks.copy()
         if restart is not None:
             ks[restart] = 0
@@ -214,7 +210,7 @@ class DeltaFTCVectorEnv(VectorEnv):
         classes = np.full(n, "none", dtype=object)
         active = np.zeros(n, bool)
         enc = np.zeros((n, 3))
-        for i in self._with_truth:
+        for i in np.flatnonzero(self._has_truth):
             cl, _comps, _labels, enc_i = self.envs[i].truth_of_segment(t[i])  # cached: read, not kept
             enc[i] = enc_i
             active[i] = bool(cl)
@@ -222,12 +218,12 @@ class DeltaFTCVectorEnv(VectorEnv):
         info.update(fault_active=active, fault_class=classes, sensor_fault_channels=enc)
         info.update(q_true=truth[:, 0:3].copy(), error_norm=truth[:, 3].copy(), detected=truth[:, 4] != 0.0)
         fresh = ~live if stepped else np.ones(n, bool)
-        block = rows[:, _BLOCK].copy()  # the step's keys, one copy (views of it go out)
+        block = rows[:, INFO].copy()  # the step's keys, one copy (views of it go out)
         block[fresh] = 0.0
-        for key, sl in _IN_BLOCK:
+        for key, sl in INFO_ARRAYS:
             info[key] = block[:, sl]
-        for key in ("task_error_norm", "effort"):
-            info[key] = block[:, LAYOUT[key].start - _BLOCK.start]
+        for key, i in INFO_SCALARS:
+            info[key] = block[:, i]
         info["termination_penalty"] = penalties.copy()
         for key in list(info):
             info["_" + key] = mask
