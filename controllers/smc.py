@@ -26,11 +26,11 @@ from deltaftc.model.robot import ModelTerms
 class SMCParams:
     omega: float = 0.0  # rad/s; 0 = from the tuning protocol
     eta: float = 5.0  # m/s^2, switching gain
-    phi: float = 0.05  # m/s, boundary-layer width
+    phi: float = 0.0  # m/s, boundary-layer width; 0 = from the tuning protocol (with omega)
 
     def __post_init__(self) -> None:
-        if self.eta < 0 or self.phi <= 0:
-            raise ValueError(f"need eta >= 0 and phi > 0, got eta={self.eta}, phi={self.phi}")
+        if self.eta < 0 or self.phi < 0:
+            raise ValueError(f"need eta >= 0 and phi >= 0 (0: tuned), got eta={self.eta}, phi={self.phi}")
 
 
 class SMCLaw(NamedTuple):

@@ -74,6 +74,7 @@ class EpisodeResult:
     max_tilt: float = 0.0
     wall_time: float = 0.0
     extra: dict[str, Any] = field(default_factory=dict)
+    horizon: int = 0  # periods the scenario planned (0: as recorded); more than n: the episode stopped early
 
     def __getitem__(self, key: str) -> np.ndarray:
         return self.series[key]
@@ -112,6 +113,7 @@ class EpisodeResult:
             "max_tilt": self.max_tilt,
             "wall_time": self.wall_time,
             "extra": self.extra,
+            "horizon": self.horizon,
         }
 
     def save(self, path: Path) -> None:

@@ -99,4 +99,4 @@ def test_a_campaign_without_actuator_faults_tests_no_claim():
 def test_a_pipe_inside_a_claim_does_not_split_its_table_row():
     rows = _rows({"ftc_hinf": [1.0], "smc": [2.0]})
     for line in claims_markdown(campaign_claims(rows, RAN))[4:]:
-        assert line.replace("\\|", "").count("|") == 6, line  # five cells
+        assert line.replace("\\|", "").count("|") == 7, line  # six cells

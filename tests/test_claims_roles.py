@@ -94,7 +94,8 @@ def test_without_claims_the_roles_are_the_papers(tmp_path):
     )
     assert tests["baselines_degrade"] == "smc's and fl's RMS error after the fault > 2x before it"
     assert tests["reasonable_effort"] == (
-        "ftc_hinf's control effort (int |tau|^2 dt) and total variation <= 1.1x ftc_smc's and ftc_fl's"
+        "ftc_hinf's total variation of the force and its power above the loop's bandwidth <= 1.1x ftc_smc's and "
+        "ftc_fl's (int |tau|^2 dt reported, not tested: gravity dominates it)"
     )
     assert tests["residuals_cross"] == "ftc_hinf: detected within 100 ms of the onset, no false alarm"
 
@@ -148,7 +149,7 @@ def test_a_campaign_takes_the_scenarios_roles_or_its_own(plugin, tmp_path):
     for i in range(12):
         for c, v in (("my_pd", 1.0), ("ftc_smc", 2.0), ("hinf", 3.0)):
             rows.append({"controller": c, "episode": i, "status": "ok", "fault_type": "bias", "ITAE": v, "ITASE": v,
-                         "IASE": v, "control_effort": v, "control_tv": v, "rms_error_before_fault": 1.0,
+                         "IASE": v, "control_effort": v, "control_tv": v, "control_hf_power": v, "rms_error_before_fault": 1.0,
                          "rms_error_after_fault": v, "detection_delay": 0.01, "false_alarms": 0,
                          "velocity_relative_rmse": 0.01, "velocity_tv_ratio": 1.0})  # fmt: skip
     claims = {c.key: c for c in campaign_claims(rows, RAN, spec.roles)}

@@ -225,9 +225,15 @@ def test_the_papers_claims_measured_on_its_episode(paper_results):
     # against the baselines as the paper simulates them (no accommodation): its Figure 9 holds
     assert claims["lowest_criteria_vs_baselines"].verdict == HOLDS
     assert claims["baselines_degrade"].verdict == HOLDS and claims["residuals_cross"].verdict == HOLDS
-    # against the SMC-based FTC scheme (the same accommodation): it does not, on all three criteria
-    assert claims["lowest_criteria_vs_ftc"].verdict == FAILS
-    assert all(m["ftc_smc"][k] < m["ftc_hinf"][k] < m["ftc_fl"][k] for k in ("ITAE", "ITASE", "IASE"))
+    # against the SMC- and FL-based FTC schemes (the same accommodation) at matched measured bandwidth
+    # (controllers/tuned.toml): it holds on all three criteria; the basis is stated with the claim
+    assert claims["lowest_criteria_vs_ftc"].verdict == HOLDS
+    assert all(m["ftc_hinf"][k] < min(m["ftc_smc"][k], m["ftc_fl"][k]) for k in ("ITAE", "ITASE", "IASE"))
+    assert "measured -3 dB bandwidth" in claims["lowest_criteria_vs_ftc"].basis
+    # the effort claim is tested on total variation and power above the bandwidth, not on int tau^2
+    assert (
+        "control_tv" in claims["reasonable_effort"].value and "control_effort" not in claims["reasonable_effort"].value
+    )
     # every verdict is what its numbers say
     ratio = m["ftc_hinf"]["rms_error_after_fault"] / m["ftc_hinf"]["rms_error_before_fault"]
     assert (
@@ -423,6 +429,7 @@ README_COLUMNS = {  # README column -> (metric, scale to the printed unit)
     "max error": ("max_error", 1e3),
     "TV(τ)": ("control_tv", 1.0),
     "detection delay": ("detection_delay", 1e3),
+    "HF effort": ("control_hf_power", 1.0),
 }
 
 
@@ -468,4 +475,4 @@ def test_the_readme_results_tables_are_what_the_run_gives(paper_results):
                     checked += 1
                 elif column == "isolated":
                     assert cell == "actuator " + ", ".join(map(str, m["isolated_channels"])), (name, cell)
-    assert checked == 6 * 8 + 2 * 7
+    assert checked == 6 * 9 + 2 * 7

@@ -55,6 +55,8 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
     ("analysis", ("deltaftc.analysis",)),
     ("viz", ("deltaftc.viz",)),
     ("campaign", ("deltaftc.campaign",)),
+    # measured operating points: frequency sweeps, gains solved for a bandwidth, effort-performance fronts
+    ("comparison", ("deltaftc.compare",)),
     # the testbed opened to other methods: a Gymnasium environment, labelled datasets
     ("gym and datasets", ("deltaftc.gym", "deltaftc.dataset")),
     ("bench", ("deltaftc.bench",)),

@@ -19,7 +19,11 @@ bounds every claim is tested against are fixed here, not fitted to a result:
 * "declined significantly" / "maintained its performance": RMS joint error after the fault over
   RMS error before it, > 2 and <= 2 (`DEGRADED`);
 * "reasonable control effort compared to" the FTC baselines: at most `REASONABLE` = 1.1x theirs
-  (effort and total variation); "the lowest criteria": strictly lower;
+  in total variation of the force and in its power above the loop's bandwidth (``control_hf_power``).
+  The energy int |tau|^2 dt is reported but is no verdict: gravity compensation dominates it, so all
+  controllers come within a fraction of a percent of each other and the test could not fail;
+  "the lowest criteria": strictly lower, an episode that did not end ``ok`` losing to one that did
+  (and its criteria held to the horizon: `deltaftc.analysis.metrics`);
 * "high accuracy" of the velocity estimate: RMS error <= 10 % of the RMS true velocity
   (`VELOCITY_ACCURACY`); "no chattering": the estimate's total variation <= 2x the true velocity's
   (`CHATTER_RATIO`);
@@ -42,6 +46,7 @@ VELOCITY_ACCURACY = 0.10  # velocity RMSE / RMS true velocity: "high accuracy" a
 CHATTER_RATIO = 2.0  # TV(qd_hat) / TV(qd): "no chattering" at or below
 PROMPT = 0.1  # s from the onset: "as the fault occurs"
 REASONABLE = 1.1  # effort of the proposed / effort of a baseline: "reasonable" at or below
+EFFORT = ("control_tv", "control_hf_power")  # what "reasonable effort" is tested on (not int tau^2: see above)
 CRITERIA = ("ITAE", "ITASE", "IASE")  # eq 62
 HOLDS, FAILS, UNDECIDED, UNTESTED = "holds", "does not hold on this plant", "undecided", "not tested"
 
@@ -57,6 +62,8 @@ class Claim:
     value: str = ""  # the measured number(s)
     verdict: str = UNTESTED
     details: dict[str, Any] = field(default_factory=dict)
+    either_way: str = ""  # why the test could come out either way on this plant
+    basis: str = ""  # the operating point the comparison is made at (controllers' measured bandwidths)
 
 
 def _verdict(ok: bool | None) -> str:
@@ -80,30 +87,59 @@ def _and(names: Iterable[str]) -> str:
 
 
 def _claim_texts(roles: Roles = PAPER) -> list[Claim]:
-    """The claims, their tests naming the controllers of ``roles``."""
+    """The claims, their tests naming the controllers of ``roles``, and why each could fail."""
     p, ftc, base = roles.proposed, _and(roles.ftc_rivals), _and(roles.baselines)
     ftc_s, base_s = (_and(f"{n}'s" for n in v) for v in (roles.ftc_rivals, roles.baselines))
     return [
         Claim("lowest_criteria_vs_ftc", "the proposed FTC ... compared to conventional SMC- and FL-based FTC schemes "
               "(lowest ITAE, ITASE, IASE)", "§9 conclusion; Figure 9",
-              f"{p}'s ITAE, ITASE and IASE against {ftc} (the same diagnosis and accommodation)"),
+              f"{p}'s ITAE, ITASE and IASE against {ftc} (the same diagnosis and accommodation)",
+              either_way="at matched measured bandwidth the laws differ only in structure (integral action, "
+              "switching term): either can track the faulted path better; a tuning that is not matched decides it "
+              "instead (deltaftc compare shows the fronts)"),
         Claim("lowest_criteria_vs_baselines", "FTC on the basis of H∞ has the minimum value for the three criteria",
-              "§8, Figure 9", f"{p}'s ITAE, ITASE and IASE against {base} (no accommodation)"),
+              "§8, Figure 9", f"{p}'s ITAE, ITASE and IASE against {base} (no accommodation)",
+              either_way="a robust law without accommodation can absorb a fault that stays inside its margins; the "
+              "accommodation can also cost accuracy (its transient, a wrong isolation)"),
         Claim("baselines_degrade", "under the influence of actuator faults the tracking performance of the SM and "
               "FL controllers is declined significantly", "§8, Figures 3-6",
-              f"{base_s} RMS error after the fault > {DEGRADED:g}x before it"),
+              f"{base_s} RMS error after the fault > {DEGRADED:g}x before it",
+              either_way="a small or slowly growing fault, or high gains, keep the ratio under the bound"),
         Claim("proposed_maintains", "upon occurring fault at 1.5 sec, it has maintained its high performance",
-              "§8, Figures 3-4", f"{p}'s RMS error after the fault <= {DEGRADED:g}x before it"),
+              "§8, Figures 3-4", f"{p}'s RMS error after the fault <= {DEGRADED:g}x before it",
+              either_way="a late detection, a wrong isolation or a fault beyond the actuator's authority lets the "
+              "error grow past the bound"),
         Claim("reasonable_effort", "for reasonable control effort compared to conventional SMC- and FL-based FTC "
               "schemes", "§9 conclusion; Figure 8",
-              f"{p}'s control effort (int |tau|^2 dt) and total variation <= {REASONABLE:g}x {ftc_s}"),
+              f"{p}'s total variation of the force and its power above the loop's bandwidth <= {REASONABLE:g}x "
+              f"{ftc_s} (int |tau|^2 dt reported, not tested: gravity dominates it)",
+              either_way="the laws put different amounts of sensor noise and switching on the actuators (measured "
+              "noise gains differ); at matched bandwidth either can be the busier one"),
         Claim("velocity_no_chattering", "this observer is able to estimate the velocities with high accuracy and "
               "no chattering", "§8, Figure 10",
               f"{p}'s velocity RMSE <= {100 * VELOCITY_ACCURACY:g} % of the RMS true velocity and "
-              f"TV(qd_hat) <= {CHATTER_RATIO:g}x TV(qd)"),
+              f"TV(qd_hat) <= {CHATTER_RATIO:g}x TV(qd)",
+              either_way="a super-twisting observer chatters when its gains are large against the noise, and lags "
+              "when they are small"),
         Claim("residuals_cross", "as the fault occurs, the residuals cross the predefined threshold", "§8, Figure 11",
-              f"{p}: detected within {1e3 * PROMPT:g} ms of the onset, no false alarm"),
+              f"{p}: detected within {1e3 * PROMPT:g} ms of the onset, no false alarm",
+              either_way="the threshold covers the declared uncertainty: a fault below the minimum detectable one, "
+              "or a plant outside the declared set, fails it"),
     ]  # fmt: skip
+
+
+def comparison_basis(operating: dict[str, dict[str, Any]], names: Iterable[str]) -> str:
+    """One line naming the operating point of the compared controllers: their measured bandwidths
+    (``operating``: controller -> the ``operating_point`` of metrics.json); the front verdicts
+    are `deltaftc compare`'s."""
+    parts = []
+    for n in names:
+        bw = (operating.get(n) or {}).get("bandwidths") or {}
+        vals = [f"{v:.0f}" if isinstance(v, int | float) else str(v) for v in bw.values()]
+        parts.append(f"{n} {' / '.join(vals)}" if vals else f"{n} not measured")
+    amps = next((" / ".join(op["bandwidths"]) for op in operating.values() if op and op.get("bandwidths")), "")
+    head = f"the default gains, measured -3 dB bandwidth (rad/s at {amps} reference sines, controllers/tuned.toml)"
+    return f"{head}: {'; '.join(parts)}; effort-performance fronts: deltaftc compare"
 
 
 # -- one run -----------------------------------------------------------------------------------
@@ -116,14 +152,24 @@ def episode_claims(metrics: dict[str, dict[str, Any]], roles: Roles | None = Non
     p = metrics.get(roles.proposed)
     if p is None:
         return out
+    basis = comparison_basis({n: m.get("operating_point") or {} for n, m in metrics.items()},
+                             [n for n in (roles.proposed, *roles.ftc_rivals, *roles.baselines) if n in metrics])  # fmt: skip
+    for c in out:
+        c.basis = basis
 
-    def beats(others: tuple[str, ...], keys: tuple[str, ...], factor: float = 0.0) -> tuple[bool | None, list[str]]:
-        """Whether the proposed is lower than every other on every key (factor > 0: at most factor x theirs)."""
+    def beats(others: tuple[str, ...], keys: tuple[str, ...], factor: float = 0.0,
+              by_status: bool = False) -> tuple[bool | None, list[str]]:  # fmt: skip
+        """Whether the proposed is lower than every other on every key (factor > 0: at most factor x
+        theirs); ``by_status``: an episode that did not end ok loses to one that did, whatever its values."""
         oks, vals = [], []
         for o in others:
             m = metrics.get(o)
             if m is None:
                 oks.append(None)
+                continue
+            if by_status and (p["status"] == "ok") != (m["status"] == "ok"):
+                oks.append(p["status"] == "ok")
+                vals.append(f"{o} {m['status']}" if p["status"] == "ok" else f"{roles.proposed} {p['status']}")
                 continue
             for k in keys:
                 a, b = p.get(k), m.get(k)
@@ -136,7 +182,7 @@ def episode_claims(metrics: dict[str, dict[str, Any]], roles: Roles | None = Non
         ("lowest_criteria_vs_ftc", roles.ftc_rivals),
         ("lowest_criteria_vs_baselines", roles.baselines),
     ):
-        ok, vals = beats(others, CRITERIA)
+        ok, vals = beats(others, CRITERIA, by_status=True)
         by[key].verdict, by[key].value = _verdict(ok), "; ".join(vals)
     oks, vals = [], []
     for o in roles.baselines:
@@ -147,7 +193,7 @@ def episode_claims(metrics: dict[str, dict[str, Any]], roles: Roles | None = Non
     r = _ratio(p)
     c = by["proposed_maintains"]
     c.verdict, c.value = _verdict(None if r is None else r <= DEGRADED), "-" if r is None else f"{r:.2f}x"
-    ok, vals = beats(roles.ftc_rivals, ("control_effort", "control_tv"), REASONABLE)
+    ok, vals = beats(roles.ftc_rivals, EFFORT, REASONABLE)
     c = by["reasonable_effort"]
     c.verdict, c.value = _verdict(ok), "; ".join(vals)
     c = by["velocity_no_chattering"]
@@ -237,7 +283,9 @@ def _combine(verdicts: list[str]) -> str:
     return UNDECIDED if UNDECIDED in verdicts else HOLDS
 
 
-def campaign_claims(rows: list[dict[str, Any]], ran: tuple[str, ...], roles: Roles | None = None) -> list[Claim]:
+def campaign_claims(
+    rows: list[dict[str, Any]], ran: tuple[str, ...], roles: Roles | None = None, basis: str = ""
+) -> list[Claim]:
     """The claims tested over a campaign's rows (one per controller and episode) -- over the episodes
     with an actuator fault (the paper's claims are about one): none, and every claim is not tested.
     ``roles``: who is compared (the campaign's ``[claims]``; default the paper's)."""
@@ -245,6 +293,8 @@ def campaign_claims(rows: list[dict[str, Any]], ran: tuple[str, ...], roles: Rol
     proposed = roles.proposed
     rows = [r for r in rows if r.get("fault_type") is not None]
     out = _claim_texts(roles)
+    for c in out:
+        c.basis = basis
     by = {c.key: c for c in out}
     have = {r["controller"] for r in rows}
     if proposed not in have:
@@ -270,7 +320,7 @@ def campaign_claims(rows: list[dict[str, Any]], ran: tuple[str, ...], roles: Rol
 
     paired("lowest_criteria_vs_ftc", roles.ftc_rivals, CRITERIA)
     paired("lowest_criteria_vs_baselines", roles.baselines, CRITERIA)
-    paired("reasonable_effort", roles.ftc_rivals, ("control_effort", "control_tv"), REASONABLE)
+    paired("reasonable_effort", roles.ftc_rivals, EFFORT, REASONABLE)
 
     def shares(key: str, ctrls: tuple[str, ...], test: Callable[[dict], bool | None]) -> None:
         verdicts, vals, det = [], [], {}
@@ -311,10 +361,17 @@ def campaign_claims(rows: list[dict[str, Any]], ran: tuple[str, ...], roles: Rol
 # -- markdown ----------------------------------------------------------------------------------
 def claims_markdown(claims: list[Claim], heading: str = "## The paper's claims, measured") -> list[str]:
     """A markdown table of the claims (lines)."""
-    out = [heading, "", "| claim (the paper) | where | test | measured | verdict |", "|---|---|---|---|---|"]
+    out = [heading, ""]
+    basis = next((c.basis for c in claims if c.basis), "")
+    if basis:
+        out += [f"Comparison basis: {basis}.", ""]
+    out += [
+        "| claim (the paper) | where | test | could fail because | measured | verdict |",
+        "|---|---|---|---|---|---|",
+    ]
     for c in claims:
         verdict = f"**{c.verdict}**" if c.verdict == FAILS else c.verdict
-        cells = (c.claim, c.source, c.test, c.value or "-", verdict)
+        cells = (c.claim, c.source, c.test, c.either_way or "-", c.value or "-", verdict)
         out.append("| " + " | ".join(str(x).replace("|", "\\|") for x in cells) + " |")  # |tau| inside a cell
     return out
 

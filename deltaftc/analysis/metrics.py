@@ -6,6 +6,13 @@ and the catalogue that names, documents and formats every one of them.
 with |e| the Euclidean norm of the joint error q - q_d (and, suffixed `_task`, of the
 task-space error p - p_d).  Integrals are Riemann sums on the control grid.
 
+Honest scoring: an episode that stopped before its horizon (diverged, or ended by a plug-in's
+error) is scored **over the whole horizon**, its error held at its last finite value (at
+`ERROR_HOLD_CAP`, the workspace's scale, where none is finite) from where it stopped: a run
+that stops cannot integrate less error than it would have by going on at the error it had
+reached.  ``criteria_held`` says when that was done.  Rankings (the one-run table, the claims,
+campaign win rates) also put every episode that did not end ``ok`` after those that did.
+
 The catalogue
 -------------
 `METRICS` lists each metric of `episode_metrics` (and of `run_metrics`, which adds the
@@ -36,6 +43,7 @@ from typing import Any
 import numpy as np
 
 from deltaftc.analysis.scorecard import limit_margin, scorecard
+from deltaftc.controllers.tuning import tuned_table
 from deltaftc.record import EpisodeResult
 from deltaftc.scenario.obstacles import clearance
 
@@ -91,6 +99,11 @@ METRICS: tuple[Metric, ...] = (
         "ITASE", "m^2 s^2", "eq 62, int t |q - q_d|^2 dt", better=LOWER, label="ITASE", fmt="{:.3e}", boundable=True
     ),
     Metric("IASE", "m^2 s", "eq 62, int |q - q_d|^2 dt", better=LOWER, label="IASE", fmt="{:.3e}", boundable=True),
+    Metric(
+        "criteria_held",
+        "",
+        "the episode stopped early: its criteria and RMS errors hold its last error to the horizon",
+    ),
     Metric("ITAE_task", "m s^2", "eq 62 on the task error p - p_d", better=LOWER, fmt="{:.3e}", boundable=True),
     Metric("ITASE_task", "m^2 s^2", "eq 62 on the task error p - p_d", better=LOWER, fmt="{:.3e}", boundable=True),
     Metric("IASE_task", "m^2 s", "eq 62 on the task error p - p_d", better=LOWER, fmt="{:.3e}", boundable=True),
@@ -178,6 +191,16 @@ METRICS: tuple[Metric, ...] = (
         label="TV(tau)",
         display_unit="N",
         fmt="{:.0f}",
+        boundable=True,
+    ),
+    Metric(
+        "control_hf_power",
+        "N^2",
+        "mean |tau_sat|^2 above the loops' bandwidth (2nd-order high-pass at the tuned target)",
+        better=LOWER,
+        label="HF effort",
+        display_unit="N^2",
+        fmt="{:.3g}",
         boundable=True,
     ),
     Metric("saturated_fraction", "1", "fraction of steps with a clipped command", fmt="{:.3f}", boundable=True),
@@ -292,6 +315,12 @@ METRICS: tuple[Metric, ...] = (
         fmt="{:.1f}",
     ),
     Metric("margin_violated", "", "the clearance fell below the safety margin (obstacles mode)"),
+    Metric(
+        "operating_point",
+        "",
+        "the controller's measured -3 dB bandwidths (rad/s, per reference amplitude), compliance (m/N) and noise "
+        "gain (N/m): controllers/tuned.toml, where the gains are its defaults",
+    ),
 )
 METRIC: dict[str, Metric] = {m.name: m for m in METRICS}
 
@@ -304,6 +333,7 @@ RUN_TABLE: tuple[str, ...] = (
     "rms_error_after_fault",
     "max_error",
     "control_tv",
+    "control_hf_power",
     "velocity_rmse",
     "detection_delay",
     "isolated_channels",
@@ -321,6 +351,7 @@ _UNITS_IN_METRICS_JSON = (
     "max_error",
     "control_effort",
     "control_tv",
+    "control_hf_power",
     "velocity_rmse",
     "fault_estimate_rmse",
     "detection_time",
@@ -340,6 +371,41 @@ def metric(name: str) -> Metric:
 # ==========================================================================================
 # computing them
 # ==========================================================================================
+ERROR_HOLD_CAP = 0.6  # m, the error a stopped episode is held at when it had no finite one (sqrt 3 x the travel)
+
+
+def held_tail(t: np.ndarray, err_norm: np.ndarray, dt: float, horizon: int) -> tuple[np.ndarray, np.ndarray]:
+    """(t, |e|) extended to ``horizon`` periods with the error held at its last finite value
+    (`ERROR_HOLD_CAP` where none is finite; a non-finite sample counts as the cap); unchanged when
+    the record already covers the horizon."""
+    e = np.where(np.isfinite(err_norm), err_norm, ERROR_HOLD_CAP)
+    n = len(t)
+    if horizon <= n:
+        return t, e
+    finite = np.flatnonzero(np.isfinite(err_norm))
+    last = float(err_norm[finite[-1]]) if len(finite) else ERROR_HOLD_CAP
+    t0 = float(t[0]) if n else 0.0
+    return np.arange(horizon) * dt + t0, np.concatenate([e, np.full(horizon - n, last)])
+
+
+def hf_power(tau: np.ndarray, dt: float, cutoff: float | None = None) -> float | None:
+    """Mean of |tau_hp|^2 (N^2), tau_hp the force through a 2nd-order Butterworth high-pass at
+    ``cutoff`` rad/s (default: the loops' matched bandwidth, controllers/tuned.toml's target):
+    the effort the loop spends above its own bandwidth (noise, switching, chattering)."""
+    from scipy.signal import butter, sosfilt
+
+    tau = np.asarray(tau, float)
+    if len(tau) < 8 or not np.isfinite(tau).all():
+        return None
+    w = float(tuned_table().get("target_bandwidth", DEFAULT_CUTOFF)) if cutoff is None else cutoff
+    sos = butter(2, w / (2.0 * math.pi), btype="high", fs=1.0 / dt, output="sos")
+    hp = sosfilt(sos, tau - tau[0], axis=0)
+    return float(np.mean(np.sum(hp**2, axis=1)))
+
+
+DEFAULT_CUTOFF = 53.3  # rad/s, without controllers/tuned.toml: the analytic protocol's bandwidth
+
+
 def criteria(t: np.ndarray, err_norm: np.ndarray, dt: float) -> dict[str, float]:
     """ITAE, ITASE, IASE of eq 62 for a sampled error norm."""
     return {
@@ -393,10 +459,13 @@ def episode_metrics(r: EpisodeResult) -> dict[str, Any]:
     tf = r.fault_time
     before = t < tf if tf is not None else np.ones_like(t, bool)
     out: dict[str, Any] = {"status": r.status, "reason": r.reason}
-    out.update(criteria(t, e, dt))
-    out.update({f"{k}_task": v for k, v in criteria(t, ep, dt).items()})
-    out["rms_error_before_fault"] = _rms(e[before])
-    out["rms_error_after_fault"] = _rms(e[~before]) if tf is not None else None
+    th, eh = held_tail(t, e, dt, r.horizon)  # the whole horizon (module docstring: honest scoring)
+    out.update(criteria(th, eh, dt))
+    out.update({f"{k}_task": v for k, v in criteria(*held_tail(t, ep, dt, r.horizon), dt).items()})
+    out["criteria_held"] = len(th) > len(t)
+    held_before = th < tf if tf is not None else np.ones_like(th, bool)
+    out["rms_error_before_fault"] = _rms(eh[held_before])
+    out["rms_error_after_fault"] = _rms(eh[~held_before]) if tf is not None else None
     out["rms_task_error_before_fault"] = _rms(ep[before])
     out["rms_task_error_after_fault"] = _rms(ep[~before]) if tf is not None else None
     out["max_error"] = float(e.max()) if len(e) else None
@@ -404,6 +473,7 @@ def episode_metrics(r: EpisodeResult) -> dict[str, Any]:
     tau = r["tau_sat"]
     out["control_effort"] = float(np.sum(np.sum(tau**2, axis=1)) * dt)
     out["control_tv"] = float(np.sum(np.abs(np.diff(tau, axis=0))))
+    out["control_hf_power"] = hf_power(tau, dt)
     out["saturated_fraction"] = float(np.mean(np.any(np.abs(r["tau_cmd"]) > np.abs(tau) + 1e-12, axis=1)))
     out["velocity_rmse"] = _rms(np.linalg.norm(r["qd_hat"] - r["qd"], axis=1))
     v_rms = _rms(np.linalg.norm(r["qd"], axis=1))
@@ -431,6 +501,7 @@ def run_metrics(r: EpisodeResult, sc: Any) -> dict[str, Any]:
     c = obstacle_clearance(r, sc)
     m["min_obstacle_clearance"] = c[0] if c else None
     m["margin_violated"] = bool(c[0] < sc.trajectory_info.get("margin", 0.0)) if c else None
+    m["operating_point"] = r.extra.get("operating_point")
     return m
 
 
@@ -439,7 +510,8 @@ def run_table(controllers: Mapping[str, Mapping[str, Any]], columns: tuple[str, 
     "controllers"), one column per metric of `columns`, in each metric's display format."""
     cols = [METRIC[k] for k in columns]
     rows = [["controller"] + [m.header for m in cols]]
-    for name, m in controllers.items():
+    ranked = sorted(controllers.items(), key=lambda nm: nm[1]["status"] != "ok")  # finished first (stable)
+    for name, m in ranked:
         row = [name if m["status"] == "ok" else f"{name} ({m['status'].upper()})"]
         row += [c.format(m.get(c.name)) for c in cols]
         rows.append(row)

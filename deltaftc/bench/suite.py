@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from deltaftc.bench.closed_loop import bench_closed_loop, bench_sensor_side, setup
+from deltaftc.bench.compare import bench_compare, compare_lines
 from deltaftc.bench.gym import bench_gym, gym_lines
 from deltaftc.bench.main_job import SIX, bench_main_job, format_main_job
 from deltaftc.bench.recording import bench_recording, bench_render, optional
@@ -58,10 +59,13 @@ def run_bench(quick: bool = False, log: Callable[[str], None] = lambda s: None) 
         main["scenario_default"] = optional("main job", lambda: bench_main_job(None, 3, log), log)
     log("gym env.step vs bare step, vector env ...")
     gym = optional("gym", lambda: bench_gym(quick, log), log)  # deltaftc.bench.gym
+    log("deltaftc compare (fronts) ...")
+    cmp_ = optional("compare", lambda: bench_compare(quick, log), log)  # deltaftc.bench.compare
     info["load_avg_after"] = loadavg()
     info["bench_wall_s"] = round(time.perf_counter() - t0, 1)
     out = assemble(quick, cl, rec, ren, camp, bat, info, sen, main)
     out["details"]["gym"] = gym
+    out["details"]["compare"] = cmp_
     return out
 
 
@@ -222,6 +226,7 @@ def format_table(res: dict[str, Any]) -> str:
             lines.append(f"{key}: n/a ({d[key].get('reason')})")
     m = d["machine"]
     lines += gym_lines(d.get("gym"))
+    lines += compare_lines(d.get("compare"))
     lines.append(
         f"machine: {m['cpu']}, {m['cpu_count']} CPUs, load {m['load_avg_before']} -> {m['load_avg_after']}, "
         f"python {m['python']}, numpy {m['numpy']}, mujoco {m['mujoco']}"

@@ -10,10 +10,19 @@ from typing import Any
 
 import numpy as np
 
-from deltaftc.analysis.claims import UNTESTED, Claim, campaign_claims, claims_markdown, win_rate_markdown, win_rates
+from deltaftc.analysis.claims import (
+    UNTESTED,
+    Claim,
+    campaign_claims,
+    claims_markdown,
+    comparison_basis,
+    win_rate_markdown,
+    win_rates,
+)
 from deltaftc.analysis.timeline import is_ftc
 from deltaftc.campaign.scorecard import diagnosis_scorecard, mdf_summary, scorecard_markdown
 from deltaftc.campaign.spec import CampaignSpec
+from deltaftc.errors import DeltaFTCError
 
 STATUSES = ("ok", "diverged", "error", "crashed", "unrecoverable")
 RAN = ("ok", "diverged", "unrecoverable")  # the episodes that ran (an error or crash did not)
@@ -74,7 +83,6 @@ def _group_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
     """Counts, rates and quantiles over one group of rows (a controller, a fault type)."""
     n = len(rows)
     status = {s: sum(r["status"] == s for r in rows) for s in STATUSES}
-    ok = [r for r in rows if r["status"] == "ok"]
     ran = [r for r in rows if r["status"] in RAN]
     faulty = [r for r in ran if r.get("fault_onset") is not None]
     detected = [r for r in faulty if r.get("detection_delay") is not None]
@@ -87,8 +95,8 @@ def _group_summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
         "success": sum(bool(r.get("success")) for r in rows),
         "success_rate": _rate(sum(bool(r.get("success")) for r in rows), n),
     }
-    for k in (*CRITERIA, "rms_error_after_fault"):
-        d[k] = _stats([float(r[k]) for r in ok if r.get(k) is not None])
+    for k in (*CRITERIA, "rms_error_after_fault"):  # over every episode that ran: a stopped one is held
+        d[k] = _stats([float(r[k]) for r in ran if r.get(k) is not None])
     d["detection_rate"] = _rate(len(detected), len(faulty))
     d["false_alarm_rate"] = _rate(sum((r.get("false_alarms") or 0) > 0 for r in ran), len(ran))
     d["isolation_exact"] = _rate(iso_exact, len(scored))
@@ -130,6 +138,22 @@ def _fault_detection(ran: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
+def operating_points(spec: CampaignSpec) -> dict[str, dict[str, Any]]:
+    """Per controller of the campaign, its measured operating point (`deltaftc.controllers.tuning.operating_point`:
+    the bandwidths controllers/tuned.toml states for the default gains) -- the claims' comparison basis."""
+    from deltaftc.controllers.tuning import operating_point, protocol_params
+    from deltaftc.model.robot import DeltaRobot
+    from deltaftc.scenario.scenario import parse_scenario
+
+    robot = DeltaRobot.default()
+    Minv = robot.model_terms(robot.q0).Minv
+    try:
+        sc = parse_scenario(spec.scenario_raw, spec.scenario_path, robot).with_controllers(list(spec.controllers))
+    except DeltaFTCError:
+        return {}
+    return {c.name: operating_point(protocol_params(c.params, Minv), Minv) for c in sc.controllers}
+
+
 def summarize(rows: list[dict[str, Any]], spec: CampaignSpec) -> dict[str, Any]:
     """The summary document of a campaign's rows (with their ``success`` column)."""
     ctrls = [c for c in spec.controllers if any(r["controller"] == c for r in rows)]
@@ -144,7 +168,8 @@ def summarize(rows: list[dict[str, Any]], spec: CampaignSpec) -> dict[str, Any]:
         "success_bounds": spec.success,
         "definitions": {
             "success": "status ok and every [success] metric <= its bound",
-            "criteria": "ITAE/ITASE/IASE/rms quantiles over episodes with status ok",
+            "criteria": "ITAE/ITASE/IASE/rms quantiles over the episodes that ran (ok, diverged or unrecoverable); "
+            "an episode that stopped early is scored over the whole horizon, its error held at its last value",
             "detection_rate": "detected (first true alarm after onset) / episodes that ran (ok, diverged or unrecoverable)",
             "false_alarm_rate": "episodes with a detection matching no declared fault window / episodes that ran",
             "isolation_exact": "every detected actuator fault isolated exactly (its true channels, none under the "
@@ -157,7 +182,10 @@ def summarize(rows: list[dict[str, Any]], spec: CampaignSpec) -> dict[str, Any]:
         "min_detectable_fault": mdf_summary(rows, RAN),
     }
     doc["scorecard"] = {c: s.pop("scorecard") for c, s in doc["controllers"].items()}
-    doc["claims"] = [dataclasses.asdict(c) for c in campaign_claims(rows, RAN, spec.roles)]
+    doc["operating_points"] = operating_points(spec)
+    names = [n for n in (spec.roles.proposed, *spec.roles.ftc_rivals, *spec.roles.baselines) if n in ctrls]
+    basis = comparison_basis(doc["operating_points"], names)
+    doc["claims"] = [dataclasses.asdict(c) for c in campaign_claims(rows, RAN, spec.roles, basis)]
     doc["win_rates"] = win_rates(rows, ctrls, RAN, WIN_RATE_METRICS)
     for key, (_, group) in GROUPINGS.items():
         values = sorted({group(r) for r in rows} - {None}, key=str)
@@ -260,7 +288,8 @@ def summary_markdown(doc: dict[str, Any], figures: list[Path] | None = None) -> 
         "",
         summary_table(doc),
         "",
-        "Criteria quantiles over episodes with status ok; detection over episodes that ran (ok, diverged or unrecoverable); "
+        "Criteria quantiles over the episodes that ran (ok, diverged or unrecoverable), an episode that stopped early held at "
+        "its last error to the horizon (never better than going on); detection over the same episodes; "
         "isolation over detected episodes whose fault reached the minimum detectable fault.",
     ]
     for key, (what, _) in GROUPINGS.items():

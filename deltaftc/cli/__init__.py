@@ -44,6 +44,14 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "deltaftc.cli.envelope",
         "per controller, the largest fault (and fastest growth) that still meets the success criterion",
     ),
+    "tune": (
+        "deltaftc.cli.tune",
+        "measure each controller's closed-loop bandwidth on the plant and solve its gains for a target bandwidth",
+    ),
+    "compare": (
+        "deltaftc.cli.compare",
+        "effort-performance fronts: each controller over a range of gain scales, with front verdicts",
+    ),
     "scenarios": ("deltaftc.cli.scenarios", "list the built-in scenarios and campaign specs"),
     "dataset": ("deltaftc.cli.dataset", "export a campaign's episodes as a labelled Parquet dataset for diagnosis"),
     "bench": ("deltaftc.cli.bench", "benchmark the closed loop against the bare MuJoCo step"),

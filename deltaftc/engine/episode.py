@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from deltaftc.controllers import REGISTRY as CONTROLLERS
-from deltaftc.controllers.tuning import protocol_params
+from deltaftc.controllers.tuning import operating_point, protocol_params
 from deltaftc.engine import kernel
 from deltaftc.engine.python_loop import run_python
 from deltaftc.engine.setup import Episode
@@ -81,7 +81,11 @@ def run_episode(
             raise kernel.EngineUnavailable(why)
     if outcome is None:
         outcome = run_python(e)
-    extra = {"controller_params": _params_dict(e.controller.params), "engine": engine_used}
+    extra = {
+        "controller_params": _params_dict(e.controller.params),
+        "engine": engine_used,
+        "operating_point": operating_point(e.controller.params, e.robot.model_terms(e.robot.q0).Minv),
+    }
     return episode_record(e, spec.name, outcome, wall0, extra)
 
 
@@ -124,6 +128,7 @@ def episode_record(
         max_tilt=outcome.max_tilt,
         wall_time=time.perf_counter() - wall0,
         extra=extra,
+        horizon=int(e.n),
     )
 
 

@@ -410,6 +410,11 @@ def _sensor_fault(src: str, i: int, fd: Any) -> SensorFault:
     return SensorFault(sensor, ftype, int(ch), onset, duration, val, label)
 
 
+# how an expression fault enters the applied force: eq 30, tau + delta_tau (the default), or eq 28,
+# tau - beta delta (the expressions negated); scenarios/README.md, "The fault's sign"
+EXPRESSION_SIGNS = ("eq30", "eq28")
+
+
 def _actuator_fault(src: str, i: int, fd: Any, episode: float, seed: int) -> ActuatorFault:
     """[[faults.actuator]] entry i (`episode`: the scenario's duration, s; `seed`: its seed, the
     default of an intermittent pattern's)."""
@@ -445,6 +450,9 @@ def _actuator_fault(src: str, i: int, fd: Any, episode: float, seed: int) -> Act
     label = t.string("label", ftype)
     if ftype == "expression":
         texts, fns = _exprs(t, "expr", f"actuator fault {i}")
+        if t.choice("sign", EXPRESSION_SIGNS, "eq30") == "eq28":  # tau - beta delta: the expressions negated
+            texts = tuple(x if x.strip() in ("", "0", "0.0") else f"-({x})" for x in texts)
+            fns = tuple(compile_expr(x, f"{t.where('expr')}[{j}] (actuator fault {i})") for j, x in enumerate(texts))
         t.finish()
         return ActuatorFault(ftype, onset, nu, exprs=fns, texts=texts, label=label, duration=duration)
     ch = t.num("channel", REQUIRED, 1, 3)

@@ -115,7 +115,7 @@ RATE = Param("rate", 1e-6, 1e3, "1/s", "the effectiveness lost per second")
 _KINDS = (
     FaultKind(
         "expression", EXPRESSION, "delta_tau_i = beta f_i(q, qd, tau, t, x, y, z, J, M, G) on each channel (eq 48)",
-        other_keys=("expr",), channel=False,
+        other_keys=("expr", "sign"), channel=False,
         draws=(Draw("scale", -100.0, 100.0, "(factor on the scenario's expression)", None, 1.0),),
     ),
     FaultKind(

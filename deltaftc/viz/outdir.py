@@ -75,6 +75,8 @@ OUTPUT_NAMES: dict[str, tuple[str, ...]] = {
     "plan": ("plan.png", "plan.json"),
     "validate": ("validation.json", "validation.png", "MUJOCO_LOG.TXT"),
     "envelope": ("envelope.json", "envelope.md", "envelope.png"),
+    "tune": ("tune.json", "tune.md"),
+    "compare": ("compare.json", "compare.md", "fronts.png"),
 }
 _ABOUT_KEYS = ("command", "arguments", "deltaftc_version", "finished")
 _KNOWN = frozenset(n for names in OUTPUT_NAMES.values() for n in names) | {MANIFEST}

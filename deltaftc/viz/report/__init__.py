@@ -75,6 +75,9 @@ def build_markdown(
 
     L += ["## Summary", "", "As printed by `deltaftc run` (errors in mm, delays in ms):", ""]
     L += ["```", run_table(doc.get("controllers", {})), "```", ""]
+    L += ["Scoring: the criteria integrate over the whole horizon; an episode that stopped early (diverged) is held "
+          "at its last error from there to the end, so it never scores better than one that finished, and the "
+          "table lists the finished episodes first.", ""]  # fmt: skip
     claims = episode_claims(doc.get("controllers", {}), getattr(sc, "roles", None))  # the scenario's [claims]
     if any(c.verdict != UNTESTED for c in claims):
         L += claims_markdown(claims) + ["", "Bounds and method: `deltaftc/analysis/claims.py`.  One run decides "

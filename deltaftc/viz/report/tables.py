@@ -107,19 +107,22 @@ def metric_keys(doc: dict[str, Any], tabular: bool | None = True) -> list[str]:
 
 
 def metrics_table(doc: dict[str, Any]) -> list[str]:
-    """Markdown lines: one row per metric, one column per controller (bold: the best)."""
+    """Markdown lines: one row per metric, one column per controller (bold: the best among the
+    controllers that finished ``ok``; one that stopped early is never marked best)."""
     ctrls = doc.get("controllers", {})
     names = list(ctrls)
+    finished = [ctrls[n].get("status") == "ok" for n in names]
     units = doc.get("units", {})
     rows = [["status", "", ""] + [str(ctrls[n].get("status", "?")) for n in names]]
     for key in metric_keys(doc):
         vals = [ctrls[n].get(key) for n in names]
         cells = [fmt_number(v) for v in vals]
         if _lower_is_better(key):
-            finite = [v for v in vals if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)]
+            finite = [v for v, ok in zip(vals, finished, strict=True) if ok and isinstance(v, (int, float))
+                      and not isinstance(v, bool) and math.isfinite(v)]  # fmt: skip
             if len(finite) >= 2:
                 best = min(finite)
-                cells = [f"**{c}**" if v == best else c for c, v in zip(cells, vals, strict=True)]
+                cells = [f"**{c}**" if v == best and ok else c for c, v, ok in zip(cells, vals, finished, strict=True)]
         rows.append([f"`{key}`", _unit(key, units), _description(key)] + cells)
     return table(["metric", "unit", "definition"] + names, rows, ["l", "l", "l"] + ["r"] * len(names))
 
