@@ -87,7 +87,7 @@ def bench_vector(quick: bool = False, log: Callable[[str], None] = lambda s: Non
 
     import deltaftc.gym  # noqa: F401 - registers the ids
 
-    steps = 200 if quick else 1000
+    steps = 200 if quick else 600
     cases = [("vector", 1), ("vector", 2), ("vector", 8), ("sync", 1), ("sync", 8)]
     envs = {}
     for mode, n in cases:
@@ -95,7 +95,7 @@ def bench_vector(quick: bool = False, log: Callable[[str], None] = lambda s: Non
         envs[(mode, n)] = gym.make_vec("deltaftc/DeltaFTC-v1", num_envs=n, duration=2.0, mode="residual",
                                        base_controller="ftc_hinf", **kw)  # fmt: skip
     rates: dict[tuple[str, int], list[float]] = {c: [] for c in cases}
-    for _ in range(2 if quick else 3):
+    for _ in range(2 if quick else 7):  # every case once per round: a round's ratios are side by side
         for (mode, n), venv in envs.items():
             venv.reset(seed=list(range(n)))
             zero = np.zeros((n, 3))
@@ -107,8 +107,13 @@ def bench_vector(quick: bool = False, log: Callable[[str], None] = lambda s: Non
     for venv in envs.values():
         venv.close()
     vec: dict[str, Any] = {f"{mode}_{n}": {"envs": n, "env_steps_per_s": median(r)} for (mode, n), r in rates.items()}
-    v8 = vec["vector_8"]["env_steps_per_s"] / vec["sync_8"]["env_steps_per_s"]
-    v2 = vec["vector_2"]["env_steps_per_s"] / vec["vector_1"]["env_steps_per_s"]
+    # the ratios: the median over the rounds of each round's ratio (its two sides measured one after
+    # the other), and their range -- on a VM whose speed moves from minute to minute
+    r8 = [a / b for a, b in zip(rates[("vector", 8)], rates[("sync", 8)], strict=True)]
+    r2 = [a / b for a, b in zip(rates[("vector", 2)], rates[("vector", 1)], strict=True)]
+    v8, v2 = median(r8), median(r2)
+    vec["vec8_over_sync8_range"] = [min(r8), max(r8)]
+    vec["vec2_over_vec1_range"] = [min(r2), max(r2)]
     cpus = os.cpu_count() or 1
     vec.update(
         vec8_over_sync8=v8,

@@ -34,7 +34,7 @@ from deltaftc.engine.kernel import Records, alarms_of, graded_outcome, loop_reco
 from deltaftc.engine.period import DONE, act, law_input, sense
 from deltaftc.engine.setup import Episode
 from deltaftc.engine.stages import row3
-from deltaftc.gym.rows import ROW, write_step, write_view
+from deltaftc.gym.rows import ROW, conclude_step, write_step, write_view
 from deltaftc.interface import RefSample
 from deltaftc.record import EpisodeResult
 
@@ -122,15 +122,24 @@ def _make(law: Any, observer_start: Any, observer_step: Any) -> tuple[Any, Any, 
         return _step_one(mj, lay, inp, sen, ctl, obs, det, dg, ft, log, w, g, sb, 0, k, residual, law,
                          observer_start, observer_step)  # fmt: skip
 
-    def step_many(rbs, sbs, ks, live, residual, codes):
-        """`step` of every live member i (live[i]): codes[i] and ks[i] updated."""
+    def step_many(rbs, sbs, ks, live, residual, codes, ns, lock_ks, rule, out):
+        """`step` of every live member i (live[i]): codes[i] and ks[i] updated, and the step concluded
+        into out[i] (`conclude_step`; ``rule``: max_error, error_scale, effort_weight, saturation,
+        worst step reward; ns, lock_ks: each member's periods and first locked period)."""
         for i in prange(len(ks)):
             if live[i]:
                 j = int(i)  # prange's index is unsigned; the typed lists take a signed one (CompiledBatch)
                 r, g = rbs[j]
                 mj, lay, inp, sen, ctl, obs, det, dg, ft, log, w = period.borrowed(r)
-                codes[j], ks[j] = _step_one(mj, lay, inp, sen, ctl, obs, det, dg, ft, log, w, g, sbs, j, ks[j],
-                                            residual, law, observer_start, observer_step)  # fmt: skip
+                k0 = ks[j]
+                code, kk = _step_one(mj, lay, inp, sen, ctl, obs, det, dg, ft, log, w, g, sbs, j, k0, residual, law,
+                                     observer_start, observer_step)  # fmt: skip
+                codes[j], ks[j] = code, kk
+                conclude_step(g.row, k0, ns[j], lock_ks[j], code != DONE, rule[0], rule[1], rule[2], rule[3],
+                              rule[4], out[j])  # fmt: skip
+            else:  # a member not stepped: nothing concluded (no flag, no reward)
+                for c in range(out.shape[1]):
+                    out[int(i), c] = 0.0
 
     return begin, step, step_many
 
@@ -250,6 +259,16 @@ class CompiledBatch:
         self.ks = np.array([m.k for m in members], np.int64)
         self.codes = np.zeros(len(members), np.int64)
         self._first = True
+        n = len(members)
+        self.ns = np.array([m.e.n for m in members], np.int64)  # each member's periods
+        self.lock_ks = self.ns.copy()  # each member's first locked period (set_rule)
+        self.rule = np.zeros(5)  # max_error, error_scale, effort_weight, saturation, worst step reward
+        self.out = np.zeros((n, 5))  # each live member's step concluded (`conclude_step`)
+
+    def set_rule(self, rule: tuple[float, ...], lock_ks: np.ndarray) -> None:
+        """The termination rule and reward every member's step is concluded by (`conclude_step`)."""
+        self.rule[:] = rule
+        self.lock_ks[:] = lock_ks
 
     def replace(self, i: int, m: CompiledStepper) -> None:
         """Member i is now the stepper m (a new episode of that slot, already begun)."""
@@ -257,22 +276,39 @@ class CompiledBatch:
         self.rbs[i] = m.rb[0]
         self.sbs[i] = m.sb[0]
         self.ks[i] = m.k
+        self.ns[i] = m.e.n
 
     def advance(self, live: np.ndarray) -> None:
         if len(self.members) == 1:  # one member: its own step, without the threads' start-up
+            self.out[0] = 0.0
             if live[0]:
-                m = self.members[0]
-                self.codes[0] = m.advance()
+                m, k0 = self.members[0], int(self.ks[0])
+                self.codes[0] = code = m.advance()
                 self.ks[0] = m.k
+                r = self.rule
+                conclude_step(m.row, k0, int(self.ns[0]), int(self.lock_ks[0]), code != DONE, r[0], r[1], r[2], r[3],
+                              r[4], self.out[0])  # fmt: skip
             return
         self.codes[:] = DONE
+        args = (
+            self.rbs,
+            self.sbs,
+            self.ks,
+            live,
+            self.residual,
+            self.codes,
+            self.ns,
+            self.lock_ks,
+            self.rule,
+            self.out,
+        )
         if self._first:  # numba compiles prange's unsigned index into the typed lists' signed one: say nothing
             self._first = False
             with warnings.catch_warnings():
                 warnings.filterwarnings("ignore", "unsafe cast from uint64 to int64")
-                self.many(self.rbs, self.sbs, self.ks, live, self.residual, self.codes)
+                self.many(*args)
         else:
-            self.many(self.rbs, self.sbs, self.ks, live, self.residual, self.codes)
+            self.many(*args)
         # a member's period stays in ks (the vector env reads it there); the ones that stopped take their outcome
         for i in np.flatnonzero(self.codes != DONE) if (self.codes != DONE).any() else ():
             self.members[i].finish(int(self.codes[i]), int(self.ks[i]))

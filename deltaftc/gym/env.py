@@ -77,7 +77,21 @@ from deltaftc.engine.episode import ENGINES, prepare_episode
 from deltaftc.errors import ConfigError
 from deltaftc.gym.compiled import CompiledStepper
 from deltaftc.gym.loop import Stepper
-from deltaftc.gym.rows import E_AFTER, INFO, INFO_ARRAYS, INFO_SCALARS, LAYOUT, OBS_END, SHARE, TRUTH, UNRECOVERABLE
+from deltaftc.gym.rows import (
+    E_AFTER,
+    INFO,
+    INFO_ARRAYS,
+    INFO_SCALARS,
+    LAYOUT,
+    OBS_END,
+    OVER,
+    PENALTY,
+    REWARD,
+    TERMINATED,
+    TRUNCATED,
+    TRUTH,
+    conclude_step,
+)
 from deltaftc.model.robot import DeltaRobot
 from deltaftc.record import EpisodeResult
 from deltaftc.scenario.scenario import ControllerSpec, Scenario, load_scenario, parse_scenario
@@ -164,6 +178,8 @@ class DeltaFTCEnv(gym.Env):
         self._obs_slices = [(key, LAYOUT[key]) for key in self.observation_space.spaces]
         # the worst reward of a step: the error at its cap, the command at the saturation
         self.error_cap = self.max_error if self.max_error is not None else ERROR_CAP
+        self.max_error_bound = math.inf if self.max_error is None else self.max_error  # conclude_step's
+        self._conclusion = np.zeros(5)
         self.worst_step_reward = -self.error_cap / self.error_scale - self.effort_weight
         self._stepper: Stepper | CompiledStepper | None = None
         self._ended = True
@@ -240,6 +256,8 @@ class DeltaFTCEnv(gym.Env):
         self._k = 0
         locks = sorted(f.onset for f in sc.faults.locked())
         self.lock_onset = locks[0] if locks else math.inf
+        # the first period the lock holds the slider (t_k >= its onset; e.n: no lock)
+        self.lock_k = int(np.searchsorted(e.t, self.lock_onset - 1e-12)) if locks else int(e.n)
         self._truth = [(f.active_windows, "actuator", [f"actuator {c}" for c in f.channels()], f.label or f.type, None)
                        for f in sc.faults.actuator]  # fmt: skip
         self._truth += [(((f.onset, f.onset + f.duration),), "sensor", [f"{f.sensor} {f.channel}"], f.label or f.type,
@@ -283,22 +301,22 @@ class DeltaFTCEnv(gym.Env):
         return self._observation(), reward, terminated, truncated, info
 
     def conclude(self, k: int) -> tuple[bool, bool, float, float]:
-        """After the step from period k: (terminated, truncated, reward, its termination penalty)."""
+        """After the step from period k: (terminated, truncated, reward, its termination penalty) --
+        `deltaftc.gym.rows.conclude_step`, the rule the vector env runs inside its compiled step."""
         st = self._stepper
-        e, row = st.e, st.row
-        err = float(row[E_AFTER])
-        k1 = k + 1
-        if not st.done and self.max_error is not None and err > self.max_error:
-            st.stop(k, "diverged", f"t={e.t[k] + e.scenario.dt_control:.3f} s: joint error {err * 1e3:.1f} mm > "
-                    f"max_error {self.max_error * 1e3:.1f} mm")  # fmt: skip
-        locked = e.t[k] >= self.lock_onset - 1e-12  # the lock held the slider this period
-        declared = row[UNRECOVERABLE] != 0.0  # the diagnosis declared a fault beyond an actuator's authority
-        terminated = st.done or locked or declared
-        truncated = not terminated and k1 >= e.n
-        reward = step_reward(err, float(row[SHARE]), self.error_scale, self.effort_weight, e.scenario.saturation,
-                             self.worst_step_reward)  # fmt: skip
-        penalty = (e.n - k1) * self.worst_step_reward if terminated else 0.0
-        return bool(terminated), bool(truncated), reward + penalty, penalty
+        e, out = st.e, self._conclusion
+        conclude_step(st.row, k, e.n, self.lock_k, st.done, self.max_error_bound, self.error_scale,
+                      self.effort_weight, e.scenario.saturation, self.worst_step_reward, out)  # fmt: skip
+        if out[OVER]:
+            self.stop_over(k)
+        return bool(out[TERMINATED]), bool(out[TRUNCATED]), float(out[REWARD]), float(out[PENALTY])
+
+    def stop_over(self, k: int) -> None:
+        """End the episode after period k: the joint error exceeded ``max_error``."""
+        st = self._stepper
+        e, err = st.e, float(st.row[E_AFTER])
+        st.stop(k, "diverged", f"t={e.t[k] + e.scenario.dt_control:.3f} s: joint error {err * 1e3:.1f} mm > "
+                f"max_error {self.max_error * 1e3:.1f} mm")  # fmt: skip
 
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array" or self._stepper is None:
@@ -387,14 +405,6 @@ class DeltaFTCEnv(gym.Env):
             raise RuntimeError("DeltaFTCEnv.episode_result: no episode yet (call reset())")
         st = self._stepper
         return st.result(None if st.done else max(1, self._k))
-
-
-def step_reward(err: Any, share: Any, scale: float, weight: float, saturation: float, worst: float) -> Any:
-    """A step's reward (docs/gym.md): -err / scale - weight * share / (3 saturation^2), never below
-    ``worst`` (a non-finite or capped error gives ``worst``).  Scalars or arrays alike (the vector
-    env computes its members' with the same operations)."""
-    r = -err / scale - weight * share / (3 * saturation * saturation)
-    return np.where(r >= worst, r, worst) if isinstance(r, np.ndarray) else (r if r >= worst else worst)
 
 
 ERROR_CAP = 0.6  # m, the joint error a step is charged at most when max_error is None (sqrt(3) x the 0.34 m travel)

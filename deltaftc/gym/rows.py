@@ -25,6 +25,11 @@ from deltaftc.record import SERIES
 __all__ = [
     "E_AFTER",
     "INFO",
+    "OVER",
+    "PENALTY",
+    "REWARD",
+    "TERMINATED",
+    "TRUNCATED",
     "INFO_ARRAYS",
     "INFO_SCALARS",
     "LAYOUT",
@@ -36,6 +41,7 @@ __all__ = [
     "TRUTH",
     "TRUTH_KEYS",
     "UNRECOVERABLE",
+    "conclude_step",
     "write_step",
     "write_view",
 ]
@@ -159,3 +165,32 @@ def write_step(row, k, series, dt, q_after, ref_q):
     row[_EFF] = share * dt
     row[_EAFTER] = _norm3(q_after[0] - ref_q[kn, 0], q_after[1] - ref_q[kn, 1], q_after[2] - ref_q[kn, 2])
     row[_SHARE] = share
+
+
+# what `conclude_step` writes into its out (5,) array
+TERMINATED, TRUNCATED, REWARD, PENALTY, OVER = range(5)
+
+
+@jitable
+def conclude_step(row, k, n, lock_k, done, max_error, scale, weight, saturation, worst, out):
+    """The step from period k concluded, for a single env and every member of the vector env alike
+    (docs/gym.md): out[TERMINATED] -- the episode stopped (``done``), the error exceeded ``max_error``
+    (m; inf: no bound; out[OVER] says so, and the caller stops the episode), a slider lock held it
+    (k >= ``lock_k``, the first period of the lock) or the diagnosis declared a fault beyond an
+    actuator's authority; out[TRUNCATED] -- the horizon of ``n`` periods reached; out[REWARD] --
+    max(-err / scale - weight |tau_sat|^2 / (3 saturation^2), worst) plus out[PENALTY], the
+    termination penalty (n - k - 1) worst of a terminated step (1.0 / 0.0 for the flags)."""
+    err = row[_EAFTER]
+    over = (not done) and err > max_error
+    k1 = k + 1
+    terminated = done or over or k >= lock_k or row[_UNREC] != 0.0
+    truncated = (not terminated) and k1 >= n
+    r = -err / scale - weight * row[_SHARE] / (3.0 * saturation * saturation)
+    if not r >= worst:  # below the floor, or NaN
+        r = worst
+    penalty = (n - k1) * worst if terminated else 0.0
+    out[TERMINATED] = 1.0 if terminated else 0.0
+    out[TRUNCATED] = 1.0 if truncated else 0.0
+    out[REWARD] = r + penalty
+    out[PENALTY] = penalty
+    out[OVER] = 1.0 if over else 0.0

@@ -21,6 +21,8 @@ the ``TimeLimit`` wrapper truncates a single env.  ``threads``: numba threads fo
 
 from __future__ import annotations
 
+import bisect
+import math
 from typing import Any
 
 import gymnasium as gym
@@ -28,11 +30,22 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from deltaftc.engine.period import DONE
 from deltaftc.errors import ConfigError
 from deltaftc.gym.compiled import CompiledBatch, CompiledStepper
-from deltaftc.gym.env import DeltaFTCEnv, step_reward
-from deltaftc.gym.rows import E_AFTER, INFO, INFO_ARRAYS, INFO_SCALARS, OBS_END, ROW, SHARE, TRUTH, UNRECOVERABLE
+from deltaftc.gym.env import DeltaFTCEnv
+from deltaftc.gym.rows import (
+    INFO,
+    INFO_ARRAYS,
+    INFO_SCALARS,
+    OBS_END,
+    OVER,
+    PENALTY,
+    REWARD,
+    ROW,
+    TERMINATED,
+    TRUNCATED,
+    TRUTH,
+)
 
 __all__ = ["DeltaFTCVectorEnv"]
 
@@ -71,6 +84,11 @@ class DeltaFTCVectorEnv(VectorEnv):
         self._obs_slices = e0._obs_slices
         self._started = False
         self._has_truth = np.zeros(n, bool)  # members whose episode has faults (ground truth to show)
+        # each member's ground truth for the info, valid for times in [_seg_lo, _seg_hi)
+        self._seg_lo, self._seg_hi = np.full(n, np.inf), np.full(n, -np.inf)
+        self._classes = np.full(n, "none", dtype=object)
+        self._active = np.zeros(n, bool)
+        self._enc = np.zeros((n, 3))
 
     # -- members ---------------------------------------------------------------------------------
     def _start(self, i: int, seed: int | None, options: dict[str, Any]) -> None:
@@ -83,6 +101,8 @@ class DeltaFTCVectorEnv(VectorEnv):
         self._steps[i] = 0
         self._ended[i] = False
         self._has_truth[i] = bool(env._truth)
+        self._seg_lo[i], self._seg_hi[i] = np.inf, -np.inf  # nothing computed for the new episode yet
+        self._classes[i], self._active[i], self._enc[i] = "none", False, 0.0
 
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
         n = self.num_envs
@@ -99,25 +119,31 @@ class DeltaFTCVectorEnv(VectorEnv):
         steppers = [env._stepper for env in self.envs]
         same = all(isinstance(s, CompiledStepper) for s in steppers) and len({s.fns[2] for s in steppers}) == 1
         self._batch = CompiledBatch(steppers) if same else None
+        if self._batch is not None:
+            e0 = self.envs[0]
+            rule = (e0.max_error_bound, e0.error_scale, e0.effort_weight, e0._stepper.e.scenario.saturation,
+                    e0.worst_step_reward)  # fmt: skip
+            self._batch.set_rule(rule, self._lock_k)
         self._started = True
         everyone = np.ones(n, bool)
-        return self._observation(), self._infos(everyone, None, np.zeros(n), stepped=False)
+        return self._observation(), self._infos(everyone, np.zeros(n), stepped=False)
 
     # -- a step ----------------------------------------------------------------------------------
     def step(self, actions: Any):
         if not self._started:
             raise RuntimeError("DeltaFTCVectorEnv.step: call reset() first")
         n = self.num_envs
-        a = np.asarray(actions, dtype=float)
+        a = actions if type(actions) is np.ndarray and actions.dtype == np.float64 else np.asarray(actions, float)
         if a.shape != (n, 3):
             raise ValueError(f"actions must have shape ({n}, 3) (slider forces in N per environment), got {a.shape}")
-        if not np.isfinite(a).all():
+        if not math.isfinite(float(a.sum())) and not np.isfinite(a).all():
             i, c = np.argwhere(~np.isfinite(a))[0]
             raise ValueError(f"actions must be finite (N), got {a[i, c]} for environment {i}, channel {c + 1}")
         restart = self._ended.copy()
         live = ~restart
         self.actions[:] = a
-        truth = self.rows[:, TRUTH].copy()  # each live member's period k, before the step overwrites it
+        before = self.rows[:, : TRUTH.stop].copy()  # each live member's period k, before the step overwrites it
+        truth, t = before[:, TRUTH], before[:, 0]  # its ground truth and time
         ks = self._batch.ks.copy() if self._batch is not None else np.array([env._stepper.k for env in self.envs])
         extra: dict[int, dict[str, Any]] = {}
         if self._batch is not None:
@@ -148,7 +174,7 @@ class DeltaFTCVectorEnv(VectorEnv):
             self._start(i, None, {})
             if self._batch is not None:
                 self._batch.replace(i, self.envs[i]._stepper)
-        infos = self._infos(live, ks, penalties, stepped=True, truth=truth, restart=restart, extra=extra)
+        infos = self._infos(live, penalties, stepped=True, truth=truth, restart=restart, extra=extra, t=t)
         return self._observation(), rewards, terminated, truncated, infos
 
     def _advance_threads(self, live: np.ndarray) -> None:
@@ -162,36 +188,22 @@ class DeltaFTCVectorEnv(VectorEnv):
             numba.set_num_threads(old)
 
     def _conclude(self, ks: np.ndarray, live: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """`DeltaFTCEnv.conclude` of every live member, as arrays (the same operations)."""
-        e0, rows = self.envs[0], self.rows
-        err, share = rows[:, E_AFTER], rows[:, SHARE]
-        done = live & (self._batch.codes != DONE)  # a member whose period stopped (its status says why)
-        if e0.max_error is not None:
-            over = live & ~done & (err > e0.max_error)
-            for i in np.flatnonzero(over):
-                env, k = self.envs[i], int(ks[i])
-                e = env._stepper.e
-                env._stepper.stop(k, "diverged", f"t={e.t[k] + e.scenario.dt_control:.3f} s: joint error "
-                                  f"{err[i] * 1e3:.1f} mm > max_error {e0.max_error * 1e3:.1f} mm")  # fmt: skip
-            done = done | over
-        k1 = ks + 1
-        locked = ks >= self._lock_k
-        declared = rows[:, UNRECOVERABLE] != 0.0
-        terminated = live & (done | locked | declared)
-        truncated = live & ~terminated & (k1 >= self._n)
-        sat = e0.scenario.saturation
-        reward = step_reward(err, share, e0.error_scale, e0.effort_weight, sat, e0.worst_step_reward)
-        penalty = np.where(terminated, (self._n - k1) * e0.worst_step_reward, 0.0)
-        return terminated, truncated, np.where(live, reward + penalty, 0.0), penalty
+        """Each live member's step as the batched call concluded it (`deltaftc.gym.rows.conclude_step`,
+        `DeltaFTCEnv.conclude`'s rule), as arrays; a member over max_error is stopped here."""
+        out = self._batch.out  # zero for the members not stepped
+        if out[:, OVER].any():
+            for i in np.flatnonzero(out[:, OVER]):
+                self.envs[i].stop_over(int(ks[i]))
+        return out[:, TERMINATED] != 0.0, out[:, TRUNCATED] != 0.0, out[:, REWARD].copy(), out[:, PENALTY].copy()
 
     # -- what the caller sees --------------------------------------------------------------------
     def _observation(self) -> dict[str, np.ndarray]:
         o = self.rows[:, :OBS_END].copy()
         return {key: o[:, sl] for key, sl in self._obs_slices}
 
-    def _infos(self, live: np.ndarray, ks: np.ndarray | None, penalties: np.ndarray, stepped: bool,
+    def _infos(self, live: np.ndarray, penalties: np.ndarray, stepped: bool,
                truth: np.ndarray | None = None, restart: np.ndarray | None = None,
-               extra: dict[int, dict[str, Any]] | None = None) -> dict[str, Any]:  # fmt: skip
+               extra: dict[int, dict[str, Any]] | None = None, t: np.ndarray | None = None) -> dict[str, Any]:  # fmt: skip
         """Gymnasium's batched info: each key an array over the members with its ``_key`` mask (a
         member reset by this step shows its reset's info, as `DeltaFTCEnv.reset` gives it)."""
         n = self.num_envs
@@ -201,32 +213,39 @@ class DeltaFTCVectorEnv(VectorEnv):
         if restart is not None and restart.any():
             truth = truth.copy()
             truth[restart] = rows[restart][:, TRUTH]
-        ks = np.zeros(n, np.int64) if ks is None else ks.copy()
-        if restart is not None:
-            ks[restart] = 0
-        t = np.array([env._stepper.e.t[k] for env, k in zip(self.envs, ks.tolist(), strict=True)])
+        t = rows[:, 0].copy() if t is None else t  # the sensed period's time (its row's first entry)
+        if restart is not None and restart.any():
+            t[restart] = rows[restart, 0]
         mask = np.ones(n, bool)
         info: dict[str, Any] = {"t": t}
-        classes = np.full(n, "none", dtype=object)
-        active = np.zeros(n, bool)
-        enc = np.zeros((n, 3))
-        for i in np.flatnonzero(self._has_truth):
-            cl, _comps, _labels, enc_i = self.envs[i].truth_of_segment(t[i])  # cached: read, not kept
-            enc[i] = enc_i
-            active[i] = bool(cl)
-            classes[i] = "+".join(sorted(cl)) if cl else "none"
-        info.update(fault_active=active, fault_class=classes, sensor_fault_channels=enc)
+        # each member's ground truth changes only where its truth windows open or close: recomputed
+        # for the members whose time left the segment it was last computed for
+        stale = self._has_truth & ((t < self._seg_lo) | (t >= self._seg_hi))
+        if stale.any():  # new arrays (copy on write): those given out with earlier infos never change
+            self._classes, self._active, self._enc = self._classes.copy(), self._active.copy(), self._enc.copy()
+        for i in np.flatnonzero(stale) if stale.any() else ():
+            env = self.envs[i]
+            cl, _comps, _labels, enc_i = env.truth_of_segment(t[i])  # cached: read, not kept
+            edges = env._truth_edges
+            seg = bisect.bisect_right(edges, t[i])
+            self._seg_lo[i] = edges[seg - 1] if seg > 0 else -np.inf
+            self._seg_hi[i] = edges[seg] if seg < len(edges) else np.inf
+            self._enc[i] = enc_i
+            self._active[i] = bool(cl)
+            self._classes[i] = "+".join(sorted(cl)) if cl else "none"
+        info.update(fault_active=self._active, fault_class=self._classes, sensor_fault_channels=self._enc)
         info.update(q_true=truth[:, 0:3].copy(), error_norm=truth[:, 3].copy(), detected=truth[:, 4] != 0.0)
-        fresh = ~live if stepped else np.ones(n, bool)
         block = rows[:, INFO].copy()  # the step's keys, one copy (views of it go out)
-        block[fresh] = 0.0
+        if not stepped:
+            block[:] = 0.0
+        elif not live.all():
+            block[~live] = 0.0
         for key, sl in INFO_ARRAYS:
             info[key] = block[:, sl]
         for key, i in INFO_SCALARS:
             info[key] = block[:, i]
         info["termination_penalty"] = penalties.copy()
-        for key in list(info):
-            info["_" + key] = mask
+        info.update(dict.fromkeys(["_" + key for key in info], mask))
         for i, more in (extra or {}).items():
             for key, value in more.items():
                 if key not in info:
