@@ -173,7 +173,7 @@ def _cli(*args, cwd=None):
         (("tune", "--scenario", "paper"), "only with --measure"),
         (("compare", "paper", "--scales=-0.5:2:4"), "must lie above 0"),
         (("compare", "paper", "--scales", "0:2:4"), "must lie above 0"),
-        (("compare", "paper", "--controllers", "nosuch"), "'nosuch' is not a controller of paper"),
+        (("compare", "paper", "--controllers", "nosuch"), "unknown controller 'nosuch'"),
         (("compare", "paper", "--episodes", "5"), "is a scenario"),
         (("compare", "nosuch_scenario"), "no such file"),
     ],

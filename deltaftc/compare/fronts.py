@@ -253,10 +253,9 @@ def run_fronts(
     plant = Plant()
     src = Source.load(source, episodes, plant.robot)
     names = list(src.controllers if controllers is None else controllers)
+    if controllers is not None:  # the source's own, its declared [controller.X] tables, or registry ones
+        src.scenarios = [sc.with_controllers(names) for sc in src.scenarios]
     known = {c.name: c for c in src.scenarios[0].controllers}
-    for n in names:
-        if n not in known:
-            raise ConfigError(f"--controllers: {n!r} is not a controller of {src.name} (it has {sorted(known)})")
     skipped = {n: "no gain scale is defined for it" for n in names if family_of(known[n].params) is None}
     names = [n for n in names if n not in skipped]
     if not names:
