@@ -242,3 +242,57 @@ def test_held_level_is_the_sliding_window_min(n):
     want = sliding_window_view(x, n).min(axis=1)
     got = running(x, n, np.minimum)[n - 1 :]
     assert np.array_equal(got, want, equal_nan=True)
+
+
+def test_faults_that_start_together_are_judged_together(tmp_path):
+    """+15 N on actuator 1 and -15 N on actuator 2 from the same instant: the diagnosis names {1, 2};
+    each fault's isolation is judged against the union of the two (not against its own channel
+    alone, which would call both wrong), and the per-channel counts see one onset, not two."""
+    sc = scenario_with(tmp_path, "together", """
+[[faults.actuator]]
+type = "bias"
+channel = 1
+value = 15.0
+onset = 1.5
+label = "plus"
+
+[[faults.actuator]]
+type = "bias"
+channel = 2
+value = -15.0
+onset = 1.5
+label = "minus"
+""", duration=2.5)  # fmt: skip
+    r = run_episode(sc, sc.controllers[0])
+    m = episode_metrics(r)
+    plus, minus = m["faults"]
+    assert plus["isolated_channels"] == minus["isolated_channels"] == [1, 2]
+    assert plus["true_channels"] == [1] and minus["true_channels"] == [2]
+    assert plus["isolation_exact"] is True and minus["isolation_exact"] is True
+    assert plus["judged_with"] == ["minus"] and minus["judged_with"] == ["plus"]
+    assert plus["group_true_channels"] == minus["group_true_channels"] == [1, 2]
+    from deltaftc.campaign.scorecard import diagnosis_scorecard
+
+    row = {"status": "ok", "faults": m["faults"], "false_alarms": 0, "fault_free_time": 1.5}
+    card = diagnosis_scorecard([row], ("ok",))
+    assert card["isolation_exact"]["k"] == 2 and card["isolation_exact"]["n"] == 2
+    by_ch = card["isolation_by_channel"]
+    assert [by_ch[c]["tp"] for c in "123"] == [1, 1, 0] and all(by_ch[c]["fp"] == 0 for c in "123")
+    # a fault 0.5 s later is not judged with them
+    sc2 = scenario_with(tmp_path, "apart", """
+[[faults.actuator]]
+type = "bias"
+channel = 1
+value = 15.0
+onset = 1.0
+label = "first"
+
+[[faults.actuator]]
+type = "bias"
+channel = 2
+value = -15.0
+onset = 1.5
+label = "second"
+""", duration=2.5)  # fmt: skip
+    m2 = episode_metrics(run_episode(sc2, sc2.controllers[0]))
+    assert [f["judged_with"] for f in m2["faults"]] == [[], []]

@@ -17,7 +17,11 @@ each channel (the ``fault`` series).  Definitions (fdi/README.md, "Scorecard"):
   channels*: it leaves the limits on some plants) may be named or not.  An eq 48 fault acts on
   all three channels but may be detectable on one or two only.  The channels named are those
   of "isolated" (and "changed") events from its onset to its end + GRACE, or to the next
-  fault's onset;
+  fault's onset.  **Faults that start together** -- onsets closer than the isolation window
+  `ISOLATION_HOLD`, which no isolation can tell apart in time -- are judged together: the union of
+  their true channels must be named and nothing outside the union of their true and possible
+  channels, from the first onset of the group to the next onset after it (``judged_with`` lists the
+  others);
 * **time to recover**: from the first actuator onset to the instant after which the joint error
   norm stays below `RECOVER_BOUND` (None: it never gets back under it).
 """
@@ -110,6 +114,7 @@ def scorecard(r: EpisodeResult) -> dict[str, Any]:
     mdf = np.asarray(MIN_DETECTABLE_FAULT, float)
     force = np.abs(np.nan_to_num(r["fault"])) if "fault" in r.series else np.zeros((len(r.t), 3))
     onsets = sorted(f.onset for f in faults)
+    actuators = [f for f in faults if f.cls == "actuator"]
     per_fault = []
     for f in faults:
         hits = [d for d in dets if matches(d, f)]
@@ -126,7 +131,8 @@ def scorecard(r: EpisodeResult) -> dict[str, Any]:
             "classified_as": [{"class": d.cls, "component": d.component, "channel": d.channel} for d in hits[:3]],
         }
         if f.cls == "actuator":
-            entry.update(_actuator_truth(r, f, decisions, force, mdf, onsets, t_det))
+            group = [g for g in actuators if abs(g.onset - f.onset) < ISOLATION_HOLD]  # f included
+            entry.update(_actuator_truth(r, f, group, decisions, force, mdf, onsets, t_det))
         per_fault.append(entry)
     act = [p for p in per_fault if p["class"] == "actuator" and p["detected_at"] is not None]
     first = min(act, key=lambda p: p["detected_at"]) if act else None
@@ -147,30 +153,47 @@ def scorecard(r: EpisodeResult) -> dict[str, Any]:
 
 
 def _actuator_truth(
-    r: EpisodeResult, f: DeclaredFault, decisions: list[Decision], force: np.ndarray, mdf: np.ndarray,
-    onsets: list[float], t_det: float | None,
+    r: EpisodeResult, f: DeclaredFault, group: list[DeclaredFault], decisions: list[Decision], force: np.ndarray,
+    mdf: np.ndarray, onsets: list[float], t_det: float | None,
 ) -> dict[str, Any]:  # fmt: skip
+    """Detectability, the isolation's truth and what was named, and the clearing of one actuator
+    fault; its isolation judged with the faults that start together with it (``group``, f included)."""
     thr = np.asarray(r.threshold, float) if len(r.threshold) == 3 else np.zeros(3)
-    """Detectability, the isolation's truth and what was named, and the clearing of one actuator fault."""
-    end = max((math.inf if b is None else b) for _, b in f.windows)
-    later = [o for o in onsets if o > f.onset + EPS]
-    stop = min(end + GRACE, later[0] if later else math.inf)
-    win = (r.t >= f.onset - EPS) & (r.t < end)
-    chans = [c for c in f.channels if c]
-    peak = {c: float(force[win, c - 1].max()) if win.any() else 0.0 for c in chans}
     held = max(1, int(round(ISOLATION_HOLD / r.dt))) if r.dt > 0 else 1
-    kept = {c: _sustained(force[win, c - 1], held) for c in chans}  # the level held for ISOLATION_HOLD
-    truth = sorted(c for c in chans if kept[c] >= mdf[c - 1])  # must be named
-    maybe = sorted(c for c in chans if thr[c - 1] <= peak[c] < mdf[c - 1])  # may be named
+
+    def channels_of(g: DeclaredFault) -> tuple[list[int], list[int], np.ndarray]:
+        """(true channels, possible channels, its window) of fault g (module docstring)."""
+        end_g = max((math.inf if b is None else b) for _, b in g.windows)
+        win = (r.t >= g.onset - EPS) & (r.t < end_g)
+        chans = [c for c in g.channels if c]
+        peak = {c: float(force[win, c - 1].max()) if win.any() else 0.0 for c in chans}
+        kept = {c: _sustained(force[win, c - 1], held) for c in chans}  # the level held for ISOLATION_HOLD
+        truth = sorted(c for c in chans if kept[c] >= mdf[c - 1])  # must be named
+        maybe = sorted(c for c in chans if thr[c - 1] <= peak[c] < mdf[c - 1])  # may be named
+        return truth, maybe, win
+
+    end = max((math.inf if b is None else b) for _, b in f.windows)
+    truth, maybe, win = channels_of(f)
+    chans = [c for c in f.channels if c]
     over = np.zeros(len(r.t), bool)
     for c in chans:
         over |= win & (force[:, c - 1] >= mdf[c - 1])
     k = np.flatnonzero(over)
     t_dbl = float(r.t[k[0]]) if len(k) else None
+    first, last = min(g.onset for g in group), max(g.onset for g in group)
+    later = [o for o in onsets if o > last + EPS]
+    stop = min(max(max((math.inf if b is None else b) for _, b in g.windows) for g in group) + GRACE,
+               later[0] if later else math.inf)  # fmt: skip
     named = sorted(
         {d.channel for d in decisions if d.cls == "actuator" and d.type in NAMING_TYPES and d.channel
-         and f.onset - EPS <= d.t < stop}
+         and first - EPS <= d.t < stop}
     )  # fmt: skip
+    g_truth, g_maybe = set(truth), set(maybe)
+    for g in group:
+        if g is not f:
+            t_g, m_g, _ = channels_of(g)
+            g_truth |= set(t_g)
+            g_maybe |= set(m_g)
     cleared = [d.t for d in decisions if d.type == "cleared" and d.channel in chans and d.t >= min(end, stop) - EPS]
     return {
         "detectable_at": t_dbl,
@@ -178,7 +201,11 @@ def _actuator_truth(
         "true_channels": truth,
         "possible_channels": maybe,
         "isolated_channels": named,
-        "isolation_exact": (set(truth) <= set(named) <= set(truth) | set(maybe)) if truth else None,
+        "isolation_exact": (g_truth <= set(named) <= g_truth | g_maybe) if g_truth else None,
+        "judged_with": [g.label for g in group if g is not f],
+        "group_onset": first,  # s, the first onset of the faults judged together
+        "group_true_channels": sorted(g_truth),  # the union over the faults judged together
+        "group_possible_channels": sorted(g_maybe - g_truth),
         "cleared_at": cleared[0] if cleared and math.isfinite(end) else None,
     }
 

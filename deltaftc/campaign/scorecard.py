@@ -42,17 +42,25 @@ def diagnosis_scorecard(rows: list[dict[str, Any]], ran_statuses: tuple[str, ...
     hours = sum(float(r.get("fault_free_time") or 0.0) for r in ran) / 3600.0
     n_fa = sum(int(r.get("false_alarms") or 0) for r in ran)
     faults = []
+    onset_groups = []  # per episode, one entry per group of faults that start together (judged together)
     for r in ran:
         act = sorted((f for f in (r.get("faults") or []) if f.get("class") == "actuator"), key=lambda f: f["onset"])
         faults += [(i, f) for i, f in enumerate(act)]
+        seen: set[float] = set()
+        for f in act:
+            g = f.get("group_onset", f["onset"])
+            if f.get("detectable_at") is None or g in seen:
+                continue
+            seen.add(g)
+            onset_groups.append(f)
     detectable = [(i, f) for i, f in faults if f.get("detectable_at") is not None]
     det = [(i, f) for i, f in detectable if f.get("detected_at") is not None]
     iso = [(i, f) for i, f in det if f.get("isolation_exact") is not None]
     per_ch = {}
-    for c in (1, 2, 3):
-        named = [c in (f.get("isolated_channels") or []) for _, f in detectable]
-        must = [c in (f.get("true_channels") or []) for _, f in detectable]
-        may = [c in (f.get("possible_channels") or []) for _, f in detectable]
+    for c in (1, 2, 3):  # per onset group: the channels its faults must / may have named
+        named = [c in (f.get("isolated_channels") or []) for f in onset_groups]
+        must = [c in (f.get("group_true_channels", f.get("true_channels")) or []) for f in onset_groups]
+        may = [c in (f.get("group_possible_channels", f.get("possible_channels")) or []) for f in onset_groups]
         tp = sum(n and m for n, m in zip(named, must, strict=True))
         fp = sum(n and not m and not y for n, m, y in zip(named, must, may, strict=True))
         fn = sum(m and not n for n, m in zip(named, must, strict=True))
