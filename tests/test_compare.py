@@ -148,6 +148,12 @@ def test_front_verdicts():
     assert cross["verdict"] == "crossing" and 100 < cross["crossing_tv"][0] < 400
     assert front_verdict([(1000.0, 1e-4), (2000.0, 5e-5)], b)["verdict"] == "no common range"
     assert front_verdict([], b)["verdict"] == "undecided"
+    assert front_verdict(b, b)["verdict"] == "equal"  # the same front (an ftc_ form on fault-free draws)
+    touch = [(100.0, 1e-3), (200.0, 4e-4), (400.0, 2e-4)]  # equal at the first TV, lower after
+    assert front_verdict(touch, b)["verdict"] == "dominates where they differ"
+    # a crossing between two breakpoints is found where the log-linear fronts meet
+    c = front_verdict([(100.0, 2e-3), (400.0, 1.25e-4)], [(100.0, 1e-3), (400.0, 2.5e-4)])
+    assert c["verdict"] == "crossing" and c["crossing_tv"][0] == pytest.approx(200.0, rel=1e-9)
 
 
 def test_scales_are_validated():

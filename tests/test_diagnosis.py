@@ -296,3 +296,26 @@ label = "second"
 """, duration=2.5)  # fmt: skip
     m2 = episode_metrics(run_episode(sc2, sc2.controllers[0]))
     assert [f["judged_with"] for f in m2["faults"]] == [[], []]
+
+
+def test_onsets_chained_within_the_isolation_window_form_one_group(tmp_path):
+    """Biases on actuators 1, 2, 3 at 1.50, 1.55, 1.60 s (each 50 ms after the previous): one group
+    (chained), not three overlapping ones; judged together and counted once per channel."""
+    faults = "\n".join(f"""
+[[faults.actuator]]
+type = "bias"
+channel = {c}
+value = {v}
+onset = {o}
+label = "f{c}"
+""" for c, v, o in ((1, 15.0, 1.50), (2, -15.0, 1.55), (3, 15.0, 1.60)))  # fmt: skip
+    sc = scenario_with(tmp_path, "chain", faults, duration=2.5)
+    m = episode_metrics(run_episode(sc, sc.controllers[0]))
+    assert [f["group_onset"] for f in m["faults"]] == [1.5, 1.5, 1.5]
+    assert [sorted(f["judged_with"]) for f in m["faults"]] == [["f2", "f3"], ["f1", "f3"], ["f1", "f2"]]
+    assert all(f["group_true_channels"] == [1, 2, 3] for f in m["faults"])
+    from deltaftc.campaign.scorecard import diagnosis_scorecard
+
+    card = diagnosis_scorecard([{"status": "ok", "faults": m["faults"], "false_alarms": 0, "fault_free_time": 1.5}],
+                               ("ok",))  # fmt: skip
+    assert [card["isolation_by_channel"][c]["tp"] + card["isolation_by_channel"][c]["fn"] for c in "123"] == [1, 1, 1]

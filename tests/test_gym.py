@@ -315,3 +315,85 @@ def test_reset_info_has_the_keys_of_a_step_and_observations_lie_in_their_bounds(
     box = env.observation_space["tau_prev"]
     assert np.all(np.isfinite(box.low)) and np.all(box.high == env.scenario.saturation)
     assert np.all(np.isfinite(env.observation_space["q_ref"].low))
+
+
+def test_vector_env_members_end_as_single_envs_across_autoresets_of_a_campaign(tmp_path):
+    """Campaign mode draws a new episode at every autoreset (here: slider locks at drawn onsets and
+    biases); each member's episodes end exactly where a single env's end, and an info handed out
+    earlier never changes afterwards."""
+    from deltaftc.resources import scenario_path
+
+    spec = tmp_path / "locks.toml"
+    spec.write_text(f"""
+[campaign]
+name = "lockmix"
+scenario = "{scenario_path("paper")}"
+episodes = 4
+seed = 7
+controllers = ["ftc_hinf"]
+duration = 0.3
+
+[draw]
+variant = "realistic"
+noise_seed = {{int = [0, 4294967295]}}
+
+[draw.fault]
+type = {{choice = ["locked", "bias"]}}
+onset = {{uniform = [0.05, 0.25]}}
+nu = {{loguniform = [5.0, 200.0]}}
+channel = [1, 2, 3]
+bias = {{uniform = [-5.0, 5.0]}}
+""")
+    from deltaftc.gym.vector import DeltaFTCVectorEnv
+
+    kw = dict(campaign=str(spec), mode="residual", base_controller="ftc_hinf", max_error=None)
+    v = DeltaFTCVectorEnv(num_envs=2, **kw)
+    v.reset(seed=0)
+    assert v._batch is not None
+    ends: dict[int, list[tuple[int, bool, int]]] = {0: [], 1: []}
+    steps = np.zeros(2, int)
+    kept = []
+    for _ in range(1500):
+        _, _, te, tr, info = v.step(np.zeros((2, 3)))
+        kept.append((info, info["fault_active"].copy(), info["fault_class"].copy()))
+        steps += 1
+        for i in range(2):
+            if te[i] or tr[i]:
+                ends[i].append((int(steps[i]), bool(te[i]), v.envs[i].episode_index))
+                steps[i] = -1  # the next step is the autoreset
+        if all(len(e) >= 2 for e in ends.values()):
+            break
+    for info, active, classes in kept:  # copy on write: nothing handed out changed later
+        assert np.array_equal(info["fault_active"], active) and np.array_equal(info["fault_class"], classes)
+    seen = {}
+    for i in range(2):
+        for n_steps, term, idx in ends[i]:
+            if idx not in seen:
+                env = DeltaFTCEnv(**kw)
+                env.reset(options={"episode": idx})
+                n = 0
+                while True:
+                    _, _, te1, tr1, _ = env.step(np.zeros(3))
+                    n += 1
+                    if te1 or tr1:
+                        break
+                seen[idx] = (n, bool(te1))
+            assert (n_steps, term) == seen[idx], (i, idx)
+    assert any(term for e in ends.values() for _, term, _ in e)  # a lock terminated some episode
+
+
+def test_a_truncated_gym_episode_is_scored_over_what_ran():
+    """A record read before its horizon while ok (a TimeLimit, max_episode_steps) is not held to the
+    horizon: only an episode that stopped itself is."""
+    from deltaftc.analysis.metrics import criteria, episode_metrics
+
+    env = gym.make("deltaftc/DeltaFTC-v1", mode="residual", base_controller="ftc_hinf", max_episode_steps=300)
+    env.reset(seed=0)
+    for _ in range(300):
+        _, _, te, tr, _ = env.step(np.zeros(3))
+    assert tr and not te
+    r = env.unwrapped.episode_result()
+    m = episode_metrics(r)
+    e = np.linalg.norm(r["q"] - r["q_d"], axis=1)
+    assert r.n == 300 < r.horizon and m["status"] == "ok" and not m["criteria_held"]
+    assert m["ITAE"] == criteria(r.t, e, r.dt)["ITAE"]

@@ -6,12 +6,16 @@ and the catalogue that names, documents and formats every one of them.
 with |e| the Euclidean norm of the joint error q - q_d (and, suffixed `_task`, of the
 task-space error p - p_d).  Integrals are Riemann sums on the control grid.
 
-Honest scoring: an episode that stopped before its horizon (diverged, or ended by a plug-in's
-error) is scored **over the whole horizon**, its error held at its last finite value (at
-`ERROR_HOLD_CAP`, the workspace's scale, where none is finite) from where it stopped: a run
-that stops cannot integrate less error than it would have by going on at the error it had
-reached.  ``criteria_held`` says when that was done.  Rankings (the one-run table, the claims,
-campaign win rates) also put every episode that did not end ``ok`` after those that did.
+Honest scoring: an episode that stopped itself before its horizon (status not ``ok``: diverged,
+or ended by a plug-in's error or an unrecoverable fault) is scored **over the whole horizon**,
+from where it stopped its error held at its last finite value -- at `ERROR_HOLD_CAP`, the
+workspace's scale, for a diverged one (its state is lost) and where none is finite: a run that
+stops cannot integrate less error than going on would have.  A record merely cut short while
+``ok`` (a Gymnasium episode read mid-way or truncated) is scored over what ran.  ``criteria_held``
+says when the tail was added.  The effort metrics (TV, power) are over what ran.  Rankings (the
+one-run table, the claims, campaign win rates, the fronts' points) also put every episode that
+did not end ``ok`` after those that did: held criteria alone do not guarantee that (a run that
+diverges in its last periods adds little).
 
 The catalogue
 -------------
@@ -374,16 +378,17 @@ def metric(name: str) -> Metric:
 ERROR_HOLD_CAP = 0.6  # m, the error a stopped episode is held at when it had no finite one (sqrt 3 x the travel)
 
 
-def held_tail(t: np.ndarray, err_norm: np.ndarray, dt: float, horizon: int) -> tuple[np.ndarray, np.ndarray]:
-    """(t, |e|) extended to ``horizon`` periods with the error held at its last finite value
-    (`ERROR_HOLD_CAP` where none is finite; a non-finite sample counts as the cap); unchanged when
-    the record already covers the horizon."""
+def held_tail(t: np.ndarray, err_norm: np.ndarray, dt: float, horizon: int,
+              floor: float = 0.0) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """(t, |e|) extended to ``horizon`` periods with the error held at its last finite value, or at
+    ``floor`` where that is larger (`ERROR_HOLD_CAP` where none is finite; a non-finite sample
+    counts as the cap); unchanged when the record already covers the horizon."""
     e = np.where(np.isfinite(err_norm), err_norm, ERROR_HOLD_CAP)
     n = len(t)
     if horizon <= n:
         return t, e
     finite = np.flatnonzero(np.isfinite(err_norm))
-    last = float(err_norm[finite[-1]]) if len(finite) else ERROR_HOLD_CAP
+    last = max(float(err_norm[finite[-1]]), floor) if len(finite) else ERROR_HOLD_CAP
     t0 = float(t[0]) if n else 0.0
     return np.arange(horizon) * dt + t0, np.concatenate([e, np.full(horizon - n, last)])
 
@@ -459,9 +464,12 @@ def episode_metrics(r: EpisodeResult) -> dict[str, Any]:
     tf = r.fault_time
     before = t < tf if tf is not None else np.ones_like(t, bool)
     out: dict[str, Any] = {"status": r.status, "reason": r.reason}
-    th, eh = held_tail(t, e, dt, r.horizon)  # the whole horizon (module docstring: honest scoring)
+    # the whole horizon for an episode that stopped itself (module docstring: honest scoring)
+    horizon = r.horizon if r.status != "ok" else len(t)
+    floor = ERROR_HOLD_CAP if r.status == "diverged" else 0.0
+    th, eh = held_tail(t, e, dt, horizon, floor)
     out.update(criteria(th, eh, dt))
-    out.update({f"{k}_task": v for k, v in criteria(*held_tail(t, ep, dt, r.horizon), dt).items()})
+    out.update({f"{k}_task": v for k, v in criteria(*held_tail(t, ep, dt, horizon, floor), dt).items()})
     out["criteria_held"] = len(th) > len(t)
     held_before = th < tf if tf is not None else np.ones_like(th, bool)
     out["rms_error_before_fault"] = _rms(eh[held_before])

@@ -17,8 +17,9 @@ each channel (the ``fault`` series).  Definitions (fdi/README.md, "Scorecard"):
   channels*: it leaves the limits on some plants) may be named or not.  An eq 48 fault acts on
   all three channels but may be detectable on one or two only.  The channels named are those
   of "isolated" (and "changed") events from its onset to its end + GRACE, or to the next
-  fault's onset.  **Faults that start together** -- onsets closer than the isolation window
-  `ISOLATION_HOLD`, which no isolation can tell apart in time -- are judged together: the union of
+  fault's onset.  **Faults that start together** -- each onset closer than the isolation window
+  `ISOLATION_HOLD` to the previous one's (chained: `onset_groups`), which no isolation can tell
+  apart in time -- are judged together: the union of
   their true channels must be named and nothing outside the union of their true and possible
   channels, from the first onset of the group to the next onset after it (``judged_with`` lists the
   others);
@@ -114,7 +115,7 @@ def scorecard(r: EpisodeResult) -> dict[str, Any]:
     mdf = np.asarray(MIN_DETECTABLE_FAULT, float)
     force = np.abs(np.nan_to_num(r["fault"])) if "fault" in r.series else np.zeros((len(r.t), 3))
     onsets = sorted(f.onset for f in faults)
-    actuators = [f for f in faults if f.cls == "actuator"]
+    groups = onset_groups([f for f in faults if f.cls == "actuator"])
     per_fault = []
     for f in faults:
         hits = [d for d in dets if matches(d, f)]
@@ -131,7 +132,7 @@ def scorecard(r: EpisodeResult) -> dict[str, Any]:
             "classified_as": [{"class": d.cls, "component": d.component, "channel": d.channel} for d in hits[:3]],
         }
         if f.cls == "actuator":
-            group = [g for g in actuators if abs(g.onset - f.onset) < ISOLATION_HOLD]  # f included
+            group = next(g for g in groups if any(x is f for x in g))  # f included
             entry.update(_actuator_truth(r, f, group, decisions, force, mdf, onsets, t_det))
         per_fault.append(entry)
     act = [p for p in per_fault if p["class"] == "actuator" and p["detected_at"] is not None]
@@ -150,6 +151,18 @@ def scorecard(r: EpisodeResult) -> dict[str, Any]:
         "faults": per_fault,
         "events": r.events,
     }
+
+
+def onset_groups(faults: list[DeclaredFault]) -> list[list[DeclaredFault]]:
+    """The faults partitioned into groups that start together: sorted by onset, a fault joins the
+    previous one's group when it starts less than `ISOLATION_HOLD` after it (chained)."""
+    out: list[list[DeclaredFault]] = []
+    for f in sorted(faults, key=lambda g: g.onset):
+        if out and f.onset - out[-1][-1].onset < ISOLATION_HOLD:
+            out[-1].append(f)
+        else:
+            out.append([f])
+    return out
 
 
 def _actuator_truth(

@@ -169,7 +169,8 @@ def summarize(rows: list[dict[str, Any]], spec: CampaignSpec) -> dict[str, Any]:
         "definitions": {
             "success": "status ok and every [success] metric <= its bound",
             "criteria": "ITAE/ITASE/IASE/rms quantiles over the episodes that ran (ok, diverged or unrecoverable); "
-            "an episode that stopped early is scored over the whole horizon, its error held at its last value",
+            "an episode that stopped itself early is scored over the whole horizon, its error held at its last value "
+            "(a diverged one at the 0.6 m workspace bound)",
             "detection_rate": "detected (first true alarm after onset) / episodes that ran (ok, diverged or unrecoverable)",
             "false_alarm_rate": "episodes with a detection matching no declared fault window / episodes that ran",
             "isolation_exact": "every detected actuator fault isolated exactly (its true channels, none under the "
@@ -288,8 +289,8 @@ def summary_markdown(doc: dict[str, Any], figures: list[Path] | None = None) -> 
         "",
         summary_table(doc),
         "",
-        "Criteria quantiles over the episodes that ran (ok, diverged or unrecoverable), an episode that stopped early held at "
-        "its last error to the horizon (never better than going on); detection over the same episodes; "
+        "Criteria quantiles over the episodes that ran (ok, diverged or unrecoverable), an episode that stopped itself early "
+        "held at its last error to the horizon (a diverged one at the 0.6 m workspace bound); detection over the same episodes; "
         "isolation over detected episodes whose fault reached the minimum detectable fault.",
     ]
     for key, (what, _) in GROUPINGS.items():

@@ -72,6 +72,8 @@ def run(args: argparse.Namespace) -> int:
         (stage.path / "compare.json").write_text(json.dumps(doc, indent=2) + "\n")
         (stage.path / "compare.md").write_text("\n".join(lines) + "\n")
         fronts_png(doc, stage.path / "fronts.png")
+    if doc.get("note"):
+        print(doc["note"])
     for v in doc["verdicts"]:
         extra = "" if v["verdict"] != "crossing" else " at TV " + ", ".join(f"{x:.0f} N" for x in v["crossing_tv"])
         print(f"{v['proposed']} vs {v['rival']} ({v['role']}): {v['verdict']}{extra}")

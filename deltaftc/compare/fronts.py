@@ -18,7 +18,8 @@ Each point of a controller's front carries:
 plane (control TV, ITAE) of the medians, both axes logarithmic and each front joined
 piecewise-linearly through its points sorted by TV: *dominates* (lower ITAE at every TV of the
 common range), *dominated* (higher everywhere), *crossing* (with the TVs where the fronts cross),
-or *no common range* (the TV ranges do not overlap).  A point where fewer than half the episodes
+*equal*, or *no common range* (the TV ranges do not overlap); compared at every breakpoint of
+either front in the common range, exact for the piecewise-linear fronts.  A point where fewer than half the episodes
 finished ``ok`` is left off the front (it is listed, with its statuses).  Over a campaign the
 paired win rate at equal scale (the same draws; bandwidths matched at every scale since each
 front is the matched tuning scaled) is given beside, with its Wilson interval.
@@ -223,20 +224,33 @@ def front_verdict(a: list[tuple[float, float]], b: list[tuple[float, float]]) ->
     lo, hi = max(a[0][0], b[0][0]), min(a[-1][0], b[-1][0])
     if lo > hi:
         return {"verdict": "no common range", "tv_a": [a[0][0], a[-1][0]], "tv_b": [b[0][0], b[-1][0]]}
-    grid = np.geomspace(lo, hi, 64) if hi > lo else np.array([lo])
+    # every breakpoint of either front inside the common range (exact for piecewise-linear fronts)
+    xs = sorted({lo, hi, *(q[0] for q in a + b if lo <= q[0] <= hi)})
+    grid = np.array(xs)
 
     def f(p: list[tuple[float, float]]) -> np.ndarray:
         x, y = np.log([q[0] for q in p]), np.log([q[1] for q in p])
         return np.interp(np.log(grid), x, y)
 
     d = f(a) - f(b)
-    if np.all(d < 0):
-        v: dict[str, Any] = {"verdict": "dominates"}
-    elif np.all(d > 0):
+    tol = 1e-9  # log ITAE: equal within rounding
+    sign = np.where(d < -tol, -1, np.where(d > tol, 1, 0))
+    if np.all(sign == 0):
+        v: dict[str, Any] = {"verdict": "equal"}
+    elif np.all(sign < 0):
+        v = {"verdict": "dominates"}
+    elif np.all(sign > 0):
         v = {"verdict": "dominated"}
+    elif np.all(sign <= 0) or np.all(sign >= 0):  # touching, not crossing
+        v = {"verdict": "dominates where they differ" if np.all(sign <= 0) else "dominated where they differ"}
     else:
-        flips = np.flatnonzero(np.diff(np.sign(d)) != 0)
-        v = {"verdict": "crossing", "crossing_tv": [float(math.sqrt(grid[k] * grid[k + 1])) for k in flips]}
+        crossings = []
+        nz = np.flatnonzero(sign != 0)
+        for i0, i1 in zip(nz[:-1], nz[1:], strict=True):
+            if sign[i0] != sign[i1]:  # the log-linear zero of d between the two breakpoints
+                x0, x1 = math.log(grid[i0]), math.log(grid[i1])
+                crossings.append(float(math.exp(x0 + (x1 - x0) * d[i0] / (d[i0] - d[i1]))))
+        v = {"verdict": "crossing", "crossing_tv": crossings}
     v.update(common_tv=[float(lo), float(hi)], itae_ratio_range=[float(np.exp(d.min())), float(np.exp(d.max()))])
     return v
 
@@ -252,7 +266,7 @@ def run_fronts(
     """The fronts of ``source`` (a scenario or a campaign spec; module docstring) as a JSON-ready dict."""
     plant = Plant()
     src = Source.load(source, episodes, plant.robot)
-    names = list(src.controllers if controllers is None else controllers)
+    names = list(dict.fromkeys(src.controllers if controllers is None else controllers))
     if controllers is not None:  # the source's own, its declared [controller.X] tables, or registry ones
         src.scenarios = [sc.with_controllers(names) for sc in src.scenarios]
     known = {c.name: c for c in src.scenarios[0].controllers}
@@ -312,7 +326,11 @@ def run_fronts(
                 w = win_rate(rs, a, b, "ITAE", RAN)
                 v["paired_itae_win_rate_by_scale"][f"{s:g}"] = {"rate": w["rate"], "ci95": w["ci95"], "n": w["n"]}
         verdicts.append(v)
+    missing = roles.proposed not in fronts
     return {
+        "note": f"no verdicts: the proposed controller {roles.proposed!r} is not among those compared"
+        if missing
+        else None,
         "source": {"kind": src.kind, "name": src.name, "path": src.path, "episodes": len(src.scenarios)},
         "scales": list(scales),
         "controllers": names,

@@ -28,7 +28,7 @@ def fronts_markdown(doc: dict[str, Any]) -> list[str]:
         f"Each controller at gain scales {', '.join(f'{s:g}' for s in doc['scales'])} (its closed-loop poles moved by "
         f"the factor; controllers/tuning.py `scaled_params`) on {what}.  Bandwidth: measured on the plant "
         "(geometric mean at 1 mm and 3 mm reference sines).  Criteria: median over the episodes that ran, an "
-        "episode that stopped early held at its last error to the horizon; [95 % interval of the median] over "
+        "episode that stopped itself early held at its last error to the horizon (a diverged one at the 0.6 m workspace bound); [95 % interval of the median] over "
         "a campaign's draws.",
         "",
         "## Verdicts (proposed against each rival, on ITAE against control total variation)",
@@ -37,6 +37,8 @@ def fronts_markdown(doc: dict[str, Any]) -> list[str]:
         + (" paired ITAE win rate by scale |" if src["kind"] == "campaign" else ""),
         "|---|---|---|---|---|---|" + ("---|" if src["kind"] == "campaign" else ""),
     ]
+    if doc.get("note"):
+        out += [f"| - | - | - | {doc['note']} | - | - |" + (" - |" if src["kind"] == "campaign" else "")]
     for v in doc["verdicts"]:
         verdict = v["verdict"]
         if verdict == "crossing":
@@ -55,7 +57,7 @@ def fronts_markdown(doc: dict[str, Any]) -> list[str]:
     out += [
         "",
         "*dominates*: lower ITAE at every control TV of the common range; *dominated*: higher everywhere; "
-        "*crossing*: the fronts cross; *no common range*: the TV ranges do not overlap.",
+        "*crossing*: the fronts cross; *equal*: the same front; *no common range*: the TV ranges do not overlap.",
         "",
         "## The fronts",
         "",

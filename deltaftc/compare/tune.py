@@ -84,7 +84,10 @@ class Operating:
 
     @property
     def bandwidth(self) -> float | None:
-        """Geometric mean of the measured bandwidths (the amplitudes where one was measured)."""
+        """Geometric mean of the measured bandwidths over the amplitudes, a friction-limited one left
+        out; None when none was measured or one diverged or was above the sweep's range."""
+        if any(b.status in ("diverged", "above range") for b in self.bandwidths):
+            return None
         v = [b.value for b in self.bandwidths if b.value is not None]
         return math.exp(sum(math.log(x) for x in v) / len(v)) if v else None
 
@@ -171,6 +174,10 @@ class TuneResult:
         return "\n".join(lines)
 
     def write(self, path: Path) -> None:
+        """Write `toml` to ``path``; ConfigError when a family did not reach the target (its status)."""
+        bad = {k: v for k, v in self.status.items() if v != "ok"}
+        if bad:
+            raise ConfigError(f"--write: not writing {path.name}: " + "; ".join(f"{k}: {v}" for k, v in bad.items()))
         tmp = path.with_suffix(".toml.tmp")
         tmp.write_text(self.toml())
         tmp.replace(path)
@@ -184,8 +191,9 @@ def tune(
     log: Callable[[str], None] = lambda s: None,
 ) -> TuneResult:
     """Solve each family's gain scale for the measured bandwidth ``target`` (rad/s; default the
-    protocol's design value) -- module docstring.  A family that cannot reach it (every scale
-    tried diverges, or the bandwidth cannot be measured) keeps the analytic knobs, with its status."""
+    protocol's design value) -- module docstring.  A family that does not reach it within `RTOL`
+    keeps the best scale found, with a status saying why (``TuneResult.status``; `write` refuses
+    then)."""
     plant = plant or Plant()
     Minv = plant.robot.model_terms(plant.q0).Minv
     if target is None:
@@ -215,19 +223,21 @@ def tune(
 
 
 def _solve(bw: Callable[[float], float | None], target: float) -> tuple[float, str]:
-    """The scale s with bw(s) = target to RTOL: a secant in (log s, log bw), kept inside the bracket."""
+    """The scale s with bw(s) = target to RTOL: a secant in (log s, log bw), kept inside the bracket;
+    a scale whose loop diverges (bw None) is stepped back towards the last good one."""
     s0, b0 = 1.0, bw(1.0)
     if b0 is None:
-        return 1.0, "not measured at the analytic gains: kept"
+        return 1.0, "not measured at the analytic gains (a loop diverged or left the sweep's range)"
     if abs(math.log(b0 / target)) < math.log1p(RTOL):
         return s0, "ok"
+    pts = [(math.log(s0), math.log(b0 / target))]  # (log s, log bw - log target) of the good scales
     s1 = s0 * target / b0  # bandwidth ~ proportional to the scale
-    lo = hi = None  # (log s, log bw - log target) on each side
-    pts = [(math.log(s0), math.log(b0 / target))]
     for _ in range(MAX_ITER):
         b1 = bw(s1)
-        if b1 is None:
-            return s0, f"diverged at scale {s1:.3g}: kept {s0:.3g}"
+        if b1 is None:  # diverged: halfway (in log s) back to the nearest good scale
+            near = min(pts, key=lambda p: abs(p[0] - math.log(s1)))
+            s1 = math.exp(0.5 * (near[0] + math.log(s1)))
+            continue
         f1 = math.log(b1 / target)
         if abs(f1) < math.log1p(RTOL):
             return s1, "ok"
@@ -246,6 +256,8 @@ def _solve(bw: Callable[[float], float | None], target: float) -> tuple[float, s
             slope = slope if slope > 0.2 else 1.0
             x = xb - fb / slope
             x = max(min(x, xb + 1.0), xb - 1.0)  # at most e x per step
-        s0, s1 = s1, math.exp(x)
+        s1 = math.exp(x)
     best = min(pts, key=lambda p: abs(p[1]))
-    return math.exp(best[0]), f"within {100 * (math.exp(abs(best[1])) - 1):.0f} % after {MAX_ITER} steps"
+    return math.exp(
+        best[0]
+    ), f"not within {100 * RTOL:g} % after {MAX_ITER} steps (best {100 * math.expm1(abs(best[1])):.1f} % off)"

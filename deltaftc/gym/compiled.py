@@ -266,9 +266,11 @@ class CompiledBatch:
         self.out = np.zeros((n, 5))  # each live member's step concluded (`conclude_step`)
 
     def set_rule(self, rule: tuple[float, ...], lock_ks: np.ndarray) -> None:
-        """The termination rule and reward every member's step is concluded by (`conclude_step`)."""
+        """The termination rule and reward every member's step is concluded by (`conclude_step`);
+        ``lock_ks`` (int64, one per member) is kept, not copied: its owner updates a member's entry
+        when that member starts a new episode."""
         self.rule[:] = rule
-        self.lock_ks[:] = lock_ks
+        self.lock_ks = lock_ks
 
     def replace(self, i: int, m: CompiledStepper) -> None:
         """Member i is now the stepper m (a new episode of that slot, already begun)."""

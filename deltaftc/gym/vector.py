@@ -102,6 +102,8 @@ class DeltaFTCVectorEnv(VectorEnv):
         self._ended[i] = False
         self._has_truth[i] = bool(env._truth)
         self._seg_lo[i], self._seg_hi[i] = np.inf, -np.inf  # nothing computed for the new episode yet
+        # new arrays (copy on write): those given out with earlier infos never change
+        self._classes, self._active, self._enc = self._classes.copy(), self._active.copy(), self._enc.copy()
         self._classes[i], self._active[i], self._enc[i] = "none", False, 0.0
 
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):

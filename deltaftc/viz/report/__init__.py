@@ -75,9 +75,10 @@ def build_markdown(
 
     L += ["## Summary", "", "As printed by `deltaftc run` (errors in mm, delays in ms):", ""]
     L += ["```", run_table(doc.get("controllers", {})), "```", ""]
-    L += ["Scoring: the criteria integrate over the whole horizon; an episode that stopped early (diverged) is held "
-          "at its last error from there to the end, so it never scores better than one that finished, and the "
-          "table lists the finished episodes first.", ""]  # fmt: skip
+    L += ["Scoring: the criteria integrate over the whole horizon; an episode that stopped itself early is held "
+          "from there to the end at its last error (a diverged one at the workspace bound, 0.6 m), so stopping "
+          "cannot cut its integral short; the table lists the finished episodes first and the claims rank an "
+          "episode that did not end ok below one that did.", ""]  # fmt: skip
     claims = episode_claims(doc.get("controllers", {}), getattr(sc, "roles", None))  # the scenario's [claims]
     if any(c.verdict != UNTESTED for c in claims):
         L += claims_markdown(claims) + ["", "Bounds and method: `deltaftc/analysis/claims.py`.  One run decides "
