@@ -31,7 +31,7 @@ import dataclasses
 import math
 import multiprocessing
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -163,28 +163,21 @@ def _measure_task(spec: ControllerSpec) -> dict[str, Any]:
     return {**measure(plant, spec, AMPLITUDES, extras=False).as_dict(), "noise_gain": noise_gain(plant, spec)}
 
 
-def _pool_map(fn: Callable[[Any], Any], items: list[Any], workers: int) -> list[Any]:
+def _pool_imap(fn: Callable[[Any], Any], items: list[Any], workers: int, chunksize: int = 1) -> Iterator[Any]:
+    """fn over items in order: in this process, or on ``workers`` forked processes (which inherit `_JOB`)."""
     if workers <= 1 or len(items) < 2:
-        return [fn(x) for x in items]
+        yield from map(fn, items)
+        return
     with multiprocessing.get_context("fork").Pool(min(workers, len(items))) as pool:
-        return pool.map(fn, items, chunksize=1)
+        yield from pool.imap(fn, items, chunksize=chunksize)
 
 
 def _run_all(tasks: list[tuple[int, str, float]], workers: int, log: Callable[[str], None]) -> list[dict[str, Any]]:
-    if workers <= 1 or len(tasks) < 2:
-        out = []
-        for j, t in enumerate(tasks):
-            out.append(_episode(t))
-            if (j + 1) % max(1, len(tasks) // 10) == 0:
-                log(f"  episodes: {j + 1} / {len(tasks)}")
-        return out
-    ctx = multiprocessing.get_context("fork")
     out = []
-    with ctx.Pool(workers) as pool:
-        for j, row in enumerate(pool.imap(_episode, tasks, chunksize=max(1, len(tasks) // (8 * workers)))):
-            out.append(row)
-            if (j + 1) % max(1, len(tasks) // 10) == 0:
-                log(f"  episodes: {j + 1} / {len(tasks)}")
+    for j, row in enumerate(_pool_imap(_episode, tasks, workers, max(1, len(tasks) // (8 * workers)))):
+        out.append(row)
+        if (j + 1) % max(1, len(tasks) // 10) == 0:
+            log(f"  episodes: {j + 1} / {len(tasks)}")
     return out
 
 
@@ -290,7 +283,7 @@ def run_fronts(
             keyed.setdefault(key, spec)
             which[(n, s)] = key
     _JOB.update(plant=plant)
-    measured = dict(zip(keyed, _pool_map(_measure_task, list(keyed.values()), workers), strict=True))
+    measured = dict(zip(keyed, _pool_imap(_measure_task, list(keyed.values()), workers), strict=True))
     _JOB.update(scenarios=src.scenarios, robot=plant.robot, Minv=Minv)
     tasks = [(i, n, s) for i in range(len(src.scenarios)) for n in names for s in scales]
     log(f"  running {len(tasks)} episodes on {workers} worker(s) ...")

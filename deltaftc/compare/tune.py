@@ -35,7 +35,6 @@ from deltaftc.compare.response import (
 from deltaftc.controllers import REGISTRY as CONTROLLERS
 from deltaftc.controllers.tuning import (
     analytic_knobs,
-    default_knobs,
     family_of,
     knob_params,
     scaled_knobs,
@@ -62,16 +61,12 @@ def controller_family(name: str) -> str:
     return family
 
 
-def spec_at(name: str, knobs: dict[str, float] | None, plant: Plant, scale: float = 1.0,
-            params: Any = None) -> ControllerSpec:  # fmt: skip
-    """A spec of registry controller ``name`` (``params``: its parameters, default its Params()) at
-    gain scale ``scale`` of ``knobs`` (None: the family's default knobs, tuned.toml's or the
-    analytic ones); ConfigError for a name of no family."""
+def spec_at(name: str, knobs: dict[str, float], plant: Plant) -> ControllerSpec:
+    """A spec of registry controller ``name`` with its family's gains set from ``knobs``;
+    ConfigError for a name of no family."""
     family = controller_family(name)
-    params = CONTROLLERS[name].Params() if params is None else params
     Minv = plant.robot.model_terms(plant.q0).Minv
-    knobs = default_knobs(family, Minv) if knobs is None else knobs
-    return ControllerSpec(name, name, knob_params(family, scaled_knobs(family, knobs, scale), params, Minv))
+    return ControllerSpec(name, name, knob_params(family, knobs, CONTROLLERS[name].Params(), Minv))
 
 
 @dataclass

@@ -79,7 +79,6 @@ class DeltaFTCVectorEnv(VectorEnv):
         self._batch: CompiledBatch | None = None
         self._ended = np.zeros(n, bool)
         self._steps = np.zeros(n, np.int64)
-        self._n = np.zeros(n, np.int64)  # periods of each member's episode
         self._lock_k = np.zeros(n, np.int64)  # first period a slider lock holds (n: none)
         self._obs_slices = e0._obs_slices
         self._started = False
@@ -95,9 +94,7 @@ class DeltaFTCVectorEnv(VectorEnv):
         env = self.envs[i]
         gym.Env.reset(env, seed=seed)  # the member's random generator, as its own reset() seeds it
         env.start(seed, options, row=self.rows[i], action=self.actions[i], batch=True)
-        e = env._stepper.e
-        self._n[i] = e.n
-        self._lock_k[i] = int(np.searchsorted(e.t, env.lock_onset - 1e-12)) if np.isfinite(env.lock_onset) else e.n
+        self._lock_k[i] = env.lock_k  # the rule's first locked period (shared with the batch, `set_rule`)
         self._steps[i] = 0
         self._ended[i] = False
         self._has_truth[i] = bool(env._truth)
@@ -150,7 +147,7 @@ class DeltaFTCVectorEnv(VectorEnv):
         extra: dict[int, dict[str, Any]] = {}
         if self._batch is not None:
             self._batch.advance(live) if self.threads is None else self._advance_threads(live)
-            terminated, truncated, rewards, penalties = self._conclude(ks, live)
+            terminated, truncated, rewards, penalties = self._conclude(ks)
         else:  # a member that runs in Python: each member's own step
             rewards, penalties = np.zeros(n), np.zeros(n)
             terminated, truncated = np.zeros(n, bool), np.zeros(n, bool)
@@ -189,7 +186,7 @@ class DeltaFTCVectorEnv(VectorEnv):
         finally:
             numba.set_num_threads(old)
 
-    def _conclude(self, ks: np.ndarray, live: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def _conclude(self, ks: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Each live member's step as the batched call concluded it (`deltaftc.gym.rows.conclude_step`,
         `DeltaFTCEnv.conclude`'s rule), as arrays; a member over max_error is stopped here."""
         out = self._batch.out  # zero for the members not stepped
