@@ -75,6 +75,7 @@ class EpisodeResult:
     wall_time: float = 0.0
     extra: dict[str, Any] = field(default_factory=dict)
     horizon: int = 0  # periods the scenario planned (0: as recorded); more than n: the episode stopped early
+    out_of_model: dict[str, Any] | None = None  # the diagnosis's out-of-model verdict (`Diagnoser.out_of_model`)
 
     def __getitem__(self, key: str) -> np.ndarray:
         return self.series[key]
@@ -114,6 +115,7 @@ class EpisodeResult:
             "wall_time": self.wall_time,
             "extra": self.extra,
             "horizon": self.horizon,
+            "out_of_model": self.out_of_model,
         }
 
     def save(self, path: Path) -> None:

@@ -35,7 +35,7 @@ def test_set_up_made_once_per_reference_leaves_every_episode_unchanged():
         episode._BANDS.clear()
         alone = episode.run_episode(sc, spec, robot=DeltaRobot.default(), reference=scenario_reference(sc, robot))
         _same(shared[spec.name], alone)
-    lo, hi = episode.shared_band(robot, ref, 10, sc.detection.uncertainty, 5)
+    lo, hi, _split, _dmp = episode.shared_band(robot, ref, 10, sc.detection.uncertainty, 5)
     lo[:] = np.nan  # an episode's copy: the shared band is untouched
     assert np.isfinite(episode.shared_band(robot, ref, 10, sc.detection.uncertainty, 5)[0]).all()
 

@@ -285,6 +285,10 @@ METRICS: tuple[Metric, ...] = (
     Metric("fault_free_time", "s", "time outside every actuator fault window (+0.1 s): the false alarms' exposure"),
     Metric("min_detectable_fault", "N", "per channel: largest fault-free distance of the residual to an alarm limit"),
     Metric("suspected_mismatch", "-", "channels reported as a suspected model mismatch (no alarm)", fmt="{}"),
+    Metric("out_of_model", "s", "time of the out-of-model verdict (None: none)", label="out of model", fmt="{:.3f}"),
+    Metric(
+        "out_of_model_estimate", "kg", "the platform-side mass over the model's that the verdict estimates [lo, hi]"
+    ),
     Metric(
         "time_to_recover",
         "s",

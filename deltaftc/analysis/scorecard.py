@@ -6,7 +6,7 @@ each channel (the ``fault`` series).  Definitions (fdi/README.md, "Scorecard"):
 * a **detection** is an actuator event "observer residual" (a confirmed residual alarm) or
   "changed", or any sensor event; it *matches* a declared fault of its class and component
   (and, for a sensor fault, channel) whose window [onset, end + GRACE) contains it.  A detection that matches no fault is
-  a **false alarm**;
+  a **false alarm**, unless its isolation window ended in an "out of model" verdict (`explained`);
 * a fault is **detectable** from the first instant its true force on one of its channels
   reaches the minimum detectable fault of that channel (`MIN_DETECTABLE_FAULT`);
 * a correct **isolation** of an actuator fault names every channel on which its true force
@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from deltaftc.analysis.timeline import EPS, Decision, DeclaredFault
-from deltaftc.fdi.events import DETECTION_TYPES, NAMING_TYPES
+from deltaftc.fdi.events import DETECTION_TYPES, NAMING_TYPES, SENSOR_END_TYPES
 from deltaftc.fdi.threshold import running
 from deltaftc.record import EpisodeResult
 
@@ -49,19 +49,25 @@ MIN_DETECTABLE_FAULT = (8.0, 8.0, 8.2)
 
 
 def is_detection(d: Decision) -> bool:
-    """Whether a decision reports a (new) fault (not a clearing, release, re-arming or a mismatch)."""
-    return d.cls == "sensor" or d.type in DETECTION_TYPES
+    """Whether a decision reports a (new) fault (not a clearing, release, re-arming, a mismatch or
+    a verdict on the model)."""
+    return (d.cls == "sensor" and d.type not in SENSOR_END_TYPES) or (d.cls == "actuator" and d.type in DETECTION_TYPES)
 
 
 def matches(d: Decision, f: DeclaredFault) -> bool:
     """The detection d reports the declared fault f within one of its windows (+ GRACE): same
     class and component and, for a sensor fault, its channel (an actuator detection on another
-    channel is a detection with a wrong isolation, which the isolation scores, not a false alarm)."""
-    if d.cls != f.cls or d.component != f.component:
-        return False
-    if f.cls == "sensor" and not d.matches(f):
+    channel is a detection with a wrong isolation, which the isolation scores, not a false alarm;
+    an "encoder or camera" ambiguity reports either: `Decision.reports`)."""
+    if not d.reports(f):
         return False
     return any(a - EPS <= d.t < (math.inf if b is None else b + GRACE) for a, b in f.windows)
+
+
+def explained(d: Decision, verdicts: list[float]) -> bool:
+    """An actuator detection whose isolation window ended in an "out of model" verdict (at one of
+    `verdicts`): it reported the model's mismatch, not a fault (scored as the verdict, not a false alarm)."""
+    return d.cls == "actuator" and any(d.t - EPS <= v <= d.t + ISOLATION_HOLD + EPS for v in verdicts)
 
 
 def fault_free_mask(r: EpisodeResult, faults: list[DeclaredFault]) -> np.ndarray:
@@ -109,7 +115,10 @@ def scorecard(r: EpisodeResult) -> dict[str, Any]:
     faults = [DeclaredFault.from_record(f) for f in r.faults]
     decisions = [Decision.from_record(e) for e in r.events]
     dets = [d for d in decisions if is_detection(d)]
-    false = sorted({round(d.t, 9) for d in dets if not any(matches(d, f) for f in faults)})
+    verdicts = [d.t for d in decisions if d.type == "out of model"]
+    false = sorted(
+        {round(d.t, 9) for d in dets if not any(matches(d, f) for f in faults) and not explained(d, verdicts)}
+    )
     free = fault_free_mask(r, faults)
     warm = free & (r.t >= 0.1)
     mdf = np.asarray(MIN_DETECTABLE_FAULT, float)
@@ -131,6 +140,9 @@ def scorecard(r: EpisodeResult) -> dict[str, Any]:
             "delay": t_det - f.onset if t_det is not None else None,
             "classified_as": [{"class": d.cls, "component": d.component, "channel": d.channel} for d in hits[:3]],
         }
+        if f.cls == "sensor":  # the component named first (None: not detected; "encoder or camera": undecided)
+            named = [d for d in hits if d.names_component] or hits
+            entry["named_component"] = named[0].component if named else None
         if f.cls == "actuator":
             group = next(g for g in groups if any(x is f for x in g))  # f included
             entry.update(_actuator_truth(r, f, group, decisions, force, mdf, onsets, t_det))
@@ -148,6 +160,8 @@ def scorecard(r: EpisodeResult) -> dict[str, Any]:
         "min_detectable_fault": episode_mdf(r, warm),
         "suspected_mismatch": sorted({d.channel for d in decisions if d.type == "suspected mismatch" and d.channel}),
         "time_to_recover": time_to_recover(r),
+        "out_of_model": r.out_of_model["t"] if r.out_of_model else None,
+        "out_of_model_estimate": r.out_of_model["estimate"] if r.out_of_model else None,
         "faults": per_fault,
         "events": r.events,
     }

@@ -121,9 +121,25 @@ class Decision:
     def matches(self, f: DeclaredFault) -> bool:
         """This decision names the declared fault `f`: at or after its onset, same class and
         component, and (but for the camera, which is dropped whole) one of its channels."""
-        if self.t < f.onset - 1e-12 or self.cls != f.cls or self.component != f.component:
+        return self.t >= f.onset - 1e-12 and self.reports(f)
+
+    def reports(self, f: DeclaredFault) -> bool:
+        """This decision's class and component are f's and, for an encoder, its channel: an
+        "encoder or camera" ambiguity reports a camera fault, or an encoder fault on its channel."""
+        if self.cls != f.cls:
             return False
-        return f.component == "camera" or self.channel in f.channels
+        if self.component == "encoder or camera":
+            return f.component == "camera" or (
+                f.component == "encoder" and (not self.channel or self.channel in f.channels)
+            )
+        if self.component != f.component:
+            return False
+        return f.cls != "sensor" or f.component == "camera" or self.channel in f.channels
+
+    @property
+    def names_component(self) -> str | None:
+        """The component a sensor decision names unambiguously (None: an ambiguity, or not a sensor's)."""
+        return self.component if self.cls == "sensor" and self.component in ("encoder", "camera") else None
 
 
 @dataclass(frozen=True)

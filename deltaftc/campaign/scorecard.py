@@ -11,6 +11,9 @@ pooled per controller, with 95 % intervals (Wilson for rates, exact Poisson for 
   named or not counts neither way), a true channel not named a false negative;
 * by position in the episode (first, second, third fault): detection and exact isolation;
 * time to recover, over episodes with status ok and an actuator fault;
+* components named: of the detected camera (encoder) faults, the share whose first decision named the
+  camera (an encoder), and the share left undecided ("encoder or camera");
+* out-of-model episodes (a verdict "out of model") and episodes isolating an actuator, over the episodes that ran;
 * the share of each criterion's total that comes from episodes with a false alarm.
 """
 
@@ -83,6 +86,23 @@ def diagnosis_scorecard(rows: list[dict[str, Any]], ran_statuses: tuple[str, ...
         tot = sum(float(r[k]) for r in ok if r.get(k) is not None)
         fa = sum(float(r[k]) for r in ok if r.get(k) is not None and (r.get("false_alarms") or 0) > 0)
         share[k] = fa / tot if tot > 0 else None
+    sensor = [
+        f
+        for r in ran
+        for f in (r.get("faults") or [])
+        if f.get("class") == "sensor" and f.get("detected_at") is not None
+    ]
+    naming = {}
+    for comp in ("camera", "encoder"):  # detected sensor faults of each component: named it, undecided
+        mine = [f for f in sensor if f.get("component") == comp]
+        naming[comp] = {
+            "named": _prop(sum(f.get("named_component") == comp for f in mine), len(mine)),
+            "undecided": _prop(sum(f.get("named_component") == "encoder or camera" for f in mine), len(mine)),
+        }
+    oom = [r for r in ran if r.get("out_of_model") is not None]
+    isolating = [
+        r for r in ran if len(r.get("isolated_channels") if r.get("isolated_channels") is not None else []) > 0
+    ]
     recover = [float(r["time_to_recover"]) for r in ok if r.get("time_to_recover") is not None]
     not_recovered = sum(r.get("time_to_recover") is None and r.get("fault_onset") is not None for r in ok)
     return {
@@ -101,6 +121,9 @@ def diagnosis_scorecard(rows: list[dict[str, Any]], ran_statuses: tuple[str, ...
         "by_position": by_pos,
         "time_to_recover": {**_stats(recover), "not_recovered": not_recovered},
         "criteria_share_false_alarm_episodes": share,
+        "sensor_naming": naming,
+        "out_of_model_episodes": _prop(len(oom), len(ran)),
+        "isolating_episodes": _prop(len(isolating), len(ran)),
     }
 
 
@@ -155,6 +178,16 @@ def scorecard_markdown(doc: dict[str, Any]) -> list[str]:
             c, _pct(s["false_alarm_episodes"]), fht, str(s["detectable_faults"]), _pct(s["detected"]), _pct(s["missed"]),
             f"{_ms(d1['median'])} / {_ms(d1['p95'])}", f"{_ms(d2['median'])} / {_ms(d2['p95'])}",
             _pct(s["isolation_exact"]), "-" if rec is None else f"{rec:.2f}",
+        ]) + " |")  # fmt: skip
+    out += ["", "Components named, verdicts on the model (every episode that ran):", ""]
+    out += ["| controller | camera faults named camera | undecided (encoder or camera) | encoder faults named encoder "
+            "| out-of-model episodes | episodes isolating an actuator |", "|---|---|---|---|---|---|"]  # fmt: skip
+    for c, s in sc.items():
+        nm = s.get("sensor_naming") or {}
+        cam, enc = nm.get("camera", {}), nm.get("encoder", {})
+        out.append("| " + " | ".join([
+            c, _pct(cam.get("named", {})), _pct(cam.get("undecided", {})), _pct(enc.get("named", {})),
+            _pct(s.get("out_of_model_episodes", {})), _pct(s.get("isolating_episodes", {})),
         ]) + " |")  # fmt: skip
     out += [
         "",

@@ -27,7 +27,7 @@ from deltaftc.engine.setup import Episode
 from deltaftc.engine.stages import PREPARED_SERIES
 from deltaftc.fdi.detection import DETECTORS
 from deltaftc.fdi.diagnosis import Diagnoser
-from deltaftc.fdi.threshold import fault_free_band
+from deltaftc.fdi.threshold import fault_free_band, payload_split
 from deltaftc.interface import Controller
 from deltaftc.memo import Identity, Memo
 from deltaftc.model.robot import DeltaRobot
@@ -129,6 +129,7 @@ def episode_record(
         wall_time=time.perf_counter() - wall0,
         extra=extra,
         horizon=int(e.n),
+        out_of_model=e.diag.out_of_model,
     )
 
 
@@ -161,8 +162,10 @@ def prepare_episode(
     controller = make_controller(spec, robot, dt, scenario.saturation)
     controller.reset()
     det = scenario.detection
-    lo, hi = shared_band(robot, reference, n, det.uncertainty, max(1, int(round(det.window / dt))))
+    lo, hi, split, dmp = shared_band(robot, reference, n, det.uncertainty, max(1, int(round(det.window / dt))))
     detector = DETECTORS[scenario.detector_type](det, dt, lo, hi, n, options=scenario.detector_options)
+    if scenario.detector_type == "band":  # a plug-in's residual need not be the lumped force the split bounds
+        detector.payload_split(split, dmp)
     return Episode(
         scenario=scenario,
         seed=seed,
@@ -174,7 +177,9 @@ def prepare_episode(
         observer=OBSERVERS[scenario.observer_type](robot, scenario.observer_params),
         controller=controller,
         detector=detector,
-        diag=Diagnoser(scenario.diagnosis, detector, scenario.camera, robot, dt, scenario.encoder_noise_std, n),
+        diag=Diagnoser(
+            scenario.diagnosis, detector, scenario.camera, robot, dt, scenario.encoder_noise_std, n, reference.q[:n]
+        ),
         series=np.full((len(SERIES), n, 3), np.nan),
         qpos=np.full((n, plant.model.nq), np.nan),
         progress=progress,
@@ -185,20 +190,23 @@ def prepare_episode(
 # (the model, the plant variant's MjModel and the reference itself are shared by their callers:
 # `deltaftc.study`, the campaign worker, `build_model`'s cache).  Keyed by the reference object
 # (held weakly, as the robot: a new reference, even an equal one, makes its own band) and the band's inputs.
-_BANDS: Memo[tuple[np.ndarray, np.ndarray]] = Memo(maxsize=16)
+_BANDS: Memo[tuple[Any, ...]] = Memo(maxsize=16)
 
 
 def shared_band(
     robot: DeltaRobot, reference: Reference, n: int, uncertainty: Any, window_steps: int
-) -> tuple[np.ndarray, np.ndarray]:
-    """`fault_free_band` along the first n samples of `reference`, computed once per (robot,
-    reference, n, uncertainty, window) and returned as fresh copies (an episode may keep them)."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[float, float]]:
+    """`fault_free_band` and `payload_split` along the first n samples of `reference`, computed
+    once per (robot, reference, n, uncertainty, window); (lo, hi, split, dm_p), the arrays fresh
+    copies (an episode may change them)."""
     r = reference
-    lo, hi = _BANDS.get_or_make(
-        (Identity(robot), Identity(reference), n, uncertainty, window_steps),
-        lambda: fault_free_band(robot, r.p[:n], r.pdd[:n], r.qd[:n], r.qdd[:n], uncertainty, window_steps),
-    )
-    return lo.copy(), hi.copy()
+
+    def make() -> tuple[Any, ...]:
+        args = (robot, r.p[:n], r.pdd[:n], r.qd[:n], r.qdd[:n], uncertainty, window_steps)
+        return (*fault_free_band(*args), *payload_split(*args))
+
+    lo, hi, split, dmp = _BANDS.get_or_make((Identity(robot), Identity(reference), n, uncertainty, window_steps), make)
+    return lo.copy(), hi.copy(), split.copy(), dmp
 
 
 def load_compiled(

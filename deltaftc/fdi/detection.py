@@ -63,6 +63,11 @@ class DetectionParams:
     change_hold: float = 0.03  # s a change must persist (longer than the accommodation's transient)
     authority_time: float = 0.2  # s an isolated channel's command stays beyond the limit: unrecoverable
     window: float = 0.05  # s, band envelope (the residual's lag)
+    reconstructed_noise_std: float = (
+        1.8  # N, residual noise of a channel whose reading comes from the camera (measured)
+    )
+    coupled_noise_std: float = 0.6  # N, the other channels' meanwhile (measured: fdi/README.md)
+    valid_error: float = 0.003  # m: beyond this tracking error the band (along the reference) no longer holds
     uncertainty: Uncertainty = field(default_factory=Uncertainty)
 
     @property
@@ -72,6 +77,12 @@ class DetectionParams:
             return self.threshold
         m = noise_margin(self.noise_std, self.unmodelled, self.false_alarm_rate, self.filter_time)
         return (m, m, m)
+
+    def noise_widening(self, noise_std: float) -> tuple[float, float, float]:
+        """N per channel the limits widen by when the residual's noise is `noise_std` instead of
+        the design value (the threshold of the same false-alarm rate, less the one in use)."""
+        m = noise_margin(noise_std, self.unmodelled, self.false_alarm_rate, self.filter_time)
+        return tuple(max(0.0, m - x) for x in self.margin)  # type: ignore[return-value]
 
 
 class DetectorLaw(NamedTuple):
@@ -98,6 +109,9 @@ class DetectorState(NamedTuple):
     prev_qd: np.ndarray  # (3,) the observer velocity of the previous period
     lo: np.ndarray  # (n, 3) N, fault-free band, lower edge
     hi: np.ndarray  # (n, 3) N, upper edge
+    split: np.ndarray  # (n, 4, 3) the band without the platform-side mass, and phi_p's range (`payload_split`)
+    payload: np.ndarray  # (2,) kg, the platform-side mass interval the band accepts (the declared one, until
+    #   an out-of-model verdict replaces it with the estimate)
 
 
 def _gain(dt: float, tau: float) -> float:
@@ -126,7 +140,7 @@ class Detector:
         nan3 = np.full(3, np.nan)
         self.state = DetectorState(
             np.zeros(3), np.zeros(3), nan3.copy(), np.zeros(3, np.bool_), nan3.copy(), np.zeros(3, np.bool_),
-            np.zeros(3), lo, hi,
+            np.zeros(3), lo, hi, np.zeros((self.n, 4, 3)), np.zeros(2),
         )  # fmt: skip
         p = self.params
         self.law = DetectorLaw(
@@ -134,6 +148,11 @@ class Detector:
             tuple(float(x) for x in p.margin), float(p.hold_time), float(p.release_ratio), float(p.mismatch_hold),
             float(self.dt),
         )  # fmt: skip
+
+    def payload_split(self, split: np.ndarray, dmp: tuple[float, float]) -> None:
+        """Give the out-of-model test its band without the platform-side mass (`payload_split`:
+        (n, 4, 3)) and the declared interval of that mass (kg); without it the test never runs."""
+        self.state = self.state._replace(split=np.ascontiguousarray(split, float), payload=np.array(dmp, float))
 
     @property
     def estimate(self) -> np.ndarray:

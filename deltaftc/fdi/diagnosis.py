@@ -13,9 +13,15 @@ Two residuals:
 
 Decisions (every one is an event with time, class, component, channel):
 
-* encoder channel i: |r_k,i| > kin_threshold for kin_hold consecutive camera samples (or a
-  missing sample) -> sensor fault, encoder i.  With accommodation the reading is replaced by
-  its reconstruction through the kinematics, from the camera alone -- never from the
+* a channel over kin_threshold for kin_hold consecutive camera samples starts the signature
+  test (fdi/README.md §4c): per hypothesis -- encoder i (r along e_i), camera axis a (the
+  platform at p_cam - c e_a), no fault -- the weighted residual sum of squares over the
+  samples since, against a chi-square limit; the one component that fits is named (encoder i,
+  or the camera and its axis; nothing fits: the camera, several axes); an encoder and a camera
+  axis that both fit are told apart by the observer residual (an encoder fault moves the
+  robot) or reported ambiguous ("encoder or camera") after signature_window.  A faulty
+  encoder (missing sample too) is accommodated: its reading is replaced by its reconstruction
+  through the kinematics, from the camera alone -- never from the
   observer, whose estimate the faulty reading has just corrupted (feeding it back made the
   reconstruction unstable):
     - while the faulty encoder still delivers changing samples (bias, drift, gain, noise):
@@ -24,13 +30,14 @@ Decisions (every one is an event with time, class, component, channel):
     - when it delivers nothing or a frozen value (dropout, freeze -- detected as NaN or as a
       bit-identical repeat, impossible for a live noisy encoder):
       y_i = IK_i(p_cam(t_s)) + v_i (t - t_s), v_i the camera-derived slider velocity.
+  A faulty encoder that agrees with the camera again for kin_clear_time is cleared.
   The observer channel is re-initialised at the switch (position = reconstruction,
   velocity = camera velocity) so the change of source is bumpless.
 * encoder channel i: freeze_samples bit-identical consecutive readings -> sensor fault
   (a live encoder with noise never repeats exactly; a noise-free simulation should set
   freeze_samples high).
-* camera: two or more channels at once, or no sample for camera_timeout -> sensor fault,
-  camera; the camera is dropped (no more kinematic residual, no reconstruction: a faulty
+* camera: named by the signature test, a frozen axis, or no sample for camera_timeout -> sensor
+  fault, camera; the camera is dropped (no more kinematic residual, no reconstruction: a faulty
   encoder is then dead-reckoned from the observer velocity).
 * actuator: an observer-residual alarm that persists for confirm_time (the camera's
   latency plus three sample periods, 0 without a camera) with no sensor event in that
@@ -57,9 +64,12 @@ from deltaftc._jit import jitable
 from deltaftc.fdi.actuator import ActuatorDecision, check_authority, diagnose_actuator, new_actuator_state
 from deltaftc.fdi.detection import Detector
 from deltaftc.fdi.events import (
+    AMBIGUOUS,
     CAMERA,
+    CLEARED,
     COMPONENTS,
     ENCODER,
+    ENCODER_OR_CAMERA,
     EVENT_CLASSES,
     EVENT_TYPES,
     FROZEN,
@@ -83,8 +93,11 @@ class DiagnosisParams:
     confirm_time: float = -1.0  # s; < 0 = camera latency + 3 camera periods (0 without camera)
     settle_time: float = 0.15  # s after a sensor event during which observer alarms are its echo
     camera_timeout: float = -1.0  # s; < 0 = 4 camera periods
-    freeze_samples: int = 3  # bit-identical consecutive readings = a stuck encoder (a live one is noisy)
+    freeze_samples: int = 3  # bit-identical consecutive readings = a stuck encoder or camera (a live one is noisy)
     accommodate_sensors: bool = True
+    signature_alpha: float = 1e-4  # chance that the signature test rejects the true component, per look
+    signature_window: float = 0.1  # s of camera samples the test may take before it reports an ambiguity
+    kin_clear_time: float = 0.1  # s a faulty encoder's kinematic residual stays under kin_threshold/2: cleared
 
     def __post_init__(self) -> None:
         if not self.kin_threshold > 0:
@@ -95,6 +108,11 @@ class DiagnosisParams:
                 raise ValueError(f"{name} must be a whole number of samples >= 1, got {v}")
         if not self.settle_time >= 0:
             raise ValueError(f"settle_time must be >= 0 s, got {self.settle_time}")
+        if not 0 < self.signature_alpha < 0.5:
+            raise ValueError(f"signature_alpha must be in (0, 0.5), got {self.signature_alpha}")
+        for name in ("signature_window", "kin_clear_time"):
+            if not 0 < getattr(self, name) <= 10:
+                raise ValueError(f"{name} must be in (0, 10] s, got {getattr(self, name)}")
 
 
 class DiagnosisLaw(NamedTuple):
@@ -112,6 +130,12 @@ class DiagnosisLaw(NamedTuple):
     d0: tuple  # (9,) the robot's p-independent rod offsets, row by row (inverse kinematics)
     nrm: tuple  # (9,) the robot's rail normals n_i, row by row
     l2: float  # rod length squared
+    cam_var: float  # m^2, the camera's noise variance per axis (floored: the test needs a noise model)
+    enc_var: float  # m^2, the encoders' noise variance
+    cam_freeze_test: bool  # the camera is noisy: a bit-identical repeat means a frozen camera
+    sig_samples: int  # camera samples the signature test takes before it reports an ambiguity
+    chi: tuple  # (2 * (sig_samples + 1),) chi-square limits: [dof - 1][n] for dof 1, 2 per sample, n samples
+    clear_time: float  # s: kin_clear_time
     decision: ActuatorDecision
 
 
@@ -122,6 +146,11 @@ DIAGNOSIS_STATE = np.dtype(
         ("last_delivery", np.float64),  # s, the last camera delivery
         ("cam_t", np.float64),  # s, exposure time of the latest IK(p_cam) (NaN: none)
         ("n_events", np.int64),
+        ("testing", np.bool_),  # a kinematic inconsistency is being attributed (the signature test)
+        ("tripped", np.bool_),  # ... and it has passed kin_hold samples over the threshold
+        ("sig_n", np.int64),  # camera samples in the test
+        ("sig_t0", np.float64),  # s, the test's start
+        ("ambiguous", np.bool_),  # the test reported an ambiguity
     ]
 )
 
@@ -142,18 +171,27 @@ class DiagnosisState(NamedTuple):
     cam_velocity: np.ndarray  # camera-derived slider velocity
     offset: np.ndarray  # low-passed kinematic residual of a faulty encoder (NaN: none yet)
     y_used: np.ndarray  # the previous reading handed to the controller
+    sig: np.ndarray  # (7,) the signature test's sums: encoders 1-3, camera axes x, y, z, no fault
+    dyn_seen: np.ndarray  # bool (3,): the observer residual alarmed on the channel during the test
+    cam_prev: np.ndarray  # (3,) the previous camera sample
+    cam_frozen: np.ndarray  # int (3,): bit-identical consecutive camera samples per axis
+    clear_since: np.ndarray  # (3,) s a faulty encoder agrees with the camera (NaN: not)
+    source: np.ndarray  # int (3,): where this period's reading comes from -- 0 the encoder, 1 the encoder less
+    #   its kinematic offset, 2 the camera, 3 dead reckoning
+    ref_q: np.ndarray  # (n, 3) the reference's slider positions (the band's validity)
     events: np.ndarray  # (MAX_EVENTS, 5): t, class, component, channel (0: none), type (codes)
     act: np.ndarray  # ACTUATOR_STATE, one record
 
 
-def new_diagnosis_state(n: int, camera_enabled: bool) -> DiagnosisState:
-    """A fresh `DiagnosisState` for an episode of n periods."""
+def new_diagnosis_state(n: int, camera_enabled: bool, ref_q: np.ndarray | None = None) -> DiagnosisState:
+    """A fresh `DiagnosisState` for an episode of n periods along reference positions ref_q (n, 3)."""
     s = np.zeros(1, DIAGNOSIS_STATE)
-    s["camera_ok"], s["cam_t"] = camera_enabled, math.nan
+    s["camera_ok"], s["cam_t"], s["sig_t0"] = camera_enabled, math.nan, math.nan
     nan3, i3, b3 = (lambda: np.full(3, np.nan)), (lambda: np.zeros(3, np.int64)), (lambda: np.zeros(3, np.bool_))
     return DiagnosisState(
         s, np.full((n, 3), np.nan), np.zeros(3), nan3(), i3(), b3(), b3(), i3(), nan3(), np.zeros(3), np.zeros(3),
-        nan3(), np.zeros(3), np.zeros((MAX_EVENTS, 5)), new_actuator_state(),
+        nan3(), np.zeros(3), np.zeros(7), b3(), nan3(), i3(), nan3(), i3(),
+        np.full((n, 3), np.nan) if ref_q is None else np.ascontiguousarray(ref_q[:n], float), np.zeros((MAX_EVENTS, 5)), new_actuator_state(),
     )  # fmt: skip
 
 
@@ -169,6 +207,7 @@ class Diagnoser:
     dt: float
     encoder_noise_std: float = 1.0  # a noise-free encoder repeats exactly: no freeze test then
     n: int = 0  # periods of the episode (the length of the reading history)
+    reference_q: np.ndarray | None = None  # (n, 3) the reference's slider positions
 
     def __post_init__(self) -> None:
         period = 1.0 / self.camera.rate
@@ -178,19 +217,24 @@ class Diagnoser:
             else (self.camera.latency + 3 * period if self.camera.enabled else 0.0)
         )
         self.timeout = self.params.camera_timeout if self.params.camera_timeout >= 0 else 4 * period
-        self.state = new_diagnosis_state(self.n, self.camera.enabled)
+        self.state = new_diagnosis_state(self.n, self.camera.enabled, self.reference_q)
+        self.declared_mass = tuple(float(x) for x in self.detector.state.payload)  # before any verdict
         self.actuator_state = self.state.act
         r, p = self.robot, self.params
         dp = self.detector.params
         decision = ActuatorDecision(
             float(self.confirm), float(p.settle_time), float(dp.isolation_window), float(dp.clear_time),
             self.dt / (dp.change_time + self.dt), float(dp.change_time), float(dp.change_hold),
-            float(dp.authority_time),
+            float(dp.authority_time), dp.noise_widening(dp.reconstructed_noise_std), dp.noise_widening(dp.coupled_noise_std),
+            float(dp.valid_error),
         )  # fmt: skip
+        n_sig = max(int(p.kin_hold), int(math.ceil(p.signature_window * self.camera.rate - 1e-9)))
         self.law = DiagnosisLaw(
             float(p.kin_threshold), int(p.kin_hold), int(p.freeze_samples), bool(self.encoder_noise_std > 0),
             bool(p.accommodate_sensors), bool(self.camera.enabled), float(self.timeout), float(period), float(self.dt),
             tuple(float(x) for x in ((r.params.r - r.params.R) * r.u).ravel()), tuple(float(x) for x in r.n.ravel()), float(r.params.l**2),
+            float(max(self.camera.noise_std, 1e-6) ** 2), float(max(self.encoder_noise_std, 1e-7) ** 2),
+            bool(self.camera.noise_std > 0), n_sig, chi_limits(p.signature_alpha, n_sig), float(p.kin_clear_time),
             decision,
         )  # fmt: skip
 
@@ -274,6 +318,22 @@ class Diagnoser:
         check_authority(t, tau, limit, self.law.decision, self.state)
 
     @property
+    def out_of_model(self) -> dict[str, Any] | None:
+        """The out-of-model verdict (None: none): its time, the parameter, the interval the estimate
+        holds now and the declared one (kg, the platform-side mass over the model's: fdi/README.md)."""
+        t = float(self.actuator_state["t_oom"][0])
+        if math.isnan(t):
+            return None
+        est = [float(x) for x in self.detector.state.payload]
+        return {
+            "t": t,
+            "parameter": "platform-side mass",
+            "unit": "kg",
+            "estimate": est,
+            "declared": list(self.declared_mass),
+        }
+
+    @property
     def t_unrecoverable(self) -> float | None:
         """Time the fault was declared beyond the actuator's authority (None: not)."""
         t = float(self.actuator_state["t_unrecoverable"][0])
@@ -334,10 +394,10 @@ def diagnose_reading(p, d, k, t, y_raw, qd_hat, cam, j0, j1, y) -> None:
     for j in range(j0, j1):
         _camera_sample(p, d, t, cam.t[j], cam.k[j], cam.p[j])
     if s["camera_ok"] and p.camera_enabled and t - s["last_delivery"] > p.timeout + 1e-12 and t > p.timeout:
-        s["camera_ok"] = False
-        push_event(d, t, SENSOR, CAMERA, 0, NO_SAMPLES)
+        _drop_camera(d, t, 0, NO_SAMPLES)
     rec = False
     for i in range(3):
+        d.source[i] = 0
         y[i] = d.last_valid[i] if math.isnan(y_raw[i]) else y_raw[i]
         d.last_valid[i] = y[i]
         if d.faulty[i] and (p.accommodate or math.isnan(y_raw[i])):
@@ -348,19 +408,39 @@ def diagnose_reading(p, d, k, t, y_raw, qd_hat, cam, j0, j1, y) -> None:
         d.y_used[i] = y[i]
 
 
+def chi_limits(alpha: float, n: int) -> tuple[float, ...]:
+    """The signature test's limits: the chi-square quantile 1 - alpha of dof x m degrees of
+    freedom, for dof = 1, 2 (one or two consistency directions per sample) and m = 0..n samples,
+    flattened [dof - 1][m] (m = 0: infinite)."""
+    from scipy.stats import chi2  # a statistics library's quantile, not a hand-made one
+
+    return tuple(math.inf if m == 0 else float(chi2.isf(alpha, dof * m)) for dof in (1, 2) for m in range(n + 1))
+
+
 @jitable
 def _camera_sample(p, d, t, t_s, ks, pc) -> None:
-    """One delivered camera sample (exposure t_s at period ks, position pc) at time t."""
+    """One delivered camera sample (exposure t_s at period ks, position pc) at time t: the camera's
+    own checks (missing, frozen, out of reach), the kinematic residual, the clearing of faulty
+    encoders that agree again, and the signature test that names the component (module docstring)."""
     s = d.scalars[0]
     s["last_delivery"] = t
     if not s["camera_ok"]:
         return
     if math.isnan(pc[0]) or math.isnan(pc[1]) or math.isnan(pc[2]):
         return  # a missing camera sample; the timeout decides
+    if p.cam_freeze_test:
+        frozen = 0
+        for a in range(3):
+            d.cam_frozen[a] = d.cam_frozen[a] + 1 if pc[a] == d.cam_prev[a] else 0
+            d.cam_prev[a] = pc[a]
+            if d.cam_frozen[a] >= p.freeze_samples:
+                frozen = a + 1
+        if frozen:
+            _drop_camera(d, t, frozen, FROZEN)
+            return
     ok, q_cam = inverse_kinematics(p, (pc[0], pc[1], pc[2]))
     if not ok:
-        s["camera_ok"] = False
-        push_event(d, t, SENSOR, CAMERA, 0, INCONSISTENT)
+        _drop_camera(d, t, 0, INCONSISTENT)
         return
     r = (d.hist[ks, 0] - q_cam[0], d.hist[ks, 1] - q_cam[1], d.hist[ks, 2] - q_cam[2])
     for i in range(3):
@@ -377,22 +457,203 @@ def _camera_sample(p, d, t, t_s, ks, pc) -> None:
         d.cam_q[i] = q_cam[i]
         if d.faulty[i] and not math.isnan(r[i]):
             d.offset[i] = r[i] if math.isnan(d.offset[i]) else d.offset[i] + a * (r[i] - d.offset[i])
-    tripped, which = 0, 0
+    # a faulty encoder that agrees with the camera again (live, within half the threshold) is cleared
+    for i in range(3):
+        if d.faulty[i] and abs(r[i]) <= 0.5 * p.kin_threshold and d.frozen_count[i] == 0:
+            if d.clear_since[i] != d.clear_since[i]:  # agrees from now: its fault may have ended
+                d.clear_since[i], d.offset[i] = t, r[i]
+                d.act[0]["last_sensor_event"] = t  # the reading's jump at the end is its echo
+            if t - d.clear_since[i] >= p.clear_time - 1e-12:
+                d.faulty[i], d.offset[i], d.clear_since[i], d.kin_count[i] = False, math.nan, math.nan, 0
+                push_event(d, t, SENSOR, ENCODER, i + 1, CLEARED)
+        else:
+            d.clear_since[i] = math.nan
+    over = False
     for i in range(3):
         if abs(r[i]) > p.kin_threshold and not d.faulty[i]:
             d.kin_count[i] += 1
+            over = True
         else:
             d.kin_count[i] = 0
         if d.kin_count[i] >= p.kin_hold:
-            tripped += 1
-            which = i
-    if tripped >= 2:
-        s["camera_ok"] = False
-        push_event(d, t, SENSOR, CAMERA, 0, SEVERAL)
-    elif tripped == 1:
-        d.faulty[which] = True
-        d.offset[which] = r[which]
-        push_event(d, t, SENSOR, ENCODER, which + 1, KINEMATIC)
+            s["tripped"] = True
+    if not s["testing"]:
+        if not over:
+            return
+        s["testing"], s["tripped"], s["sig_n"], s["sig_t0"], s["ambiguous"] = True, False, 0, t, False
+        for i in range(3):
+            d.dyn_seen[i] = False
+            s["tripped"] = s["tripped"] or d.kin_count[i] >= p.kin_hold
+        for h in range(7):
+            d.sig[h] = 0.0
+    elif not over and (not s["tripped"] or s["ambiguous"]):
+        s["testing"] = False  # a blip under kin_hold samples, or an ambiguity that went away
+        return
+    d.act[0]["last_sensor_event"] = t  # observer alarms while the test runs are its component's echo
+    _signature_sample(p, d, r, q_cam, pc)
+    s["sig_n"] += 1
+    if s["tripped"]:
+        _signature_decide(p, d, t)
+
+
+@jitable
+def _drop_camera(d, t, axis, kind) -> None:
+    """The camera is faulty (axis 1-3, 0: not one axis): no more kinematic residual."""
+    d.scalars[0]["camera_ok"] = False
+    d.scalars[0]["testing"] = False
+    push_event(d, t, SENSOR, CAMERA, axis, kind)
+
+
+@jitable
+def _rod_row(p, i, q, x) -> tuple[float, float, float]:
+    """Row i of dq/dp (the inverse-kinematics Jacobian) at slider position q, platform x:
+    -s_i / (s_i . n_i), s_i = x + d0_i + q n_i the rod vector."""
+    n0, n1, n2 = p.nrm[3 * i], p.nrm[3 * i + 1], p.nrm[3 * i + 2]
+    s0, s1, s2 = x[0] + p.d0[3 * i] + q * n0, x[1] + p.d0[3 * i + 1] + q * n1, x[2] + p.d0[3 * i + 2] + q * n2
+    sn = (s0 * n0 + s2 * n2) + s1 * n1
+    return -s0 / sn, -s1 / sn, -s2 / sn
+
+
+@jitable
+def _ik_jacobian(p, q, x):
+    a0 = _rod_row(p, 0, q[0], x)
+    a1 = _rod_row(p, 1, q[1], x)
+    a2 = _rod_row(p, 2, q[2], x)
+    return a0, a1, a2
+
+
+@jitable
+def _quad(W, u, v) -> float:
+    """u^T W v for a 3x3 W (row tuples)."""
+    acc = 0.0
+    for i in range(3):
+        acc += u[i] * ((W[i][0] * v[0] + W[i][2] * v[2]) + W[i][1] * v[1])
+    return acc
+
+
+@jitable
+def _weight(p, A, excluded):
+    """W = Sigma^-1, Sigma = cam_var A A^T + diag(enc_var (+ 1 m^2 on an excluded channel)): the
+    kinematic residual's noise model at the pose (an excluded encoder's channel carries no weight)."""
+    S = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]
+    for i in range(3):
+        for j in range(3):
+            S[i][j] = p.cam_var * ((A[i][0] * A[j][0] + A[i][2] * A[j][2]) + A[i][1] * A[j][1])
+        S[i][i] += p.enc_var + (1.0 if excluded[i] else 0.0)
+    c00 = S[1][1] * S[2][2] - S[1][2] * S[2][1]
+    c01 = S[1][2] * S[2][0] - S[1][0] * S[2][2]
+    c02 = S[1][0] * S[2][1] - S[1][1] * S[2][0]
+    det = S[0][0] * c00 + S[0][1] * c01 + S[0][2] * c02
+    w00, w01, w02 = (
+        c00 / det,
+        (S[0][2] * S[2][1] - S[0][1] * S[2][2]) / det,
+        (S[0][1] * S[1][2] - S[0][2] * S[1][1]) / det,
+    )
+    w10, w11, w12 = (
+        c01 / det,
+        (S[0][0] * S[2][2] - S[0][2] * S[2][0]) / det,
+        (S[0][2] * S[1][0] - S[0][0] * S[1][2]) / det,
+    )
+    w20, w21, w22 = (
+        c02 / det,
+        (S[0][1] * S[2][0] - S[0][0] * S[2][1]) / det,
+        (S[0][0] * S[1][1] - S[0][1] * S[1][0]) / det,
+    )
+    return (w00, w01, w02), (w10, w11, w12), (w20, w21, w22)
+
+
+@jitable
+def _axis_rss(p, W, r, q_cam, pc, A, a) -> float:
+    """The camera-axis-a hypothesis on one sample: the platform is at pc - c e_a, c fitted by two
+    Gauss-Newton steps on the exact inverse kinematics; the weighted residual sum of squares left."""
+    g = (-A[0][a], -A[1][a], -A[2][a])
+    c = _quad(W, g, r) / _quad(W, g, g)
+    for _ in range(2):
+        x = (pc[0] - (c if a == 0 else 0.0), pc[1] - (c if a == 1 else 0.0), pc[2] - (c if a == 2 else 0.0))
+        ok, qx = inverse_kinematics(p, x)
+        if not ok:
+            return math.inf
+        e = (r[0] - (qx[0] - q_cam[0]), r[1] - (qx[1] - q_cam[1]), r[2] - (qx[2] - q_cam[2]))
+        Ax = _ik_jacobian(p, qx, x)
+        g = (-Ax[0][a], -Ax[1][a], -Ax[2][a])
+        c = c + _quad(W, g, e) / _quad(W, g, g)
+    x = (pc[0] - (c if a == 0 else 0.0), pc[1] - (c if a == 1 else 0.0), pc[2] - (c if a == 2 else 0.0))
+    ok, qx = inverse_kinematics(p, x)
+    if not ok:
+        return math.inf
+    e = (r[0] - (qx[0] - q_cam[0]), r[1] - (qx[1] - q_cam[1]), r[2] - (qx[2] - q_cam[2]))
+    return _quad(W, e, e)
+
+
+@jitable
+def _signature_sample(p, d, r, q_cam, pc) -> None:
+    """Add one camera sample to the signature test's sums d.sig: per hypothesis, the weighted
+    residual sum of squares the hypothesis leaves -- encoder i (r = b e_i, b free per sample),
+    camera axis a (the platform at pc - c e_a, c free per sample), no fault (r = 0)."""
+    A = _ik_jacobian(p, q_cam, pc)
+    W = _weight(p, A, d.faulty)
+    rr = _quad(W, r, r)
+    for i in range(3):
+        if d.faulty[i]:
+            d.sig[i] = math.inf
+        else:
+            wr = (W[i][0] * r[0] + W[i][2] * r[2]) + W[i][1] * r[1]
+            d.sig[i] += rr - wr * wr / W[i][i]
+    for a in range(3):
+        d.sig[3 + a] += _axis_rss(p, W, r, q_cam, pc, A, a)
+    d.sig[6] += rr
+
+
+@jitable
+def _signature_decide(p, d, t) -> None:
+    """The signature test's verdict after d.scalars' sig_n samples: the hypotheses the data do not
+    reject (sum under the chi-square limit of its degrees of freedom); one encoder alone -> that
+    encoder; camera axes only -> the camera (the axis if one); none -> the camera, on several axes
+    (no single encoder explains it); an encoder and a camera axis -> the encoder if its observer
+    residual alarmed meanwhile (an encoder fault moves the robot, a camera fault does not), else
+    wait, and at signature_window report the ambiguity and test again."""
+    s = d.scalars[0]
+    m = 0
+    for i in range(3):
+        if not d.faulty[i]:
+            m += 1
+    n = s["sig_n"]
+    if n < p.kin_hold or m == 0:
+        return
+    n_enc, enc, n_cam, cam = 0, 0, 0, 0
+    if m == 1:  # one channel left: an encoder and the camera explain it alike
+        for i in range(3):
+            if not d.faulty[i]:
+                n_enc, enc = 1, i
+        n_cam = 3
+    else:
+        lim = p.chi[(m - 2) * (p.sig_samples + 1) + min(n, p.sig_samples)]
+        for i in range(3):
+            if not d.faulty[i] and d.sig[i] <= lim:
+                n_enc += 1
+                enc = i
+        for a in range(3):
+            if d.sig[3 + a] <= lim:
+                n_cam += 1
+                cam = a
+    if n_enc == 1 and (n_cam == 0 or d.dyn_seen[enc]):
+        s["testing"] = False
+        d.faulty[enc] = True
+        d.offset[enc] = d.kin_residual[enc]
+        push_event(d, t, SENSOR, ENCODER, enc + 1, KINEMATIC)
+    elif n_enc == 0:
+        s["camera_ok"], s["testing"] = False, False
+        if n_cam == 0:
+            push_event(d, t, SENSOR, CAMERA, 0, SEVERAL)
+        else:
+            push_event(d, t, SENSOR, CAMERA, cam + 1 if n_cam == 1 else 0, KINEMATIC)
+    elif n >= p.sig_samples:
+        if not s["ambiguous"]:
+            s["ambiguous"] = True
+            push_event(d, t, SENSOR, ENCODER_OR_CAMERA, enc + 1 if n_enc == 1 else 0, AMBIGUOUS)
+        s["sig_n"] = 0
+        for h in range(7):
+            d.sig[h] = 0.0
 
 
 @jitable
@@ -407,11 +668,11 @@ def _reconstruct(p, d, k, t, raw, qd_hat, y) -> None:
         prev = d.y_used[i] if k > 0 else y[i]
         alive = not math.isnan(raw[i]) and d.frozen_count[i] == 0
         if alive and not math.isnan(d.offset[i]):
-            y[i] = raw[i] - d.offset[i]
+            y[i], d.source[i] = raw[i] - d.offset[i], 1
         elif s["camera_ok"] and not math.isnan(s["cam_t"]):
-            y[i] = d.cam_q[i] + d.cam_velocity[i] * (t - s["cam_t"])
+            y[i], d.source[i] = d.cam_q[i] + d.cam_velocity[i] * (t - s["cam_t"]), 2
         else:
-            y[i] = prev + qd_hat[i] * p.dt  # dead reckoning: no camera left
+            y[i], d.source[i] = prev + qd_hat[i] * p.dt, 3  # dead reckoning: no camera left
 
 
 @jitable

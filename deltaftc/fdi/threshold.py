@@ -114,6 +114,31 @@ def fault_free_band(
     return lo, hi
 
 
+def payload_split(
+    robot: DeltaRobot, p: np.ndarray, pdd: np.ndarray, qd: np.ndarray, qdd: np.ndarray, u: Uncertainty,
+    window_steps: int = 1,
+) -> tuple[np.ndarray, tuple[float, float]]:  # fmt: skip
+    """The band with the platform-side mass taken out, for the out-of-model test (fdi/README.md):
+    (split, dm_p) with split (n, 4, 3) = [lo, hi] of every term but -phi_p dm_p, then [min, max]
+    of phi_p, each enveloped over the last `window_steps` samples; dm_p the declared interval."""
+    n = len(np.asarray(p))
+    split = np.zeros((n, 4, 3))
+    dmq, dmp = mass_intervals(robot, u)
+    if u.is_none:
+        return split, dmp
+    phi_q, phi_a, phi_p = regressors(robot, p, pdd, qdd)
+    lo, hi = np.zeros((n, 3)), np.zeros((n, 3))
+    for phi, (a, b) in ((phi_q, dmq), (phi_a, u.slider_armature), (np.asarray(qd, float), u.slider_damping)):
+        v1, v2 = -phi * a, -phi * b
+        lo += np.minimum(v1, v2)
+        hi += np.maximum(v1, v2)
+    c = u.slider_frictionloss[1] + u.disturbance
+    w = max(1, window_steps)
+    split[:, 0], split[:, 1] = running(lo - c, w, np.minimum), running(hi + c, w, np.maximum)
+    split[:, 2], split[:, 3] = running(phi_p, w, np.minimum), running(phi_p, w, np.maximum)
+    return split, dmp
+
+
 def running(x: np.ndarray, w: int, op: np.ufunc) -> np.ndarray:
     """op (np.minimum / np.maximum) over the last w rows of x, row by row (the first rows: over what exists)."""
     out = x.copy()

@@ -331,7 +331,8 @@ def _detection(de: Table) -> tuple[DetectionParams, str, Any]:
         ("estimate_filter_time", 0.0, 1.0, "s"), ("hold_time", 0.0, 1.0, "s"), ("isolation_window", 0.0, 10.0, "s"),
         ("release_ratio", 0.0, 1.0, ""), ("clear_time", 0.0, 10.0, "s"), ("mismatch_hold", 0.0, 1e3, "s"),
         ("change_time", 0.0, 1e3, "s"), ("change_hold", 0.0, 10.0, "s"), ("window", 0.0, 10.0, "s"),
-        ("authority_time", 0.0, 1e3, "s"),
+        ("authority_time", 0.0, 1e3, "s"), ("reconstructed_noise_std", 0.0, 1e3, "N"),
+        ("coupled_noise_std", 0.0, 1e3, "N"), ("valid_error", 0.0, 1.0, "m"),
     ):  # fmt: skip
         kw[key] = de.num(key, getattr(d, key), lo, hi, unit)
     kw["false_alarm_rate"] = de.num("false_alarm_rate", d.false_alarm_rate, unit="per hour", above=0.0)
