@@ -174,10 +174,11 @@ def diagnose_actuator(t, k, p, law, det, d) -> None:
                     a["m_lo"], a["m_hi"] = -math.inf, math.inf
                 a["window_open"], a["t_window"], a["candidate"] = True, t, math.nan
     # the platform-side masses that explain every channel: over the window, and after a verdict
-    lo_m, hi_m = _mass_feasible(k, law, det)
     if a["window_open"]:
+        lo_m, hi_m = _mass_feasible(k, law, det)
         a["m_lo"], a["m_hi"] = max(a["m_lo"], lo_m), min(a["m_hi"], hi_m)
     elif _quiet(t, p, a, det):  # a constant mass explains every quiet period: the set narrows as the pose changes
+        lo_m, hi_m = _mass_feasible(k, law, det)
         m0, m1 = max(a["r_lo"], lo_m), min(a["r_hi"], hi_m)
         if m0 <= m1:
             a["r_lo"], a["r_hi"] = m0, m1

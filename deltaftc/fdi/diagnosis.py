@@ -149,7 +149,6 @@ DIAGNOSIS_STATE = np.dtype(
         ("testing", np.bool_),  # a kinematic inconsistency is being attributed (the signature test)
         ("tripped", np.bool_),  # ... and it has passed kin_hold samples over the threshold
         ("sig_n", np.int64),  # camera samples in the test
-        ("sig_t0", np.float64),  # s, the test's start
         ("ambiguous", np.bool_),  # the test reported an ambiguity
     ]
 )
@@ -186,7 +185,7 @@ class DiagnosisState(NamedTuple):
 def new_diagnosis_state(n: int, camera_enabled: bool, ref_q: np.ndarray | None = None) -> DiagnosisState:
     """A fresh `DiagnosisState` for an episode of n periods along reference positions ref_q (n, 3)."""
     s = np.zeros(1, DIAGNOSIS_STATE)
-    s["camera_ok"], s["cam_t"], s["sig_t0"] = camera_enabled, math.nan, math.nan
+    s["camera_ok"], s["cam_t"] = camera_enabled, math.nan
     nan3, i3, b3 = (lambda: np.full(3, np.nan)), (lambda: np.zeros(3, np.int64)), (lambda: np.zeros(3, np.bool_))
     return DiagnosisState(
         s, np.full((n, 3), np.nan), np.zeros(3), nan3(), i3(), b3(), b3(), i3(), nan3(), np.zeros(3), np.zeros(3),
@@ -480,7 +479,7 @@ def _camera_sample(p, d, t, t_s, ks, pc) -> None:
     if not s["testing"]:
         if not over:
             return
-        s["testing"], s["tripped"], s["sig_n"], s["sig_t0"], s["ambiguous"] = True, False, 0, t, False
+        s["testing"], s["tripped"], s["sig_n"], s["ambiguous"] = True, False, 0, False
         for i in range(3):
             d.dyn_seen[i] = False
             s["tripped"] = s["tripped"] or d.kin_count[i] >= p.kin_hold
@@ -568,21 +567,18 @@ def _axis_rss(p, W, r, q_cam, pc, A, a) -> float:
     Gauss-Newton steps on the exact inverse kinematics; the weighted residual sum of squares left."""
     g = (-A[0][a], -A[1][a], -A[2][a])
     c = _quad(W, g, r) / _quad(W, g, g)
-    for _ in range(2):
+    for step in range(3):  # the residual left at c, then (twice) a Gauss-Newton step from it
         x = (pc[0] - (c if a == 0 else 0.0), pc[1] - (c if a == 1 else 0.0), pc[2] - (c if a == 2 else 0.0))
         ok, qx = inverse_kinematics(p, x)
         if not ok:
             return math.inf
         e = (r[0] - (qx[0] - q_cam[0]), r[1] - (qx[1] - q_cam[1]), r[2] - (qx[2] - q_cam[2]))
+        if step == 2:
+            return _quad(W, e, e)
         Ax = _ik_jacobian(p, qx, x)
         g = (-Ax[0][a], -Ax[1][a], -Ax[2][a])
         c = c + _quad(W, g, e) / _quad(W, g, g)
-    x = (pc[0] - (c if a == 0 else 0.0), pc[1] - (c if a == 1 else 0.0), pc[2] - (c if a == 2 else 0.0))
-    ok, qx = inverse_kinematics(p, x)
-    if not ok:
-        return math.inf
-    e = (r[0] - (qx[0] - q_cam[0]), r[1] - (qx[1] - q_cam[1]), r[2] - (qx[2] - q_cam[2]))
-    return _quad(W, e, e)
+    return math.inf
 
 
 @jitable
@@ -642,11 +638,10 @@ def _signature_decide(p, d, t) -> None:
         d.offset[enc] = d.kin_residual[enc]
         push_event(d, t, SENSOR, ENCODER, enc + 1, KINEMATIC)
     elif n_enc == 0:
-        s["camera_ok"], s["testing"] = False, False
         if n_cam == 0:
-            push_event(d, t, SENSOR, CAMERA, 0, SEVERAL)
+            _drop_camera(d, t, 0, SEVERAL)
         else:
-            push_event(d, t, SENSOR, CAMERA, cam + 1 if n_cam == 1 else 0, KINEMATIC)
+            _drop_camera(d, t, cam + 1 if n_cam == 1 else 0, KINEMATIC)
     elif n >= p.sig_samples:
         if not s["ambiguous"]:
             s["ambiguous"] = True

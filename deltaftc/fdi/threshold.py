@@ -85,6 +85,30 @@ def regressors(robot: DeltaRobot, p: np.ndarray, pdd: np.ndarray, qdd: np.ndarra
     return qdd - P.g * math.sin(P.beta), qdd, phi_p
 
 
+def _terms(
+    robot: DeltaRobot, p: np.ndarray, pdd: np.ndarray, qd: np.ndarray, qdd: np.ndarray, u: Uncertainty
+) -> tuple[list[tuple[np.ndarray, tuple[float, float]]], np.ndarray, float]:
+    """The band's terms along the reference: ([(regressor, interval)] of every term but the
+    platform-side mass, in the band's order; phi_p; dm_p's interval -- the band puts phi_p third)."""
+    phi_q, phi_a, phi_p = regressors(robot, p, pdd, qdd)
+    dmq, dmp = mass_intervals(robot, u)
+    return [(phi_q, dmq), (phi_a, u.slider_armature), (np.asarray(qd, float), u.slider_damping)], phi_p, dmp
+
+
+def _interval_sum(
+    n: int, terms: list[tuple[np.ndarray, tuple[float, float]]], c: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) of sum(-phi theta) over the terms, theta in its interval, widened by +-c (sign(q') and d unknown)."""
+    lo, hi = np.zeros((n, 3)), np.zeros((n, 3))
+    for phi, (a, b) in terms:
+        v1, v2 = -phi * a, -phi * b
+        lo += np.minimum(v1, v2)
+        hi += np.maximum(v1, v2)
+    lo -= c
+    hi += c
+    return lo, hi
+
+
 def fault_free_band(
     robot: DeltaRobot, p: np.ndarray, pdd: np.ndarray, qd: np.ndarray, qdd: np.ndarray, u: Uncertainty,
     window_steps: int = 1,
@@ -92,23 +116,10 @@ def fault_free_band(
     """(lo, hi), each (n, 3) in N: the fault-free lumped force's interval along the reference,
     enveloped over the last `window_steps` samples (see the module docstring)."""
     n = len(np.asarray(p))
-    lo, hi = np.zeros((n, 3)), np.zeros((n, 3))
     if u.is_none:
-        return lo, hi
-    phi_q, phi_a, phi_p = regressors(robot, p, pdd, qdd)
-    dmq, dmp = mass_intervals(robot, u)
-    for phi, (a, b) in (
-        (phi_q, dmq),
-        (phi_a, u.slider_armature),
-        (phi_p, dmp),
-        (np.asarray(qd, float), u.slider_damping),
-    ):
-        v1, v2 = -phi * a, -phi * b
-        lo += np.minimum(v1, v2)
-        hi += np.maximum(v1, v2)
-    c = u.slider_frictionloss[1] + u.disturbance  # sign(q') and d unknown: symmetric
-    lo -= c
-    hi += c
+        return np.zeros((n, 3)), np.zeros((n, 3))
+    rest, phi_p, dmp = _terms(robot, p, pdd, qd, qdd, u)
+    lo, hi = _interval_sum(n, [*rest[:2], (phi_p, dmp), rest[2]], u.slider_frictionloss[1] + u.disturbance)
     if window_steps > 1:
         lo, hi = running(lo, window_steps, np.minimum), running(hi, window_steps, np.maximum)
     return lo, hi
@@ -123,18 +134,12 @@ def payload_split(
     of phi_p, each enveloped over the last `window_steps` samples; dm_p the declared interval."""
     n = len(np.asarray(p))
     split = np.zeros((n, 4, 3))
-    dmq, dmp = mass_intervals(robot, u)
     if u.is_none:
-        return split, dmp
-    phi_q, phi_a, phi_p = regressors(robot, p, pdd, qdd)
-    lo, hi = np.zeros((n, 3)), np.zeros((n, 3))
-    for phi, (a, b) in ((phi_q, dmq), (phi_a, u.slider_armature), (np.asarray(qd, float), u.slider_damping)):
-        v1, v2 = -phi * a, -phi * b
-        lo += np.minimum(v1, v2)
-        hi += np.maximum(v1, v2)
-    c = u.slider_frictionloss[1] + u.disturbance
+        return split, mass_intervals(robot, u)[1]
+    rest, phi_p, dmp = _terms(robot, p, pdd, qd, qdd, u)
+    lo, hi = _interval_sum(n, rest, u.slider_frictionloss[1] + u.disturbance)
     w = max(1, window_steps)
-    split[:, 0], split[:, 1] = running(lo - c, w, np.minimum), running(hi + c, w, np.maximum)
+    split[:, 0], split[:, 1] = running(lo, w, np.minimum), running(hi, w, np.maximum)
     split[:, 2], split[:, 3] = running(phi_p, w, np.minimum), running(phi_p, w, np.maximum)
     return split, dmp
 
